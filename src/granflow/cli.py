@@ -1,0 +1,43 @@
+"""The `granflow` command: each stage of the workflow, runnable outside Snakemake.
+
+Every subcommand lives in its own module as `main(argv: list[str]) -> int`.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+
+COMMANDS = {
+    "cases": ("granflow.sweep", "list the cases of a config (validates it)"),
+    "render": ("granflow.render", "render the LAMMPS input of one case"),
+    "simulate": ("granflow.simulate", "run lmp for one case and check the run"),
+    "parse": ("granflow.parse", "LAMMPS text dump(s) -> particles.parquet / contacts.parquet"),
+    "coarse-grain": ("granflow.profiles", "particles.parquet -> profiles.nc"),
+    "dataset": ("granflow.dataset", "profiles.nc files -> dataset.nc"),
+    "train": ("granflow.train", "fit the FNO and the baselines on dataset.nc"),
+}
+
+
+def _usage() -> str:
+    lines = ["usage: granflow COMMAND [options]", "", "commands:"]
+    lines += [f"  {name:<14}{help_}" for name, (_, help_) in COMMANDS.items()]
+    lines.append("\n`granflow COMMAND -h` for the options of one command.")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in ("-h", "--help"):
+        print(_usage())
+        return 0
+    name, rest = argv[0], argv[1:]
+    if name not in COMMANDS:
+        print(f"granflow: unknown command {name!r}\n\n{_usage()}", file=sys.stderr)
+        return 2
+    module = importlib.import_module(COMMANDS[name][0])
+    return int(module.main(rest) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
