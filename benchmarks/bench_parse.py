@@ -1,0 +1,139 @@
+"""Throughput of granflow.parse.parse_particles on a >=100 MB LAMMPS text dump.
+
+Data: one real `lmp` run (SI units, gran/hooke/history, ~4300 particles settling on a
+frozen base under gravity) dumping a frame every 10 steps with the exact columns and
+format of docs/interfaces.md (`%.9g`, `time yes`, `sort id`). Nothing is replicated: every
+frame is a genuine LAMMPS frame.
+
+Prints: median MB/s and rows/s of parse_particles over 3 runs, peak RSS of the process,
+and the same bytes parsed frame by frame by pyarrow.csv.read_csv alone (the baseline: no
+frame splitting, no parquet write). Files go to benchmarks/out/ and the big ones are
+deleted at the end. Run:  .venv/bin/python benchmarks/bench_parse.py
+"""
+
+from __future__ import annotations
+
+import resource
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pyarrow as pa
+import pyarrow.csv as pacsv
+
+from granflow.parse import parse_particles
+
+OUT = Path(__file__).resolve().parent / "out"
+TARGET_MB = 110
+
+LMP_INPUT = """
+units si
+atom_style sphere
+boundary p p fm
+newton off
+comm_modify vel yes
+region box block 0 0.016 0 0.016 0 0.04 units box
+create_box 4 box
+fix fr all property/atom i_frozen ghost yes
+pair_style gran/hooke/history 2568 NULL 4952 NULL 0.5 1
+pair_coeff * *
+neighbor 0.0002 bin
+neigh_modify delay 0 every 1 check yes
+timestep 1e-6
+lattice sc 0.001 origin 0.5 0.5 0.5
+region basereg block 0 0.016 0 0.016 0.0004 0.0006 units box
+create_atoms 3 region basereg
+lattice sc 0.00125 origin 0.5 0.5 0.5
+region fill block 0 0.016 0 0.016 0.001 0.03 units box
+create_atoms 1 region fill
+group base type 3
+group flow type 1
+set group all diameter 0.001
+set group all density 2500
+set group base i_frozen 1
+velocity flow create 1e-12 4711 loop geom
+neigh_modify exclude group base base
+fix g all gravity 9.81 vector 0 0 -1
+fix nve flow nve/sphere
+compute sa all stress/atom NULL virial
+thermo 1000
+dump d all custom 10 bench.dump id type x y z vx vy vz omegax omegay omegaz diameter mass fx fy fz c_sa[1] c_sa[2] c_sa[3] c_sa[4] c_sa[5] c_sa[6] i_frozen
+dump_modify d sort id format float %.9g time yes
+run {nsteps}
+"""
+
+
+def make_dump() -> Path:
+    OUT.mkdir(parents=True, exist_ok=True)
+    dump = OUT / "bench.dump"
+    # one probe frame to size the run
+    (OUT / "in.bench").write_text(LMP_INPUT.format(nsteps=0))
+    subprocess.run(["lmp", "-in", "in.bench", "-log", "log.bench", "-screen", "none"],
+                   cwd=OUT, check=True)
+    frame_bytes = dump.stat().st_size
+    n_frames = int(TARGET_MB * 1e6 / frame_bytes) + 1
+    (OUT / "in.bench").write_text(LMP_INPUT.format(nsteps=10 * (n_frames - 1)))
+    t0 = time.perf_counter()
+    subprocess.run(["lmp", "-in", "in.bench", "-log", "log.bench", "-screen", "none"],
+                   cwd=OUT, check=True)
+    print(f"lmp wrote {dump.stat().st_size / 1e6:.1f} MB ({n_frames} frames, "
+          f"{frame_bytes / 1e6:.2f} MB each) in {time.perf_counter() - t0:.1f} s")
+    return dump
+
+
+def baseline_pyarrow(dump: Path) -> tuple[float, int]:
+    """pyarrow.csv.read_csv on each frame's atom block (frames split beforehand, untimed)."""
+    data = dump.read_bytes()
+    blocks, names = [], None
+    pos = 0
+    while True:
+        k = data.find(b"ITEM: ATOMS", pos)
+        if k < 0:
+            break
+        e = data.find(b"\n", k)
+        names = data[k:e].decode().split()[2:]
+        nxt = data.find(b"ITEM:", e)
+        nxt = len(data) if nxt < 0 else nxt
+        blocks.append(memoryview(data)[e + 1:nxt])
+        pos = nxt
+    opts = dict(read_options=pacsv.ReadOptions(column_names=names, block_size=1 << 24),
+                parse_options=pacsv.ParseOptions(delimiter=" "))
+    t0 = time.perf_counter()
+    rows = 0
+    for b in blocks:
+        rows += pacsv.read_csv(pa.BufferReader(pa.py_buffer(b)), **opts).num_rows
+    dt = time.perf_counter() - t0
+    del blocks, data
+    return dt, rows
+
+
+def main() -> int:
+    dump = make_dump()
+    size = dump.stat().st_size
+    out = OUT / "bench.parquet"
+    times, summary = [], None
+    for _ in range(3):
+        summary = parse_particles(dump, out)
+        times.append(summary["seconds"])
+    peak_parse = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # MiB (Linux: KiB)
+    med = statistics.median(times)
+    print(f"parse_particles: {size / 1e6:.1f} MB, {summary['n_frames']} frames, "
+          f"{summary['n_rows']} rows; runs {', '.join(f'{t:.2f}' for t in times)} s")
+    print(f"  median {size / 1e6 / med:.0f} MB/s, {summary['n_rows'] / med / 1e6:.2f} M rows/s; "
+          f"parquet {out.stat().st_size / 1e6:.1f} MB")
+    print(f"  peak RSS after parsing (before the baseline loads the whole file): "
+          f"{peak_parse:.0f} MiB")
+    bt = [baseline_pyarrow(dump)[0] for _ in range(3)]
+    bmed = statistics.median(bt)
+    print(f"pyarrow.csv.read_csv per frame, same bytes (no split, no write): median "
+          f"{size / 1e6 / bmed:.0f} MB/s")
+    print(f"  ratio parse_particles / pyarrow baseline: {bmed / med:.2f}")
+    for p in (dump, out):
+        p.unlink(missing_ok=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

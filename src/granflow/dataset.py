@@ -1,0 +1,413 @@
+"""Aggregate every case's ``profiles.nc`` into one training dataset on a common depth grid.
+
+Output: ``results/dataset/dataset.nc`` (DESIGN.md, data contract) with dims ``case`` and
+``xi``.
+
+Flowing layer and the depth grid
+--------------------------------
+The material occupies ``z_bot <= z <= z_top`` where the solid fraction exceeds
+``extent_phi_fraction`` (default 0.5) of its bulk value (the 90th percentile of phi over
+the profile); the crossings are interpolated linearly between bins, so for a smooth
+kernel they sit at the half-height of the wall ramp, i.e. at the material edge. A layer of
+``wall_layer_d`` mean diameters is cut next to each boundary (rough base at the bottom;
+top plate or free surface at the top), where the coarse-grained fields are dominated by
+layering and kernel truncation. The rest, ``z_lo = z_bot + w d`` to
+``z_hi = z_top - w d``, is mapped onto the normalised depth
+
+    xi = (z - z_lo) / (z_hi - z_lo),   xi_j = (j + 1/2) / n_xi,  j = 0 .. n_xi - 1
+
+(cell centres: xi = 0 at the bottom, 1 at the top). Cell centres make a grid of 2 n_xi
+points cover exactly the same interval as n_xi points, which is what the FNO's FFT sees
+in the resolution study. Every profile variable (and its ``_sem``) is interpolated
+linearly in z; ``z_xi`` (case, xi) keeps the physical height of every grid point.
+d is the bulk median of ``d_mean`` (falls back to the case parameter ``d``).
+
+Dimensionless pressure
+----------------------
+``p_star = p d / k_n`` (the inverse of the local stiffness number, kappa(z)^-1 with
+kappa = k_n/(p d) as in DESIGN.md). It is the one pressure scale that every flow has:
+rho_p g d is zero without gravity and the imposed plate stress P does not exist on a
+chute. It is local (a function of z, not of the case), so an operator can read the
+pressure *gradient* from it (zero in couette, the hydrostatic slope with gravity), which
+is what sets the size of a creeping zone. In the rigid limit (kappa -> infinity) the
+rheology should not depend on p_star at all; the data say how far we are from that.
+``log10_p_star`` is stored too (p spans decades under gravity).
+
+Other derived variables: ``log10_I = log10(max(I, I_floor))`` (default floor 1e-6;
+a creeping layer with a time-averaged shear rate at or below the noise has I ~ 0 or < 0),
+``p_rel = p / max_xi p`` (pressure shape, 1 for couette), ``H_d`` (layer thickness
+z_hi - z_lo in diameters, along ``case``).
+
+Per-case parameters
+-------------------
+From ``case.yaml``: ``flow``, ``study``, ``case_name`` (strings), every scalar in
+``parameters`` as ``param_<name>`` and in ``derived`` as ``derived_<name>`` (floats; NaN
+where a case does not have it; the prefix avoids clashes such as the contact friction
+``mu`` with the profile ``mu``). ``dem_wall_s`` (s) from the Snakemake benchmark file of
+the simulate rule when given.
+
+Split rules (whole cases, never time windows)
+---------------------------------------------
+Cases are grouped by study; inside a study, cases that differ only in ``seed`` (replicas)
+form one *point* and always share a split. The *swept* parameters of a study are the
+parameters that take >= 2 distinct values over its points (seed excluded); a swept
+parameter with >= 3 values defines edges: a point at its min or max is an *edge* point,
+a point at no edge is *interior*. Per study, in this order, each step only if train
+keeps at least ``min_train_per_study`` points (default 2):
+
+1. ``test_interp``: round(test_interp_fraction * n_points) interior points (default
+   0.2, at least 1 when the study has an interior point), chosen by the seeded RNG;
+2. ``test_extrap`` (when ``test_extrap == "edges"``): up to
+   max(1, floor(extrap_fraction * n_points)) edge points (default 0.25), seeded choice;
+3. ``val``: round(val_fraction * n_points) of what is left (default 0.15);
+4. the rest is ``train``.
+
+With n_points = 3 (min, mid, max) this gives interp = mid, train = {min, max}; with 4:
+one interior in test_interp, one edge in test_extrap, two in train. Every study, hence
+every flow, keeps training cases. ``assign: {case_name: split}`` overrides single cases.
+The RNG is ``numpy.random.default_rng([seed, crc32(study)])``, so a split depends only on
+the seed and the study's own cases, not on the order of the input files.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import zlib
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+import yaml
+
+SPLITS = ("train", "val", "test_interp", "test_extrap")
+
+PROFILE_VARS = (
+    "phi", "rho", "vx", "vy", "vz",
+    "sigma_xx", "sigma_yy", "sigma_zz", "sigma_xy", "sigma_xz", "sigma_yz",
+    "p", "tau", "mu", "gamma_dot", "I", "T", "d_mean",
+)
+
+DEFAULT_SPLIT_RULES = {
+    "test_extrap": "edges",
+    "test_interp_fraction": 0.2,
+    "extrap_fraction": 0.25,
+    "val_fraction": 0.15,
+    "min_train_per_study": 2,
+    "exclude_params": ["seed"],
+    "assign": {},
+}
+
+DEFAULT_CONFIG = {
+    "n_xi": 64,
+    "wall_layer_d": 2.0,
+    "extent_phi_fraction": 0.5,
+    "I_floor": 1e-6,
+    "seed": 0,
+    "split": DEFAULT_SPLIT_RULES,
+}
+
+
+# ----------------------------------------------------------------------------- geometry
+def material_extent(z: np.ndarray, phi: np.ndarray, fraction: float = 0.5) -> tuple[float, float]:
+    """Return (z_bot, z_top): the outermost heights where phi crosses fraction * phi_bulk.
+
+    phi_bulk is the 90th percentile of the finite phi values. Crossings are interpolated
+    linearly between neighbouring bins. NaN phi (no mass) counts as 0.
+    """
+    z = np.asarray(z, float)
+    ph = np.nan_to_num(np.asarray(phi, float), nan=0.0)
+    if not np.any(ph > 0):
+        raise ValueError("phi is zero or NaN everywhere: no material in this profile")
+    bulk = np.percentile(ph[ph > 0], 90)
+    thr = fraction * bulk
+    above = np.flatnonzero(ph > thr)
+    i0, i1 = above[0], above[-1]
+
+    def cross(ia: int, ib: int) -> float:  # ia below threshold, ib above
+        if ia < 0 or ia >= len(z):
+            return float(z[ib])
+        fa, fb = ph[ia] - thr, ph[ib] - thr
+        return float(z[ia] + (z[ib] - z[ia]) * (-fa) / (fb - fa))
+
+    return cross(i0 - 1, i0), cross(i1 + 1, i1)
+
+
+def xi_grid(n_xi: int) -> np.ndarray:
+    """Cell-centred normalised depth grid xi_j = (j + 1/2)/n_xi."""
+    if n_xi < 4:
+        raise ValueError(f"n_xi must be >= 4, got {n_xi}")
+    return (np.arange(n_xi) + 0.5) / n_xi
+
+
+def _interp_finite(zq: np.ndarray, z: np.ndarray, v: np.ndarray) -> np.ndarray:
+    ok = np.isfinite(v) & np.isfinite(z)
+    if ok.sum() < 2:
+        return np.full_like(zq, np.nan)
+    out = np.interp(zq, z[ok], v[ok])
+    out[(zq < z[ok][0]) | (zq > z[ok][-1])] = np.nan
+    return out
+
+
+def _scalar(v):
+    if isinstance(v, bool):
+        return float(v)
+    if isinstance(v, (int, float, np.integer, np.floating)):
+        return float(v)
+    return None
+
+
+def load_case_yaml(path: str | Path) -> dict:
+    with open(path) as fh:
+        doc = yaml.safe_load(fh)
+    for key in ("case", "flow"):
+        if key not in doc:
+            raise ValueError(f"{path}: case.yaml has no {key!r} (see docs/interfaces.md)")
+    doc.setdefault("study", doc["flow"])
+    doc.setdefault("parameters", {})
+    doc.setdefault("derived", {})
+    return doc
+
+
+def read_benchmark_seconds(path: str | Path) -> float:
+    """Wall time (column ``s``, first row) of a Snakemake benchmark tsv."""
+    with open(path) as fh:
+        header = fh.readline().rstrip("\n").split("\t")
+        row = fh.readline().rstrip("\n").split("\t")
+    if "s" not in header:
+        raise ValueError(f"{path}: no 's' column in benchmark file header {header}")
+    return float(row[header.index("s")])
+
+
+def resample_profile(prof: xr.Dataset, xi: np.ndarray, *, wall_layer_d: float,
+                     extent_phi_fraction: float, d_param: float | None = None) -> dict:
+    """Resample one profile onto xi. Returns dict of arrays plus geometry scalars."""
+    z = np.asarray(prof["z"].values, float)
+    phi = np.asarray(prof["phi"].values, float)
+    z_bot, z_top = material_extent(z, phi, extent_phi_fraction)
+    d = np.nan
+    if "d_mean" in prof:
+        inside = (z >= z_bot) & (z <= z_top)
+        dm = np.asarray(prof["d_mean"].values, float)[inside]
+        if np.any(np.isfinite(dm)):
+            d = float(np.nanmedian(dm))
+    if not np.isfinite(d):
+        if d_param is None or not np.isfinite(d_param):
+            raise ValueError("profile has no d_mean and the case no parameter d")
+        d = float(d_param)
+    z_lo, z_hi = z_bot + wall_layer_d * d, z_top - wall_layer_d * d
+    if z_hi <= z_lo + 2 * d:
+        raise ValueError(
+            f"flowing layer [{z_bot:.4g}, {z_top:.4g}] m is too thin to cut "
+            f"wall_layer_d={wall_layer_d} diameters (d={d:.3g} m) from each side; "
+            "lower dataset wall_layer_d or make the layer thicker")
+    zq = z_lo + xi * (z_hi - z_lo)
+    out = {}
+    for name in PROFILE_VARS:
+        for nm in (name, f"{name}_sem"):
+            out[nm] = (_interp_finite(zq, z, np.asarray(prof[nm].values, float))
+                       if nm in prof else np.full_like(xi, np.nan))
+    out["z_xi"] = zq
+    return {"fields": out, "z_bot": z_bot, "z_top": z_top, "z_lo": z_lo, "z_hi": z_hi, "d": d}
+
+
+# ----------------------------------------------------------------------------- splits
+def assign_splits(cases: list[dict], rules: dict, seed: int) -> list[str]:
+    """Split whole cases by the rules in the module docstring.
+
+    ``cases``: dicts with ``case``, ``study`` and ``parameters`` (numeric values).
+    Returns one split name per case.
+    """
+    r = {**DEFAULT_SPLIT_RULES, **(rules or {})}
+    unknown = set(rules or {}) - set(DEFAULT_SPLIT_RULES)
+    if unknown:
+        raise ValueError(f"unknown split rule(s) {sorted(unknown)}; known: {sorted(DEFAULT_SPLIT_RULES)}")
+    if r["test_extrap"] not in ("edges", "none"):
+        raise ValueError(f"split.test_extrap must be 'edges' or 'none', got {r['test_extrap']!r}")
+    excl = set(r["exclude_params"])
+    min_train = int(r["min_train_per_study"])
+    split = ["train"] * len(cases)
+    studies: dict[str, list[int]] = {}
+    for i, c in enumerate(cases):
+        studies.setdefault(str(c["study"]), []).append(i)
+    for study in sorted(studies):
+        idx = studies[study]
+        names = sorted({k for i in idx for k, v in cases[i]["parameters"].items()
+                        if k not in excl and _scalar(v) is not None})
+
+        def key(i):
+            p = cases[i]["parameters"]
+            return tuple(round(_scalar(p.get(k)) if _scalar(p.get(k)) is not None else math.nan, 12)
+                         for k in names)
+
+        points: dict[tuple, list[int]] = {}
+        for i in idx:
+            points.setdefault(key(i), []).append(i)
+        pkeys = sorted(points, key=lambda t: tuple((math.isnan(x), x) for x in t))
+        n = len(pkeys)
+        vals = {k: sorted({p[j] for p in pkeys if not math.isnan(p[j])}) for j, k in enumerate(names)}
+        edge_dims = [j for j, k in enumerate(names) if len(vals[k]) >= 3]
+        is_edge = [any(p[j] in (vals[names[j]][0], vals[names[j]][-1]) for j in edge_dims)
+                   for p in pkeys]
+        rng = np.random.default_rng([int(seed), zlib.crc32(study.encode())])
+        remaining = list(range(n))
+        assigned: dict[int, str] = {}
+
+        def take(cands, count, name):
+            cands = [c for c in cands if c in remaining]
+            count = min(count, len(cands), len(remaining) - min_train)
+            if count <= 0:
+                return
+            for c in rng.permutation(cands)[:count]:
+                assigned[int(c)] = name
+                remaining.remove(int(c))
+
+        interior = [k for k in range(n) if not is_edge[k] and edge_dims]
+        if interior and r["test_interp_fraction"] > 0:
+            take(interior, max(1, round(r["test_interp_fraction"] * n)), "test_interp")
+        if r["test_extrap"] == "edges":
+            edges = [k for k in range(n) if is_edge[k]]
+            take(edges, max(1, math.floor(r["extrap_fraction"] * n)), "test_extrap")
+        if r["val_fraction"] > 0:
+            take(list(remaining), round(r["val_fraction"] * n), "val")
+        for k, name in assigned.items():
+            for i in points[pkeys[k]]:
+                split[i] = name
+    for name, s in (r["assign"] or {}).items():
+        if s not in SPLITS:
+            raise ValueError(f"split.assign[{name!r}] = {s!r}; must be one of {SPLITS}")
+        hits = [i for i, c in enumerate(cases) if c["case"] == name]
+        if not hits:
+            raise ValueError(f"split.assign names case {name!r}, which is not in the dataset")
+        for i in hits:
+            split[i] = s
+    return split
+
+
+# ----------------------------------------------------------------------------- build
+def build_dataset(profile_paths: list[str], case_yaml_paths: list[str], *, n_xi: int,
+                  wall_layer_d: float, split_rules: dict, seed: int,
+                  extent_phi_fraction: float = 0.5, I_floor: float = 1e-6,
+                  benchmark_paths: list[str] | None = None) -> xr.Dataset:
+    """Resample every profile onto the common xi grid; add parameters and the split."""
+    if len(profile_paths) != len(case_yaml_paths):
+        raise ValueError(f"{len(profile_paths)} profiles but {len(case_yaml_paths)} case.yaml files; "
+                         "pass them in the same order, one case.yaml per profiles.nc")
+    if benchmark_paths and len(benchmark_paths) != len(profile_paths):
+        raise ValueError("benchmark files must be given one per case, in the order of the profiles")
+    if not profile_paths:
+        raise ValueError("no profiles given")
+    xi = xi_grid(int(n_xi))
+    cases, fields, geom = [], [], []
+    for ppath, cpath in zip(profile_paths, case_yaml_paths):
+        case = load_case_yaml(cpath)
+        with xr.open_dataset(ppath) as prof:
+            prof = prof.load()
+        if "case" in prof.attrs and str(prof.attrs["case"]) != str(case["case"]):
+            raise ValueError(f"{ppath} is case {prof.attrs['case']!r} but {cpath} is {case['case']!r}")
+        try:
+            res = resample_profile(prof, xi, wall_layer_d=wall_layer_d,
+                                   extent_phi_fraction=extent_phi_fraction,
+                                   d_param=_scalar(case["parameters"].get("d")))
+        except ValueError as err:
+            raise ValueError(f"{ppath}: {err}") from None
+        kn = _scalar(case["parameters"].get("kn", prof.attrs.get("kn")))
+        if kn is None:
+            raise ValueError(f"{cpath}: parameters has no kn, needed for p_star = p d / kn")
+        f = res["fields"]
+        f["p_star"] = f["p"] * res["d"] / kn
+        with np.errstate(invalid="ignore", divide="ignore"):
+            f["log10_p_star"] = np.log10(np.where(f["p_star"] > 0, f["p_star"], np.nan))
+            f["log10_I"] = np.where(np.isfinite(f["I"]), np.log10(np.maximum(f["I"], I_floor)), np.nan)
+            f["p_rel"] = f["p"] / np.nanmax(f["p"])
+        cases.append(case)
+        fields.append(f)
+        geom.append(res)
+
+    ds = xr.Dataset(coords={"case": np.arange(len(cases)), "xi": xi})
+    ds["xi"].attrs = {"long_name": "normalised depth (z - z_lo)/(z_hi - z_lo), cell centres",
+                      "units": "1"}
+    units = {"phi": "1", "rho": "kg/m^3", "vx": "m/s", "vy": "m/s", "vz": "m/s", "p": "Pa",
+             "tau": "Pa", "mu": "1", "gamma_dot": "1/s", "I": "1", "T": "m^2/s^2", "d_mean": "m",
+             "p_star": "1", "log10_p_star": "1", "log10_I": "1", "p_rel": "1", "z_xi": "m"}
+    for name in fields[0]:
+        arr = np.stack([f[name] for f in fields])
+        base = name[:-4] if name.endswith("_sem") else name
+        ds[name] = (("case", "xi"), arr)
+        ds[name].attrs["units"] = units.get(base, "Pa" if base.startswith("sigma") else "1")
+    ds["p_star"].attrs["long_name"] = "dimensionless pressure p d / kn (inverse stiffness number)"
+    ds["log10_I"].attrs["long_name"] = f"log10(max(I, {I_floor:g}))"
+    ds["z_xi"].attrs["long_name"] = "height of each xi grid point"
+    ds["case_name"] = ("case", np.array([str(c["case"]) for c in cases], dtype=object))
+    ds["flow"] = ("case", np.array([str(c["flow"]) for c in cases], dtype=object))
+    ds["study"] = ("case", np.array([str(c["study"]) for c in cases], dtype=object))
+    for key in ("z_bot", "z_top", "z_lo", "z_hi", "d"):
+        ds[key if key != "d" else "d_ref"] = ("case", np.array([g[key] for g in geom]), {"units": "m"})
+    ds["H_d"] = ("case", (ds["z_hi"] - ds["z_lo"]).values / ds["d_ref"].values,
+                 {"units": "1", "long_name": "cut flowing-layer thickness in diameters"})
+    for section, prefix in (("parameters", "param_"), ("derived", "derived_")):
+        keys = sorted({k for c in cases for k, v in c[section].items() if _scalar(v) is not None})
+        for k in keys:
+            ds[prefix + k] = ("case", np.array(
+                [(_scalar(c[section].get(k)) if _scalar(c[section].get(k)) is not None else np.nan)
+                 for c in cases], float))
+    if benchmark_paths:
+        ds["dem_wall_s"] = ("case", np.array([read_benchmark_seconds(b) for b in benchmark_paths]),
+                            {"units": "s", "long_name": "DEM (simulate rule) wall time"})
+    split_cases = [{"case": str(c["case"]), "study": str(c["study"]),
+                    "parameters": {k: v for k, v in c["parameters"].items() if _scalar(v) is not None}}
+                   for c in cases]
+    ds["split"] = ("case", np.array(assign_splits(split_cases, split_rules, seed), dtype=object))
+    ds.attrs.update({
+        "n_xi": int(n_xi), "wall_layer_d": float(wall_layer_d),
+        "extent_phi_fraction": float(extent_phi_fraction), "I_floor": float(I_floor),
+        "seed": int(seed), "split_rules": json.dumps({**DEFAULT_SPLIT_RULES, **(split_rules or {})}),
+        "p_star": "p * d_ref / kn", "conventions": "see granflow.dataset docstring",
+    })
+    return ds
+
+
+def load_config(path: str | None) -> dict:
+    cfg = json.loads(json.dumps(DEFAULT_CONFIG))
+    if path:
+        with open(path) as fh:
+            user = (json.load(fh) if str(path).endswith(".json") else yaml.safe_load(fh)) or {}
+        user = user.get("dataset", user)
+        unknown = set(user) - set(DEFAULT_CONFIG)
+        if unknown:
+            raise ValueError(f"{path}: unknown dataset config key(s) {sorted(unknown)}; "
+                             f"known: {sorted(DEFAULT_CONFIG)}")
+        split = {**cfg["split"], **(user.pop("split", None) or {})}
+        cfg.update(user)
+        cfg["split"] = split
+    return cfg
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="granflow dataset", description=__doc__.split("\n")[0])
+    ap.add_argument("profiles", nargs="+", help="profiles.nc files")
+    ap.add_argument("--cases", nargs="+", required=True, help="case.yaml files, same order")
+    ap.add_argument("--benchmarks", nargs="*", default=None,
+                    help="Snakemake benchmark tsv of the simulate rule, same order (optional)")
+    ap.add_argument("-o", "--output", required=True)
+    ap.add_argument("--config", default=None, help="dataset.yaml|json (keys: %s)" % ", ".join(DEFAULT_CONFIG))
+    ap.add_argument("--n-xi", type=int, default=None, help="override n_xi (resolution study)")
+    a = ap.parse_args(argv)
+    cfg = load_config(a.config)
+    if a.n_xi:
+        cfg["n_xi"] = a.n_xi
+    ds = build_dataset(a.profiles, a.cases, n_xi=cfg["n_xi"], wall_layer_d=cfg["wall_layer_d"],
+                       split_rules=cfg["split"], seed=cfg["seed"],
+                       extent_phi_fraction=cfg["extent_phi_fraction"], I_floor=cfg["I_floor"],
+                       benchmark_paths=a.benchmarks or None)
+    Path(a.output).parent.mkdir(parents=True, exist_ok=True)
+    ds.to_netcdf(a.output)
+    counts = {s: int((ds["split"] == s).sum()) for s in SPLITS}
+    print(f"granflow dataset: {ds.sizes['case']} cases x {ds.sizes['xi']} xi -> {a.output}; {counts}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

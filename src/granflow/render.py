@@ -1,0 +1,109 @@
+"""Render the LAMMPS input of one case from templates/<flow>.lmp.j2.
+
+templates/base.lmp.j2 holds what every flow shares (box, contact law, rough base,
+lattice packing, monitors, the prepare / steady / sample phases); each flow's child
+fills only the blocks its scene needs: no gravity fix without gravity, no plate in a
+chute, no contact dump unless the stress method uses contacts.
+
+Run-time guards rendered into every input (LAMMPS stops with an ERROR line):
+  - `thermo_modify lost error`: lost atoms;
+  - `fix halt ... v_overlap_max > MAX_OVERLAP_D`: the elastic overlap estimate
+    max|F_n|/kn above 5 % of a diameter;
+  - `fix halt ... v_ke_per_grain > ke_limit`: a kinetic-energy blow-up, ke_limit being
+    KE_BLOWUP_FACTOR times m v_s^2/2 with v_s = max(V, sqrt(g H), sqrt(P_ref/rho_p));
+  - before any motion, a packing whose overlap estimate exceeds INITIAL_OVERLAP_D quits
+    with status 3 and a GRANFLOW-ERROR line.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import jinja2
+
+from .sweep import Case
+
+MAX_OVERLAP_D = 0.05
+INITIAL_OVERLAP_D = 0.01
+KE_BLOWUP_FACTOR = 100.0
+THERMO_LINES = 200  # thermo rows over the whole run (about)
+
+
+def templates_dir() -> Path:
+    here = Path(__file__).resolve()
+    for parent in here.parents:
+        if (parent / "templates" / "base.lmp.j2").exists():
+            return parent / "templates"
+    raise FileNotFoundError("templates/base.lmp.j2 not found above " + str(here))
+
+
+def context(case: Case, *, particle_dump: str = "particles.dump",
+            contact_dump: str = "contacts.dump") -> dict[str, Any]:
+    p = case.parameters
+    dv = case.derived
+    g = dv["geometry"]
+    d_max = p["d"] * (p["size_ratio"] if case.flow == "bidisperse_shear" else 1.0)
+    height = g["z_fill_last"] - g["z_base"]
+    v_scale = max(p.get("V", 0.0), math.sqrt(p.get("g", 0.0) * height),
+                  math.sqrt(dv["p_ref"] / p["rho_p"]))
+    m_max = dv["m_large"] or dv["m_small"]
+    total_steps = sum(dv["steps"].values())
+    thermo_every = max(1, total_steps // THERMO_LINES)
+    contacts = bool(p.get("contacts")) or case.coarse_grain.get("stress") == "contact"
+    if contacts:
+        # contact dumps must land on the same steps as the particle dump
+        thermo_every = math.gcd(thermo_every, dv["sample_every"]) or 1
+    return {
+        "case": case.name,
+        "flow": case.flow,
+        "p": p,
+        "dv": dv,
+        "g": g,
+        "d_max": d_max,
+        "thermo_every": thermo_every,
+        "ke_limit": KE_BLOWUP_FACTOR * 0.5 * m_max * v_scale**2,
+        "max_overlap_d": MAX_OVERLAP_D,
+        "initial_overlap_d": INITIAL_OVERLAP_D,
+        "contacts": contacts,
+        "particle_dump": particle_dump,
+        "contact_dump": contact_dump,
+    }
+
+
+def render(case: Case, **kwargs: Any) -> str:
+    env = jinja2.Environment(
+        loader=jinja2.FileSystemLoader(str(templates_dir())),
+        undefined=jinja2.StrictUndefined,
+        keep_trailing_newline=True,
+    )
+    template = env.get_template(f"{case.flow}.lmp.j2")
+    return template.render(**context(case, **kwargs))
+
+
+def main(argv: list[str]) -> int:
+    import argparse
+    import sys
+
+    from .sweep import ConfigError, expand, load
+
+    ap = argparse.ArgumentParser(prog="granflow render", description=__doc__.split("\n")[0])
+    ap.add_argument("config")
+    ap.add_argument("case", help="case name, e.g. chute/theta~24_seed~1")
+    ap.add_argument("-o", "--output", help="write here instead of stdout")
+    args = ap.parse_args(argv)
+    try:
+        cases = {c.name: c for c in expand(load(args.config))}
+    except ConfigError as exc:
+        print(f"granflow: {exc}", file=sys.stderr)
+        return 1
+    if args.case not in cases:
+        print(f"granflow: no case {args.case!r} in {args.config}", file=sys.stderr)
+        return 1
+    text = render(cases[args.case])
+    if args.output:
+        Path(args.output).write_text(text)
+    else:
+        sys.stdout.write(text)
+    return 0

@@ -1,0 +1,416 @@
+"""Sweep configuration: validation, expansion into cases, derived contact quantities.
+
+A config holds a list of *studies*. Each study names a flow, base parameters and the
+parameters it varies; the cases are the cartesian product of the varied values times the
+replicate seeds. Every case resolves to a full parameter set (SI units) plus derived
+quantities (seed section 1.2.2; reference/lammps.md section 2):
+
+    m_eff = m_i m_j / (m_i + m_j)                      (lightest pair: two small grains)
+    gamma_n = 2 sqrt(kn/m_eff) |ln e| / sqrt(pi^2 + ln^2 e)   (e = restitution, lightest pair)
+    t_c   = pi / sqrt(kn/m_eff - gamma_n^2/4)          (collision time)
+    e_n   = exp(-gamma_n t_c / 2)                      (per pair; Hookean: differs by size)
+    dt    = t_c / steps_per_collision                  (refused when dt > t_c/10)
+    kappa = kn / (P_ref d)                             (stiffness number)
+    delta/d ~ 1/kappa                                  (expected overlap)
+
+P_ref is the plate stress P for plate flows and the basal weight of the bed,
+rho_p phi_0 g cos(theta) H with phi_0 = 0.6, for the chute. LAMMPS' gran/hooke/history
+damps with m_eff * gamma_n (pair_gran.rst), which is the convention used here.
+
+Case names are `<study>/<k1>~<v1>_<k2>~<v2>_seed~<s>` with the varied keys in config
+order and values printed with `%g`: readable and deterministic.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+FLOWS = ("couette", "gravity_shear", "chute", "bidisperse_shear")
+PLATE_FLOWS = ("couette", "gravity_shear", "bidisperse_shear")
+GRAVITY_FLOWS = ("gravity_shear", "chute", "bidisperse_shear")
+PHI_0 = 0.6  # volume fraction assumed for the chute's basal pressure scale
+
+COMMON_DEFAULTS: dict[str, Any] = {
+    "d": 1.0e-3,
+    "rho_p": 2500.0,
+    "mu": 0.5,
+    "restitution": 0.9,
+    "kappa": 1.0e4,
+    "kn": None,
+    "kt_ratio": 2.0 / 7.0,
+    "gamma_t_ratio": 0.5,
+    "steps_per_collision": 50,
+    "dt": None,
+    "unsafe_allow_large_dt": False,
+    "lx_d": 10.0,
+    "ly_d": 8.0,
+    "h_d": 12.0,
+    "t_prepare": 0.05,
+    "t_steady": 0.2,
+    "t_sample": 0.1,
+    "n_snapshots": 10,
+    "ranks": 1,
+    "roughness": 0.15,
+    "contacts": False,
+}
+FLOW_DEFAULTS: dict[str, dict[str, Any]] = {
+    "couette": {"V": 0.1, "P": 200.0},
+    "gravity_shear": {"V": 0.1, "P": 200.0, "g": 9.81},
+    "chute": {"theta": 24.0, "g": 9.81},
+    "bidisperse_shear": {"V": 0.1, "P": 200.0, "g": 9.81, "size_ratio": 1.5,
+                         "fraction_large": 0.5},
+}
+
+STEPS_PER_COLLISION_MIN = 10.0
+
+
+class ConfigError(ValueError):
+    """A config that cannot run; the message names the key and the study."""
+
+
+def schema_path() -> Path:
+    """The JSON schema in workflow/schemas (the package lives in src/ of the same repo)."""
+    here = Path(__file__).resolve()
+    for parent in here.parents:
+        candidate = parent / "workflow" / "schemas" / "config.schema.yaml"
+        if candidate.exists():
+            return candidate
+    raise FileNotFoundError("workflow/schemas/config.schema.yaml not found above " + str(here))
+
+
+def _where(config: dict, path: list) -> str:
+    """Human-readable location of a schema error: 'studies[1] (name 'chute') base.theta'."""
+    parts: list[str] = []
+    node: Any = config
+    for i, key in enumerate(path):
+        if isinstance(key, int):
+            parts[-1] = f"{parts[-1]}[{key}]" if parts else f"[{key}]"
+            if i >= 1 and path[i - 1] == "studies" and isinstance(node, list):
+                name = node[key].get("name") if isinstance(node[key], dict) else None
+                if name:
+                    parts[-1] += f" (study {name!r})"
+        else:
+            parts.append(str(key))
+        try:
+            node = node[key]
+        except (KeyError, IndexError, TypeError):
+            node = None
+    return ".".join(parts) or "<top level>"
+
+
+def validate_schema(config: dict) -> None:
+    """Check `config` against workflow/schemas/config.schema.yaml; raise ConfigError."""
+    import jsonschema
+
+    schema = yaml.safe_load(schema_path().read_text())
+    validator = jsonschema.Draft202012Validator(schema)
+    errors = sorted(validator.iter_errors(config), key=lambda e: list(e.absolute_path))
+    if not errors:
+        return
+    lines = []
+    for err in errors:
+        path = list(err.absolute_path)
+        where = _where(config, path)
+        if err.validator == "additionalProperties":
+            extra = sorted(set(err.instance) - set(err.schema.get("properties", {})))
+            msg = f"unknown key(s) {', '.join(map(repr, extra))}"
+        elif err.validator == "propertyNames":
+            msg = f"unknown parameter {err.instance!r}"
+            where = _where(config, path)
+        else:
+            msg = err.message
+        lines.append(f"config {where}: {msg}")
+    raise ConfigError("invalid config:\n  " + "\n  ".join(lines))
+
+
+@dataclass(frozen=True)
+class Case:
+    """One parameter point of a study: its name and resolved parameters."""
+
+    name: str
+    study: str
+    flow: str
+    seed: int
+    parameters: dict[str, Any]
+    varied: dict[str, Any]
+    coarse_grain: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def derived(self) -> dict[str, Any]:
+        return derive(self.flow, self.parameters, where=f"case {self.name}")
+
+    def to_yaml_dict(self) -> dict[str, Any]:
+        return {
+            "case": self.name,
+            "study": self.study,
+            "flow": self.flow,
+            "seed": self.seed,
+            "varied": dict(self.varied),
+            "parameters": dict(self.parameters),
+            "derived": self.derived,
+            "coarse_grain": dict(self.coarse_grain),
+        }
+
+
+def applicable_parameters(flow: str) -> set[str]:
+    keys = set(COMMON_DEFAULTS)
+    if flow in PLATE_FLOWS:
+        keys |= {"V", "P"}
+    if flow in GRAVITY_FLOWS:
+        keys |= {"g"}
+    if flow == "chute":
+        keys |= {"theta"}
+    if flow == "bidisperse_shear":
+        keys |= {"size_ratio", "fraction_large"}
+    return keys
+
+
+def _fmt(value: Any) -> str:
+    if isinstance(value, bool):
+        return str(value).lower()
+    if isinstance(value, (int, float)):
+        return f"{value:g}"
+    return str(value)
+
+
+def masses(flow: str, p: dict[str, Any]) -> dict[str, float]:
+    """Grain masses (kg): small (and base/plate, same diameter), large if bidisperse."""
+    m_small = p["rho_p"] * math.pi * p["d"] ** 3 / 6.0
+    out = {"small": m_small}
+    if flow == "bidisperse_shear":
+        out["large"] = m_small * p["size_ratio"] ** 3
+    return out
+
+
+def gamma_n_for_restitution(kn: float, m_eff: float, e: float) -> float:
+    """Damping rate (1/s) giving restitution e for a pair of effective mass m_eff."""
+    ln_e = math.log(e)
+    return 2.0 * math.sqrt(kn / m_eff) * abs(ln_e) / math.sqrt(math.pi**2 + ln_e**2)
+
+
+def collision_time(kn: float, m_eff: float, gamma_n: float) -> float:
+    """t_c = pi / sqrt(kn/m_eff - gamma_n^2/4) (LAMMPS' m_eff * gamma_n damping)."""
+    w2 = kn / m_eff - gamma_n**2 / 4.0
+    if w2 <= 0:
+        return math.inf  # overdamped: no rebound
+    return math.pi / math.sqrt(w2)
+
+
+def reference_pressure(flow: str, p: dict[str, Any]) -> float:
+    """Pressure scale P_ref (Pa) used by kappa = kn/(P_ref d)."""
+    if flow in PLATE_FLOWS:
+        return float(p["P"])
+    height = p["h_d"] * p["d"]
+    return p["rho_p"] * PHI_0 * p["g"] * math.cos(math.radians(p["theta"])) * height
+
+
+def geometry(flow: str, p: dict[str, Any]) -> dict[str, Any]:
+    """Box, lattice and particle counts (all lengths in m).
+
+    Flowing grains start on a simple-cubic lattice of spacing a = 1.1 d_max whose cell
+    count divides the periodic lengths exactly, jittered by less than (a - d_max)/2 in
+    each direction, so no two grains overlap, across the periodic boundary included.
+    The base (and the plate) is one square layer of grains of diameter d, spacing
+    >= d, jittered in z by +-roughness*d.
+    """
+    d = p["d"]
+    d_max = d * p.get("size_ratio", 1.0) if flow == "bidisperse_shear" else d
+    a = 1.1 * d_max
+    nx = max(2, round(p["lx_d"] * d / a))
+    ny = max(2, round(p["ly_d"] * d / a))
+    lx, ly = nx * a, ny * a
+    nbx, nby = max(1, math.floor(lx / d)), max(1, math.floor(ly / d))
+    v_small = math.pi * d**3 / 6.0
+    if flow == "bidisperse_shear":
+        f = p["fraction_large"]
+        v_mean = v_small * ((1 - f) + f * p["size_ratio"] ** 3)
+    else:
+        v_mean = v_small
+    n_target = PHI_0 * lx * ly * p["h_d"] * d / v_mean
+    nz = max(2, math.ceil(n_target / (nx * ny)))
+    rough = p["roughness"] * d
+    gap = 0.05 * d
+    z_base = 0.5 * d + rough  # base centres in [0.5d, 0.5d + 2 rough]
+    z1 = z_base + rough + 0.5 * d + 0.5 * d_max + gap  # first flowing layer
+    z_top_centre = z1 + (nz - 1) * a
+    z_plate = z_top_centre + 0.5 * d_max + gap + rough + 0.5 * d
+    lz = (z_plate if flow in PLATE_FLOWS else z_top_centre) + 2.0 * d + 2 * rough
+    return {
+        "lattice_spacing": a,
+        "jitter": 0.45 * (a - d_max),
+        "nx": nx, "ny": ny, "nz": nz,
+        "lx": lx, "ly": ly, "lz": lz,
+        "base_nx": nbx, "base_ny": nby,
+        "base_dx": lx / nbx, "base_dy": ly / nby,
+        "z_base": z_base, "z_fill_first": z1, "z_fill_last": z_top_centre,
+        "z_plate": z_plate,
+        "n_flow": nx * ny * nz,
+        "n_base": nbx * nby,
+        "n_plate": nbx * nby if flow in PLATE_FLOWS else 0,
+    }
+
+
+def derive(flow: str, p: dict[str, Any], where: str = "") -> dict[str, Any]:
+    """Derived quantities of a resolved parameter set; raises ConfigError when unsafe."""
+    m = masses(flow, p)
+    p_ref = reference_pressure(flow, p)
+    kn = p["kn"] if p.get("kn") else p["kappa"] * p_ref * p["d"]
+    kappa = kn / (p_ref * p["d"])
+    m_light = m["small"]
+    m_eff = m_light * m_light / (m_light + m_light)
+    gamma_n = gamma_n_for_restitution(kn, m_eff, p["restitution"])
+    t_c = collision_time(kn, m_eff, gamma_n)
+    e_pairs = {"small-small": p["restitution"]}
+    if "large" in m:
+        for name, (mi, mj) in {"small-large": (m["small"], m["large"]),
+                               "large-large": (m["large"], m["large"])}.items():
+            me = mi * mj / (mi + mj)
+            e_pairs[name] = math.exp(-gamma_n * collision_time(kn, me, gamma_n) / 2.0)
+    if p.get("dt"):
+        dt = float(p["dt"])
+    else:
+        dt = t_c / p["steps_per_collision"]
+    if dt > t_c / STEPS_PER_COLLISION_MIN and not p.get("unsafe_allow_large_dt"):
+        raise ConfigError(
+            f"{where}: time step dt = {dt:.3g} s is above t_c/10 = {t_c / 10:.3g} s "
+            f"(t_c = {t_c:.3g} s for the lightest pair, m_eff = {m_eff:.3g} kg): "
+            f"raise steps_per_collision to >= 10 or lower dt")
+    g = p.get("g", 0.0)
+    if flow == "chute":
+        th = math.radians(p["theta"])
+        gravity = [g * math.sin(th), 0.0, -g * math.cos(th)]
+    elif flow in GRAVITY_FLOWS:
+        gravity = [0.0, 0.0, -g]
+    else:
+        gravity = [0.0, 0.0, 0.0]
+    geo = geometry(flow, p)
+    n_steps = {k: int(math.ceil(p[f"t_{k}"] / dt)) for k in ("prepare", "steady", "sample")}
+    sample_every = max(1, n_steps["sample"] // p["n_snapshots"])
+    n_steps["sample"] = sample_every * p["n_snapshots"]
+    n_total = geo["n_flow"] + geo["n_base"] + geo["n_plate"]
+    return {
+        "kn": kn,
+        "kt": p["kt_ratio"] * kn,
+        "gamma_n": gamma_n,
+        "gamma_t": p["gamma_t_ratio"] * gamma_n,
+        "m_small": m["small"],
+        "m_large": m.get("large"),
+        "m_eff": m_eff,
+        "t_c": t_c,
+        "e_n": e_pairs,
+        "dt": dt,
+        "steps_per_collision": t_c / dt,
+        "kappa": kappa,
+        "p_ref": p_ref,
+        "overlap_expected_d": 1.0 / kappa,
+        "gravity": gravity,
+        "geometry": geo,
+        "n_particles": n_total,
+        "n_flowing": geo["n_flow"],
+        "frozen_types": [3, 4],
+        "steps": n_steps,
+        "sample_every": sample_every,
+        "atom_steps": n_total * sum(n_steps.values()),
+    }
+
+
+def _resolve(study: dict, defaults: dict, values: dict, seed: int) -> dict[str, Any]:
+    flow = study["flow"]
+    p = dict(COMMON_DEFAULTS)
+    p.update(FLOW_DEFAULTS[flow])
+    allowed = applicable_parameters(flow)
+    for source_name, source in (("defaults", defaults), (f"studies ({study['name']!r}).base",
+                                                         study.get("base") or {}),
+                                (f"studies ({study['name']!r}).vary", values)):
+        for key, value in source.items():
+            if key not in allowed:
+                if source_name == "defaults":
+                    continue  # shared defaults may name keys other flows use
+                raise ConfigError(
+                    f"config {source_name}.{key}: parameter {key!r} does not apply to "
+                    f"flow {flow!r} (it takes {', '.join(sorted(allowed))})")
+            p[key] = value
+    p["seed"] = seed
+    return p
+
+
+def expand(config: dict) -> list[Case]:
+    """Validate `config` and return its cases in a deterministic order."""
+    validate_schema(config)
+    defaults = config.get("defaults") or {}
+    cg_top = config.get("coarse_grain") or {}
+    cases: list[Case] = []
+    names: set[str] = set()
+    study_names: set[str] = set()
+    for study in config["studies"]:
+        if study["name"] in study_names:
+            raise ConfigError(f"config studies: study name {study['name']!r} is used twice")
+        study_names.add(study["name"])
+        vary = study.get("vary") or {}
+        keys = list(vary)
+        for combo in itertools.product(*(vary[k] for k in keys)):
+            values = dict(zip(keys, combo))
+            for seed in study.get("seeds") or [1]:
+                params = _resolve(study, defaults, values, seed)
+                label = "_".join([f"{k}~{_fmt(v)}" for k, v in values.items()]
+                                 + [f"seed~{seed}"])
+                name = f"{study['name']}/{label}"
+                if name in names:
+                    raise ConfigError(f"config studies ({study['name']!r}): case {name} twice")
+                names.add(name)
+                cg = {"kernel": "gaussian", "width_d": 1.0, "stress": "virial",
+                      "weighting": "point", "n_blocks": 5}
+                cg.update(cg_top)
+                cg.update(study.get("coarse_grain") or {})
+                case = Case(name, study["name"], study["flow"], seed, params, values, cg)
+                case.derived  # raises ConfigError on unsafe settings, before any job runs
+                cases.append(case)
+    return cases
+
+
+def load(path: str | Path) -> dict:
+    with open(path) as fh:
+        config = yaml.safe_load(fh)
+    if not isinstance(config, dict):
+        raise ConfigError(f"{path}: a config must be a mapping with a `studies` list")
+    return config
+
+
+def write_case_yaml(case: Case, path: str | Path) -> None:
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(str(path) + ".tmp")
+    tmp.write_text(yaml.safe_dump(case.to_yaml_dict(), sort_keys=False))
+    tmp.replace(path)
+
+
+def main(argv: list[str]) -> int:
+    import argparse
+    import sys
+
+    ap = argparse.ArgumentParser(prog="granflow cases", description=__doc__.split("\n")[0])
+    ap.add_argument("config", help="config YAML")
+    ap.add_argument("--case", help="print the case.yaml of this case")
+    args = ap.parse_args(argv)
+    try:
+        cases = expand(load(args.config))
+    except ConfigError as exc:
+        print(f"granflow: {exc}", file=sys.stderr)
+        return 1
+    if args.case:
+        match = [c for c in cases if c.name == args.case]
+        if not match:
+            print(f"granflow: no case {args.case!r} in {args.config}", file=sys.stderr)
+            return 1
+        print(yaml.safe_dump(match[0].to_yaml_dict(), sort_keys=False))
+        return 0
+    for c in cases:
+        dv = c.derived
+        print(f"{c.name:50s} N={dv['n_particles']:6d} dt={dv['dt']:.3g}s "
+              f"kappa={dv['kappa']:.3g} atom-steps={dv['atom_steps']:.3g}")
+    return 0

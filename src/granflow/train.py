@@ -1,0 +1,506 @@
+"""Fit the FNO closure and its baselines on dataset.nc; write model.pt, metrics.json, plots.
+
+Task (config): ``inputs`` and ``outputs`` name fields of dataset.nc along (case, xi):
+any data variable, ``xi`` (the coordinate as a channel), ``log10_<var>`` (log10 of a
+positive variable), or a per-case variable (``H_d``, ``param_theta``...) broadcast along
+xi. Default (``direction: inverse``): mu, p_star, phi, xi -> log10_I; ``direction:
+forward``: log10_I, phi, xi -> mu. Explicit ``inputs``/``outputs`` override the direction.
+
+Normalisers: per channel mean and std over the training split only (NaN ignored). NaN
+inputs become 0 after normalising; NaN targets are masked out of the loss and metrics.
+
+Loss: masked relative L2 per case and output channel, ||m (y_hat - y)|| / ||m y||, in the
+output's own units (not normalised), averaged over cases and channels (Li et al. 2021).
+
+Metrics per split and output (FNO and each baseline, same masks): ``rel_l2`` (mean over
+cases of the per-case masked relative L2), ``rmse`` (all points), ``rmse_creeping`` (points
+with the DEM's I < 1e-3) and ``rmse_flowing`` (I >= 1e-3), in the output's units
+(decades for log10_I).
+
+Determinism: torch.manual_seed(seed), numpy seed, torch.use_deterministic_algorithms,
+torch.set_num_threads(num_threads); the batch order comes from a seeded generator.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+import xarray as xr
+
+from granflow import baselines as bl
+from granflow.fno import FNO1d, count_parameters
+
+CREEP_I = 1e-3
+
+DEFAULT_CONFIG = {
+    "direction": "inverse",
+    "inputs": None,          # None: from direction
+    "outputs": None,
+    "modes": 12,
+    "width": 32,
+    "n_layers": 4,
+    "padding": 0.25,
+    "epochs": 500,
+    "lr": 3e-3,
+    "scheduler": "cosine",   # cosine | step | none
+    "step_size": None,       # step scheduler: epochs // 4 when None
+    "gamma": 0.5,
+    "batch_size": 8,
+    "weight_decay": 1e-4,
+    "seed": 0,
+    "num_threads": 2,
+    "select_best": True,     # keep the epoch with the lowest val loss, when val is not empty
+    "mlp_hidden": [64, 64],
+    "mlp_epochs": None,      # None: same as epochs
+    "mu_I_fit_min_I": 0.0,   # fit mu(I) on train points with I above this
+    "inference_repeats": 20,
+}
+
+TASKS = {
+    "inverse": (["mu", "p_star", "phi", "xi"], ["log10_I"]),
+    "forward": (["log10_I", "phi", "xi"], ["mu"]),
+}
+
+
+def resolve_config(cfg: dict | None) -> dict:
+    cfg = dict(cfg or {})
+    cfg = cfg.get("train", cfg)
+    unknown = set(cfg) - set(DEFAULT_CONFIG)
+    if unknown:
+        raise ValueError(f"unknown train config key(s) {sorted(unknown)}; known: {sorted(DEFAULT_CONFIG)}")
+    out = {**DEFAULT_CONFIG, **cfg}
+    if out["direction"] not in TASKS:
+        raise ValueError(f"train.direction must be one of {sorted(TASKS)}, got {out['direction']!r}")
+    ins, outs = TASKS[out["direction"]]
+    out["inputs"] = list(out["inputs"] or ins)
+    out["outputs"] = list(out["outputs"] or outs)
+    if out["scheduler"] not in ("cosine", "step", "none"):
+        raise ValueError(f"train.scheduler must be cosine, step or none, got {out['scheduler']!r}")
+    return out
+
+
+# ----------------------------------------------------------------------------- data
+def field(ds: xr.Dataset, name: str) -> np.ndarray:
+    """A (case, xi) float array for a field name (see module docstring)."""
+    nc, nx = ds.sizes["case"], ds.sizes["xi"]
+    if name == "xi":
+        return np.broadcast_to(ds["xi"].values, (nc, nx)).astype(float).copy()
+    if name in ds:
+        v = ds[name]
+        if v.dims == ("case", "xi"):
+            return np.asarray(v.values, float)
+        if v.dims == ("case",):
+            return np.repeat(np.asarray(v.values, float)[:, None], nx, axis=1)
+    if name.startswith("log10_") and name[6:] in ds:
+        x = field(ds, name[6:])
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(x > 0, np.log10(np.where(x > 0, x, 1.0)), np.nan)
+    raise ValueError(f"field {name!r} is not in the dataset (variables: {sorted(ds.data_vars)})")
+
+
+def stack(ds: xr.Dataset, names: list[str]) -> np.ndarray:
+    return np.stack([field(ds, n) for n in names], axis=1)  # (case, C, xi)
+
+
+class Normaliser:
+    """Per-channel affine map fitted on the training split: (x - mean) / std."""
+
+    def __init__(self, mean: np.ndarray, std: np.ndarray):
+        self.mean, self.std = np.asarray(mean, float), np.asarray(std, float)
+
+    @classmethod
+    def fit(cls, x: np.ndarray) -> "Normaliser":
+        mean = np.nanmean(x, axis=(0, 2))
+        std = np.nanstd(x, axis=(0, 2))
+        std = np.where(np.isfinite(std) & (std > 1e-12), std, 1.0)
+        return cls(np.nan_to_num(mean), std)
+
+    def encode(self, x):
+        return (x - self.mean[None, :, None]) / self.std[None, :, None]
+
+    def decode(self, x):
+        return x * self.std[None, :, None] + self.mean[None, :, None]
+
+    def state(self):
+        return {"mean": self.mean.tolist(), "std": self.std.tolist()}
+
+
+def masked_rel_l2(pred: torch.Tensor, y: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Mean over (case, channel) of ||m (pred - y)|| / ||m y||."""
+    num = torch.sqrt(torch.sum(mask * (pred - y) ** 2, dim=-1))
+    den = torch.sqrt(torch.sum(mask * y ** 2, dim=-1)).clamp_min(1e-12)
+    valid = mask.sum(dim=-1) > 0
+    return (num / den)[valid].mean()
+
+
+def set_determinism(seed: int, num_threads: int) -> None:
+    torch.manual_seed(seed)
+    np.random.seed(seed)
+    torch.use_deterministic_algorithms(True)
+    torch.set_num_threads(max(1, int(num_threads)))
+
+
+# ----------------------------------------------------------------------------- fitting
+def fit_operator(model: torch.nn.Module, x: np.ndarray, y: np.ndarray, m: np.ndarray,
+                 y_norm: Normaliser, cfg: dict, *, epochs: int, val: tuple | None = None):
+    """Adam + schedule on the masked relative L2. Returns (model, history)."""
+    xt = torch.tensor(x, dtype=torch.float32)
+    yt = torch.tensor(np.nan_to_num(y), dtype=torch.float32)
+    mt = torch.tensor(m, dtype=torch.float32)
+    ym = torch.tensor(y_norm.mean, dtype=torch.float32)[None, :, None]
+    ys = torch.tensor(y_norm.std, dtype=torch.float32)[None, :, None]
+    opt = torch.optim.Adam(model.parameters(), lr=cfg["lr"], weight_decay=cfg["weight_decay"])
+    if cfg["scheduler"] == "cosine":
+        sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(epochs, 1))
+    elif cfg["scheduler"] == "step":
+        sched = torch.optim.lr_scheduler.StepLR(opt, step_size=cfg["step_size"] or max(epochs // 4, 1),
+                                                gamma=cfg["gamma"])
+    else:
+        sched = None
+    gen = torch.Generator().manual_seed(int(cfg["seed"]))
+    n = xt.shape[0]
+    bs = min(int(cfg["batch_size"]), n)
+    if val is not None:
+        xv = torch.tensor(val[0], dtype=torch.float32)
+        yv = torch.tensor(np.nan_to_num(val[1]), dtype=torch.float32)
+        mv = torch.tensor(val[2], dtype=torch.float32)
+    hist = {"epoch": [], "train_loss": [], "val_loss": [], "lr": []}
+    best, best_state = math.inf, None
+    for ep in range(epochs):
+        model.train()
+        perm = torch.randperm(n, generator=gen)
+        tot = 0.0
+        for s in range(0, n, bs):
+            b = perm[s:s + bs]
+            opt.zero_grad()
+            loss = masked_rel_l2(model(xt[b]) * ys + ym, yt[b], mt[b])
+            loss.backward()
+            opt.step()
+            tot += float(loss) * len(b)
+        hist["epoch"].append(ep)
+        hist["train_loss"].append(tot / n)
+        hist["lr"].append(opt.param_groups[0]["lr"])
+        if sched is not None:
+            sched.step()
+        vl = math.nan
+        if val is not None:
+            model.eval()
+            with torch.no_grad():
+                vl = float(masked_rel_l2(model(xv) * ys + ym, yv, mv))
+            if cfg["select_best"] and vl < best:
+                best, best_state = vl, copy.deepcopy(model.state_dict())
+        hist["val_loss"].append(vl)
+    if best_state is not None:
+        model.load_state_dict(best_state)
+    model.eval()
+    return model, hist
+
+
+def predict(model, x_norm: np.ndarray, y_norm: Normaliser) -> np.ndarray:
+    with torch.no_grad():
+        out = model(torch.tensor(x_norm, dtype=torch.float32)).double().numpy()
+    return y_norm.decode(out)
+
+
+def prepare_inputs(ds, cfg, x_norm: Normaliser):
+    x = stack(ds, cfg["inputs"])
+    return np.nan_to_num(x_norm.encode(x)).astype(np.float32)
+
+
+# ----------------------------------------------------------------------------- metrics
+def zone_metrics(pred: np.ndarray, true: np.ndarray, I_true: np.ndarray) -> dict:
+    """rel_l2, rmse, rmse_creeping, rmse_flowing for (case, xi) arrays (NaN masked)."""
+    ok = np.isfinite(pred) & np.isfinite(true)
+    out = {"n_cases": int(pred.shape[0])}
+    if not ok.any():
+        return {**out, "rel_l2": None, "rmse": None, "rmse_creeping": None, "rmse_flowing": None,
+                "n_points_creeping": 0, "n_points_flowing": 0}
+    e = np.where(ok, pred - true, 0.0)
+    t = np.where(ok, true, 0.0)
+    per = np.sqrt((e ** 2).sum(1)) / np.maximum(np.sqrt((t ** 2).sum(1)), 1e-12)
+    out["rel_l2"] = float(np.mean(per[ok.any(1)]))
+    out["rmse"] = float(np.sqrt(np.mean((pred - true)[ok] ** 2)))
+    for zone, sel in (("creeping", I_true < CREEP_I), ("flowing", I_true >= CREEP_I)):
+        z = ok & sel & np.isfinite(I_true)
+        out[f"n_points_{zone}"] = int(z.sum())
+        out[f"rmse_{zone}"] = float(np.sqrt(np.mean((pred - true)[z] ** 2))) if z.any() else None
+    return out
+
+
+def split_metrics(preds: dict, true: np.ndarray, I_true: np.ndarray, split: np.ndarray,
+                  outputs: list[str]) -> dict:
+    """{split: {output: {model: zone_metrics}}} for every split present."""
+    res = {}
+    for s in ("train", "val", "test_interp", "test_extrap"):
+        sel = split == s
+        if not sel.any():
+            continue
+        res[s] = {o: {name: zone_metrics(p[sel, j], true[sel, j], I_true[sel])
+                      for name, p in preds.items()} for j, o in enumerate(outputs)}
+    return res
+
+
+def baseline_mu_I(ds, outputs, direction, fit, phi_fit, I_floor, I_ceil) -> np.ndarray:
+    """Local mu(I) (+ linear phi(I)) prediction of each output, (case, C, xi)."""
+    if direction == "inverse":
+        I_pred = bl.I_of_mu(field(ds, "mu"), fit["mu_s"], fit["mu_2"], fit["I_0"],
+                            I_floor=I_floor, I_ceil=I_ceil)
+    else:
+        I_pred = np.maximum(field(ds, "I"), I_floor)
+    maps = {
+        "log10_I": lambda: np.log10(I_pred),
+        "I": lambda: I_pred,
+        "mu": lambda: bl.mu_of_I(I_pred, fit["mu_s"], fit["mu_2"], fit["I_0"]),
+        "phi": lambda: bl.phi_of_I(I_pred, phi_fit["phi_0"], phi_fit["b"]),
+    }
+    nan = np.full(I_pred.shape, np.nan)
+    return np.stack([maps.get(o, lambda: nan)() for o in outputs], axis=1)
+
+
+# ----------------------------------------------------------------------------- train
+def train(dataset: xr.Dataset, cfg: dict | None = None, *, fine_dataset: xr.Dataset | None = None):
+    """Train the FNO and the baselines. Returns (model, metrics, history).
+
+    history: {"fno": {...}, "mlp": {...}, "predictions": xr.Dataset, "normalisers": {...}}.
+    """
+    cfg = resolve_config(cfg)
+    set_determinism(cfg["seed"], cfg["num_threads"])
+    ds = dataset
+    split = np.asarray(ds["split"].values).astype(str)
+    tr, va = split == "train", split == "val"
+    if not tr.any():
+        raise ValueError("the dataset has no case in split 'train'; check the dataset split rules")
+    x_raw, y = stack(ds, cfg["inputs"]), stack(ds, cfg["outputs"])
+    x_norm, y_norm = Normaliser.fit(x_raw[tr]), Normaliser.fit(y[tr])
+    x = np.nan_to_num(x_norm.encode(x_raw)).astype(np.float32)
+    m = np.isfinite(y).astype(np.float32)
+    I_true = field(ds, "I")
+    cin, cout = len(cfg["inputs"]), len(cfg["outputs"])
+    val = (x[va], y[va], m[va]) if va.any() else None
+
+    # FNO
+    torch.manual_seed(cfg["seed"])
+    model = FNO1d(cin, cout, modes=cfg["modes"], width=cfg["width"], n_layers=cfg["n_layers"],
+                  padding=cfg["padding"])
+    t0 = time.perf_counter()
+    model, hist = fit_operator(model, x[tr], y[tr], m[tr], y_norm, cfg, epochs=cfg["epochs"], val=val)
+    train_seconds = time.perf_counter() - t0
+    p_fno = predict(model, x, y_norm)
+    xt = torch.tensor(x)
+    with torch.no_grad():
+        model(xt)
+        t1 = time.perf_counter()
+        for _ in range(cfg["inference_repeats"]):
+            model(xt)
+        infer = (time.perf_counter() - t1) / cfg["inference_repeats"] / x.shape[0]
+
+    # pointwise MLP
+    torch.manual_seed(cfg["seed"])
+    mlp = bl.PointwiseMLP(cin, cout, tuple(cfg["mlp_hidden"]))
+    mlp, hist_mlp = fit_operator(mlp, x[tr], y[tr], m[tr], y_norm, cfg,
+                                 epochs=cfg["mlp_epochs"] or cfg["epochs"], val=val)
+    p_mlp = predict(mlp, x, y_norm)
+
+    # local mu(I) + phi(I), mean profile
+    mu_tr, I_tr = field(ds, "mu")[tr], I_true[tr]
+    fit = bl.fit_mu_I(mu_tr, I_tr, I_min=cfg["mu_I_fit_min_I"])
+    phi_fit = bl.fit_phi_I(field(ds, "phi")[tr], I_tr)
+    pos = I_tr[np.isfinite(I_tr) & (I_tr > 0)]
+    I_floor = float(max(pos.min(), float(ds.attrs.get("I_floor", 0.0)))) if pos.size else 1e-6
+    I_ceil = float(pos.max()) if pos.size else 1.0
+    p_muI = baseline_mu_I(ds, cfg["outputs"], cfg["direction"], fit, phi_fit, I_floor, I_ceil)
+    p_mean = np.broadcast_to(bl.mean_profile(y[tr]), y.shape).copy()
+
+    preds = {"fno": p_fno, "mu_I": p_muI, "mlp": p_mlp, "mean": p_mean}
+    per_split = split_metrics(preds, y, I_true, split, cfg["outputs"])
+
+    n_params = count_parameters(model)
+    metrics = {
+        "task": {"direction": cfg["direction"], "inputs": cfg["inputs"], "outputs": cfg["outputs"],
+                 "creeping_zone": f"I < {CREEP_I:g}"},
+        "splits": {s: int((split == s).sum()) for s in ("train", "val", "test_interp", "test_extrap")},
+        "metrics": per_split,
+        "mu_I_fit": {**fit, "fit_min_I": cfg["mu_I_fit_min_I"], "I_floor": I_floor, "I_ceil": I_ceil},
+        "mu_I_jop_2006": dict(bl.JOP_2006),
+        "phi_I_fit": phi_fit,
+        "fno": {"n_params": n_params, "train_seconds": train_seconds,
+                "inference_seconds_per_profile": infer, "epochs": cfg["epochs"],
+                "final_train_loss": hist["train_loss"][-1],
+                "best_val_loss": (float(np.nanmin(hist["val_loss"])) if val is not None else None)},
+        "mlp": {"n_params": count_parameters(mlp)},
+        "config": cfg,
+    }
+    if "dem_wall_s" in ds:
+        w = np.asarray(ds["dem_wall_s"].values, float)
+        sp = w / infer
+        metrics["fno"]["speedup_vs_dem"] = {
+            "median": float(np.nanmedian(sp)),
+            "per_case": {str(n): float(s) for n, s in zip(ds["case_name"].values, sp)},
+        }
+    metrics["goal"] = goal_summary(per_split, cfg["outputs"])
+
+    if fine_dataset is not None:
+        fx = prepare_inputs(fine_dataset, cfg, x_norm)
+        fy = stack(fine_dataset, cfg["outputs"])
+        fsplit = np.asarray(fine_dataset["split"].values).astype(str)
+        fp = predict(model, fx, y_norm)
+        fine = split_metrics({"fno": fp}, fy, field(fine_dataset, "I"), fsplit, cfg["outputs"])
+        ratio = {s: {o: (fine[s][o]["fno"]["rel_l2"] / per_split[s][o]["fno"]["rel_l2"]
+                         if s in per_split and per_split[s][o]["fno"]["rel_l2"] else None)
+                     for o in cfg["outputs"]} for s in fine}
+        metrics["resolution"] = {"n_xi": int(ds.sizes["xi"]), "n_xi_fine": int(fine_dataset.sizes["xi"]),
+                                 "fine": fine, "rel_l2_ratio_fine_over_coarse": ratio}
+
+    pred_ds = xr.Dataset(coords={"case": ds["case"].values, "xi": ds["xi"].values})
+    for j, o in enumerate(cfg["outputs"]):
+        pred_ds[f"{o}_true"] = (("case", "xi"), y[:, j])
+        for name, p in preds.items():
+            pred_ds[f"{o}_{name}"] = (("case", "xi"), p[:, j])
+    for v in ("split", "flow", "case_name"):
+        if v in ds:
+            pred_ds[v] = ("case", np.asarray(ds[v].values).astype(str).astype(object))
+    history = {"fno": hist, "mlp": hist_mlp, "predictions": pred_ds,
+               "normalisers": {"inputs": x_norm.state(), "outputs": y_norm.state()}}
+    return model, metrics, history
+
+
+def goal_summary(per_split: dict, outputs: list[str]) -> dict:
+    """FNO / local mu(I) error ratios on test_interp (goal: <= 0.5 overall, <= 0.3 creeping)."""
+    if "test_interp" not in per_split:
+        return {"test_interp": None, "note": "no test_interp cases"}
+    out = {}
+    for o in outputs:
+        f, b = per_split["test_interp"][o]["fno"], per_split["test_interp"][o]["mu_I"]
+        r = lambda a, c: (a / c) if (a is not None and c) else None  # noqa: E731
+        ro, rc = r(f["rel_l2"], b["rel_l2"]), r(f["rmse_creeping"], b["rmse_creeping"])
+        out[o] = {"rel_l2_ratio": ro, "rmse_creeping_ratio": rc,
+                  "met": bool(ro is not None and ro <= 0.5 and (rc is None or rc <= 0.3))}
+    return out
+
+
+# ----------------------------------------------------------------------------- output
+def plot_all(ds, metrics, history, outdir: Path) -> list[Path]:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    paths = []
+    fit, jop = metrics["mu_I_fit"], metrics["mu_I_jop_2006"]
+    fig, ax = plt.subplots(figsize=(6, 4.5))
+    I, mu = field(ds, "I"), field(ds, "mu")
+    flows = np.asarray(ds["flow"].values).astype(str) if "flow" in ds else np.array(["?"] * I.shape[0])
+    split = np.asarray(ds["split"].values).astype(str)
+    for fl in sorted(set(flows)):
+        s = flows == fl
+        ax.scatter(I[s].ravel(), mu[s].ravel(), s=6, alpha=0.6, label=fl)
+    Ig = np.logspace(-6, 0, 200)
+    ax.plot(Ig, bl.mu_of_I(Ig, fit["mu_s"], fit["mu_2"], fit["I_0"]), "k-",
+            label=f"fit: mu_s={fit['mu_s']:.3f}, mu_2={fit['mu_2']:.3f}, I_0={fit['I_0']:.3f}")
+    ax.plot(Ig, bl.mu_of_I(Ig, **jop), "k--", label="Jop et al. 2006")
+    ax.axvline(CREEP_I, color="0.6", lw=0.8, ls=":")
+    ax.set(xscale="log", xlabel="I", ylabel="mu", title="mu(I), every case")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    paths.append(outdir / "mu_I.png")
+    fig.savefig(paths[-1], dpi=120)
+    plt.close(fig)
+
+    pred = history["predictions"]
+    test = np.flatnonzero(np.isin(split, ["test_interp", "test_extrap"]))
+    if test.size == 0:
+        test = np.arange(min(4, len(split)))
+    test = test[:8]
+    outputs = metrics["task"]["outputs"]
+    fig, axes = plt.subplots(len(outputs), len(test), figsize=(2.6 * len(test), 3 * len(outputs)),
+                             squeeze=False)
+    names = np.asarray(ds["case_name"].values).astype(str) if "case_name" in ds else test.astype(str)
+    for j, o in enumerate(outputs):
+        for k, c in enumerate(test):
+            a = axes[j, k]
+            xi = pred["xi"].values
+            a.plot(pred[f"{o}_true"].values[c], xi, "k-", lw=2, label="DEM")
+            for name, st in (("fno", "C0-"), ("mu_I", "C3--"), ("mlp", "C2:"), ("mean", "0.6")):
+                a.plot(pred[f"{o}_{name}"].values[c], xi, st, label=name)
+            a.set(xlabel=o, title=f"{names[c]}\n({split[c]})")
+            a.title.set_fontsize(7)
+            if k == 0:
+                a.set_ylabel("xi")
+    axes[0, 0].legend(fontsize=7)
+    fig.tight_layout()
+    paths.append(outdir / "profiles_test.png")
+    fig.savefig(paths[-1], dpi=110)
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for key, h, st in (("FNO", history["fno"], "C0"), ("MLP", history["mlp"], "C2")):
+        ax.plot(h["epoch"], h["train_loss"], color=st, label=f"{key} train")
+        if np.isfinite(h["val_loss"]).any():
+            ax.plot(h["epoch"], h["val_loss"], color=st, ls="--", label=f"{key} val")
+    ax.set(yscale="log", xlabel="epoch", ylabel="relative L2", title="training")
+    ax.legend()
+    fig.tight_layout()
+    paths.append(outdir / "training.png")
+    fig.savefig(paths[-1], dpi=120)
+    plt.close(fig)
+    return paths
+
+
+def save(model, metrics, history, outdir: str | Path, ds: xr.Dataset | None = None) -> None:
+    outdir = Path(outdir)
+    outdir.mkdir(parents=True, exist_ok=True)
+    torch.save({"state_dict": model.state_dict(), "model_config": model.config,
+                "inputs": metrics["task"]["inputs"], "outputs": metrics["task"]["outputs"],
+                "normalisers": history["normalisers"], "train_config": metrics["config"]},
+               outdir / "model.pt")
+    with open(outdir / "metrics.json", "w") as fh:
+        json.dump(metrics, fh, indent=2, default=float)
+    history["predictions"].to_netcdf(outdir / "predictions.nc")
+    with open(outdir / "history.json", "w") as fh:
+        json.dump({k: history[k] for k in ("fno", "mlp")}, fh)
+    if ds is not None:
+        plot_all(ds, metrics, history, outdir)
+
+
+def load_model(path: str | Path) -> tuple[FNO1d, dict]:
+    ck = torch.load(path, weights_only=False)
+    model = FNO1d(**ck["model_config"])
+    model.load_state_dict(ck["state_dict"])
+    model.eval()
+    return model, ck
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="granflow train", description=__doc__.split("\n")[0])
+    ap.add_argument("dataset")
+    ap.add_argument("-o", "--output", required=True, help="output folder (results/model/)")
+    ap.add_argument("--config", default=None, help="train.json|yaml (keys: %s)" % ", ".join(DEFAULT_CONFIG))
+    ap.add_argument("--fine-dataset", default=None, help="same cases on a 2x finer grid")
+    a = ap.parse_args(argv)
+    cfg = {}
+    if a.config:
+        with open(a.config) as fh:
+            if a.config.endswith(".json"):
+                cfg = json.load(fh)
+            else:
+                import yaml
+                cfg = yaml.safe_load(fh) or {}
+    ds = xr.load_dataset(a.dataset)
+    fine = xr.load_dataset(a.fine_dataset) if a.fine_dataset else None
+    model, metrics, history = train(ds, cfg, fine_dataset=fine)
+    save(model, metrics, history, a.output, ds)
+    g = metrics["goal"]
+    print(f"granflow train: {metrics['fno']['n_params']} params, "
+          f"{metrics['fno']['train_seconds']:.1f} s; goal {json.dumps(g)} -> {a.output}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,224 @@
+"""granflow.dataset: depth grid, wall-layer cut, split rules, on synthetic profiles.nc.
+
+The synthetic profiles follow a known rheology written here independently of the package:
+an exact mu(I) law where mu > mu_s + delta, and below that height a nonlocal creeping tail
+I = I_c exp(-(z_c - z)/ell). Also used by test_closure.py.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import xarray as xr
+import yaml
+from scipy.special import erf
+
+from granflow import dataset as gd
+
+TRUE = {"mu_s": 0.32, "mu_2": 0.60, "I_0": 0.30}
+D = 1e-3         # m
+RHO_P = 2500.0   # kg/m^3
+G = 9.81
+KN = 2e5         # N/m
+PHI_0, PHI_B = 0.60, 0.2   # phi(I) = PHI_0 - PHI_B I
+ELL_D = 3.0      # creeping tail decay length in diameters
+DELTA = 0.01     # tail starts where mu = mu_s + DELTA
+
+
+def mu_law(I):
+    return TRUE["mu_s"] + (TRUE["mu_2"] - TRUE["mu_s"]) * I / (I + TRUE["I_0"])
+
+
+def I_law(mu):
+    return TRUE["I_0"] * (mu - TRUE["mu_s"]) / (TRUE["mu_2"] - mu)
+
+
+def synthetic_profile(flow: str, *, H_d: float, P: float, mu_top: float, dz_d: float = 0.25,
+                      edge_w_d: float = 0.5, noise: float = 0.0, rng=None) -> xr.Dataset:
+    """profiles.nc-like dataset. Material in [0, H]; z covers [-3d, H + 3d].
+
+    couette: no gravity, mu = mu_top everywhere. gravity_shear: p = P + rho_p phi g (H - z),
+    tau = mu_top P constant, so mu falls with depth and a creeping tail forms below z_c.
+    """
+    H = H_d * D
+    z = np.arange(-3 * D, H + 3 * D + 1e-12, dz_d * D)
+    g = G if flow == "gravity_shear" else 0.0
+    zc = np.clip(z, 0, H)
+    phi_b = PHI_0 - 0.05  # only for the pressure integral; phi(I) set below
+    p = P + RHO_P * phi_b * g * (H - zc)
+    tau = mu_top * P * np.ones_like(z)
+    mu = tau / p
+    I = np.where(mu > TRUE["mu_s"] + DELTA, I_law(np.minimum(mu, TRUE["mu_2"] - 1e-6)), np.nan)
+    if np.any(mu <= TRUE["mu_s"] + DELTA):
+        # height z_c where mu = mu_s + DELTA; below it the nonlocal tail
+        inside = (z > 0) & (z < H)  # mu increases upwards (p falls)
+        zc_h = np.interp(TRUE["mu_s"] + DELTA, mu[inside], z[inside])
+        Ic = I_law(TRUE["mu_s"] + DELTA)
+        tail = Ic * np.exp(-(zc_h - z) / (ELL_D * D))
+        I = np.where(z < zc_h, tail, I)
+    phi_bulk = PHI_0 - PHI_B * I
+    ramp = 0.5 * (erf(z / (np.sqrt(2) * edge_w_d * D)) - erf((z - H) / (np.sqrt(2) * edge_w_d * D)))
+    phi = phi_bulk * ramp
+    rng = rng or np.random.default_rng(0)
+    if noise:
+        mu = mu + noise * rng.standard_normal(mu.shape)
+    gamma_dot = I * np.sqrt(p / RHO_P) / D
+    out = xr.Dataset(coords={"z": ("z", z, {"units": "m"})})
+    vals = {"phi": phi, "rho": RHO_P * phi, "p": p, "tau": tau, "mu": mu, "I": I,
+            "gamma_dot": gamma_dot, "vx": np.cumsum(gamma_dot) * dz_d * D, "vy": 0 * z, "vz": 0 * z,
+            "sigma_xx": -p, "sigma_yy": -p, "sigma_zz": -p, "sigma_xy": 0 * z, "sigma_xz": tau,
+            "sigma_yz": 0 * z, "T": 1e-4 * I, "d_mean": D + 0 * z}
+    empty = phi < 1e-6
+    for k, v in vals.items():
+        v = np.where(empty, np.nan, v)
+        out[k] = ("z", v, {"units": "1", "long_name": k})
+        out[f"{k}_sem"] = ("z", 0.01 * np.abs(v), {"units": "1"})
+    out.attrs.update({"kernel": "gaussian", "width": 0.5 * D, "cutoff": 3.0, "H": H})
+    return out
+
+
+def sweep_cases() -> list[dict]:
+    """A small sweep like the default: 2 flows x 4 points, plus a replica (seed 2)."""
+    cases = []
+    for P_d in (10.0, 15.0, 20.0, 30.0):
+        cases.append(dict(flow="gravity_shear", study="gravity_shear", H_d=30.0,
+                          P=P_d * RHO_P * G * D, mu_top=0.45, seed=1))
+    cases.append(dict(flow="gravity_shear", study="gravity_shear", H_d=30.0,
+                      P=15.0 * RHO_P * G * D, mu_top=0.45, seed=2))
+    for mu_top in (0.36, 0.40, 0.44, 0.48):
+        cases.append(dict(flow="couette", study="couette", H_d=20.0, P=500.0, mu_top=mu_top, seed=1))
+    return cases
+
+
+def write_sweep(tmp: Path, cases=None, **kw) -> tuple[list[str], list[str]]:
+    profs, yamls = [], []
+    for c in cases or sweep_cases():
+        par = {"P": c["P"], "mu_top": c["mu_top"], "seed": c["seed"], "d": D, "kn": KN,
+               "rho_p": RHO_P, "H_d": c["H_d"]}
+        name = f"{c['study']}/P~{c['P']:.4g}_mu~{c['mu_top']}_seed~{c['seed']}"
+        folder = tmp / name
+        folder.mkdir(parents=True)
+        ds = synthetic_profile(c["flow"], H_d=c["H_d"], P=c["P"], mu_top=c["mu_top"], **kw)
+        ds.attrs["case"] = name
+        ds.to_netcdf(folder / "profiles.nc")
+        with open(folder / "case.yaml", "w") as fh:
+            yaml.safe_dump({"case": name, "study": c["study"], "flow": c["flow"], "parameters": par,
+                            "derived": {"kappa": KN / (c["P"] * D), "gravity": [0, 0, -G]}}, fh)
+        (folder / "bench.tsv").write_text("s\th:m:s\tmax_rss\n12.5\t0:00:12\t100\n")
+        profs.append(str(folder / "profiles.nc"))
+        yamls.append(str(folder / "case.yaml"))
+    return profs, yamls
+
+
+RULES = {"test_extrap": "edges", "test_interp_fraction": 0.2, "val_fraction": 0.15}
+
+
+def test_material_extent_and_xi_grid(tmp_path):
+    """The phi half-height crossings sit at the material edges 0 and H (erf ramp)."""
+    prof = synthetic_profile("couette", H_d=20.0, P=500.0, mu_top=0.45)
+    z_bot, z_top = gd.material_extent(prof["z"].values, prof["phi"].values, 0.5)
+    assert abs(z_bot - 0.0) < 0.02 * D
+    assert abs(z_top - 20 * D) < 0.02 * D
+    xi = gd.xi_grid(8)
+    np.testing.assert_allclose(xi, (np.arange(8) + 0.5) / 8)
+
+
+def test_build_dataset_wall_cut_and_fields(tmp_path):
+    profs, yamls = write_sweep(tmp_path)
+    bench = [str(Path(p).parent / "bench.tsv") for p in profs]
+    ds = gd.build_dataset(profs, yamls, n_xi=32, wall_layer_d=2.0, split_rules=RULES, seed=0,
+                          benchmark_paths=bench)
+    assert ds.sizes == {"case": 9, "xi": 32}
+    # cut 2 d from each wall: z_lo = 2 d, z_hi = H - 2 d (to the accuracy of the extent)
+    np.testing.assert_allclose(ds["z_lo"].values, 2 * D, atol=0.02 * D)
+    H = np.array([c["H_d"] for c in sweep_cases()]) * D
+    # at the top phi is below its bulk value (dilated shear band): the fixed threshold
+    # 0.5 phi_bulk is crossed a little early there (0.06 d here)
+    np.testing.assert_allclose(ds["z_hi"].values, H - 2 * D, atol=0.1 * D)
+    np.testing.assert_allclose(ds["H_d"].values, H / D - 4, atol=0.1)
+    z_xi = ds["z_lo"].values[:, None] + ds["xi"].values[None] * (ds["z_hi"] - ds["z_lo"]).values[:, None]
+    np.testing.assert_allclose(ds["z_xi"].values, z_xi, rtol=1e-12)
+    # resampled fields equal the law at the grid heights (linear interp of a fine profile)
+    c = 0
+    p_exact = ds["param_P"].values[c] + RHO_P * (PHI_0 - 0.05) * G * (H[c] - ds["z_xi"].values[c])
+    np.testing.assert_allclose(ds["p"].values[c], p_exact, rtol=1e-9)
+    np.testing.assert_allclose(ds["p_star"].values, ds["p"].values * D / KN, rtol=1e-12)
+    I = ds["I"].values
+    np.testing.assert_allclose(ds["log10_I"].values, np.log10(np.maximum(I, 1e-6)), rtol=1e-12)
+    assert np.all(np.isfinite(ds["mu"].values)) and np.all(np.isfinite(ds["phi"].values))
+    assert set(ds["flow"].values) == {"couette", "gravity_shear"}
+    np.testing.assert_allclose(ds["dem_wall_s"].values, 12.5)
+    assert ds["param_mu_top"].dtype == float
+
+
+def test_wall_layer_too_thick_is_an_error(tmp_path):
+    profs, yamls = write_sweep(tmp_path, cases=sweep_cases()[-1:])
+    with pytest.raises(ValueError, match="too thin"):
+        gd.build_dataset(profs, yamls, n_xi=16, wall_layer_d=9.5, split_rules=RULES, seed=0)
+
+
+def _cases_for_split(points_per_study):
+    cases = []
+    for study, vals in points_per_study.items():
+        for v in vals:
+            cases.append({"case": f"{study}/x~{v}", "study": study, "parameters": {"x": v, "seed": 1}})
+    return cases
+
+
+def test_split_rules_small_sweeps():
+    cases = _cases_for_split({"a": [1, 2, 3], "b": [1, 2, 3, 4], "c": [5, 6, 7, 8, 9, 10, 11]})
+    s = dict(zip((c["case"] for c in cases), gd.assign_splits(cases, RULES, seed=0)))
+    # 3 points: the middle is the only interpolation point; min and max train
+    assert s["a/x~2"] == "test_interp" and s["a/x~1"] == s["a/x~3"] == "train"
+    # 4 points: one interior -> test_interp, one edge -> test_extrap, two train
+    b = [s[f"b/x~{v}"] for v in (1, 2, 3, 4)]
+    assert sorted(b) == ["test_extrap", "test_interp", "train", "train"]
+    assert b[0] == "test_extrap" or b[3] == "test_extrap"
+    assert b[1] == "test_interp" or b[2] == "test_interp"
+    # 7 points: interp 1, extrap 1 edge, val 1
+    c = [s[f"c/x~{v}"] for v in range(5, 12)]
+    assert c.count("test_interp") == 1 and c.count("test_extrap") == 1 and c.count("val") == 1
+    assert c.index("test_extrap") in (0, 6) and c.index("test_interp") not in (0, 6)
+    # reproducible, and independent of the input order
+    again = dict(zip((x["case"] for x in cases[::-1]), gd.assign_splits(cases[::-1], RULES, seed=0)))
+    assert again == s
+
+
+def test_split_keeps_replicas_together_and_every_flow_in_train(tmp_path):
+    profs, yamls = write_sweep(tmp_path)
+    ds = gd.build_dataset(profs, yamls, n_xi=16, wall_layer_d=2.0, split_rules=RULES, seed=3)
+    split = ds["split"].values.astype(str)
+    names = ds["case_name"].values.astype(str)
+    rep = [i for i, n in enumerate(names) if "P~367.9" in n]  # P = 15 rho g d, seeds 1 and 2
+    assert len(rep) == 2 and split[rep[0]] == split[rep[1]]
+    for flow in ("couette", "gravity_shear"):
+        assert np.sum((ds["flow"].values == flow) & (split == "train")) >= 2
+    # an edge of the couette sweep goes to test_extrap, an interior point to test_interp
+    cou = {float(m): s for m, s, f in zip(ds["param_mu_top"].values, split, ds["flow"].values) if f == "couette"}
+    assert "test_extrap" in (cou[0.36], cou[0.48])
+    assert "test_interp" in (cou[0.40], cou[0.44])
+
+
+def test_split_seed_changes_choice_but_not_counts():
+    cases = _cases_for_split({"c": list(range(10))})
+    outs = [gd.assign_splits(cases, RULES, seed=s) for s in range(6)]
+    counts = {tuple(sorted(o)) for o in outs}
+    assert len(counts) == 1
+    assert len({tuple(o) for o in outs}) > 1
+
+
+def test_cli_main_writes_netcdf(tmp_path):
+    profs, yamls = write_sweep(tmp_path)
+    cfg = tmp_path / "dataset.json"
+    cfg.write_text(json.dumps({"n_xi": 24, "wall_layer_d": 1.5, "split": {"val_fraction": 0.0}}))
+    out = tmp_path / "out" / "dataset.nc"
+    assert gd.main([*profs, "--cases", *yamls, "-o", str(out), "--config", str(cfg)]) == 0
+    ds = xr.load_dataset(out)
+    assert ds.sizes["xi"] == 24 and ds.attrs["wall_layer_d"] == 1.5
+    assert "val" not in set(ds["split"].values.astype(str))
+    with pytest.raises(ValueError, match="unknown dataset config"):
+        cfg.write_text(json.dumps({"nxi": 3}))
+        gd.load_config(str(cfg))

@@ -1,0 +1,115 @@
+$schema: "https://json-schema.org/draft/2020-12/schema"
+title: granflow sweep configuration
+description: >
+  A sweep is a list of named studies. Each study names a flow, its base parameters and the
+  parameters it varies (cartesian product, optional replicate seeds). All parameters are SI.
+  Defaults are filled in by granflow.sweep (see `parameters` below for each default).
+type: object
+additionalProperties: false
+required: [studies]
+properties:
+  results:
+    type: string
+    default: results
+    description: folder that receives every output
+  defaults:
+    $ref: "#/$defs/parameters"
+    description: base parameters shared by every study (a study's `base` wins)
+  studies:
+    type: array
+    minItems: 1
+    items:
+      type: object
+      additionalProperties: false
+      required: [name, flow]
+      properties:
+        name:
+          type: string
+          pattern: "^[A-Za-z][A-Za-z0-9_-]*$"
+        flow:
+          enum: [couette, gravity_shear, chute, bidisperse_shear]
+        base:
+          $ref: "#/$defs/parameters"
+        vary:
+          type: object
+          description: parameter -> list of values (cartesian product over all keys)
+          propertyNames:
+            $ref: "#/$defs/parameter_names"
+          additionalProperties:
+            type: array
+            minItems: 1
+            items: {type: [number, string, boolean]}
+        seeds:
+          type: array
+          items: {type: integer, minimum: 1}
+          minItems: 1
+          default: [1]
+          description: replicate seeds; each seed is one case
+        coarse_grain:
+          $ref: "#/$defs/coarse_grain"
+  coarse_grain:
+    $ref: "#/$defs/coarse_grain"
+  dataset:
+    type: object
+    additionalProperties: false
+    properties:
+      n_xi: {type: integer, minimum: 4, default: 32}
+      wall_layer_d: {type: number, minimum: 0, default: 2.0}
+      seed: {type: integer, default: 0}
+      split:
+        type: object
+        description: rules that assign whole cases to train / val / test_interp / test_extrap
+  train:
+    type: object
+    description: FNO and baseline settings (granflow.train documents every key)
+  resolution_study:
+    type: boolean
+    default: true
+    description: also coarse-grain every case on a grid twice as fine, for the FNO resolution test
+$defs:
+  parameter_names:
+    enum: [d, rho_p, mu, restitution, kappa, kn, kt_ratio, gamma_t_ratio, steps_per_collision,
+           dt, unsafe_allow_large_dt, lx_d, ly_d, h_d, V, P, theta, size_ratio, fraction_large,
+           t_prepare, t_steady, t_sample, n_snapshots, ranks, g, roughness, contacts]
+  coarse_grain:
+    type: object
+    additionalProperties: false
+    properties:
+      kernel: {enum: [gaussian, lucy, heaviside], default: gaussian}
+      width_d: {type: number, exclusiveMinimum: 0, default: 1.0}
+      stress: {enum: [virial, contact], default: virial}
+      weighting: {enum: [point, volume], default: point}
+      n_blocks: {type: integer, minimum: 2, default: 5}
+  parameters:
+    type: object
+    additionalProperties: false
+    propertyNames:
+      $ref: "#/$defs/parameter_names"
+    properties:
+      d: {type: number, exclusiveMinimum: 0, description: "diameter of the (small) flowing grains, m (default 1e-3)"}
+      rho_p: {type: number, exclusiveMinimum: 0, description: "grain material density, kg/m^3 (default 2500)"}
+      mu: {type: number, minimum: 0, description: "contact friction coefficient (default 0.5)"}
+      restitution: {type: number, exclusiveMinimum: 0, maximum: 1, description: "normal restitution of the lightest pair; sets gamma_n (default 0.9)"}
+      kappa: {type: number, exclusiveMinimum: 0, description: "stiffness number kn/(P_ref d); sets kn unless kn is given (default 1e4)"}
+      kn: {type: [number, "null"], exclusiveMinimum: 0, description: "normal stiffness, N/m (overrides kappa)"}
+      kt_ratio: {type: number, minimum: 0, description: "kt/kn (default 2/7)"}
+      gamma_t_ratio: {type: number, minimum: 0, description: "gamma_t/gamma_n (default 0.5, LAMMPS' NULL)"}
+      steps_per_collision: {type: number, exclusiveMinimum: 0, description: "t_c/dt (default 50); below 10 is refused"}
+      dt: {type: [number, "null"], exclusiveMinimum: 0, description: "explicit time step, s (overrides steps_per_collision)"}
+      unsafe_allow_large_dt: {type: boolean, description: "skip the dt <= t_c/10 check (stability tests only)"}
+      lx_d: {type: number, exclusiveMinimum: 0, description: "periodic length in x, diameters (default 10)"}
+      ly_d: {type: number, exclusiveMinimum: 0, description: "periodic length in y, diameters (default 8)"}
+      h_d: {type: number, exclusiveMinimum: 0, description: "packed bed height, diameters (default 12)"}
+      V: {type: number, minimum: 0, description: "plate speed in x, m/s (plate flows)"}
+      P: {type: number, exclusiveMinimum: 0, description: "normal stress on the plate, Pa (plate flows)"}
+      theta: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 90, description: "chute inclination, degrees"}
+      size_ratio: {type: number, minimum: 1, description: "d_large/d (bidisperse)"}
+      fraction_large: {type: number, minimum: 0, maximum: 1, description: "number fraction of large grains (bidisperse)"}
+      t_prepare: {type: number, exclusiveMinimum: 0, description: "settling/compaction time, s"}
+      t_steady: {type: number, minimum: 0, description: "time run to steady state before sampling, s"}
+      t_sample: {type: number, exclusiveMinimum: 0, description: "sampling window, s"}
+      n_snapshots: {type: integer, minimum: 2, description: "snapshots dumped over the sampling window"}
+      ranks: {type: integer, minimum: 1, description: "MPI ranks for lmp (default 1)"}
+      g: {type: number, minimum: 0, description: "gravitational acceleration, m/s^2 (default 9.81; flows with gravity)"}
+      roughness: {type: number, minimum: 0, maximum: 0.5, description: "z jitter of wall grains, diameters (default 0.15)"}
+      contacts: {type: boolean, description: "also dump contacts (implied by the contact stress method)"}
