@@ -1,0 +1,49 @@
+# granflow: two commands do everything on a fresh machine.
+#   make run    install what is missing, then run the default sweep (config/config.yaml)
+#   make test   install what is missing, then run the test suite
+SHELL := /bin/bash
+VENV ?= .venv
+PY := $(VENV)/bin/python
+CORES ?= 2
+STAMP := $(VENV)/.granflow-installed
+
+.PHONY: run test test-fast test-slurm setup lammps venv bench clean
+
+run: setup
+	$(VENV)/bin/snakemake --cores $(CORES) --configfile config/config.yaml
+
+test: setup
+	$(VENV)/bin/pytest -q
+	$(MAKE) test-slurm
+
+test-fast: setup
+	$(VENV)/bin/pytest -q -m "not workflow and not slurm"
+
+test-slurm: setup
+	bash tests/slurm/install.sh
+	$(VENV)/bin/pytest -q -m slurm tests/test_slurm.py
+
+setup: lammps venv
+
+# Debian's LAMMPS (lmp) and Open MPI (mpirun), installed only when absent.
+lammps:
+	@command -v lmp >/dev/null && command -v mpirun >/dev/null || { \
+	  echo "installing Debian's lammps and openmpi-bin"; \
+	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq lammps openmpi-bin; }
+
+# The virtual environment with pinned dependencies; redone only when a pin changes.
+venv: $(STAMP)
+
+$(STAMP): requirements.txt requirements.lock pyproject.toml
+	test -x $(PY) || python3 -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -r requirements.txt -c requirements.lock
+	$(PY) -m pip install -q --no-deps -e .
+	touch $(STAMP)
+
+bench: setup
+	$(PY) benchmarks/bench_parse.py
+	$(PY) benchmarks/bench_cg.py
+
+clean:
+	rm -rf results logs .snakemake

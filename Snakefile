@@ -1,0 +1,28 @@
+# granflow: LAMMPS DEM sweep -> parquet -> coarse-grained profiles -> dataset -> FNO closure.
+# Run: snakemake --cores 2            (config/config.yaml, the embedded default sweep)
+#      snakemake --cores 2 --configfile config/smoke.yaml
+from snakemake.utils import min_version
+
+min_version("9.0")
+
+
+configfile: "config/config.yaml"
+
+
+report: "workflow/report/workflow.rst"
+
+
+include: "workflow/rules/common.smk"
+include: "workflow/rules/simulate.smk"
+include: "workflow/rules/parse.smk"
+include: "workflow/rules/coarse_grain.smk"
+include: "workflow/rules/dataset.smk"
+include: "workflow/rules/train.smk"
+
+
+rule all:
+    default_target: True
+    input:
+        expand(f"{RESULTS}/runs/{{case}}/profiles.nc", case=CASE_NAMES),
+        expand(f"{RESULTS}/runs/{{case}}/profiles.png", case=CASE_NAMES),
+        f"{RESULTS}/model/metrics.json",

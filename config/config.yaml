@@ -1,0 +1,42 @@
+# granflow default sweep: all four flows, small enough to run in minutes on 2 cores.
+# Units SI (glass-bead scale: d = 1 mm, rho_p = 2500 kg/m^3). Every key is documented in
+# workflow/schemas/config.schema.yaml; unset keys take the defaults of granflow.sweep.
+results: results
+
+defaults:
+  kappa: 2000               # kn/(P d): soft but overlaps stay ~1/kappa = 5e-4 d
+  steps_per_collision: 25   # dt = t_c/25
+  restitution: 0.9
+  mu: 0.5
+  lx_d: 10
+  ly_d: 8
+  n_snapshots: 20
+
+studies:
+  - name: couette           # plane shear, no gravity: uniform stress, linear-ish velocity
+    flow: couette
+    base: {P: 200, h_d: 14, t_prepare: 0.04, t_steady: 0.25, t_sample: 0.25}
+    vary: {V: [0.05, 0.1, 0.2, 0.4]}
+  - name: gravity_shear     # plate shear on a heavy bed: shear band, creep below
+    flow: gravity_shear
+    base: {P: 100, h_d: 18, t_prepare: 0.06, t_steady: 0.25, t_sample: 0.25}
+    vary: {V: [0.1, 0.2, 0.4]}
+  - name: chute             # free-surface flow down a rough incline
+    flow: chute
+    base: {h_d: 14, t_prepare: 0.05, t_steady: 0.35, t_sample: 0.2}
+    vary: {theta: [21, 23, 25]}
+  - name: bidisperse        # gravity shear of a 1.5:1 mixture
+    flow: bidisperse_shear
+    base: {P: 100, V: 0.2, size_ratio: 1.5, h_d: 14, lx_d: 14, ly_d: 12,
+           t_prepare: 0.06, t_steady: 0.25, t_sample: 0.25}
+    vary: {fraction_large: [0.25, 0.5, 0.75]}
+
+coarse_grain: {kernel: gaussian, width_d: 1.0, stress: virial, weighting: point, n_blocks: 5}
+
+dataset:
+  n_xi: 32
+  wall_layer_d: 2.0
+  seed: 0
+
+train: {}
+resolution_study: true

@@ -1,0 +1,75 @@
+"""Every flow renders only the commands its scene needs."""
+from __future__ import annotations
+
+import re
+
+import pytest
+
+from granflow.render import render
+from granflow.sweep import expand
+from conftest import tiny_config
+
+
+def _inputs(**cg):
+    cfg = tiny_config()
+    if cg:
+        cfg["coarse_grain"] = cg
+    return {c.study: render(c) for c in expand(cfg)}
+
+
+def _has(text: str, pattern: str) -> bool:
+    return re.search(pattern, text, re.M) is not None
+
+
+@pytest.fixture(scope="module")
+def inputs():
+    return _inputs()
+
+
+def test_common_commands(inputs):
+    for name, text in inputs.items():
+        assert _has(text, r"^pair_style\s+gran/hooke/history "), name
+        assert _has(text, r"^fix\s+integrate flow nve/sphere"), name
+        assert _has(text, r"^thermo_modify\s+lost error"), name
+        assert _has(text, r"^fix\s+halt_overlap all halt"), name
+        assert _has(text, r"^dump\s+particles all custom .* c_sa\[6\] i_frozen"), name
+        assert _has(text, r"format float %\.9g time yes"), name
+        assert "{{" not in text and "{%" not in text, name
+
+
+def test_gravity_only_where_needed(inputs):
+    assert not _has(inputs["couette"], r"^fix\s+\S+ \S+ gravity")
+    assert _has(inputs["gravity_shear"], r"^fix\s+gravity flow gravity 9.81 vector 0 0 -1")
+    assert _has(inputs["bidisperse"], r"^fix\s+gravity flow gravity 9.81 vector 0 0 -1")
+    assert _has(inputs["chute"], r"^fix\s+gravity flow gravity 9.81 chute 25")
+
+
+def test_plate_only_in_plate_flows(inputs):
+    for name in ("couette", "gravity_shear", "bidisperse"):
+        assert _has(inputs[name], r"^fix\s+plate_load top aveforce NULL NULL v_plate_fz"), name
+        assert _has(inputs[name], r"^fix\s+plate_xy top setforce 0.0 0.0 NULL"), name
+        assert _has(inputs[name], r"^velocity\s+top set 0.2 0.0 0.0"), name
+    assert not _has(inputs["chute"], r"aveforce|^fix\s+plate|^create_atoms\s+4|^group\s+top")
+
+
+def test_species_only_in_bidisperse(inputs):
+    assert _has(inputs["bidisperse"], r"^set\s+group flow type/fraction 2 0.5 ")
+    assert _has(inputs["bidisperse"], r"^set\s+type 2 diameter 0.0015")
+    for name in ("couette", "gravity_shear", "chute"):
+        assert not _has(inputs[name], r"type/fraction|^set\s+type 2 "), name
+
+
+def test_contact_dump_only_for_contact_stress(inputs):
+    for text in inputs.values():
+        assert not _has(text, r"^dump\s+contacts")
+        assert not _has(text, r"pair/local fx fy fz p1 p2 p3")
+    for name, text in _inputs(stress="contact").items():
+        assert _has(text, r"^dump\s+contacts all local \d+ contacts.dump index "), name
+        assert _has(text, r"^compute\s+contact_force all pair/local fx fy fz p1 p2 p3"), name
+
+
+def test_no_rank_layout_for_one_rank(inputs):
+    assert not _has(inputs["couette"], r"^processors")
+    cfg = tiny_config(ranks=2)
+    text = render(expand(cfg)[0])
+    assert _has(text, r"^processors\s+\* \* 1")

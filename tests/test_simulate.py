@@ -1,0 +1,156 @@
+"""One real, tiny LAMMPS run per flow, and the failures a run must report."""
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+import yaml
+
+from granflow import simulate
+from granflow.simulate import SimulationError, parse_thermo, run_case
+from granflow.render import render
+from granflow.sweep import expand, write_case_yaml
+from conftest import tiny_config
+
+pytestmark = pytest.mark.lammps
+
+
+def _run(case, tmp_path):
+    folder = tmp_path / case.name
+    write_case_yaml(case, folder / "case.yaml")
+    rc = simulate.main([str(folder / "case.yaml")])
+    assert rc == 0, (folder / "log.lammps.failed").read_text()[-3000:]
+    thermo = pd.read_parquet(folder / "thermo.parquet")
+    return folder, thermo
+
+
+def _dump_frames(path):
+    """Plain reading of a text dump: list of (header columns, rows as float array)."""
+    frames, lines, i = [], open(path).read().splitlines(), 0
+    while i < len(lines):
+        if lines[i].startswith("ITEM: NUMBER OF ATOMS"):
+            n = int(lines[i + 1])
+            cols = lines[i + 6].split()[2:]
+            rows = np.array([[float(x) for x in ln.split()] for ln in lines[i + 7:i + 7 + n]])
+            frames.append((cols, rows))
+            i += 7 + n
+        else:
+            i += 1
+    return frames
+
+
+@pytest.fixture(scope="module")
+def tiny_runs(tmp_path_factory, lmp_available):
+    tmp = tmp_path_factory.mktemp("runs")
+    return {c.study: (c, *_run(c, tmp)) for c in expand(tiny_config())}
+
+
+def test_every_flow_ran_without_lost_atoms(tiny_runs):
+    for study, (case, folder, thermo) in tiny_runs.items():
+        n = case.derived["n_particles"]
+        assert 150 <= n <= 800, (study, n)
+        assert (thermo["atoms"] == n).all(), study
+        assert set(thermo["phase"]) == {"initial", "prepare", "steady", "sample"}, study
+        run = yaml.safe_load((folder / "run.yaml").read_text())
+        assert run["ranks"] == 1 and run["atom_steps_per_s"] > 0
+        frames = _dump_frames(folder / "particles.dump")
+        assert len(frames) == case.parameters["n_snapshots"], study
+        assert all(rows.shape[0] == n for _, rows in frames), study
+        assert thermo["overlap_max_d"].max() < 0.05, study
+
+
+def test_plate_velocity_held_at_V(tiny_runs):
+    for study in ("couette", "gravity_shear", "bidisperse"):
+        case, _, thermo = tiny_runs[study]
+        moving = thermo[thermo["phase"].isin(["steady", "sample"])]
+        assert np.allclose(moving["vx_plate"], case.parameters["V"], rtol=1e-9), study
+        still = thermo[thermo["phase"] == "prepare"]
+        assert np.allclose(still["vx_plate"], 0.0, atol=1e-12), study
+
+
+def test_plate_under_load_compacts_the_bed(tiny_runs):
+    case, _, thermo = tiny_runs["couette"]
+    z = thermo.loc[thermo["phase"] == "prepare", "z_plate"].to_numpy()
+    assert z[-1] < z[0] - 0.5 * case.parameters["d"]
+
+
+def test_chute_flows_down_slope(tiny_runs):
+    case, folder, thermo = tiny_runs["chute"]
+    vx = thermo["vx_flow"].to_numpy()
+    assert vx[-1] > 0.05  # m/s, gravity along +x accelerates the bed down the incline
+    cols, rows = _dump_frames(folder / "particles.dump")[-1]
+    ix = cols.index("vx")
+    frozen = rows[:, cols.index("i_frozen")] == 1
+    assert np.mean(rows[~frozen, ix]) > 0.05
+    assert np.all(rows[frozen, ix] == 0.0)
+
+
+def test_bidisperse_has_both_sizes(tiny_runs):
+    case, folder, _ = tiny_runs["bidisperse"]
+    cols, rows = _dump_frames(folder / "particles.dump")[0]
+    flowing = rows[rows[:, cols.index("i_frozen")] == 0]
+    sizes, counts = np.unique(np.round(flowing[:, cols.index("diameter")], 9), return_counts=True)
+    d = case.parameters["d"]
+    assert np.allclose(sizes, [d, 1.5 * d])
+    frac = counts[1] / counts.sum()
+    assert abs(frac - 0.5) < 0.1
+
+
+def test_gravity_absent_in_couette_dump(tiny_runs):
+    """Without gravity, the dumped force on a grain far from contacts is its contact force only."""
+    case, folder, thermo = tiny_runs["couette"]
+    assert "gravity" not in (folder / "in.lmp").read_text().split("fix             integrate")[0]
+
+
+def test_forced_large_dt_is_caught(tmp_path, lmp_available):
+    """dt = t_c/2 (validation bypassed) blows up; the run fails with the case and cause."""
+    cfg = tiny_config(steps_per_collision=2, unsafe_allow_large_dt=True)
+    case = [c for c in expand(cfg) if c.study == "gravity_shear"][0]
+    folder = tmp_path / "unstable"
+    folder.mkdir()
+    (folder / "in.lmp").write_text(render(case))
+    with pytest.raises(SimulationError) as info:
+        run_case(folder, case_name=case.name, ranks=1, n_particles=case.derived["n_particles"],
+                 outputs=["particles.dump"])
+    msg = str(info.value)
+    first = msg.splitlines()[0]
+    assert first.startswith(f"case {case.name}: ")
+    assert any(k in first for k in ("overlap", "unstable", "Lost atoms", "lost atoms"))
+    assert "last lines of log.lammps" in msg
+    assert not (folder / "particles.dump").exists()
+    assert (folder / "log.lammps.failed").exists()
+
+
+def test_initial_overlap_is_refused(tmp_path, lmp_available):
+    """A packing that overlaps quits before any motion, with a clear cause."""
+    case = expand(tiny_config())[2]  # chute
+    text = render(case).replace("displace_atoms  flow random",
+                                "displace_atoms  flow random 0 0 0 1\n#", 1)
+    # squeeze the lattice: spacing 0.9 d makes every neighbour pair overlap by 0.1 d
+    g = case.derived["geometry"]
+    a = g["lattice_spacing"]
+    text = text.replace(f"a1 {a} 0 0 a2 0 {a} 0 a3 0 0 {a}",
+                        f"a1 {a} 0 0 a2 0 {a} 0 a3 0 0 {0.9 * case.parameters['d']}")
+    folder = tmp_path / "overlap"
+    folder.mkdir()
+    (folder / "in.lmp").write_text(text)
+    with pytest.raises(SimulationError) as info:
+        run_case(folder, case_name=case.name, ranks=1, n_particles=10**9,
+                 outputs=["particles.dump"])
+    assert "initial overlap" in str(info.value).splitlines()[0]
+
+
+def test_parse_thermo_phases():
+    log = """Step Time Atoms c_ke_flow v_overlap_max v_vx_flow
+       0 0 10 0 0 0
+Loop time of 1 on 1 procs for 0 steps with 10 atoms
+Step Time Atoms c_ke_flow v_overlap_max v_vx_flow
+       0 0 10 1 0.001 0
+WARNING: something
+      10 0.1 10 2 0.002 0.5
+Loop time of 1 on 1 procs for 10 steps with 10 atoms
+"""
+    t = parse_thermo(log)
+    assert list(t["phase"]) == ["initial", "prepare", "prepare"]
+    assert t["ke_flow"].tolist() == [0.0, 1.0, 2.0]
+    assert t["step"].dtype == np.int64

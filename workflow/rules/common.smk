@@ -1,0 +1,39 @@
+# Helpers that turn the config into cases, wildcards and inputs.
+import re
+
+from granflow.sweep import ConfigError, expand as expand_cases
+
+
+try:
+    CASES = {c.name: c for c in expand_cases(config)}
+except ConfigError as exc:
+    raise WorkflowError(str(exc)) from None
+
+RESULTS = config.get("results", "results")
+CASE_NAMES = list(CASES)
+CONTACT_CASES = [n for n, c in CASES.items()
+                 if c.parameters.get("contacts") or c.coarse_grain.get("stress") == "contact"]
+PLAIN_CASES = [n for n in CASE_NAMES if n not in CONTACT_CASES]
+# an alternation that never matches, for an empty list
+_never = "(?!x)x"
+
+
+def _alternation(names):
+    return "|".join(re.escape(n) for n in names) or _never
+
+
+wildcard_constraints:
+    case=_alternation(CASE_NAMES),
+
+
+def case_of(wildcards):
+    return CASES[wildcards.case]
+
+
+def case_record(wildcards):
+    """The resolved case as plain data: a params entry, so a changed config reruns it."""
+    return CASES[wildcards.case].to_yaml_dict()
+
+
+def ranks_of(wildcards):
+    return int(CASES[wildcards.case].parameters.get("ranks", 1))

@@ -1,0 +1,36 @@
+# Fit the FNO closure and its baselines (granflow.train).
+
+
+def train_inputs(wildcards):
+    inputs = {"dataset": f"{RESULTS}/dataset/dataset.nc"}
+    if config.get("resolution_study", True):
+        inputs["fine"] = f"{RESULTS}/dataset/dataset_fine.nc"
+    return inputs
+
+
+rule train:
+    input:
+        unpack(train_inputs),
+    output:
+        model=f"{RESULTS}/model/model.pt",
+        metrics=f"{RESULTS}/model/metrics.json",
+        predictions=f"{RESULTS}/model/predictions.nc",
+        mu_i=report(f"{RESULTS}/model/mu_I.png", caption="../report/mu_I.rst",
+                    category="Closure"),
+        profiles=report(f"{RESULTS}/model/predictions.png",
+                        caption="../report/predictions.rst", category="Closure"),
+        curves=report(f"{RESULTS}/model/training.png", caption="../report/training.rst",
+                      category="Closure"),
+    params:
+        settings=lambda wc: config.get("train", {}),
+        outdir=f"{RESULTS}/model",
+    log:
+        "logs/train/train.log",
+    benchmark:
+        f"{RESULTS}/benchmarks/train/train.tsv"
+    threads: 2
+    resources:
+        runtime=30,
+        mem_mb=4000,
+    script:
+        "../scripts/train.py"
