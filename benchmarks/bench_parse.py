@@ -13,6 +13,7 @@ deleted at the end. Run:  .venv/bin/python benchmarks/bench_parse.py
 
 from __future__ import annotations
 
+import os
 import resource
 import statistics
 import subprocess
@@ -109,27 +110,46 @@ def baseline_pyarrow(dump: Path) -> tuple[float, int]:
     return dt, rows
 
 
+def peak_rss_of_parse(dump: Path, out: Path) -> tuple[float, float]:
+    """Peak RSS (MiB) of a fresh process that imports granflow.parse, and after parsing."""
+    code = ("import resource, sys; from granflow.parse import parse_particles; "
+            "r0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss; "
+            "parse_particles(sys.argv[1], sys.argv[2]); "
+            "print(r0, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)")
+    res = subprocess.run([sys.executable, "-c", code, str(dump), str(out)], check=True,
+                         capture_output=True, text=True)
+    r0, r1 = (int(v) / 1024 for v in res.stdout.split())  # Linux: KiB
+    return r0, r1
+
+
 def main() -> int:
     dump = make_dump()
     size = dump.stat().st_size
     out = OUT / "bench.parquet"
-    times, summary = [], None
-    for _ in range(3):
+    r0, r1 = peak_rss_of_parse(dump, out)  # also warms the page cache and pyarrow
+    times, cpu, base, bcpu, summary = [], [], [], [], None
+    for _ in range(3):  # interleaved, so that load from other users hits both alike
+        c0 = time.process_time()
         summary = parse_particles(dump, out)
+        cpu.append(time.process_time() - c0)
         times.append(summary["seconds"])
-    peak_parse = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # MiB (Linux: KiB)
-    med = statistics.median(times)
+        c0 = time.process_time()
+        base.append(baseline_pyarrow(dump)[0])
+        bcpu.append(time.process_time() - c0)  # includes the (untimed-wall) frame split
+    med, bmed = statistics.median(times), statistics.median(base)
     print(f"parse_particles: {size / 1e6:.1f} MB, {summary['n_frames']} frames, "
-          f"{summary['n_rows']} rows; runs {', '.join(f'{t:.2f}' for t in times)} s")
+          f"{summary['n_rows']} rows; runs {', '.join(f'{t:.2f}' for t in times)} s "
+          f"(CPU {', '.join(f'{t:.2f}' for t in cpu)} s)")
     print(f"  median {size / 1e6 / med:.0f} MB/s, {summary['n_rows'] / med / 1e6:.2f} M rows/s; "
           f"parquet {out.stat().st_size / 1e6:.1f} MB")
-    print(f"  peak RSS after parsing (before the baseline loads the whole file): "
-          f"{peak_parse:.0f} MiB")
-    bt = [baseline_pyarrow(dump)[0] for _ in range(3)]
-    bmed = statistics.median(bt)
-    print(f"pyarrow.csv.read_csv per frame, same bytes (no split, no write): median "
-          f"{size / 1e6 / bmed:.0f} MB/s")
-    print(f"  ratio parse_particles / pyarrow baseline: {bmed / med:.2f}")
+    print(f"  peak RSS: {r1:.0f} MiB in a fresh process ({r0:.0f} MiB after imports, "
+          f"+{r1 - r0:.0f} MiB for parsing)")
+    print(f"pyarrow.csv.read_csv per frame, same bytes (in memory, no split, no write): "
+          f"runs {', '.join(f'{t:.2f}' for t in base)} s, median {size / 1e6 / bmed:.0f} MB/s")
+    print(f"  ratio parse_particles / pyarrow baseline throughput: {bmed / med:.2f} (wall)")
+    print(f"CPU seconds per 100 MB: parse_particles {100e6 * statistics.median(cpu) / size:.2f}, "
+          f"baseline incl. its frame split {100e6 * statistics.median(bcpu) / size:.2f}; "
+          f"load average now {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     for p in (dump, out):
         p.unlink(missing_ok=True)
     return 0

@@ -76,7 +76,8 @@ import re
 import sys
 import tempfile
 import time as _time
-from dataclasses import dataclass, field
+from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator
 
@@ -115,8 +116,8 @@ _DIRECT = {"id", "type"} | set(FLOAT_COLUMNS) - {"sxx", "syy", "szz", "sxy", "sx
 _STRESS = ("sxx", "syy", "szz", "sxy", "sxz", "syz")
 _COMPUTE_RE = re.compile(r"^c_(\w+)\[([1-6])\]$")
 
-ROWS_PER_GROUP = 1 << 18  # ~256k rows (~45 MB of arrow data) per parquet row group
-CHUNK = 1 << 25  # 32 MiB read size
+ROWS_PER_GROUP = 1 << 17  # ~128k rows (~25 MB of arrow data) per parquet row group
+CHUNK = 1 << 24  # 16 MiB read size
 
 
 # ---------------------------------------------------------------------------------------
@@ -163,18 +164,20 @@ def _iter_frames(path: Path, kind: str) -> Iterator[Frame]:
     """
     count_item = b"ITEM: NUMBER OF " + kind.encode()
     data_item = b"ITEM: " + kind.encode()
-    with _open(path) as fh:
+    with _open(path) as fh, ThreadPoolExecutor(1, thread_name_prefix="granflow-read") as pool:
         buf = b""
         base = 0  # file offset of buf[0]
         pos = 0  # start of the unconsumed part of buf
         eof = False
+        ahead = pool.submit(fh.read, CHUNK)  # read (and gunzip) one chunk ahead
 
         def more() -> int:
             """Append a chunk, dropping buf[:pos]; return the shift applied to offsets."""
-            nonlocal buf, base, pos, eof
+            nonlocal buf, base, pos, eof, ahead
             if eof:
                 return -1
-            chunk = fh.read(CHUNK)
+            chunk = ahead.result()
+            ahead = pool.submit(fh.read, CHUNK) if chunk else None
             if not chunk:
                 eof = True
                 return -1
@@ -321,7 +324,9 @@ def _read_block(path, fr: Frame, names: list[str], types: dict) -> pa.Table:
     try:
         tab = pacsv.read_csv(
             pa.BufferReader(pa.py_buffer(data)),
-            read_options=pacsv.ReadOptions(column_names=col_names, block_size=1 << 24),
+            # a few blocks per frame, so that pyarrow parses them on several threads
+            read_options=pacsv.ReadOptions(
+                column_names=col_names, block_size=min(max(len(data) // 4, 1 << 17), 1 << 22)),
             parse_options=pacsv.ParseOptions(delimiter=" ", quote_char=False,
                                              double_quote=False, escape_char=False),
             convert_options=pacsv.ConvertOptions(column_types=ctypes, strings_can_be_null=False,
@@ -329,7 +334,7 @@ def _read_block(path, fr: Frame, names: list[str], types: dict) -> pa.Table:
         )
     except pa.ArrowInvalid as exc:
         raise DumpFormatError(
-            f"{_where(path, fr)}: {_diagnose(data, names, trailing, str(exc))}") from None
+            f"{_where(path, fr)}: {_diagnose(path, fr, names, str(exc))}") from None
     if trailing:
         tab = tab.drop_columns(["__trailing__"])
     if tab.num_rows > fr.n:
@@ -339,23 +344,39 @@ def _read_block(path, fr: Frame, names: list[str], types: dict) -> pa.Table:
     return tab
 
 
-def _diagnose(data: memoryview, names: list[str], trailing: bool, arrow_msg: str) -> str:
+def _diagnose(path, fr: Frame, names: list[str], arrow_msg: str) -> str:
     """Find the first bad line of a block (slow path, only on error)."""
     ncol = len(names)
-    for lineno, raw in enumerate(bytes(data).split(b"\n"), start=1):
+    block = "atom" if "id" in names else "entry"
+    for lineno, raw in enumerate(bytes(fr.data).split(b"\n"), start=1):
         if not raw.strip():
             continue
+        where = f"line {lineno} of the {block} block (line {_file_line(path, fr.offset) + lineno} " \
+                "of the file)"
         fields = raw.split()
         if len(fields) != ncol:
-            return (f"line {lineno} of the block has {len(fields)} fields, the header "
-                    f"names {ncol} ({' '.join(names)}): {raw[:120].decode(errors='replace')!r}")
+            return (f"{where} has {len(fields)} fields, the header names {ncol} "
+                    f"({' '.join(names)}): {raw[:120].decode(errors='replace')!r}")
         for name, tok in zip(names, fields):
             try:
                 float(tok)
             except ValueError:
-                return (f"line {lineno} of the block: field {name!r} = "
-                        f"{tok.decode(errors='replace')!r} is not a number")
+                return (f"{where}: field {name!r} = {tok.decode(errors='replace')!r} "
+                        "is not a number")
     return f"cannot parse the number block ({arrow_msg})"
+
+
+def _file_line(path, offset: int) -> int:
+    """Number of lines before byte `offset` of the (decompressed) file."""
+    count = 0
+    with _open(Path(path)) as fh:
+        while offset > 0:
+            chunk = fh.read(min(CHUNK, offset))
+            if not chunk:
+                break
+            count += chunk.count(b"\n")
+            offset -= len(chunk)
+    return count
 
 
 def _particle_plan(path, fr: Frame):
@@ -443,6 +464,10 @@ class _AtomicParquet:
                                        write_statistics=["step"], store_schema=False)
         self.pending: list[pa.Table] = []
         self.rows = 0
+        # row groups are encoded and written on a background thread (pyarrow releases the
+        # GIL), overlapping the parsing of the next frames; at most one write in flight
+        self.pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="granflow-write")
+        self.inflight: Future | None = None
 
     def write(self, table: pa.Table, *, flush_rows=ROWS_PER_GROUP):
         self.pending.append(table)
@@ -452,17 +477,31 @@ class _AtomicParquet:
 
     def flush(self):
         if self.pending:
-            tab = pa.concat_tables(self.pending)
-            self.writer.write_table(tab, row_group_size=max(tab.num_rows, 1))
+            tab = pa.concat_tables(self.pending)  # zero-copy: chunked columns
+            self._wait()
+            self.inflight = self.pool.submit(self.writer.write_table, tab,
+                                             row_group_size=max(tab.num_rows, 1))
             self.pending, self.rows = [], 0
+
+    def _wait(self):
+        if self.inflight is not None:
+            fut, self.inflight = self.inflight, None
+            fut.result()
 
     def commit(self, meta: dict):
         self.flush()
+        self._wait()
+        self.pool.shutdown()
         self.writer.add_key_value_metadata({"granflow": json.dumps(meta)})
         self.writer.close()
         os.replace(self.tmp, self.out)
 
     def abort(self):
+        try:
+            self._wait()
+        except Exception:  # noqa: BLE001 - the original error is the one to report
+            pass
+        self.pool.shutdown()
         try:
             self.writer.close()
         except Exception:  # noqa: BLE001 - best effort on the failure path
@@ -514,6 +553,7 @@ def parse_particles(dump_path, out_path, *, metadata: dict | None = None, frozen
     """
     path = Path(dump_path)
     t0 = _time.perf_counter()
+    frames = _peekable(_iter_frames(path, "ATOMS"))
     out = _AtomicParquet(out_path, PARTICLE_SCHEMA)
     try:
         n_frames = n_rows = dropped = 0
@@ -522,7 +562,6 @@ def parse_particles(dump_path, out_path, *, metadata: dict | None = None, frozen
         missing: set[str] = set()
         dropped_cols: set[str] = set()
         plan_key = None
-        frames = _peekable(_iter_frames(path, "ATOMS"))
         for fr in frames:
             if not fr.complete:
                 _truncated_last(path, fr, None, frames, allow_truncated)
@@ -561,6 +600,8 @@ def parse_particles(dump_path, out_path, *, metadata: dict | None = None, frozen
     except BaseException:
         out.abort()
         raise
+    finally:
+        frames.close()  # stop the read-ahead thread and close the file now
     secs = _time.perf_counter() - t0
     return {"n_frames": n_frames, "n_rows": n_rows, "bytes": path.stat().st_size,
             "seconds": secs, "dropped_frames": dropped}
@@ -580,6 +621,11 @@ class _peekable:
         if self.buf:
             return self.buf.pop(0)
         return next(self.it)
+
+    def close(self):
+        close = getattr(self.it, "close", None)
+        if close is not None:
+            close()
 
     def peek_next(self):
         if not self.buf:
@@ -701,13 +747,13 @@ def parse_contacts(dump_path, out_path, *, particles_path, metadata: dict | None
     path = Path(dump_path)
     t0 = _time.perf_counter()
     pos = _Positions(particles_path)
+    frames = _peekable(_iter_frames(path, "ENTRIES"))
     out = _AtomicParquet(out_path, CONTACT_SCHEMA)
     stats = {"duplicates": 0, "zero_force": 0}
     try:
         n_frames = n_rows = dropped = 0
         first = None
         boxes = []
-        frames = _peekable(_iter_frames(path, "ENTRIES"))
         for fr in frames:
             if not fr.complete:
                 _truncated_last(path, fr, None, frames, allow_truncated)
@@ -743,6 +789,8 @@ def parse_contacts(dump_path, out_path, *, particles_path, metadata: dict | None
     except BaseException:
         out.abort()
         raise
+    finally:
+        frames.close()  # stop the read-ahead thread and close the file now
     return {"n_frames": n_frames, "n_rows": n_rows, "bytes": path.stat().st_size,
             "seconds": _time.perf_counter() - t0, "dropped_frames": dropped, **stats}
 

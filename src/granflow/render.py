@@ -7,11 +7,11 @@ chute, no contact dump unless the stress method uses contacts.
 
 Run-time guards rendered into every input (LAMMPS stops with an ERROR line):
   - `thermo_modify lost error`: lost atoms;
-  - `fix halt ... v_overlap_max > MAX_OVERLAP_D`: the elastic overlap estimate
-    max|F_n|/kn above 5 % of a diameter;
+  - `fix halt ... v_overlap_max > MAX_OVERLAP_D`: the largest overlap of same-size pairs
+    (exact, from `compute pair/local dist`) above 5 % of their diameter;
   - `fix halt ... v_ke_per_grain > ke_limit`: a kinetic-energy blow-up, ke_limit being
     KE_BLOWUP_FACTOR times m v_s^2/2 with v_s = max(V, sqrt(g H), sqrt(P_ref/rho_p));
-  - before any motion, a packing whose overlap estimate exceeds INITIAL_OVERLAP_D quits
+  - before any motion, a packing whose largest overlap exceeds INITIAL_OVERLAP_D quits
     with status 3 and a GRANFLOW-ERROR line.
 """
 

@@ -10,8 +10,8 @@ overlap check, when it exits non-zero, or when thermo shows a maximum overlap ab
 of a diameter. On failure the outputs are removed, so nothing half-written looks
 complete (log.lammps is kept as `log.lammps.failed` for inspection).
 
-thermo.parquet columns: step, time (s), atoms, ke_flow (J), overlap_max_d (max|F_n|/kn over
-the largest grain diameter; damping included, so an upper estimate of the overlap),
+thermo.parquet columns: step, time (s), atoms, ke_flow (J), overlap_max_d (largest overlap
+1 - r_ij/(R_i + R_j) of same-size pairs, from pair distances: exact),
 vx_flow (m/s, centre-of-mass velocity of the flowing grains), z_plate, vx_plate (plate
 flows), phase (initial / prepare / steady / sample).
 """
@@ -35,7 +35,7 @@ PHASES = ("initial", "prepare", "steady", "sample")
 THERMO_NAMES = {
     "Step": "step", "Time": "time", "Atoms": "atoms", "c_ke_flow": "ke_flow",
     "v_overlap_max": "overlap_max_d", "v_vx_flow": "vx_flow", "v_z_plate": "z_plate",
-    "v_vx_plate": "vx_plate",
+    "v_vx_plate": "vx_plate", "v_overlap_large": "overlap_large_d",
 }
 
 
@@ -85,6 +85,9 @@ def parse_thermo(log_text: str) -> pd.DataFrame:
     out = pd.concat(frames, ignore_index=True)
     out["step"] = out["step"].astype("int64")
     out["atoms"] = out["atoms"].astype("int64")
+    if "overlap_large_d" in out:  # bidisperse: the larger of the two same-size overlaps
+        out["overlap_max_d"] = out[["overlap_max_d", "overlap_large_d"]].max(axis=1)
+        out = out.drop(columns="overlap_large_d")
     return out
 
 
