@@ -215,8 +215,13 @@ def test_cli_main_writes_netcdf(tmp_path):
     cfg = tmp_path / "dataset.json"
     cfg.write_text(json.dumps({"n_xi": 24, "wall_layer_d": 1.5, "split": {"val_fraction": 0.0}}))
     out = tmp_path / "out" / "dataset.nc"
-    assert gd.main([*profs, "--cases", *yamls, "-o", str(out), "--config", str(cfg)]) == 0
+    runs = []
+    for i, p in enumerate(profs):
+        runs.append(str(Path(p).parent / "run.yaml"))
+        Path(runs[-1]).write_text(yaml.safe_dump({"wall_s": 10.0 + i}))
+    assert gd.main([*profs, "--cases", *yamls, "--runs", *runs, "-o", str(out), "--config", str(cfg)]) == 0
     ds = xr.load_dataset(out)
+    np.testing.assert_allclose(ds["dem_wall_s"].values, 10.0 + np.arange(len(profs)))
     assert ds.sizes["xi"] == 24 and ds.attrs["wall_layer_d"] == 1.5
     assert "val" not in set(ds["split"].values.astype(str))
     with pytest.raises(ValueError, match="unknown dataset config"):

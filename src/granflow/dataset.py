@@ -44,7 +44,7 @@ From ``case.yaml``: ``flow``, ``study``, ``case_name`` (strings), every scalar i
 ``parameters`` as ``param_<name>`` and in ``derived`` as ``derived_<name>`` (floats; NaN
 where a case does not have it; the prefix avoids clashes such as the contact friction
 ``mu`` with the profile ``mu``). ``dem_wall_s`` (s) from the Snakemake benchmark file of
-the simulate rule when given.
+the simulate rule or ``wall_s`` of its run.yaml when given.
 
 Split rules (whole cases, never time windows)
 ---------------------------------------------
@@ -172,7 +172,14 @@ def load_case_yaml(path: str | Path) -> dict:
 
 
 def read_benchmark_seconds(path: str | Path) -> float:
-    """Wall time (column ``s``, first row) of a Snakemake benchmark tsv."""
+    """DEM wall time (s): ``wall_s`` of a run.yaml (granflow.simulate), or column ``s``
+    (first row) of a Snakemake benchmark tsv."""
+    if str(path).endswith((".yaml", ".yml")):
+        with open(path) as fh:
+            doc = yaml.safe_load(fh) or {}
+        if "wall_s" not in doc:
+            raise ValueError(f"{path}: run.yaml has no wall_s")
+        return float(doc["wall_s"])
     with open(path) as fh:
         header = fh.readline().rstrip("\n").split("\t")
         row = fh.readline().rstrip("\n").split("\t")
@@ -389,8 +396,9 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="granflow dataset", description=__doc__.split("\n")[0])
     ap.add_argument("profiles", nargs="+", help="profiles.nc files")
     ap.add_argument("--cases", nargs="+", required=True, help="case.yaml files, same order")
-    ap.add_argument("--benchmarks", nargs="*", default=None,
-                    help="Snakemake benchmark tsv of the simulate rule, same order (optional)")
+    ap.add_argument("--benchmarks", "--runs", nargs="*", default=None, dest="benchmarks",
+                    help="run.yaml (wall_s) or Snakemake benchmark tsv of the simulate rule, "
+                         "one per case, same order (optional): dem_wall_s")
     ap.add_argument("-o", "--output", required=True)
     ap.add_argument("--config", default=None, help="dataset.yaml|json (keys: %s)" % ", ".join(DEFAULT_CONFIG))
     ap.add_argument("--n-xi", type=int, default=None, help="override n_xi (resolution study)")

@@ -60,7 +60,7 @@ DEFAULT_CONFIG = {
     "select_best": True,     # keep the epoch with the lowest val loss, when val is not empty
     "mlp_hidden": [64, 64],
     "mlp_epochs": None,      # None: same as epochs
-    "mu_I_fit_min_I": 0.0,   # fit mu(I) on train points with I above this
+    "mu_I_fit_min_I": 1e-3,  # fit mu(I) on train points with I above this (the flowing zone)
     "inference_repeats": 20,
 }
 
@@ -184,7 +184,7 @@ def fit_operator(model: torch.nn.Module, x: np.ndarray, y: np.ndarray, m: np.nda
             loss = masked_rel_l2(model(xt[b]) * ys + ym, yt[b], mt[b])
             loss.backward()
             opt.step()
-            tot += float(loss) * len(b)
+            tot += float(loss.detach()) * len(b)
         hist["epoch"].append(ep)
         hist["train_loss"].append(tot / n)
         hist["lr"].append(opt.param_groups[0]["lr"])
@@ -435,7 +435,7 @@ def plot_all(ds, metrics, history, outdir: Path) -> list[Path]:
                 a.set_ylabel("xi")
     axes[0, 0].legend(fontsize=7)
     fig.tight_layout()
-    paths.append(outdir / "profiles_test.png")
+    paths.append(outdir / "predictions.png")
     fig.savefig(paths[-1], dpi=110)
     plt.close(fig)
 

@@ -1,5 +1,6 @@
 # Helpers that turn the config into cases, wildcards and inputs.
 import re
+from pathlib import Path
 
 from granflow.sweep import ConfigError, expand as expand_cases
 
@@ -33,6 +34,15 @@ def case_of(wildcards):
 def case_record(wildcards):
     """The resolved case as plain data: a params entry, so a changed config reruns it."""
     return CASES[wildcards.case].to_yaml_dict()
+
+
+def templates_of(wildcards):
+    """The Jinja templates a case's input is rendered from: a changed template reruns it."""
+    tdir = Path(workflow.basedir) / "templates"
+    names = {"couette": ["_plate", "couette"], "gravity_shear": ["_plate", "gravity_shear"],
+             "bidisperse_shear": ["_plate", "gravity_shear", "bidisperse_shear"],
+             "chute": ["chute"]}[CASES[wildcards.case].flow]
+    return [str(tdir / "base.lmp.j2")] + [str(tdir / f"{n}.lmp.j2") for n in names]
 
 
 def ranks_of(wildcards):

@@ -12,6 +12,8 @@ rule dataset:
         grid="|_fine",
     params:
         settings=lambda wc: config.get("dataset", {}),
+        # the resolution study: profiles on a grid twice as fine, resampled on 2x as many xi
+        n_xi=lambda wc: config.get("dataset", {}).get("n_xi", 32) * (2 if wc.grid else 1),
     log:
         "logs/dataset/dataset{grid}.log",
     benchmark:

@@ -15,6 +15,7 @@ rule case_yaml:
 rule simulate:
     input:
         case=f"{RESULTS}/runs/{{case}}/case.yaml",
+        templates=templates_of,
     output:
         lmp_input=f"{RESULTS}/runs/{{case}}/in.lmp",
         lammps_log=f"{RESULTS}/runs/{{case}}/log.lammps",

@@ -1,19 +1,17 @@
 """Coarse-grain one case into profiles.nc and its plot (granflow coarse-grain)."""
-import sys
-
 from granflow import profiles
+from granflow.cli import run_logged
 
-sys.stderr = sys.stdout = open(snakemake.log[0], "w")
 cg = snakemake.params.cg
 argv = [snakemake.input.particles, "-o", snakemake.output.profiles,
         "--case", snakemake.input.case, "--kernel", cg["kernel"],
         "--width-d", str(cg["width_d"]), "--stress", cg["stress"],
         "--weighting", cg["weighting"], "--n-blocks", str(cg["n_blocks"]),
         "--plot", snakemake.output.plot]
-if int(snakemake.params.grid_refine) != 1:
-    argv += ["--grid-refine", str(snakemake.params.grid_refine)]
+refine = int(snakemake.params.grid_refine)
+if refine != 1:  # the resolution study: same kernel width, a grid `refine` times finer
+    default_dz_d = cg["width_d"] / (4.0 if cg["kernel"] == "lucy" else 2.0)
+    argv += ["--dz-d", repr(default_dz_d / refine)]
 if "contacts" in snakemake.input.keys():
     argv += ["--contacts", snakemake.input.contacts]
-if profiles.main(argv) != 0:
-    sys.stderr.flush()
-    raise SystemExit(open(snakemake.log[0]).read().strip())
+run_logged(profiles.main, argv, snakemake.log[0])

@@ -1,16 +1,17 @@
 """Aggregate profiles into the training dataset (granflow dataset)."""
 import json
-import sys
-import tempfile
+from pathlib import Path
 
 from granflow import dataset
+from granflow.cli import run_logged
 
-sys.stderr = sys.stdout = open(snakemake.log[0], "w")
-with tempfile.NamedTemporaryFile("w", suffix=".json", delete=False) as fh:
-    json.dump(dict(snakemake.params.settings), fh)
+settings = Path(snakemake.output[0] + ".settings.json")
+settings.write_text(json.dumps(dict(snakemake.params.settings)))
 argv = list(snakemake.input.profiles) + ["--cases", *snakemake.input.cases,
                                          "--runs", *snakemake.input.runs,
-                                         "-o", snakemake.output[0], "--config", fh.name]
-if dataset.main(argv) != 0:
-    sys.stderr.flush()
-    raise SystemExit(open(snakemake.log[0]).read().strip())
+                                         "-o", snakemake.output[0], "--config", str(settings),
+                                         "--n-xi", str(snakemake.params.n_xi)]
+try:
+    run_logged(dataset.main, argv, snakemake.log[0])
+finally:
+    settings.unlink(missing_ok=True)

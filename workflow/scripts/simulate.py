@@ -1,11 +1,5 @@
-"""Run lmp for one case (granflow.simulate) from its case.yaml."""
-import sys
-
+"""Run lmp for one case (granflow simulate) from its case.yaml."""
 from granflow import simulate
+from granflow.cli import run_logged
 
-sys.stderr = sys.stdout = open(snakemake.log[0], "w")
-rc = simulate.main([snakemake.input.case])
-if rc != 0:
-    sys.stderr.flush()
-    msg = open(snakemake.log[0]).read().strip().splitlines()
-    raise SystemExit("\n".join(msg[-40:]))
+run_logged(simulate.main, [snakemake.input.case], snakemake.log[0])

@@ -1,16 +1,14 @@
 """Train the FNO and evaluate the baselines (granflow train)."""
 import json
-import sys
-import tempfile
+from pathlib import Path
 
 from granflow import train
+from granflow.cli import run_logged
 
-sys.stderr = sys.stdout = open(snakemake.log[0], "w")
-with tempfile.NamedTemporaryFile("w", suffix=".json", delete=False) as fh:
-    json.dump(dict(snakemake.params.settings), fh)
-argv = [snakemake.input.dataset, "-o", snakemake.params.outdir, "--config", fh.name]
+settings = Path(snakemake.params.outdir) / "train_settings.json"
+settings.parent.mkdir(parents=True, exist_ok=True)
+settings.write_text(json.dumps(dict(snakemake.params.settings)))
+argv = [snakemake.input.dataset, "-o", snakemake.params.outdir, "--config", str(settings)]
 if "fine" in snakemake.input.keys():
     argv += ["--fine-dataset", snakemake.input.fine]
-if train.main(argv) != 0:
-    sys.stderr.flush()
-    raise SystemExit(open(snakemake.log[0]).read().strip())
+run_logged(train.main, argv, snakemake.log[0])

@@ -1,0 +1,431 @@
+"""Time-averaged depth profiles: particles.parquet (+ contacts.parquet) -> profiles.nc.
+
+Definitions (DESIGN.md "Coarse-graining", reference/cg.md B; tension positive, A = Lx Ly):
+
+    rho  = sum m_i W(z - z_i) / A              (W: windowed kernel, see granflow.cg)
+    phi  = sum V_i W(z - z_i) / A              (V_i = pi d_i^3 / 6)
+    j    = sum m_i v_i W / A,   k = sum m_i v_i v_i W / A,   md = sum m_i d_i W / A
+    sigma^c (contact)  = -(1/A) sum_pairs f_a r_b psi(z)     (closed-form line integral)
+    sigma^c (virial)   = (1/A) sum_i S_i,ab W(z - z_i)       (LAMMPS stress/atom NULL virial)
+
+Particle sums (rho, phi, j, k, md) leave frozen particles out; they enter the stress
+through their contacts (contact method: contacts.parquet lists them) or, for the virial
+method, through their own stress/atom (their half of each wall contact's virial).
+`weighting`: `point` (mass at the centre) or `volume` (each sphere split by its slices).
+
+Virial sign and transpose: LAMMPS stress/atom is S_ab = -(1/2) sum_j r_ij,a f_ij,b per
+atom (pressure*volume, "xz" = -(1/2) sum r_x f_z), so sum_i S_i,ab = -sum_pairs r_a f_b.
+The contact method's sigma_ab ~ -f_a r_b; the virial method stores sigma_ab = sum S_ab W/A,
+whose global integral equals the contact method's sigma_ba: identical for the diagonal,
+and for xy, xz, yz it is the transpose (f_z r_x instead of f_x r_z). The two differ by
+the antisymmetric part, -sum r x f = total contact torque = d/dt of the total spin, which
+vanishes on a steady time average. (LAMMPS stores only 6 components, so the f_x r_z
+ordering cannot be recovered from stress/atom.)
+
+Time averaging: the linear fields rho, phi, j, k, md, sigma^c are averaged over the
+snapshots first; then V = j/rho, sigma^k = -(k - rho V V), sigma = sigma^c + sigma^k,
+p = -tr(sigma)/3, tau = |sigma_xz|, mu = tau/p, gamma_dot = dV_x/dz (centred differences),
+I = |gamma_dot| d_mean / sqrt(p/rho_p), T = tr(k - rho V V)/(3 rho), d_mean = md/rho
+(mass-weighted mean diameter). Where rho <= 1e-10 max(rho) (no material), V, T, d_mean,
+mu, I and gamma_dot are NaN; mu and I are NaN where p <= 0. SEM: the snapshots are split
+into `n_blocks` contiguous blocks, every derived field is computed per block from the
+block-averaged linear fields, SEM = std(blocks, ddof=1)/sqrt(n_blocks).
+
+Checks:
+  mass_error = mean over snapshots of |sum_k rho_k A dz - M_flowing| / M_flowing.
+  momentum_residual: R_a(z) = d(sigma^c_az - k_az)/dz + rho g_a (a = x, y, z), the steady
+    momentum balance (d sigma_az/dz + rho g_a = 0 when V_z = 0; -k_az is sigma^k_az -
+    rho V_a V_z, so this form also holds with a mean V_z), on the bulk points
+    z_lo + 2 reach + d <= z <= z_hi - 2 reach - d (z_lo, z_hi: lowest/highest flowing
+    centre, averaged over snapshots; reach: kernel support + window/2; d: mean diameter);
+    momentum_residual = rms_bulk(|R|) * H_bulk / max_bulk |(sigma_xz, sigma_yz, sigma_zz)|.
+    NaN when the bulk has fewer than 3 points. The workflow warns above 0.05.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from granflow import cg
+
+__all__ = ["coarse_grain", "read_particles", "read_contacts", "derive", "write_profiles", "plot_profiles", "main"]
+
+PARTICLE_COLUMNS = ["step", "time", "id", "x", "y", "z", "vx", "vy", "vz", "diameter", "mass", "frozen"]
+VIRIAL_COLUMNS = ["sxx", "syy", "szz", "sxy", "sxz", "syz"]
+CONTACT_COLUMNS = ["step", "i", "j", "fx", "fy", "fz", "dx", "dy", "dz"]
+# linear (time-averageable) fields
+LINEAR = ["rho", "phi", "jx", "jy", "jz", "kxx", "kyy", "kzz", "kxy", "kxz", "kyz", "md"] + [
+    f"sc_{c}" for c in cg.STRESS_COMPONENTS
+]
+RHO_EPS = 1e-10
+
+VARIABLES = {  # name: (units, long_name)
+    "phi": ("1", "solid volume fraction"),
+    "rho": ("kg m-3", "mass density"),
+    "vx": ("m s-1", "velocity x (mass-weighted, j/rho)"),
+    "vy": ("m s-1", "velocity y (mass-weighted, j/rho)"),
+    "vz": ("m s-1", "velocity z (mass-weighted, j/rho)"),
+    **{f"sigma_{c}": ("Pa", f"Cauchy stress {c} (contact + kinetic, tension positive)") for c in cg.STRESS_COMPONENTS},
+    "p": ("Pa", "pressure -trace(sigma)/3"),
+    "tau": ("Pa", "shear stress |sigma_xz|"),
+    "mu": ("1", "stress ratio tau/p"),
+    "gamma_dot": ("s-1", "shear rate dvx/dz"),
+    "I": ("1", "inertial number |gamma_dot| d_mean / sqrt(p/rho_p)"),
+    "T": ("m2 s-2", "granular temperature tr(k - rho V V)/(3 rho)"),
+    "d_mean": ("m", "mass-weighted mean diameter"),
+}
+
+
+# ------------------------------------------------------------------------------ input
+
+
+def read_particles(path: str | Path) -> tuple[pd.DataFrame, dict]:
+    """Read particles.parquet; returns (table, metadata dict from the `granflow` key)."""
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(path)
+    raw = (table.schema.metadata or {}).get(b"granflow")
+    if raw is None:
+        raise ValueError(f"{path}: parquet metadata key 'granflow' (box, periodic, gravity, rho_p) is missing; "
+                         "write the file with `granflow parse`")
+    return table.to_pandas(), json.loads(raw)
+
+
+def read_contacts(path: str | Path) -> pd.DataFrame:
+    import pyarrow.parquet as pq
+
+    return pq.read_table(path).to_pandas()
+
+
+def _check_columns(df: pd.DataFrame, needed: list[str], what: str) -> None:
+    missing = [c for c in needed if c not in df.columns]
+    if missing:
+        raise ValueError(f"{what}: missing columns {missing}; expected the DESIGN.md data contract")
+
+
+# ------------------------------------------------------------------------- derivation
+
+
+def derive(lin: dict[str, np.ndarray], z: np.ndarray, rho_p: float) -> dict[str, np.ndarray]:
+    """Derived profile fields from (time-averaged) linear fields; arrays along the last axis z."""
+    rho = lin["rho"]
+    peak = np.max(rho, axis=-1, keepdims=True) if rho.size else 0.0
+    mask = rho > RHO_EPS * peak
+    out: dict[str, np.ndarray] = {"phi": lin["phi"].copy(), "rho": rho.copy()}
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        safe = np.where(mask, rho, 1.0)
+        V = {a: np.where(mask, lin[f"j{a}"] / safe, np.nan) for a in "xyz"}
+        V0 = {a: np.where(mask, V[a], 0.0) for a in "xyz"}
+        for a in "xyz":
+            out[f"v{a}"] = V[a]
+        tr = 0.0
+        for c in cg.STRESS_COMPONENTS:
+            a, b = c
+            kin = lin[f"k{c}"] - rho * V0[a] * V0[b]  # k - rho V V (= k where no material)
+            out[f"sigma_{c}"] = lin[f"sc_{c}"] - kin
+            if a == b:
+                tr = tr + kin
+        p = -(out["sigma_xx"] + out["sigma_yy"] + out["sigma_zz"]) / 3.0
+        out["p"] = p
+        out["tau"] = np.abs(out["sigma_xz"])
+        ok = mask & (p > 0)
+        psafe = np.where(ok, p, 1.0)
+        out["mu"] = np.where(ok, out["tau"] / psafe, np.nan)
+        gd = np.gradient(V["x"], z, axis=-1) if z.size > 1 else np.full_like(rho, np.nan)
+        out["gamma_dot"] = np.where(mask, gd, np.nan)
+        out["d_mean"] = np.where(mask, lin["md"] / safe, np.nan)
+        out["I"] = np.where(ok, np.abs(out["gamma_dot"]) * out["d_mean"] / np.sqrt(psafe / rho_p), np.nan)
+        out["T"] = np.where(mask, tr / (3.0 * safe), np.nan)
+    return out
+
+
+def _momentum_residual(lin, z, gravity, zlo, zhi, reach, d, sigma):
+    dz = z[1] - z[0]
+    bulk = (z >= zlo + 2 * reach + d) & (z <= zhi - 2 * reach - d)
+    if bulk.sum() < 3:
+        return float("nan")
+    res2 = np.zeros(bulk.sum())
+    for ia, a in enumerate("xyz"):
+        flux = lin[f"sc_{a}z" if a != "z" else "sc_zz"] - lin[f"k{a}z" if a != "z" else "kzz"]
+        r = np.gradient(flux, dz) + lin["rho"] * gravity[ia]
+        res2 += r[bulk] ** 2
+    scale = np.sqrt(sigma["sigma_xz"] ** 2 + sigma["sigma_yz"] ** 2 + sigma["sigma_zz"] ** 2)[bulk].max()
+    if not scale > 0:
+        return float("nan")
+    height = z[bulk][-1] - z[bulk][0]
+    return float(np.sqrt(res2.mean()) * height / scale)
+
+
+# ------------------------------------------------------------------------- main entry
+
+
+def coarse_grain(
+    particles: pd.DataFrame,
+    meta: dict,
+    contacts: pd.DataFrame | None = None,
+    *,
+    kernel: str = "gaussian",
+    width_d: float = 1.0,
+    stress: str = "virial",
+    weighting: str = "point",
+    n_blocks: int = 5,
+    dz_d: float | None = None,
+    cutoff: float | None = None,
+    t_start: float | None = None,
+    t_end: float | None = None,
+    attrs: dict | None = None,
+):
+    """Coarse-grain particle (and contact) snapshots into a time-averaged xarray.Dataset.
+
+    particles: particles.parquet table; meta: its `granflow` metadata (box, gravity, rho_p);
+    contacts: contacts.parquet table (required for stress='contact'); width_d: kernel
+    width in mean flowing diameters; dz_d: grid spacing in diameters (default per
+    kernel, see granflow.cg.make_kernel); cutoff: gaussian cutoff in widths (default 3);
+    t_start/t_end: steady window (inclusive, s); attrs: extra attributes (case params).
+    Returns the profiles.nc Dataset (DESIGN.md data contract).
+    """
+    import xarray as xr
+
+    if stress not in ("virial", "contact"):
+        raise ValueError(f"stress method must be 'virial' or 'contact', got {stress!r}")
+    if weighting not in ("point", "volume"):
+        raise ValueError(f"weighting must be 'point' or 'volume', got {weighting!r}")
+    if stress == "contact" and contacts is None:
+        raise ValueError("stress='contact' needs contacts.parquet (--contacts); or use --stress virial")
+    _check_columns(particles, PARTICLE_COLUMNS + (VIRIAL_COLUMNS if stress == "virial" else []), "particles")
+    if contacts is not None and stress == "contact":
+        _check_columns(contacts, CONTACT_COLUMNS, "contacts")
+
+    df = particles
+    if t_start is not None:
+        df = df[df["time"] >= t_start]
+    if t_end is not None:
+        df = df[df["time"] <= t_end]
+    if len(df) == 0:
+        raise ValueError(f"no particle snapshots in the window t_start={t_start}, t_end={t_end}")
+    df = df.sort_values(["step", "id"], kind="stable")
+    steps, first = np.unique(df["step"].to_numpy(), return_index=True)
+    nsnap = len(steps)
+    offsets = np.append(first, len(df)).astype(np.int64)
+    times = df["time"].to_numpy()[first]
+
+    box = np.asarray(meta["box"], dtype=float)
+    area = float((box[0, 1] - box[0, 0]) * (box[1, 1] - box[1, 0]))
+    gravity = np.asarray(meta.get("gravity", [0.0, 0.0, 0.0]), dtype=float)
+    rho_p = float(meta["rho_p"])
+
+    frozen = df["frozen"].to_numpy().astype(bool)
+    flowing = ~frozen
+    if not flowing.any():
+        raise ValueError("every particle is frozen: nothing to coarse-grain")
+    z = df["z"].to_numpy(dtype=float)
+    diam = df["diameter"].to_numpy(dtype=float)
+    mass = df["mass"].to_numpy(dtype=float)
+    vel = df[["vx", "vy", "vz"]].to_numpy(dtype=float)
+    d_ref = float(diam[flowing].mean())
+
+    width = width_d * d_ref
+    kern, dz = cg.make_kernel(kernel, width, cutoff=cutoff, dz=None if dz_d is None else dz_d * d_ref)
+    radius = 0.5 * diam
+    extra = float(radius.max()) if weighting == "volume" else 0.0
+    grid = cg.make_grid(float(z.min()), float(z.max()), kern, dz, extra=extra)
+    kp = kern.params(dz)
+    zg = grid.z
+
+    # per-particle linear quantities (frozen rows carry zeros except their stress/atom)
+    fl = flowing.astype(float)
+    m = mass * fl
+    vx, vy, vz = vel.T
+    cols = [m, np.pi * diam**3 / 6.0 * fl, m * vx, m * vy, m * vz, m * vx * vx, m * vy * vy, m * vz * vz,
+            m * vx * vy, m * vx * vz, m * vy * vz, m * diam]
+    if stress == "virial":
+        cols += [df[c].to_numpy(dtype=float) for c in VIRIAL_COLUMNS]
+    vals = np.ascontiguousarray(np.column_stack(cols))
+    if weighting == "volume":
+        qn, qw = cg.volume_quadrature()
+    else:
+        qn, qw = np.zeros(1), np.ones(1)
+    sphere_exact = weighting == "volume" and kernel == "heaviside"
+    sums = cg.particle_sums(grid.z0, grid.dz, grid.nz, kern.kind, kp, offsets, z, radius, vals, qn, qw, sphere_exact)
+    sums /= area
+    if stress == "virial":
+        sc = sums[:, :, 12:18]
+    else:
+        sc = _contact_stress(contacts, df, steps, offsets, grid, kern, kp) / area
+    lin_snap = {name: sums[:, :, i] for i, name in enumerate(LINEAR[:12])}
+    for i, c in enumerate(cg.STRESS_COMPONENTS):
+        lin_snap[f"sc_{c}"] = sc[:, :, i]
+
+    # checks per snapshot
+    m_tot = np.add.reduceat(m, offsets[:-1])
+    mass_error = float(np.mean(np.abs(lin_snap["rho"].sum(axis=1) * area * dz - m_tot) / m_tot))
+
+    # time average, blocks
+    lin = {k: v.mean(axis=0) for k, v in lin_snap.items()}
+    fields = derive(lin, zg, rho_p)
+    nb = min(int(n_blocks), nsnap)
+    if nb >= 2:
+        blocks = np.array_split(np.arange(nsnap), nb)
+        lin_b = {k: np.stack([v[b].mean(axis=0) for b in blocks]) for k, v in lin_snap.items()}
+        fb = derive(lin_b, zg, rho_p)
+        sem = {k: np.std(v, axis=0, ddof=1) / math.sqrt(nb) for k, v in fb.items()}
+    else:
+        sem = {k: np.full_like(v, np.nan) for k, v in fields.items()}
+
+    zlo = float(np.mean([z[a:b][flowing[a:b]].min() for a, b in zip(offsets[:-1], offsets[1:]) if flowing[a:b].any()]))
+    zhi = float(np.mean([z[a:b][flowing[a:b]].max() for a, b in zip(offsets[:-1], offsets[1:]) if flowing[a:b].any()]))
+    mom = _momentum_residual(lin, zg, gravity, zlo, zhi, kern.reach, d_ref, fields)
+
+    ds = xr.Dataset(coords={"z": ("z", zg, {"units": "m", "long_name": "height (window centre)"})})
+    for name, (units, long_name) in VARIABLES.items():
+        ds[name] = ("z", fields[name], {"units": units, "long_name": long_name})
+        ds[f"{name}_sem"] = ("z", sem[name], {"units": units, "long_name": f"standard error of {name} ({nb} blocks)"})
+    at = dict(_flatten(attrs or {}))
+    at.update(
+        kernel=kernel, width=float(width), width_d=float(width_d), cutoff=float(kern.cutoff),
+        kernel_std=float(kern.std), dz=float(dz), window=float(kern.window), stress_method=stress,
+        weighting=weighting, t_start=float(times[0]), t_end=float(times[-1]), n_snapshots=int(nsnap),
+        n_blocks=int(nb), area=area, rho_p=rho_p, d_ref=d_ref, mass_error=mass_error,
+        momentum_residual=mom,
+        conventions=("tension-positive Cauchy stress; sigma_ab ~ f_a r_b (contact) or sum S_ab "
+                     "(virial, transpose for off-diagonals); values are kernel fields averaged over "
+                     "the window [z-window/2, z+window/2]; d_mean mass-weighted"),
+    )
+    ds.attrs = at
+    return ds
+
+
+def _contact_stress(contacts, df, steps, offsets, grid, kern, kp):
+    """Raw contact-stress sums (n_snap, nz, 6) for the snapshots `steps` (df sorted by step, id)."""
+    c = contacts[contacts["step"].isin(steps)]
+    rows = pd.DataFrame({"step": df["step"].to_numpy(), "id": df["id"].to_numpy(), "row": np.arange(len(df))})
+    c = c.merge(rows.rename(columns={"id": "i", "row": "ri"}), on=["step", "i"], how="left", sort=False)
+    c = c.merge(rows.rename(columns={"id": "j", "row": "rj"}), on=["step", "j"], how="left", sort=False)
+    for col, end in (("ri", "i"), ("rj", "j")):
+        if c[col].isna().any():
+            bad = c[c[col].isna()].iloc[0]
+            raise ValueError(f"contacts: particle {end}={int(bad[end])} at step {int(bad['step'])} is not in "
+                             "particles.parquet (dump contacts and particles at the same steps)")
+    c = c.sort_values("step", kind="stable")
+    cs = c["step"].to_numpy()
+    coff = np.searchsorted(cs, np.append(steps, steps[-1] + 1)).astype(np.int64)
+    force = np.ascontiguousarray(c[["fx", "fy", "fz"]].to_numpy(dtype=float))
+    branch = np.ascontiguousarray(c[["dx", "dy", "dz"]].to_numpy(dtype=float))
+    ci = c["ri"].to_numpy(dtype=np.int64)
+    cj = c["rj"].to_numpy(dtype=np.int64)
+    zp = np.ascontiguousarray(df["z"].to_numpy(dtype=float))
+    # r_z comes from the heights; a contact whose dz disagrees is a data error, not round-off
+    mismatch = np.abs(zp[ci] - zp[cj] - branch[:, 2])
+    tol = 1e-3 * float(df["diameter"].mean())
+    if mismatch.size and mismatch.max() > tol:
+        q = int(mismatch.argmax())
+        raise ValueError(f"contacts: step {int(cs[q])} pair i={int(c['i'].iloc[q])} j={int(c['j'].iloc[q])}: dz="
+                         f"{branch[q, 2]:.6g} m but z_i - z_j = {zp[ci[q]] - zp[cj[q]]:.6g} m; dz must be r_i - r_j "
+                         "(z is not periodic)")
+    return cg.contact_sums(grid.z0, grid.dz, grid.nz, kern.kind, kp, offsets, zp, coff, ci, cj, force, branch)
+
+
+def _flatten(d: dict, prefix: str = ""):
+    """Flatten nested case parameters into netCDF-safe attributes (str or number)."""
+    for k, v in d.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict):
+            yield from _flatten(v, key + "_")
+        elif isinstance(v, bool):
+            yield key, int(v)
+        elif isinstance(v, (int, float, np.integer, np.floating)):
+            yield key, v
+        elif isinstance(v, (list, tuple)) and v and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
+            yield key, np.asarray(v, dtype=float)
+        elif v is None:
+            yield key, "null"
+        elif isinstance(v, (list, tuple)):
+            yield key, json.dumps(v)
+        else:
+            yield key, str(v)
+
+
+# ------------------------------------------------------------------------------ output
+
+
+def write_profiles(ds, path: str | Path) -> None:
+    """Write profiles.nc (netCDF4)."""
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    ds.to_netcdf(path, engine="netcdf4")
+
+
+def plot_profiles(ds, path: str | Path) -> None:
+    """phi, vx, p, mu and I against z with mean +- SEM bands (Agg, no global state)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    names = ["phi", "vx", "p", "mu", "I"]
+    fig = Figure(figsize=(3.0 * len(names), 4.2), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, len(names), sharey=True)
+    z = ds["z"].values
+    for ax, name in zip(axes, names):
+        v = ds[name].values
+        e = ds[f"{name}_sem"].values
+        ax.plot(v, z, color="C0", lw=1.2)
+        with np.errstate(invalid="ignore"):
+            ax.fill_betweenx(z, v - e, v + e, color="C0", alpha=0.3, lw=0, label="± SEM")
+        ax.set_xlabel(f"{name} [{ds[name].attrs.get('units', '')}]")
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("z [m]")
+    axes[0].legend(loc="best", fontsize="small")
+    a = ds.attrs
+    fig.suptitle(f"{a.get('case', '')} {a.get('kernel')} w={a.get('width', float('nan')):.3g} m, "
+                 f"{a.get('stress_method')}, {a.get('weighting')}, {a.get('n_snapshots')} snapshots", fontsize="medium")
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+
+
+# --------------------------------------------------------------------------------- CLI
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="granflow coarse-grain", description="particles.parquet -> profiles.nc")
+    ap.add_argument("particles", help="particles.parquet")
+    ap.add_argument("-o", "--output", required=True, help="profiles.nc to write")
+    ap.add_argument("--contacts", help="contacts.parquet (needed for --stress contact)")
+    ap.add_argument("--case", help="case.yaml: its resolved parameters become attributes")
+    ap.add_argument("--kernel", default="gaussian", choices=sorted(cg.KERNELS))
+    ap.add_argument("--width-d", type=float, default=1.0, help="kernel width in mean diameters (default 1)")
+    ap.add_argument("--dz-d", type=float, default=None, help="grid spacing in mean diameters (default per kernel)")
+    ap.add_argument("--stress", default="virial", choices=["virial", "contact"])
+    ap.add_argument("--weighting", default="point", choices=["point", "volume"])
+    ap.add_argument("--n-blocks", type=int, default=5)
+    ap.add_argument("--t-start", type=float, default=None, help="start of the steady window (s)")
+    ap.add_argument("--t-end", type=float, default=None, help="end of the steady window (s)")
+    ap.add_argument("--plot", help="profiles.png to draw")
+    args = ap.parse_args(argv)
+    try:
+        particles, meta = read_particles(args.particles)
+        contacts = read_contacts(args.contacts) if args.contacts else None
+        attrs = {}
+        if args.case:
+            import yaml
+
+            with open(args.case) as fh:
+                attrs = yaml.safe_load(fh) or {}
+        ds = coarse_grain(particles, meta, contacts, kernel=args.kernel, width_d=args.width_d, stress=args.stress,
+                          weighting=args.weighting, n_blocks=args.n_blocks, dz_d=args.dz_d, t_start=args.t_start,
+                          t_end=args.t_end, attrs=attrs)
+    except (OSError, ValueError, KeyError) as exc:
+        print(f"granflow coarse-grain: {args.particles}: {exc}", file=sys.stderr)
+        return 2
+    write_profiles(ds, args.output)
+    if args.plot:
+        plot_profiles(ds, args.plot)
+    a = ds.attrs
+    print(f"wrote {args.output}: {a['n_snapshots']} snapshots, {ds.sizes['z']} grid points, "
+          f"mass_error={a['mass_error']:.2e}, momentum_residual={a['momentum_residual']:.3g}")
+    return 0

@@ -1,0 +1,508 @@
+"""Coarse-graining: numba kernels against numpy twins, exact identities, tiny physical cases."""
+
+from __future__ import annotations
+
+import json
+import warnings
+
+import numpy as np
+import pandas as pd
+import pytest
+
+import cg_numpy_twin as twin
+from granflow import cg, profiles
+
+KERNELS = ["gaussian", "lucy", "heaviside"]
+
+
+# ----------------------------------------------------------------------------- helpers
+
+
+def particle_table(z, *, step=0, x=None, v=None, d=1.0, m=1.0, frozen=None, S=None, time=None):
+    n = len(z)
+    z = np.asarray(z, float)
+    v = np.zeros((n, 3)) if v is None else np.asarray(v, float)
+    S = np.zeros((n, 6)) if S is None else np.asarray(S, float)
+    x = np.zeros(n) if x is None else np.asarray(x, float)
+    return pd.DataFrame(dict(
+        step=np.int64(step), time=float(step if time is None else time), id=np.arange(1, n + 1, dtype=np.int64),
+        type=np.int32(1), x=x, y=np.zeros(n), z=z, vx=v[:, 0], vy=v[:, 1], vz=v[:, 2], omegax=0.0, omegay=0.0,
+        omegaz=0.0, diameter=np.broadcast_to(d, n).astype(float), mass=np.broadcast_to(m, n).astype(float),
+        fx=0.0, fy=0.0, fz=0.0, sxx=S[:, 0], syy=S[:, 1], szz=S[:, 2], sxy=S[:, 3], sxz=S[:, 4], syz=S[:, 5],
+        frozen=np.zeros(n, bool) if frozen is None else np.asarray(frozen, bool)))
+
+
+def meta(L=(1.0, 1.0), H=10.0, g=(0.0, 0.0, 0.0), rho_p=1.0):
+    return {"box": [[0, L[0]], [0, L[1]], [0, H]], "periodic": [True, True, False], "gravity": list(g),
+            "rho_p": rho_p, "units": "si"}
+
+
+def virial_from_contacts(n, i, j, f, r):
+    """LAMMPS stress/atom (NULL virial): S_ab = -(1/2) sum_j r_a f_b, order xx yy zz xy xz yz."""
+    S = np.zeros((n, 6))
+    for col, (a, b) in enumerate(cg._COMP_AB):
+        val = -0.5 * r[:, a] * f[:, b]
+        np.add.at(S[:, col], i, val)
+        np.add.at(S[:, col], j, val)
+    return S
+
+
+def dense_bed(rng, n=300, L=4.0, H=8.0, small=5):
+    """Random bed in a periodic L x L box with ~3 contacts per particle (pairs once)."""
+    d = 1.0
+    pos = np.column_stack([rng.uniform(0, L, n), rng.uniform(0, L, n), rng.uniform(0, H, n)])
+    pairs = []
+    for a in range(n):
+        dr = pos[a] - pos
+        dr[:, :2] -= L * np.round(dr[:, :2] / L)
+        dist = np.linalg.norm(dr, axis=1)
+        for b in np.nonzero((dist < 1.3 * d) & (np.arange(n) > a))[0]:
+            pairs.append((a, b, *dr[b]))
+    pairs = np.array(pairs)
+    i, j = pairs[:, 0].astype(int), pairs[:, 1].astype(int)
+    r = pairs[:, 2:5].copy()
+    # a few nearly horizontal branches (small r_z branch of the line integral)
+    moved, fixed, targets = set(), set(), [0.0, 1e-9, -3e-7, 2e-5, 1e-4]
+    for q in range(len(i)):
+        if len(moved) == small:
+            break
+        if j[q] in moved or j[q] in fixed or i[q] in moved:
+            continue
+        pos[j[q], 2] = pos[i[q], 2] - targets[len(moved) % 5]
+        moved.add(j[q])
+        fixed.add(i[q])
+    r[:, 2] = pos[i, 2] - pos[j, 2]  # branch vectors consistent with the centres
+    assert np.sum(np.abs(r[:, 2]) < 2e-4) >= small
+    f = rng.normal(size=(len(i), 3))
+    return pos, i, j, f, r
+
+
+def contacts_table(i, j, f, r, ids, step=0):
+    return pd.DataFrame(dict(step=np.int64(step), i=ids[i], j=ids[j], fx=f[:, 0], fy=f[:, 1], fz=f[:, 2],
+                             dx=r[:, 0], dy=r[:, 1], dz=r[:, 2]))
+
+
+def relmax(a, b):
+    return np.max(np.abs(a - b)) / max(np.max(np.abs(b)), 1e-300)
+
+
+# ----------------------------------------------------------------- kernels vs twins
+
+
+@pytest.mark.parametrize("name", KERNELS)
+def test_kernel_functions_match_numpy_twin(name):
+    width = 0.7
+    kern, dz = cg.make_kernel(name, width)
+    kp = kern.params(dz)
+    w, c = twin.kernel_wc(name, width, kern.cutoff)
+    u = np.linspace(-1.2 * max(c, 0.5), 1.2 * max(c, 0.5), 2001)
+    for fn, tw in [(cg.kernel_cdf, twin.cdf), (cg.kernel_cdf2, twin.cdf2), (cg.kernel_dpdf, twin.dpdf)]:
+        got = np.array([fn(kern.kind, x, kp) for x in u])
+        want = tw(name, u, w, c)
+        assert np.max(np.abs(got - want)) <= 1e-12 * max(1.0, np.max(np.abs(want)))
+    # Phi2' = Phi (independent check of the antiderivative)
+    if name != "heaviside":
+        du = 1e-6 * width
+        num = (twin.cdf2(name, u + du, w, c) - twin.cdf2(name, u - du, w, c)) / (2 * du)
+        assert np.max(np.abs(num - twin.cdf(name, u, w, c))) < 1e-7
+
+
+def test_gaussian_and_lucy_normalisation_and_std():
+    # Lucy std = 0.309 c (cg.md B); Gaussian density at 0 = 1/(sqrt(2 pi) w erf(3/sqrt2))
+    for name, std in [("lucy", 0.309), ("gaussian", None)]:
+        k, _ = cg.make_kernel(name, 1.0)
+        u = np.linspace(-k.support, k.support, 200001)
+        pdf = np.gradient(twin.cdf(name, u, 1.0, k.support), u)
+        var = np.trapezoid(pdf * u * u, u)
+        if std:
+            assert abs(np.sqrt(var) - std) < 1e-3
+        else:
+            assert abs(pdf[len(u) // 2] - 1 / (np.sqrt(2 * np.pi) * __import__("math").erf(3 / np.sqrt(2)))) < 1e-9
+
+
+@pytest.mark.parametrize("name", KERNELS)
+@pytest.mark.parametrize("weighting", ["point", "volume"])
+def test_particle_sums_match_numpy_twin(name, weighting):
+    rng = np.random.default_rng(1)
+    n, width = 200, 0.8
+    kern, dz = cg.make_kernel(name, width)
+    z = rng.uniform(0, 6, n)
+    radius = rng.uniform(0.3, 0.6, n)
+    vals = rng.normal(size=(n, 5))
+    offsets = np.array([0, 80, 80, 200])  # includes an empty snapshot
+    grid = cg.make_grid(z.min(), z.max(), kern, dz, extra=radius.max())
+    qn, qw = cg.volume_quadrature() if weighting == "volume" else (np.zeros(1), np.ones(1))
+    exact = weighting == "volume" and name == "heaviside"
+    got = cg.particle_sums(grid.z0, grid.dz, grid.nz, kern.kind, kern.params(dz), offsets, z, radius, vals, qn, qw, exact)
+    w, c = twin.kernel_wc(name, width, kern.cutoff)
+    want = twin.particle_sums(grid.z, name, w, c, kern.window, offsets, z, radius, vals, qn, qw, exact)
+    assert relmax(got, want) < 1e-12
+    # each unit source integrates to one on the grid, exactly
+    ones = cg.particle_sums(grid.z0, grid.dz, grid.nz, kern.kind, kern.params(dz), np.array([0, n]), z, radius,
+                            np.ones((n, 1)), qn, qw, exact)
+    assert abs(ones.sum() * dz - n) < 1e-11 * n
+
+
+@pytest.mark.parametrize("name", KERNELS)
+def test_contact_sums_match_numpy_twin(name):
+    rng = np.random.default_rng(2)
+    pos, i, j, f, r = dense_bed(rng, n=120)
+    kern, dz = cg.make_kernel(name, 0.6)
+    # two snapshots: the same particles twice, contacts split between them
+    n = len(pos)
+    zp = np.concatenate([pos[:, 2], pos[:, 2]])
+    poff = np.array([0, n, 2 * n])
+    half = len(i) // 2
+    ci, cj = i.copy(), j.copy()
+    ci[half:] += n
+    cj[half:] += n
+    coff = np.array([0, half, len(i)])
+    grid = cg.make_grid(pos[:, 2].min(), pos[:, 2].max(), kern, dz)
+    got = cg.contact_sums(grid.z0, grid.dz, grid.nz, kern.kind, kern.params(dz), poff, zp, coff, ci, cj, f, r)
+    w, c = twin.kernel_wc(name, 0.6, kern.cutoff)
+    want = twin.contact_sums(grid.z, name, w, c, kern.window, cg.SMALL_RZ * kern.scale, coff, zp, ci, cj, f, r)
+    assert relmax(got, want) < 1e-12
+
+
+@pytest.mark.parametrize("name,tol", [("lucy", 1e-10), ("gaussian", 5e-6)])
+def test_small_rz_expansion_continuous_with_closed_form(name, tol):
+    """Just below / above the switch the two branches agree: to O(r_z^4) for the smooth
+    Lucy kernel; the cut Gaussian's jump (e^-4.5 of the peak) smears over r_z, which the
+    midpoint expansion cannot see: O(r_z/w * 0.011 / 2) relative = 5.5e-6 at r_z = 1e-3 w."""
+    kern, dz = cg.make_kernel(name, 1.0)
+    kp = kern.params(dz)
+    grid = cg.make_grid(-1, 1, kern, dz)
+    eps = cg.SMALL_RZ * kern.scale
+    res = []
+    for rz in (eps * (1 - 1e-9), eps * (1 + 1e-9)):
+        r = np.array([[0.7, 0.2, rz]])
+        zp = np.array([rz / 2 + 0.013, -rz / 2 + 0.013])
+        res.append(cg.contact_sums(grid.z0, grid.dz, grid.nz, kern.kind, kp, np.array([0, 2]), zp, np.array([0, 1]),
+                                   np.array([0]), np.array([1]), np.array([[1.0, 0.5, 0.3]]), r)[0])
+    assert relmax(res[0], res[1]) < tol
+
+
+# ------------------------------------------------------------------- exact identities
+
+
+@pytest.mark.parametrize("name", KERNELS)
+@pytest.mark.parametrize("weighting", ["point", "volume"])
+def test_mass_integral_equals_flowing_mass(name, weighting):
+    rng = np.random.default_rng(3)
+    snaps = []
+    for s in range(4):
+        n = 150
+        z = rng.uniform(0, 10, n)
+        snaps.append(particle_table(z, step=s, d=rng.uniform(0.8, 1.2, n), m=rng.uniform(0.5, 2, n),
+                                    v=rng.normal(size=(n, 3)), frozen=z < 1.0))
+    P = pd.concat(snaps)
+    ds = profiles.coarse_grain(P, meta(L=(3.0, 2.0)), kernel=name, width_d=0.9, weighting=weighting)
+    A = 6.0
+    per_snap_mass = P[~P.frozen].groupby("step").mass.sum().mean()
+    assert ds.attrs["mass_error"] < 1e-12
+    assert abs(float(ds.rho.sum()) * A * ds.attrs["dz"] - per_snap_mass) < 1e-10 * per_snap_mass
+    # phi integrates to the flowing volume
+    vol = (np.pi * P[~P.frozen].diameter ** 3 / 6).groupby(P[~P.frozen].step).sum().mean()
+    assert abs(float(ds.phi.sum()) * A * ds.attrs["dz"] - vol) < 1e-10 * vol
+    # the grid covers every particle's support: the edges are empty
+    assert ds.rho.values[0] == 0 and ds.rho.values[-1] == 0
+
+
+@pytest.mark.parametrize("name", KERNELS)
+def test_contact_stress_integral_equals_minus_sum_f_r(name):
+    rng = np.random.default_rng(4)
+    pos, i, j, f, r = dense_bed(rng)
+    kern, dz = cg.make_kernel(name, 0.5)
+    grid = cg.make_grid(pos[:, 2].min(), pos[:, 2].max(), kern, dz)
+    sig = cg.contact_sums(grid.z0, grid.dz, grid.nz, kern.kind, kern.params(dz), np.array([0, len(pos)]), pos[:, 2],
+                          np.array([0, len(i)]), i, j, f, r)[0]
+    integral = sig.sum(axis=0) * dz
+    want = np.array([-(f[:, a] * r[:, b]).sum() for a, b in cg._COMP_AB])
+    scale = np.abs(f).sum() * np.abs(r).max()
+    assert np.max(np.abs(integral - want)) < 1e-13 * scale
+
+
+@pytest.mark.parametrize("name,cutoff", [("gaussian", 5.0), ("lucy", None)])
+def test_identity1_divergence_of_contact_stress_equals_force_density(name, cutoff):
+    """d sigma_az/dz = (1/A) sum_i F_i,a phi(z - z_i) per snapshot (cg.md identity 1)."""
+    rng = np.random.default_rng(5)
+    L = 4.0
+    pos, i, j, f, r = dense_bed(rng, L=L)
+    n = len(pos)
+    F = np.zeros((n, 3))
+    np.add.at(F, i, f)
+    np.add.at(F, j, -f)
+    w = 0.6
+    kern, dz = cg.make_kernel(name, w, cutoff=cutoff, dz=w / 80)  # residual is O(dz^2)
+    kp = kern.params(dz)
+    grid = cg.make_grid(pos[:, 2].min(), pos[:, 2].max(), kern, dz)
+    A = L * L
+    sig = cg.contact_sums(grid.z0, dz, grid.nz, kern.kind, kp, np.array([0, n]), pos[:, 2], np.array([0, len(i)]),
+                          i, j, f, r)[0] / A
+    fd = cg.particle_sums(grid.z0, dz, grid.nz, kern.kind, kp, np.array([0, n]), pos[:, 2], np.zeros(n), F,
+                          np.zeros(1), np.ones(1), False)[0] / A
+    div = np.gradient(sig[:, [4, 5, 2]], dz, axis=0)  # d sigma_xz, d sigma_yz, d sigma_zz
+    stress_scale = np.abs(sig).max()
+    assert np.max(np.abs(div - fd)) * w < 1e-3 * stress_scale
+    assert np.max(np.abs(div - fd)) < 1e-3 * np.abs(fd).max()
+
+
+# ------------------------------------------------------------------------ tiny cases
+
+
+def stacked_column(stress="contact", kernel="lucy", width_d=0.4, dz_d=0.01):
+    """Three unit spheres stacked in a 1x1 box, g = -1 along z, bottom one frozen (cg.md C5)."""
+    z = np.array([0.5, 1.5, 2.5])
+    # contact forces on the upper particle from the lower: weight above each contact
+    i, j = np.array([1, 2]), np.array([0, 1])
+    f = np.array([[0, 0, 2.0], [0, 0, 1.0]])
+    r = np.array([[0, 0, 1.0], [0, 0, 1.0]])
+    S = virial_from_contacts(3, i, j, f, r)
+    P = particle_table(z, frozen=[True, False, False], S=S)
+    C = contacts_table(i, j, f, r, P.id.to_numpy())
+    return profiles.coarse_grain(P, meta(g=(0, 0, -1.0)), C, kernel=kernel, width_d=width_d, stress=stress, dz_d=dz_d)
+
+
+def test_three_stacked_particles_staircase_and_balance():
+    ds = stacked_column()
+    z = ds.z.values
+    szz = ds.sigma_zz.values
+    reach = ds.attrs["width"] + ds.attrs["window"] / 2
+    far = lambda zc: np.abs(z - zc) > reach + 1e-9  # noqa: E731
+    upper = (z > 1.5) & (z < 2.5) & far(1.5) & far(2.5)
+    lower = (z > 0.5) & (z < 1.5) & far(0.5) & far(1.5)
+    # sigma_zz = -(weight above z)/A exactly between particle supports
+    assert np.allclose(szz[upper], -1.0, atol=1e-12) and upper.sum() > 5
+    assert np.allclose(szz[lower], -2.0, atol=1e-12) and lower.sum() > 5
+    assert np.allclose(szz[z > 2.5 + reach + 1e-9], 0.0, atol=1e-12)
+    # static balance d sigma_zz/dz + rho g_z = 0 above the frozen particle's support
+    bal = np.gradient(szz, z) - ds.rho.values
+    sel = z > 0.5 + reach + ds.attrs["dz"]
+    assert np.max(np.abs(bal[sel])) < 2e-3 * ds.rho.max().item()
+    # mass: the two flowing particles only
+    assert abs(float(ds.rho.sum()) * ds.attrs["dz"] - 2.0) < 1e-12
+    assert ds.attrs["mass_error"] < 1e-13
+
+
+def test_three_stacked_particles_virial_method_global_integral():
+    dsv = stacked_column(stress="virial")
+    dsc = stacked_column(stress="contact")
+    dz = dsv.attrs["dz"]
+    for comp in ["sigma_zz", "sigma_xx", "sigma_xz"]:
+        assert abs(float(dsv[comp].sum() - dsc[comp].sum()) * dz) < 1e-12
+    assert abs(float(dsv.sigma_zz.sum()) * dz + 3.0) < 1e-12  # -(1*2 + 1*1)
+
+
+def test_single_contact_compact_kernel():
+    """sigma_ab at the contact point = -f_a r_b / (r_z A) (cg.md C6), all six components."""
+    zi, zj = 3.0, 2.2
+    r = np.array([[0.6, -0.3, zi - zj]])
+    f = np.array([[0.4, 0.7, 2.0]])
+    P = particle_table([zj, zi], x=[0.0, 0.6])
+    C = contacts_table(np.array([1]), np.array([0]), f, r, P.id.to_numpy())
+    L = (2.0, 1.5)
+    ds = profiles.coarse_grain(P, meta(L=L), C, kernel="lucy", width_d=0.2, stress="contact", dz_d=0.01)
+    k = int(np.argmin(np.abs(ds.z.values - 0.5 * (zi + zj))))
+    A = L[0] * L[1]
+    for comp, (a, b) in zip(cg.STRESS_COMPONENTS, cg._COMP_AB):
+        want = -f[0, a] * r[0, b] / (r[0, 2] * A)
+        assert abs(ds[f"sigma_{comp}"].values[k] - want) < 1e-12, comp
+    # density at a particle centre: m W(0)/A with W the windowed Lucy kernel
+    kc = int(np.argmin(np.abs(ds.z.values - zi)))
+    u = ds.z.values[kc] - zi
+    w, c = twin.kernel_wc("lucy", 0.2, 1.0)
+    assert abs(ds.rho.values[kc] - twin.window_weight("lucy", u, w, c, ds.attrs["window"]) / A) < 1e-12
+
+
+def _periodic_case(shift):
+    rng = np.random.default_rng(6)
+    L = 3.0
+    pos, i, j, f, r = dense_bed(rng, n=150, L=L, H=5.0)
+    pos[0, 0] = 0.0  # a particle exactly on the periodic boundary
+    pos[:, 0] = np.mod(pos[:, 0] + shift, L)
+    S = virial_from_contacts(len(pos), i, j, f, r)
+    v = np.column_stack([pos[:, 2], rng.normal(size=len(pos)), 0.1 * rng.normal(size=len(pos))])
+    P = particle_table(pos[:, 2], x=pos[:, 0], v=v, S=S, frozen=pos[:, 2] < 0.7)
+    C = contacts_table(i, j, f, r, P.id.to_numpy())
+    return P, C, meta(L=(L, L))
+
+
+@pytest.mark.parametrize("stress", ["contact", "virial"])
+def test_shift_by_half_box_and_rewrap_changes_nothing(stress):
+    out = []
+    for shift in (0.0, 1.5):
+        P, C, M = _periodic_case(shift)
+        out.append(profiles.coarse_grain(P, M, C, kernel="gaussian", width_d=0.8, stress=stress))
+    for name in profiles.VARIABLES:
+        a, b = out[0][name].values, out[1][name].values
+        ok = np.isfinite(b)
+        assert np.array_equal(np.isfinite(a), ok)
+        assert np.max(np.abs(a[ok] - b[ok]), initial=0) <= 1e-12 * max(np.abs(b[ok]).max(initial=0), 1e-300), name
+
+
+def test_virial_and_contact_methods_global_identity_and_wide_kernel():
+    P, C, M = _periodic_case(0.0)
+    f = C[["fx", "fy", "fz"]].to_numpy()
+    r = C[["dx", "dy", "dz"]].to_numpy()
+    res = {}
+    for stress in ("contact", "virial"):
+        res[stress] = profiles.coarse_grain(P.assign(vx=0.0, vy=0.0, vz=0.0), M, C, kernel="gaussian", width_d=4.0,
+                                            stress=stress)
+    A, dz = 9.0, res["contact"].attrs["dz"]
+    # diagonal and xy: equal integrals; xz, yz of the virial method are the transposes f_z r_x, f_z r_y
+    for comp, (a, b) in zip(cg.STRESS_COMPONENTS, cg._COMP_AB):
+        iv = float(res["virial"][f"sigma_{comp}"].sum()) * A * dz
+        ic = float(res["contact"][f"sigma_{comp}"].sum()) * A * dz
+        assert abs(ic + (f[:, a] * r[:, b]).sum()) < 1e-10 * np.abs(f * r).sum()
+        assert abs(iv + (r[:, a] * f[:, b]).sum()) < 1e-10 * np.abs(f * r).sum()
+
+
+# --------------------------------------------------------------- fields and averaging
+
+
+def test_kinetic_stress_uses_fluctuation_about_local_mean_velocity():
+    rng = np.random.default_rng(7)
+    n = 400
+    z = rng.uniform(0, 10, n)
+    # uniform shear flow, no fluctuations: sigma_k and T vanish only if v' is relative to V(z)
+    v = np.column_stack([np.full(n, 2.0), np.full(n, -1.0), np.full(n, 0.5)])
+    ds = profiles.coarse_grain(particle_table(z, v=v), meta(), kernel="gaussian", width_d=1.0)
+    inside = ds.rho.values > 1e-6 * ds.rho.max().item()
+    for comp in cg.STRESS_COMPONENTS:
+        assert np.max(np.abs(ds[f"sigma_{comp}"].values)) < 1e-12 * ds.rho.max().item() * 4
+    assert np.allclose(ds.vx.values[inside], 2.0, rtol=0, atol=1e-12)
+    assert np.nanmax(np.abs(ds["T"].values)) < 1e-12
+    # two velocities at the same height: sigma_k,xx = -(rho/2)(dv/2)^2*2, T = (dv/2)^2/3
+    P = particle_table([5.0, 5.0], v=[[1.0, 0, 0], [3.0, 0, 0]])
+    ds = profiles.coarse_grain(P, meta(), kernel="gaussian", width_d=1.0)
+    k = int(np.argmax(ds.rho.values))
+    assert abs(ds.sigma_xx.values[k] + ds.rho.values[k] * 1.0) < 1e-12
+    assert abs(ds["T"].values[k] - 1.0 / 3.0) < 1e-12
+    assert abs(ds.p.values[k] - ds.rho.values[k] / 3.0) < 1e-12
+
+
+def test_time_average_of_linear_fields_first_and_block_sem():
+    # particles at fixed heights, snapshot s with mass-weighted velocity u_s and varying mass
+    z = np.linspace(2, 8, 30)
+    us = np.array([1.0, 2.0, 3.0, 5.0, 4.0, 6.0])
+    ms = np.array([1.0, 2.0, 1.0, 3.0, 1.0, 2.0])
+    snaps = [particle_table(z, step=s, v=np.column_stack([np.full(30, us[s]), np.zeros(30), np.zeros(30)]), m=ms[s])
+             for s in range(6)]
+    ds = profiles.coarse_grain(pd.concat(snaps), meta(), kernel="lucy", width_d=1.0, n_blocks=3)
+    k = int(np.argmax(ds.rho.values))
+    assert abs(ds.vx.values[k] - (ms * us).sum() / ms.sum()) < 1e-12  # j averaged first, not V
+    blocks = [((ms * us)[b].sum() / ms[b].sum()) for b in ([0, 1], [2, 3], [4, 5])]
+    assert abs(ds.vx_sem.values[k] - np.std(blocks, ddof=1) / np.sqrt(3)) < 1e-12
+    assert ds.attrs["n_snapshots"] == 6 and ds.attrs["t_start"] == 0.0 and ds.attrs["t_end"] == 5.0
+
+
+def test_no_material_gives_nan_not_inf_and_no_warnings():
+    P, C, M = _periodic_case(0.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        ds = profiles.coarse_grain(P, M, C, kernel="gaussian", width_d=0.5, stress="contact", n_blocks=1)
+        ds2 = profiles.coarse_grain(pd.concat([P, P.assign(step=1, time=1.0)]), M, C, kernel="heaviside",
+                                    stress="virial", n_blocks=2)
+    for d in (ds, ds2):
+        empty = d.rho.values == 0
+        assert empty.any()
+        for name in ["vx", "vy", "vz", "mu", "I", "T", "d_mean", "gamma_dot"]:
+            assert np.all(np.isnan(d[name].values[empty])), name
+        for name in d.data_vars:
+            assert not np.isinf(d[name].values).any(), name
+    # the frozen base: no density but contact stress
+    assert np.isnan(ds.vx_sem.values).all()  # one block: SEM undefined
+
+
+def test_inertial_number_and_mu_definitions():
+    rng = np.random.default_rng(8)
+    n = 2000
+    z = rng.uniform(0, 20, n)
+    v = np.column_stack([0.3 * z + 0.05 * rng.normal(size=n), 0.05 * rng.normal(size=n), 0.05 * rng.normal(size=n)])
+    S = np.column_stack([np.full(n, -2.0), np.full(n, -2.0), np.full(n, -2.0), np.zeros(n), np.full(n, 0.6), np.zeros(n)])
+    P = particle_table(z, v=v, S=S, d=0.9, m=0.4)
+    ds = profiles.coarse_grain(P, meta(L=(5.0, 5.0), rho_p=2.0), kernel="gaussian", width_d=1.5, weighting="volume")
+    k = int(np.argmin(np.abs(ds.z.values - 10.0)))
+    p = ds.p.values[k]
+    assert abs(ds.mu.values[k] - abs(ds.sigma_xz.values[k]) / p) < 1e-12
+    assert abs(ds.I.values[k] - abs(ds.gamma_dot.values[k]) * 0.9 / np.sqrt(p / 2.0)) < 1e-12
+    assert abs(ds.gamma_dot.values[k] - 0.3) < 0.05
+    assert abs(ds.d_mean.values[k] - 0.9) < 1e-12
+
+
+# ------------------------------------------------------------------------- output
+
+
+def test_profiles_netcdf_roundtrip_plot_and_cli(tmp_path):
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+    import xarray as xr
+    import yaml
+
+    P, C, M = _periodic_case(0.0)
+    ppath, cpath = tmp_path / "particles.parquet", tmp_path / "contacts.parquet"
+    t = pa.Table.from_pandas(pd.concat([P, P.assign(step=10, time=1.0)]), preserve_index=False)
+    pq.write_table(t.replace_schema_metadata({b"granflow": json.dumps(M).encode()}), ppath)
+    pq.write_table(pa.Table.from_pandas(pd.concat([C, C.assign(step=10)]), preserve_index=False), cpath)
+    case = tmp_path / "case.yaml"
+    case.write_text(yaml.safe_dump({"case": "couette/V~1", "flow": "couette", "parameters": {"d": 1.0, "mu": 0.5},
+                                    "derived": {"gravity": [0, 0, 0], "frozen_types": [3, 4], "note": None}}))
+    out, png = tmp_path / "profiles.nc", tmp_path / "profiles.png"
+    rc = profiles.main([str(ppath), "-o", str(out), "--contacts", str(cpath), "--case", str(case), "--kernel", "lucy",
+                        "--width-d", "1.2", "--stress", "contact", "--weighting", "volume", "--n-blocks", "2",
+                        "--plot", str(png)])
+    assert rc == 0
+    ds = xr.open_dataset(out)
+    ref = profiles.coarse_grain(pd.concat([P, P.assign(step=10, time=1.0)]), M, pd.concat([C, C.assign(step=10)]),
+                                kernel="lucy", width_d=1.2, stress="contact", weighting="volume", n_blocks=2)
+    for name in profiles.VARIABLES:
+        assert ds[name].attrs["units"] and ds[name].attrs["long_name"]
+        np.testing.assert_array_equal(ds[name].values, ref[name].values)
+        assert f"{name}_sem" in ds
+    a = ds.attrs
+    assert a["kernel"] == "lucy" and a["stress_method"] == "contact" and a["weighting"] == "volume"
+    assert a["cutoff"] == 1.0 and abs(a["width"] - 1.2) < 1e-12 and a["n_snapshots"] == 2
+    assert a["case"] == "couette/V~1" and a["parameters_mu"] == 0.5 and list(a["derived_frozen_types"]) == [3, 4]
+    assert a["mass_error"] < 1e-12 and "momentum_residual" in a
+    assert png.stat().st_size > 10_000
+    # bad input speaks: contact stress without contacts
+    assert profiles.main([str(ppath), "-o", str(out), "--stress", "contact"]) == 2
+
+
+def test_momentum_residual_small_for_static_hydrostatic_bed():
+    """A layered static bed under gravity, forces from exact equilibrium: residual ~ 0."""
+    L, nl, per = 2.0, 30, 8
+    g = -1.0
+    zs = np.arange(nl) * 1.0 + 0.5
+    rng = np.random.default_rng(9)
+    z = np.repeat(zs, per)
+    n = len(z)
+    frozen = z < 1.0
+    # each particle in layer l rests on one particle of layer l-1 with force = weight above
+    i = np.arange(per, n)
+    j = i - per
+    above = (nl - 1 - (i // per)) + 1.0  # particles resting on this contact, per column
+    f = np.column_stack([np.zeros(len(i)), np.zeros(len(i)), -g * above])
+    r = np.column_stack([np.zeros(len(i)), np.zeros(len(i)), np.ones(len(i))])
+    P = particle_table(z, x=rng.uniform(0, L, n), frozen=frozen, S=virial_from_contacts(n, i, j, f, r))
+    C = contacts_table(i, j, f, r, P.id.to_numpy())
+    res = {}
+    for stress in ("contact", "virial"):
+        res[stress] = ds = profiles.coarse_grain(P, meta(L=(L, L), g=(0, 0, g)), C, kernel="gaussian", width_d=1.0,
+                                                 stress=stress)
+        assert ds.attrs["momentum_residual"] < 1e-3, stress
+        # bulk sigma_zz = -(weight above z)/A (linear hydrostatic profile)
+        z = ds.z.values
+        bulk = (z > 4) & (z < nl - 4)
+        want = g * per * (nl - z) / L**2
+        assert np.max(np.abs(ds.sigma_zz.values[bulk] - want[bulk])) < 5e-4 * per * nl / L**2  # ripple of the cut Gaussian (e^-4.5 jump)
+    # the virial and contact fields agree in the bulk when w = d on a layered bed
+    # (the centre spreading is a two-point rule whose error is the lattice ripple)
+    z = res["contact"].z.values
+    bulk = (z > 4) & (z < nl - 4)
+    a, b = res["virial"].sigma_zz.values[bulk], res["contact"].sigma_zz.values[bulk]
+    assert np.max(np.abs(a - b)) <= 5e-4 * np.abs(b).max()
+    # and a narrow kernel (w = d/4) shows the centre-spreading error of cg.md D
+    narrow = {s: profiles.coarse_grain(P, meta(L=(L, L), g=(0, 0, g)), C, kernel="gaussian", width_d=0.25, stress=s)
+              for s in ("contact", "virial")}
+    assert narrow["virial"].attrs["momentum_residual"] > 10 * narrow["contact"].attrs["momentum_residual"]

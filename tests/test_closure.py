@@ -1,0 +1,213 @@
+"""FNO, baselines and training: each checked against an independent computation."""
+
+from __future__ import annotations
+
+import json
+import time
+
+import numpy as np
+import pytest
+import torch
+import xarray as xr
+
+from granflow import baselines as bl
+from granflow import dataset as gd
+from granflow import train as gt
+from granflow.fno import FNO1d, SpectralConv1d, count_parameters
+from test_dataset import RULES, TRUE, mu_law, write_sweep
+
+torch.set_num_threads(2)
+
+
+# ----------------------------------------------------------------------------- mu(I) fit
+def test_mu_I_fit_recovers_parameters_noise_free():
+    I = np.logspace(-4, 0, 60)
+    fit = bl.fit_mu_I(mu_law(I), I, p0=(0.38, 0.64, 0.279))
+    for k in ("mu_s", "mu_2", "I_0"):
+        assert fit[k] == pytest.approx(TRUE[k], rel=1e-6)
+
+
+def test_mu_I_fit_recovers_parameters_within_uncertainty_noisy():
+    rng = np.random.default_rng(1)
+    I = np.logspace(-4, 0, 400)
+    hits = 0
+    for trial in range(5):
+        mu = mu_law(I) + 0.01 * rng.standard_normal(I.size)
+        fit = bl.fit_mu_I(mu, I)
+        hits += all(abs(fit[k] - TRUE[k]) < 3 * fit[f"{k}_err"] for k in TRUE)
+        assert 0 < fit["mu_s_err"] < 0.01 and fit["rms"] == pytest.approx(0.01, rel=0.15)
+    assert hits >= 4  # 3 sigma on 3 parameters: almost always
+
+
+def test_mu_I_inversion_and_floor():
+    I = np.logspace(-3, -0.5, 20)
+    np.testing.assert_allclose(bl.I_of_mu(mu_law(I), **TRUE, I_floor=1e-6), I, rtol=1e-10)
+    below = bl.I_of_mu(np.array([0.1, TRUE["mu_s"]]), **TRUE, I_floor=1e-5)
+    np.testing.assert_array_equal(below, [1e-5, 1e-5])
+    phi = bl.fit_phi_I(0.6 - 0.2 * I, I)
+    assert phi["phi_0"] == pytest.approx(0.6) and phi["b"] == pytest.approx(0.2)
+
+
+# ----------------------------------------------------------------------------- FNO
+def test_spectral_conv_equals_direct_dft():
+    torch.manual_seed(0)
+    cin, cout, modes, n = 3, 4, 5, 24
+    layer = SpectralConv1d(cin, cout, modes).double()
+    x = torch.randn(2, cin, n, dtype=torch.float64)
+    got = layer(x).detach().numpy()
+    w = layer.weight.detach().numpy()
+    R = w[..., 0] + 1j * w[..., 1]                       # (cin, cout, modes)
+    xn = x.numpy()
+    nn_ = np.arange(n)
+    want = np.zeros((2, cout, n))
+    for k in range(modes):
+        e = np.exp(-2j * np.pi * k * nn_ / n)
+        ck = (xn * e).sum(-1) / n                         # (B, cin), forward-normalised DFT
+        wk = np.einsum("bi,io->bo", ck, R[:, :, k])      # (B, cout)
+        basis = np.exp(2j * np.pi * k * nn_ / n)
+        # Hermitian reconstruction of a real signal: DC counted once (real part), others twice
+        term = wk.real[..., None] * np.ones(n) if k == 0 else 2 * (wk[..., None] * basis).real
+        want += term
+    np.testing.assert_allclose(got, want, atol=1e-10, rtol=1e-6)
+
+
+def test_parameter_count():
+    m = FNO1d(4, 1, modes=8, width=16, n_layers=3, padding=0.25)
+    lift = (4 * 32 + 32) + (32 * 16 + 16)
+    spec = 3 * 16 * 16 * 8 * 2
+    skip = 3 * (16 * 16 + 16)
+    proj = (16 * 32 + 32) + (32 * 1 + 1)
+    assert count_parameters(m) == m.n_params() == lift + spec + skip + proj
+
+
+def test_fno_resolution_consistent():
+    torch.manual_seed(0)
+    model = FNO1d(2, 1, modes=8, width=16, n_layers=3, padding=0.25).double().eval()
+
+    def inp(n):
+        xi = (np.arange(n) + 0.5) / n
+        f = np.sin(2 * np.pi * xi) + 0.5 * np.cos(np.pi * xi)
+        return torch.tensor(np.stack([f, xi])[None])
+
+    with torch.no_grad():
+        y1 = model(inp(64))[0, 0].numpy()
+        y2 = model(inp(128))[0, 0].numpy()
+    y2c = 0.5 * (y2[0::2] + y2[1::2])  # fine cells pairwise onto the coarse cell centres
+    inner = slice(4, -4)  # the two-cell average is second-order off only where curvature is high
+    rel = np.linalg.norm(y2c[inner] - y1[inner]) / np.linalg.norm(y1[inner])
+    assert rel < 0.02, rel
+
+
+def _smoothing_task(n_samples, n=64, seed=0):
+    """u random smooth; v = Gaussian smoothing (sigma 0.08) of u on [0,1], non-periodic."""
+    rng = np.random.default_rng(seed)
+    xi = (np.arange(n) + 0.5) / n
+    K = np.exp(-0.5 * ((xi[:, None] - xi[None]) / 0.08) ** 2)
+    K /= K.sum(1, keepdims=True)
+    u = np.zeros((n_samples, n))
+    for k in range(1, 6):
+        u += (rng.standard_normal((n_samples, 1)) * np.sin(np.pi * k * xi)
+              + rng.standard_normal((n_samples, 1)) * np.cos(np.pi * k * xi)) / k
+    v = u @ K.T + 2.0
+    x = np.stack([u, np.broadcast_to(xi, u.shape)], axis=1).astype(np.float32)
+    return x, v[:, None, :]
+
+
+def test_fno_learns_nonlocal_operator_and_beats_pointwise_mlp():
+    x, y = _smoothing_task(64)
+    xt, yt = _smoothing_task(40, seed=1)
+    cfg = gt.resolve_config({"lr": 1e-2, "batch_size": 32, "seed": 0, "weight_decay": 0.0})
+    norm = gt.Normaliser.fit(y)
+    gt.set_determinism(0, 2)
+    m = np.ones_like(y, dtype=np.float32)
+    t0 = time.perf_counter()
+    fno, _ = gt.fit_operator(FNO1d(2, 1, modes=8, width=16, n_layers=2, padding=0.25),
+                             x, y, m, norm, cfg, epochs=80)
+    t_fno = time.perf_counter() - t0
+    mlp, _ = gt.fit_operator(bl.PointwiseMLP(2, 1, (64, 64)), x, y, m, norm, cfg, epochs=80)
+    e_fno = gt.zone_metrics(gt.predict(fno, xt, norm)[:, 0], yt[:, 0], np.ones_like(yt[:, 0]))["rel_l2"]
+    e_mlp = gt.zone_metrics(gt.predict(mlp, xt, norm)[:, 0], yt[:, 0], np.ones_like(yt[:, 0]))["rel_l2"]
+    print(f"smoothing operator: FNO rel L2 {e_fno:.4f} ({t_fno:.1f} s), pointwise MLP {e_mlp:.4f}")
+    assert e_fno < 0.02   # measured 0.0136 (1.4 s on 2 cores)
+    assert e_fno < 0.2 * e_mlp  # the MLP cannot see neighbours: measured 0.072
+
+
+# ----------------------------------------------------------------------------- train
+SMALL = {"modes": 6, "width": 12, "n_layers": 2, "epochs": 25, "batch_size": 4, "mlp_epochs": 25,
+         "mlp_hidden": [16], "inference_repeats": 2, "lr": 5e-3}
+
+
+@pytest.fixture(scope="module")
+def synthetic_dataset(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("sweep")
+    profs, yamls = write_sweep(tmp)
+    bench = [p.replace("profiles.nc", "bench.tsv") for p in profs]
+    ds = gd.build_dataset(profs, yamls, n_xi=32, wall_layer_d=2.0, split_rules=RULES, seed=0,
+                          benchmark_paths=bench)
+    fine = gd.build_dataset(profs, yamls, n_xi=64, wall_layer_d=2.0, split_rules=RULES, seed=0)
+    return ds, fine
+
+
+def test_train_is_deterministic(synthetic_dataset):
+    ds, _ = synthetic_dataset
+    _, m1, _ = gt.train(ds, SMALL)
+    _, m2, _ = gt.train(ds, SMALL)
+    for s, per in m1["metrics"].items():
+        for o, models in per.items():
+            for name, v in models.items():
+                for k, a in v.items():
+                    b = m2["metrics"][s][o][name][k]
+                    if a is None:
+                        assert b is None
+                    else:
+                        assert b == pytest.approx(a, abs=1e-6, rel=1e-6), (s, o, name, k)
+
+
+def test_train_metrics_and_outputs(synthetic_dataset, tmp_path):
+    ds, fine = synthetic_dataset
+    model, metrics, history = gt.train(ds, SMALL, fine_dataset=fine)
+    met = metrics["metrics"]
+    assert set(met) >= {"train", "test_interp", "test_extrap"}
+    ti = met["test_interp"]["log10_I"]
+    assert set(ti) == {"fno", "mu_I", "mlp", "mean"}
+    for k in ("rel_l2", "rmse", "rmse_creeping", "rmse_flowing"):
+        assert k in ti["fno"]
+    # the local law fitted on train (I > 1e-3) follows the synthetic law in the flowing range;
+    # mu_2 and I_0 are correlated when train has I <~ 0.4 only, so compare the curve
+    fit = metrics["mu_I_fit"]
+    Ig = np.logspace(-1.5, -0.5, 20)
+    dev = np.abs(bl.mu_of_I(Ig, fit["mu_s"], fit["mu_2"], fit["I_0"]) - mu_law(Ig)).max()
+    assert dev < 0.02, (fit, dev)  # measured 0.011: the creeping tail (I > 1e-3, mu < mu_s) pulls mu_s down
+    # mean-profile baseline: exactly the train nanmean
+    y = gt.stack(ds, ["log10_I"])
+    tr = ds["split"].values.astype(str) == "train"
+    np.testing.assert_allclose(history["predictions"]["log10_I_mean"].values[0], np.nanmean(y[tr, 0], 0))
+    assert metrics["fno"]["n_params"] == model.n_params()
+    sp = metrics["fno"]["speedup_vs_dem"]["median"]
+    assert sp == pytest.approx(12.5 / metrics["fno"]["inference_seconds_per_profile"], rel=1e-9)
+    assert metrics["resolution"]["n_xi_fine"] == 64
+    r = metrics["resolution"]["rel_l2_ratio_fine_over_coarse"]["train"]["log10_I"]
+    assert 0.5 < r < 2.0
+    gt.save(model, metrics, history, tmp_path / "model", ds)
+    for f in ("model.pt", "metrics.json", "predictions.nc", "mu_I.png", "predictions.png", "training.png"):
+        assert (tmp_path / "model" / f).stat().st_size > 0
+    json.loads((tmp_path / "model" / "metrics.json").read_text())
+    loaded, ck = gt.load_model(tmp_path / "model" / "model.pt")
+    x = gt.prepare_inputs(ds, metrics["config"], gt.Normaliser(**ck["normalisers"]["inputs"]))
+    pred = gt.predict(loaded, x, gt.Normaliser(**ck["normalisers"]["outputs"]))
+    np.testing.assert_allclose(pred[:, 0], history["predictions"]["log10_I_fno"].values, atol=1e-6)
+
+
+def test_forward_direction_and_cli(synthetic_dataset, tmp_path):
+    ds, _ = synthetic_dataset
+    path = tmp_path / "dataset.nc"
+    ds.to_netcdf(path)
+    cfg = tmp_path / "train.json"
+    cfg.write_text(json.dumps({**SMALL, "direction": "forward", "epochs": 5, "mlp_epochs": 5}))
+    assert gt.main([str(path), "-o", str(tmp_path / "m"), "--config", str(cfg)]) == 0
+    met = json.loads((tmp_path / "m" / "metrics.json").read_text())
+    assert met["task"]["inputs"] == ["log10_I", "phi", "xi"] and met["task"]["outputs"] == ["mu"]
+    # forward local mu(I) on the flowing points of train is the fitted law itself: small error
+    assert met["metrics"]["train"]["mu"]["mu_I"]["rmse_flowing"] < 0.01
+    with pytest.raises(ValueError, match="unknown train config"):
+        gt.resolve_config({"epoch": 3})

@@ -1,0 +1,97 @@
+"""The whole workflow, end to end, on the smoke sweep; failures as a user sees them."""
+from __future__ import annotations
+
+import json
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+import xarray as xr
+import yaml
+
+from conftest import ROOT, tiny_config
+
+pytestmark = pytest.mark.workflow
+
+
+def snakemake(workdir: Path, configfile: Path, *extra: str, check: bool = True):
+    cmd = [str(ROOT / ".venv" / "bin" / "snakemake"), "--snakefile", str(ROOT / "Snakefile"),
+           "--directory", str(workdir), "--configfile", str(configfile), "--cores", "2",
+           *extra]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if check and proc.returncode != 0:
+        raise AssertionError(f"snakemake failed:\n{proc.stdout[-4000:]}\n{proc.stderr[-6000:]}")
+    return proc
+
+
+@pytest.fixture(scope="module")
+def smoke(tmp_path_factory, lmp_available):
+    workdir = tmp_path_factory.mktemp("smoke")
+    snakemake(workdir, ROOT / "config" / "smoke.yaml")
+    return workdir
+
+
+def test_smoke_outputs_follow_the_contract(smoke):
+    cfg = yaml.safe_load((ROOT / "config" / "smoke.yaml").read_text())
+    runs = sorted((smoke / "results" / "runs").glob("*/*/case.yaml"))
+    assert len(runs) == sum(np.prod([len(v) for v in s.get("vary", {}).values()])
+                            for s in cfg["studies"])
+    for case_yaml in runs:
+        folder = case_yaml.parent
+        for name in ("in.lmp", "log.lammps", "thermo.parquet", "particles.parquet",
+                     "profiles.nc", "profiles.png", "run.yaml"):
+            assert (folder / name).exists(), folder / name
+        assert not (folder / "particles.dump").exists()  # temp(): removed after parsing
+        with xr.open_dataset(folder / "profiles.nc") as ds:
+            assert float(ds.attrs["mass_error"]) < 1e-10
+            for var in ("phi", "rho", "vx", "sigma_zz", "p", "mu", "I", "gamma_dot", "T"):
+                assert var in ds and f"{var}_sem" in ds, var
+                assert not np.isinf(ds[var].values).any(), var
+    with xr.open_dataset(smoke / "results" / "dataset" / "dataset.nc") as ds:
+        assert ds.sizes["case"] == len(runs)
+        assert set(np.unique(ds["split"].values)) >= {"train"}
+    metrics = json.loads((smoke / "results" / "model" / "metrics.json").read_text())
+    assert metrics["n_params"] > 0 and metrics["train_seconds"] > 0
+    for bench in ("simulate", "parse", "coarse_grain"):
+        assert len(list((smoke / "results" / "benchmarks" / bench).glob("*/*.tsv"))) == len(runs)
+
+
+def test_second_run_has_nothing_to_do(smoke):
+    proc = snakemake(smoke, ROOT / "config" / "smoke.yaml", "-n")
+    assert "Nothing to be done" in proc.stdout + proc.stderr
+
+
+def test_report_holds_every_figure(smoke):
+    snakemake(smoke, ROOT / "config" / "smoke.yaml", "--report", str(smoke / "report.zip"))
+    import zipfile
+    names = zipfile.ZipFile(smoke / "report.zip").namelist()
+    assert sum(n.endswith("profiles.png") for n in names) >= 1
+    assert any(n.endswith("mu_I.png") for n in names)
+
+
+def test_bad_config_fails_before_any_job(tmp_path):
+    cfg = tiny_config()
+    cfg["studies"][2]["base"]["tehta"] = 20
+    path = tmp_path / "bad.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    proc = snakemake(tmp_path, path, check=False)
+    assert proc.returncode != 0
+    out = proc.stdout + proc.stderr
+    assert "tehta" in out and "'chute'" in out
+    assert not (tmp_path / "results").exists()
+
+
+def test_failing_case_names_case_and_cause(tmp_path, lmp_available):
+    cfg = tiny_config(steps_per_collision=2, unsafe_allow_large_dt=True)
+    cfg["studies"] = [s for s in cfg["studies"] if s["name"] == "gravity_shear"]
+    path = tmp_path / "unstable.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    target = "results/runs/gravity_shear/seed~1/run.yaml"
+    proc = snakemake(tmp_path, path, target, check=False)
+    assert proc.returncode != 0
+    out = proc.stdout + proc.stderr
+    assert "case gravity_shear/seed~1: " in out
+    assert "last lines of log.lammps" in out
+    folder = tmp_path / "results" / "runs" / "gravity_shear" / "seed~1"
+    assert not (folder / "run.yaml").exists() and not (folder / "particles.dump").exists()
