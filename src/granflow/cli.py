@@ -41,3 +41,23 @@ def main(argv: list[str] | None = None) -> int:
 
 if __name__ == "__main__":
     sys.exit(main())
+
+
+def run_logged(stage_main, argv: list[str], log_path: str) -> None:
+    """Run a stage's main(argv) with its output in `log_path` (for the workflow's scripts).
+
+    On failure the stage's message (its one-line cause and what follows it) is repeated
+    on the real stderr, so Snakemake shows it, and the job exits non-zero.
+    """
+    with open(log_path, "w") as log:
+        saved = sys.stdout, sys.stderr
+        sys.stdout = sys.stderr = log
+        try:
+            rc = int(stage_main(argv) or 0)
+        finally:
+            sys.stdout, sys.stderr = saved
+    if rc != 0:
+        with open(log_path) as fh:
+            text = fh.read().strip()
+        print(text, file=sys.stderr)
+        raise SystemExit(rc)

@@ -320,9 +320,11 @@ def build_dataset(profile_paths: list[str], case_yaml_paths: list[str], *, n_xi:
                                    d_param=_scalar(case["parameters"].get("d")))
         except ValueError as err:
             raise ValueError(f"{ppath}: {err}") from None
-        kn = _scalar(case["parameters"].get("kn", prof.attrs.get("kn")))
+        kn = _scalar(case["parameters"].get("kn") or (case.get("derived") or {}).get("kn")
+                     or prof.attrs.get("kn"))
         if kn is None:
-            raise ValueError(f"{cpath}: parameters has no kn, needed for p_star = p d / kn")
+            raise ValueError(f"{cpath}: neither parameters.kn nor derived.kn is set; "
+                             "it is needed for p_star = p d / kn")
         f = res["fields"]
         f["p_star"] = f["p"] * res["d"] / kn
         with np.errstate(invalid="ignore", divide="ignore"):

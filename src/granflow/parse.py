@@ -118,6 +118,8 @@ _COMPUTE_RE = re.compile(r"^c_(\w+)\[([1-6])\]$")
 
 ROWS_PER_GROUP = 1 << 17  # ~128k rows (~25 MB of arrow data) per parquet row group
 CHUNK = 1 << 24  # 16 MiB read size
+BATCH = 1 << 22  # ~4 MiB of number lines (several frames) per read_csv call
+BLOCK = 1 << 20  # read_csv block: the unit of its multi-threaded parsing
 
 
 # ---------------------------------------------------------------------------------------
@@ -139,6 +141,7 @@ class Frame:
     complete: bool = True  # False: the file ended inside this frame
     problem: str = ""
     offset: int = 0  # byte offset of the data block in the (decompressed) file
+    nlines: int = -1  # number of b"\n" in data
 
 
 def _open(path: Path):
@@ -218,7 +221,7 @@ def _iter_frames(path: Path, kind: str) -> Iterator[Frame]:
             ds = hdr_end + 1
             search = ds
             while True:
-                de = buf.find(b"ITEM:", search)
+                de = _find_item(buf, search)
                 if de >= 0:
                     break
                 search = max(ds, len(buf) - 5)
@@ -230,6 +233,7 @@ def _iter_frames(path: Path, kind: str) -> Iterator[Frame]:
                 search -= shift
             fr.data = memoryview(buf)[ds:de]
             fr.offset = base + ds
+            fr.nlines = buf.count(b"\n", ds, de)
             if de == len(buf) and de > ds and buf[de - 1] != 0x0A:
                 fr.complete = False
                 fr.problem = "the last data line is cut off (the file ends inside it)"
@@ -238,6 +242,16 @@ def _iter_frames(path: Path, kind: str) -> Iterator[Frame]:
                 return
             pos = de
             index += 1
+
+
+def _find_item(buf: bytes, start: int) -> int:
+    """``buf.find(b"ITEM:", start)``, several times faster on number blocks: a one-byte
+    find is a memchr, and number lines have no ``I`` (LAMMPS writes ``inf``, ``nan``)."""
+    while True:
+        k = buf.find(b"I", start)
+        if k < 0 or buf.startswith(b"ITEM:", k):
+            return k
+        start = k + 1
 
 
 def _header_partial(text: bytes, count_item: bytes):
@@ -417,33 +431,119 @@ def _particle_plan(path, fr: Frame):
     return types, mapping, dropped
 
 
+_ARROW_TYPES = {np.dtype(np.int64): pa.int64(), np.dtype(np.int32): pa.int32(),
+                np.dtype(np.float64): pa.float64()}
+
+
+def _arrow(a: np.ndarray) -> pa.Array:
+    """numpy -> arrow (zero-copy for numbers) without ``pa.array``, whose first call in a
+    process imports pandas (0.5-1 s, longer than parsing 100 MB)."""
+    a = np.ascontiguousarray(a)
+    if a.dtype == np.bool_:
+        return pa.Array.from_buffers(pa.bool_(), a.size,
+                                     [None, pa.py_buffer(np.packbits(a, bitorder="little"))])
+    return pa.Array.from_buffers(_ARROW_TYPES[a.dtype], a.size, [None, pa.py_buffer(a)])
+
+
+_NUMPY_TYPES = {t: d for d, t in _ARROW_TYPES.items()}
+
+
+def _numpy(col: pa.ChunkedArray) -> np.ndarray:
+    """``col.to_numpy()`` (read-only) without its pandas import, for numbers without nulls."""
+    dtype = _NUMPY_TYPES.get(col.type)
+    if dtype is None or col.null_count:
+        return col.to_numpy()
+    parts = [np.frombuffer(ch.buffers()[1], dtype, count=len(ch),
+                           offset=ch.offset * dtype.itemsize) for ch in col.chunks]
+    if len(parts) == 1:
+        return parts[0]
+    return np.concatenate(parts) if parts else np.empty(0, dtype)
+
+
+def _frame_time(fr: Frame, dt) -> float:
+    return fr.time if fr.time is not None else fr.step * dt
+
+
 def _particle_table(tab: pa.Table, fr: Frame, mapping, frozen_types, dt) -> pa.Table:
+    return _particles_of(tab, [fr], [tab.num_rows], mapping, frozen_types, dt)
+
+
+def _particles_of(tab: pa.Table, frames: list[Frame], counts: list[int], mapping,
+                  frozen_types, dt) -> pa.Table:
+    """Contract table of the rows of `tab`: counts[k] rows of frames[k], in order."""
     n = tab.num_rows
-    if fr.time is not None:
-        t = fr.time
+    if len(frames) == 1:
+        step = np.full(n, frames[0].step, dtype=np.int64)
+        time = np.full(n, _frame_time(frames[0], dt), dtype=np.float64)
     else:
-        t = fr.step * dt
-    cols = {
-        "step": pa.array(np.full(n, fr.step, dtype=np.int64)),
-        "time": pa.array(np.full(n, t, dtype=np.float64)),
-    }
+        step = np.repeat(np.array([fr.step for fr in frames], dtype=np.int64), counts)
+        time = np.repeat(np.array([_frame_time(fr, dt) for fr in frames], dtype=np.float64),
+                         counts)
+    cols = [_arrow(step), _arrow(time)]
     nan = None
     for c in ("id", "type") + FLOAT_COLUMNS:
         src = mapping.get(c)
         if src is None:
             if nan is None:
-                nan = pa.array(np.full(n, np.nan))
-            cols[c] = nan
+                nan = _arrow(np.full(n, np.nan))
+            cols.append(nan)
         elif c == "diameter" and src == mapping.get("__radius__"):
-            cols[c] = pa.array(tab.column(src).to_numpy() * 2.0)
+            cols.append(_arrow(_numpy(tab.column(src)) * 2.0))
         else:
-            cols[c] = tab.column(src)
+            cols.append(tab.column(src))
     if "frozen" in mapping:
-        cols["frozen"] = pa.array(tab.column(mapping["frozen"]).to_numpy() != 0)
+        cols.append(_arrow(_numpy(tab.column(mapping["frozen"])) != 0))
     else:
-        types = tab.column(mapping["type"]).to_numpy()
-        cols["frozen"] = pa.array(np.isin(types, np.asarray(frozen_types, dtype=np.int64)))
-    return pa.Table.from_pydict(cols, schema=PARTICLE_SCHEMA)
+        types = _numpy(tab.column(mapping["type"]))
+        cols.append(_arrow(np.isin(types, np.asarray(frozen_types, dtype=np.int64))))
+    return pa.Table.from_arrays(cols, schema=PARTICLE_SCHEMA)
+
+
+def _batchable(fr: Frame) -> bool:
+    """A frame whose number block can be parsed joined with its neighbours': exactly
+    NUMBER OF ATOMS newline-terminated lines and no trailing blank (dump local style)."""
+    data = fr.data
+    if fr.n <= 0 or fr.nlines != fr.n or len(data) == 0 or data[-1] != 0x0A:
+        return False
+    nl = bytes(data[:4096]).find(b"\n")
+    return nl > 0 and data[nl - 1] != 0x20
+
+
+def _read_joined(frames: list[Frame], names: list[str], types: dict) -> pa.Table | None:
+    """Parse the number blocks of several frames in one ``read_csv`` call.
+
+    Returns None when that cannot be trusted to split back into the frames exactly (a
+    ``\r``, a parse error, a row count other than the sum of NUMBER OF ATOMS): the caller
+    then parses frame by frame, which also finds and words the error.
+    """
+    data = b"".join([fr.data for fr in frames])
+    if b"\r" in data:
+        return None
+    try:
+        tab = pacsv.read_csv(
+            pa.BufferReader(data),
+            read_options=pacsv.ReadOptions(column_names=names, block_size=BLOCK,
+                                           use_threads=True),
+            parse_options=pacsv.ParseOptions(delimiter=" ", quote_char=False,
+                                             double_quote=False, escape_char=False),
+            convert_options=pacsv.ConvertOptions(column_types=types, strings_can_be_null=False,
+                                                 quoted_strings_can_be_null=False),
+        )
+    except pa.ArrowInvalid:
+        return None
+    if tab.num_rows != sum(fr.n for fr in frames):
+        return None
+    return tab
+
+
+class _Then:
+    """Stands in for the frame iterator: the frame that follows is already known."""
+
+    def __init__(self, fr: Frame):
+        self.fr = fr
+
+    def peek_next(self):
+        return self.fr
 
 
 # ---------------------------------------------------------------------------------------
@@ -555,38 +655,112 @@ def parse_particles(dump_path, out_path, *, metadata: dict | None = None, frozen
     t0 = _time.perf_counter()
     frames = _peekable(_iter_frames(path, "ATOMS"))
     out = _AtomicParquet(out_path, PARTICLE_SCHEMA)
+    n_frames = n_rows = dropped = 0
+    first: Frame | None = None
+    boxes = []
+    types = mapping = None
+    batch: list[Frame] = []  # frames collected for one read_csv call (same plan)
+    batch_bytes = 0
+    # batches handed to the parse thread, oldest first: the next batch is parsed there
+    # while this thread splits frames and writes; at most two in flight
+    inflight: list[tuple[list[Frame], Future | None]] = []
+    parser = ThreadPoolExecutor(1, thread_name_prefix="granflow-parse")
+
+    def written(fr: Frame, rows: int):
+        nonlocal n_frames, n_rows, first
+        if first is None:
+            first = fr
+        boxes.append(fr.box)
+        n_frames += 1
+        n_rows += rows
+
+    def one(fr: Frame, nxt) -> bool:
+        """Parse, check and write one frame on its own; False: stop (frame dropped)."""
+        nonlocal dropped
+        tab = _read_block(path, fr, fr.columns, types)
+        if tab.num_rows < fr.n:
+            _truncated_last(path, fr, tab.num_rows, nxt, allow_truncated)
+            dropped += 1
+            return False
+        out.write(_particle_table(tab, fr, mapping, frozen_types, dt))
+        written(fr, tab.num_rows)
+        return True
+
+    def finish(todo: list[Frame], fut: Future | None, nxt) -> bool:
+        """Write a parsed batch; `nxt` tells what follows it. False: stop."""
+        tab = fut.result() if fut is not None else None
+        if tab is None:  # frame by frame, exactly as strict (and worded) as ever
+            for k, fr in enumerate(todo):
+                if not one(fr, _Then(todo[k + 1]) if k + 1 < len(todo) else nxt):
+                    return False
+            return True
+        counts = [fr.n for fr in todo]
+        ptab = _particles_of(tab, todo, counts, mapping, frozen_types, dt)
+        off = 0
+        for fr, n in zip(todo, counts):
+            out.write(ptab.slice(off, n))  # zero-copy; row groups stay frame-aligned
+            written(fr, n)
+            off += n
+        return True
+
+    def submit():
+        """Hand the collected batch to the parse thread; finish the one before it."""
+        nonlocal batch, batch_bytes
+        todo, batch, batch_bytes = batch, [], 0
+        fut = parser.submit(_read_joined, todo, todo[0].columns, types) if len(todo) > 1 \
+            else None
+        inflight.append((todo, fut))
+        if len(inflight) > 1:
+            prev, pfut = inflight.pop(0)
+            finish(prev, pfut, _Then(todo[0]))  # a frame follows: raises, never stops
+
+    def drain(nxt) -> bool:
+        """Finish all collected and in-flight frames in order; `nxt`: what follows."""
+        if batch:
+            submit()
+        while inflight:
+            todo, fut = inflight.pop(0)
+            if not finish(todo, fut, _Then(inflight[0][0][0]) if inflight else nxt):
+                return False
+        return True
+
     try:
-        n_frames = n_rows = dropped = 0
-        first: Frame | None = None
-        boxes = []
         missing: set[str] = set()
         dropped_cols: set[str] = set()
         plan_key = None
+        stop = False
         for fr in frames:
+            # anything but a batchable frame first finishes the frames before it, so that
+            # errors come in file order, as frame-by-frame parsing gives them
             if not fr.complete:
+                drain(_Then(fr))
                 _truncated_last(path, fr, None, frames, allow_truncated)
                 dropped += 1
+                stop = True
                 break
             if fr.time is None and dt is None:
+                drain(_Then(fr))
                 raise DumpFormatError(
                     f"{_where(path, fr)}: no 'ITEM: TIME' in the frame and no dt given: "
                     "write the dump with 'dump_modify ... time yes' or pass dt (--dt)")
             if tuple(fr.columns) != plan_key:
+                drain(_Then(fr))
                 types, mapping, dcols = _particle_plan(path, fr)
                 plan_key = tuple(fr.columns)
                 dropped_cols.update(dcols)
                 missing.update(c for c in FLOAT_COLUMNS if c not in mapping)
-            tab = _read_block(path, fr, fr.columns, types)
-            if tab.num_rows < fr.n:
-                _truncated_last(path, fr, tab.num_rows, frames, allow_truncated)
-                dropped += 1
+            if _batchable(fr):
+                batch.append(fr)
+                batch_bytes += len(fr.data)
+                if batch_bytes >= BATCH:
+                    submit()
+                continue
+            drain(_Then(fr))
+            if not one(fr, frames):
+                stop = True
                 break
-            out.write(_particle_table(tab, fr, mapping, frozen_types, dt))
-            if first is None:
-                first = fr
-            boxes.append(fr.box)
-            n_frames += 1
-            n_rows += tab.num_rows
+        if not stop:
+            drain(frames)
         if first is None:
             raise DumpFormatError(f"{path}: no complete frame in the dump")
         meta = _base_meta(first, metadata)
@@ -601,6 +775,7 @@ def parse_particles(dump_path, out_path, *, metadata: dict | None = None, frozen
         out.abort()
         raise
     finally:
+        parser.shutdown(cancel_futures=True)
         frames.close()  # stop the read-ahead thread and close the file now
     secs = _time.perf_counter() - t0
     return {"n_frames": n_frames, "n_rows": n_rows, "bytes": path.stat().st_size,

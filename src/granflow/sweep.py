@@ -256,6 +256,26 @@ def geometry(flow: str, p: dict[str, Any]) -> dict[str, Any]:
     }
 
 
+JOP_MU_S, JOP_MU_2, JOP_I_0 = 0.3819, 0.6435, 0.279  # Jop, Forterre & Pouliquen 2006
+
+
+def bagnold_guess(p: dict[str, Any]) -> dict[str, float]:
+    """Initial chute profile: Bagnold's v(z) = (2 I/3d) sqrt(phi g cos theta) [h^1.5 - (h-z)^1.5]
+    with I from local mu(I) = tan(theta) (Jop et al. 2006 constants, clipped to [1e-3, 0.3]).
+    Only a starting point: it shortens the approach to steady flow, it is not a result.
+    """
+    mu = math.tan(math.radians(p["theta"]))
+    if mu <= JOP_MU_S:
+        inertial = 1e-3
+    elif mu >= JOP_MU_2:
+        inertial = 0.3
+    else:
+        inertial = min(0.3, max(1e-3, JOP_I_0 * (mu - JOP_MU_S) / (JOP_MU_2 - mu)))
+    height = p["h_d"] * p["d"]
+    scale = 2 * inertial / (3 * p["d"]) * math.sqrt(PHI_0 * p["g"] * math.cos(math.radians(p["theta"])))
+    return {"I": inertial, "height": height, "v_surface": scale * height**1.5}
+
+
 def derive(flow: str, p: dict[str, Any], where: str = "") -> dict[str, Any]:
     """Derived quantities of a resolved parameter set; raises ConfigError when unsafe."""
     m = masses(flow, p)
@@ -294,7 +314,11 @@ def derive(flow: str, p: dict[str, Any], where: str = "") -> dict[str, Any]:
     sample_every = max(1, n_steps["sample"] // p["n_snapshots"])
     n_steps["sample"] = sample_every * p["n_snapshots"]
     n_total = geo["n_flow"] + geo["n_base"] + geo["n_plate"]
+    extra = {}
+    if flow == "chute":
+        extra["bagnold_guess"] = bagnold_guess(p)
     return {
+        **extra,
         "kn": kn,
         "kt": p["kt_ratio"] * kn,
         "gamma_n": gamma_n,

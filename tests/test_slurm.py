@@ -1,0 +1,286 @@
+"""The SLURM profile, proven against a real single-node SLURM (Debian's slurm-wlm 22.05).
+
+Run as root (CI does): ``make test-slurm``, i.e.
+``bash tests/slurm/install.sh && .venv/bin/pytest -m slurm tests/test_slurm.py``.
+
+- ``tests/slurm/start.sh`` starts munged, slurmctld and ``slurmd -N localhost`` with no
+  accounting database (so the profile's ``slurm-status-command: squeue`` is the one that
+  works) and ``MinJobAge=300``; ``tests/slurm/stop.sh`` stops them afterwards.
+- The smoke config runs through ``snakemake --profile profiles/slurm`` in one copy of the
+  repository and through ``snakemake --cores 2`` in another; every job must have gone
+  through sbatch (the plugin's "submitted with SLURM jobid N" lines, the same ids
+  COMPLETED in ``squeue --states=all`` and ``_slurm_rpc_submit_batch_job: JobId=N`` in
+  the slurmctld log), and the outputs of the two runs must be equal.
+- A rule that sleeps past a 1-minute limit must fail with SLURM's reason (TIMEOUT).
+
+Nothing here is skipped: when SLURM cannot run, the fixture fails with the daemons' logs.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import os
+import re
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+pytestmark = pytest.mark.slurm
+
+REPO = Path(__file__).resolve().parents[1]
+SLURM_SCRIPTS = REPO / "tests" / "slurm"
+SNAKEMAKE = Path(sys.executable).parent / "snakemake"
+SLURM_DIR = Path(os.environ.get("GRANFLOW_SLURM_DIR", "/tmp/granflow-slurm"))
+CTLD_LOG = SLURM_DIR / "log" / "slurmctld.log"
+SMOKE = "config/smoke.yaml"
+# How long the smoke run may take through SLURM (status polling adds ~10-30 s per level).
+SMOKE_TIMEOUT_S = int(os.environ.get("GRANFLOW_SLURM_SMOKE_TIMEOUT_S", "1800"))
+
+SUBMITTED_RE = re.compile(r"Job (\d+) has been submitted with SLURM jobid (\d+)")
+RUN_ID_RE = re.compile(r"SLURM run ID: ([0-9a-f-]{36})")
+
+
+def _env() -> dict[str, str]:
+    """The environment of a user who activated the project's venv."""
+    env = dict(os.environ)
+    env["PATH"] = f"{Path(sys.executable).parent}{os.pathsep}{env.get('PATH', '')}"
+    return env
+
+
+def _run(cmd: list[str], cwd: Path, timeout: float, log: Path) -> tuple[int, str, float]:
+    """Run cmd in cwd; return (exit code, stdout+stderr, wall seconds); keep a log file."""
+    t0 = time.monotonic()
+    try:
+        proc = subprocess.run(cmd, cwd=cwd, env=_env(), text=True, timeout=timeout,
+                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+        rc, out = proc.returncode, proc.stdout
+    except subprocess.TimeoutExpired as exc:
+        out = exc.stdout if isinstance(exc.stdout, str) else (exc.stdout or b"").decode()
+        rc = -999
+        out += f"\n[test_slurm] TIMEOUT after {timeout} s: {' '.join(cmd)}"
+    wall = time.monotonic() - t0
+    log.write_text(out)
+    return rc, out, wall
+
+
+def _copy_repo(dest: Path) -> Path:
+    """Copy the working tree (tracked + untracked, not ignored: no results/, .venv/)."""
+    files = subprocess.run(
+        ["git", "ls-files", "--cached", "--others", "--exclude-standard", "-z"],
+        cwd=REPO, check=True, stdout=subprocess.PIPE).stdout.decode().split("\0")
+    for rel in filter(None, files):
+        src = REPO / rel
+        if src.is_file():
+            (dest / rel).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(src, dest / rel)
+    return dest
+
+
+def _tail(text: str, n: int = 60) -> str:
+    lines = [ln for ln in text.splitlines() if "RuntimeWarning" not in ln]
+    return "\n".join(lines[-n:])
+
+
+def _squeue_states(run_id: str) -> dict[str, str]:
+    out = subprocess.run(
+        ["squeue", "--states=all", "--noheader", "--format=%i|%T", "--name", run_id],
+        check=True, stdout=subprocess.PIPE, text=True).stdout
+    return dict(line.split("|", 1) for line in out.split())
+
+
+@pytest.fixture(scope="module")
+def slurm(request):
+    """A running single-node SLURM; stopped at the end of the module.
+
+    It starts and stops system daemons, so it runs only when asked for by marker
+    (``-m slurm``, as ``make test-slurm`` does), and one session at a time: an exclusive
+    lock on ``$GRANFLOW_SLURM_DIR.lock`` keeps a second pytest on the same machine from
+    stopping the daemons under the first one's jobs.
+    """
+    markexpr = request.config.getoption("markexpr", "") or ""
+    if "slurm" not in markexpr or re.search(r"not\s+slurm", markexpr):
+        pytest.skip("starts real SLURM daemons (root): selected only by `-m slurm`, "
+                    "i.e. `make test-slurm`, which `make test` runs")
+    if os.geteuid() != 0:
+        pytest.fail("the SLURM tests start munged/slurmctld/slurmd and write "
+                    "/etc/slurm/slurm.conf: run them as root (CI does), e.g. "
+                    "`sudo make test-slurm`")
+    lock = open(f"{SLURM_DIR}.lock", "w")
+    deadline = time.monotonic() + 3600
+    while True:
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            break
+        except BlockingIOError:
+            if time.monotonic() > deadline:
+                pytest.fail(f"another SLURM test session holds {lock.name} for an hour")
+            time.sleep(5)
+    t0 = time.monotonic()
+    proc = subprocess.run(["bash", str(SLURM_SCRIPTS / "start.sh")], text=True,
+                          stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    if proc.returncode != 0:
+        subprocess.run(["bash", str(SLURM_SCRIPTS / "stop.sh")])
+        lock.close()
+        pytest.fail(f"tests/slurm/start.sh failed (exit {proc.returncode}):\n{proc.stdout}")
+    print(f"SLURM started in {time.monotonic() - t0:.1f} s\n{proc.stdout}")
+    try:
+        yield
+    finally:
+        subprocess.run(["bash", str(SLURM_SCRIPTS / "stop.sh")], check=False)
+        lock.close()
+
+
+def test_node_is_idle_without_accounting(slurm):
+    """The cluster the profile is proven on: one idle node, no slurmdbd, MinJobAge>=300."""
+    state = subprocess.run(["sinfo", "-h", "-n", "localhost", "-o", "%T"],
+                           check=True, stdout=subprocess.PIPE, text=True).stdout.split()
+    assert state and state[0] in {"idle", "mixed", "allocated"}, state
+    cfg = subprocess.run(["scontrol", "show", "config"], check=True,
+                         stdout=subprocess.PIPE, text=True).stdout
+    assert re.search(r"AccountingStorageType\s*=\s*accounting_storage/none", cfg)
+    age = int(re.search(r"MinJobAge\s*=\s*(\d+)", cfg).group(1))
+    assert age >= 300, f"MinJobAge={age}: squeue would forget finished jobs too early"
+
+
+def _assert_went_through_sbatch(out: str, log_offset: int) -> list[str]:
+    """Every non-local job was submitted by sbatch and COMPLETED; return the SLURM ids."""
+    run_id = RUN_ID_RE.search(out)
+    assert run_id, "no 'SLURM run ID' line: did the slurm executor run?\n" + _tail(out)
+    submitted = {smk: sl for smk, sl in SUBMITTED_RE.findall(out)}
+    assert submitted, "no job was submitted to SLURM\n" + _tail(out)
+    finished = re.findall(r"Finished jobid: (\d+) \(Rule: (\w+)\)", out)
+    local = set(re.findall(r"^localrule (\w+):", out, flags=re.M))
+    remote_finished = {j for j, rule in finished if rule not in local}
+    assert remote_finished == set(submitted), (
+        f"jobs finished without a SLURM job id: {sorted(remote_finished - set(submitted))}")
+    slurm_ids = sorted(submitted.values(), key=int)
+    states = _squeue_states(run_id.group(1))
+    assert {i: states.get(i) for i in slurm_ids} == {i: "COMPLETED" for i in slurm_ids}
+    with open(CTLD_LOG, errors="replace") as fh:
+        fh.seek(log_offset)
+        ctld = fh.read()
+    accepted = set(re.findall(r"_slurm_rpc_submit_batch_job: JobId=(\d+)", ctld))
+    assert set(slurm_ids) <= accepted, (
+        f"slurmctld never accepted these batch jobs: {sorted(set(slurm_ids) - accepted)}")
+    return slurm_ids
+
+
+def _log_offset() -> int:
+    return CTLD_LOG.stat().st_size if CTLD_LOG.exists() else 0
+
+
+def _compare_runs(a: Path, b: Path) -> list[str]:
+    """Assert the smoke outputs of two runs are equal; return the compared paths.
+
+    Exactly (bytes): case.yaml, in.lmp -- rendered from config, no clock in them.
+    Exactly (values): thermo.parquet, particles.parquet, contacts.parquet, profiles.nc,
+    dataset.nc -- the same lmp binary on the same number of MPI ranks with a fixed seed
+    is bit-for-bit reproducible, and everything downstream is deterministic numpy/numba.
+    log.lammps differs in its timing lines, so only its thermo table (thermo.parquet)
+    is compared. The trained model is only checked to exist (torch thread scheduling).
+    """
+    import pandas as pd
+    import xarray as xr
+
+    compared = []
+    runs_a = a / "results" / "runs"
+    assert runs_a.is_dir(), f"no results/runs in {a}"
+    for fa in sorted(runs_a.rglob("*")):
+        if not fa.is_file():
+            continue
+        rel = fa.relative_to(a)
+        fb = b / rel
+        if fa.name in {"case.yaml", "in.lmp"}:
+            assert fb.is_file(), f"{rel} missing in the local run"
+            assert fa.read_bytes() == fb.read_bytes(), f"{rel} differs"
+        elif fa.suffix == ".parquet":
+            assert fb.is_file(), f"{rel} missing in the local run"
+            pd.testing.assert_frame_equal(pd.read_parquet(fa), pd.read_parquet(fb),
+                                          check_exact=True, obj=str(rel))
+        elif fa.suffix == ".nc":
+            assert fb.is_file(), f"{rel} missing in the local run"
+            with xr.open_dataset(fa) as da, xr.open_dataset(fb) as db:
+                xr.testing.assert_equal(da, db)
+        else:
+            continue
+        compared.append(str(rel))
+    for rel in ["results/dataset/dataset.nc"]:
+        if (a / rel).exists():
+            with xr.open_dataset(a / rel) as da, xr.open_dataset(b / rel) as db:
+                xr.testing.assert_equal(da, db)
+            compared.append(rel)
+    assert any(p.endswith("in.lmp") for p in compared), compared
+    return compared
+
+
+def test_smoke_through_slurm_equals_local_run(slurm, tmp_path):
+    """`snakemake --profile profiles/slurm` runs the smoke sweep via sbatch, same outputs."""
+    assert (REPO / "Snakefile").is_file() and (REPO / SMOKE).is_file(), (
+        f"the smoke workflow is not there yet: {REPO / 'Snakefile'}, {REPO / SMOKE}")
+    via_slurm = _copy_repo(tmp_path / "slurm")
+    local = _copy_repo(tmp_path / "local")
+
+    offset = _log_offset()
+    rc, out, wall = _run(
+        [str(SNAKEMAKE), "--profile", "profiles/slurm", "--configfile", SMOKE,
+         # the first status query sooner than the profile's 20 s: a shorter test
+         "--slurm-init-seconds-before-status-checks", "5"],
+        cwd=via_slurm, timeout=SMOKE_TIMEOUT_S, log=tmp_path / "slurm.log")
+    assert rc == 0, f"smoke via SLURM failed (exit {rc}, {wall:.0f} s):\n{_tail(out)}"
+    ids = _assert_went_through_sbatch(out, offset)
+    print(f"smoke via SLURM: {len(ids)} sbatch jobs in {wall:.0f} s")
+
+    rc, out_l, wall_l = _run(
+        [str(SNAKEMAKE), "--cores", "2", "--configfile", SMOKE],
+        cwd=local, timeout=SMOKE_TIMEOUT_S, log=tmp_path / "local.log")
+    assert rc == 0, f"smoke with --cores 2 failed (exit {rc}):\n{_tail(out_l)}"
+    assert not SUBMITTED_RE.search(out_l)
+    print(f"smoke local: {wall_l:.0f} s")
+
+    compared = _compare_runs(via_slurm, local)
+    print(f"equal in both runs: {len(compared)} files")
+
+
+def test_slurm_time_limit_fails_rule(slurm, tmp_path):
+    """A job SLURM kills for its time limit fails the rule, with TIMEOUT in the message."""
+    t0 = time.monotonic()
+    rc, out, wall = _run(
+        [str(SNAKEMAKE), "-s", str(SLURM_SCRIPTS / "timeout" / "Snakefile"),
+         "--profile", str(REPO / "profiles" / "slurm"),
+         "--slurm-init-seconds-before-status-checks", "5"],
+        cwd=tmp_path, timeout=400, log=tmp_path / "timeout.log")
+    assert rc not in (0, -999), f"exit {rc} after {wall:.0f} s:\n{_tail(out)}"
+    m = re.search(r"SLURM-job '(\d+)' failed, SLURM status is: 'TIMEOUT'", out)
+    assert m, "Snakemake's error does not carry SLURM's TIMEOUT:\n" + _tail(out)
+    assert "Error in rule overslept" in out
+    state = _squeue_states(RUN_ID_RE.search(out).group(1))
+    assert state.get(m.group(1)) == "TIMEOUT", state
+    ctld = CTLD_LOG.read_text(errors="replace")
+    assert f"Time limit exhausted for JobId={m.group(1)}" in ctld
+    assert not (tmp_path / "overslept.txt").exists()
+    print(f"TIMEOUT detected, Snakemake failed after {time.monotonic() - t0:.0f} s")
+
+
+def test_mpi_ranks_through_slurm(slurm, tmp_path):
+    """granflow's lmp launcher on 1 and 2 ranks inside SLURM jobs (sbatch --ntasks=N)."""
+    offset = _log_offset()
+    rc, out, wall = _run(
+        [str(SNAKEMAKE), "-s", str(SLURM_SCRIPTS / "mpi" / "Snakefile"),
+         "--profile", str(REPO / "profiles" / "slurm"),
+         "--slurm-init-seconds-before-status-checks", "5"],
+        cwd=tmp_path, timeout=600, log=tmp_path / "mpi.log")
+    logs = "\n".join(f"--- {p}\n{p.read_text()[-1500:]}"
+                     for p in sorted(tmp_path.glob("logs/slurm/**/*.log")))
+    assert rc == 0, f"exit {rc} after {wall:.0f} s:\n{_tail(out)}\n{logs}"
+    _assert_went_through_sbatch(out, offset)
+    assert "--ntasks=2" in out or re.search(r"tasks=2\b", out)
+    for case, n in {"one": 1, "two": 2}.items():
+        text = (tmp_path / case / "log.lammps").read_text()
+        assert re.search(rf"CPU use with {n} MPI tasks x 1 OpenMP threads", text), (
+            f"{case}: expected {n} MPI tasks in log.lammps")
+        assert re.search(rf"Loop time of \S+ on {n} procs", text)
+    print(f"MPI through SLURM: {wall:.0f} s")
