@@ -13,6 +13,14 @@ report: "workflow/report/workflow.rst"
 
 
 include: "workflow/rules/common.smk"
+
+
+# cheap bookkeeping runs where Snakemake runs; on a cluster, a case's parse and
+# coarse-graining jobs travel as one job (group "postprocess")
+localrules:
+    all,
+    case_yaml,
+
 include: "workflow/rules/simulate.smk"
 include: "workflow/rules/parse.smk"
 include: "workflow/rules/coarse_grain.smk"

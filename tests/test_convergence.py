@@ -148,6 +148,16 @@ def test_tolerance_is_the_noise_floor_or_five_percent():
     assert not ok and worst == pytest.approx(0.08 / 0.05)  # quiet floor: 5 % applies
     assert cv.within_tolerance({"rel_l2_vx": 0.04}, {}, 0.05, ["vx"])[0]  # no floor -> 5 %
     assert cv.within_tolerance({}, noisy, 0.05, metrics) == (False, pytest.approx(float("nan"), nan_ok=True))
+    # twice the noise floor: 0.08 <= 2 * 0.05 passes where 1 x 0.05 fails
+    mid = {"rel_l2_vx": 0.05, "rel_l2_phi": 0.001}
+    assert not cv.within_tolerance({"rel_l2_vx": 0.08}, mid, 0.01, ["vx"], noise_factor=1.0)[0]
+    ok, worst = cv.within_tolerance({"rel_l2_vx": 0.08}, mid, 0.01, ["vx"], noise_factor=2.0)
+    assert ok and worst == pytest.approx(0.8)
+    s = cv.settings_of({})
+    assert s["noise_factor"] == 2.0 and s["tolerance"] == 0.05
+    rows = [{"flow": "f", "noise_rel_l2_vx": 0.04, "noise_rel_l2_phi": 0.001}]
+    assert "vx 0.04" in cv.underpowered(rows, "f", {**s, "metrics": ["vx", "phi"]})
+    assert cv.underpowered(rows, "f", {**s, "metrics": ["phi"]}) == ""
 
 
 def test_recommendation_is_the_cheapest_within_tolerance():

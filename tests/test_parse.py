@@ -457,3 +457,27 @@ def test_cli_error_is_one_line_exit_1(run_dir, tmp_path, capsys):
     assert "cut.dump: frame 6 (timestep 300)" in err and "Traceback" not in err
     assert_no_output(tmp_path, "p.parquet")
     assert main([str(bad), "-o", str(tmp_path / "p.parquet"), "--allow-truncated"]) == 0
+
+
+def test_line_counts_that_compensate_within_a_batch(run_dir, tmp_path):
+    """Frame 2 has one atom line too many and frame 3 one too few: the sum is right, but
+    frame 2 must still be named (the frames are parsed several at a time)."""
+    lines = (run_dir / "p.dump").read_text().splitlines(keepends=True)
+    starts = frame_starts(lines)
+    del lines[starts[3] + 11 + 7]  # one atom line of frame 3 (timestep 150)
+    lines.insert(starts[2] + 11 + 5, lines[starts[2] + 11 + 5])  # a repeated line in frame 2
+    bad = tmp_path / "shifted.dump"
+    bad.write_text("".join(lines))
+    with pytest.raises(DumpFormatError, match=r"shifted\.dump: frame 2 \(timestep 100\): "
+                                              r"253 data lines but NUMBER OF ATOMS is 252"):
+        parse_particles(bad, tmp_path / "out.parquet", allow_truncated=True)
+    assert_no_output(tmp_path, "out.parquet")
+
+
+@pytest.mark.parametrize("batch", [1, 1 << 30])
+def test_batch_size_does_not_change_output(run_dir, particles, tmp_path, monkeypatch, batch):
+    import granflow.parse as parse
+
+    monkeypatch.setattr(parse, "BATCH", batch)
+    parse_particles(run_dir / "p.dump", tmp_path / "b.parquet", metadata={"gravity": [0, 0, -G]})
+    assert pq.read_table(tmp_path / "b.parquet").equals(pq.read_table(particles))

@@ -52,7 +52,8 @@ def test_smoke_outputs_follow_the_contract(smoke):
         assert ds.sizes["case"] == len(runs)
         assert set(np.unique(ds["split"].values)) >= {"train"}
     metrics = json.loads((smoke / "results" / "model" / "metrics.json").read_text())
-    assert metrics["n_params"] > 0 and metrics["train_seconds"] > 0
+    assert metrics["fno"]["n_params"] > 0 and metrics["fno"]["train_seconds"] > 0
+    assert set(metrics["metrics"]) >= {"train", "test_interp"}
     for bench in ("simulate", "parse", "coarse_grain"):
         assert len(list((smoke / "results" / "benchmarks" / bench).glob("*/*.tsv"))) == len(runs)
 

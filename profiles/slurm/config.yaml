@@ -1,8 +1,9 @@
-# Snakemake 9 profile for SLURM clusters (snakemake-executor-plugin-slurm, see
-# pyproject/requirements). Use:  snakemake --profile profiles/slurm [--configfile ...]
-# Run it from a login node inside the project's .venv (sbatch exports the environment,
-# so jobs find .venv/bin). Lines marked "SITE:" are the ones to adapt to your cluster.
-# Proven on a single-node SLURM 22.05 without accounting by `make test-slurm`.
+# Snakemake 9 profile for SLURM clusters (snakemake-executor-plugin-slurm, pinned in
+# requirements.txt).  Use:  snakemake --profile profiles/slurm [--configfile ...]
+# Run it on a login node inside the project's .venv: sbatch exports the environment
+# (--export=ALL) and jobs start the same .venv python. Lines marked "SITE:" are the ones
+# to adapt to your cluster. Proven on a single-node SLURM 22.05 without accounting by
+# `make test-slurm` (tests/test_slurm.py).
 
 executor: slurm
 jobs: 100                    # SITE: how many jobs Snakemake keeps queued/running at once
@@ -11,52 +12,43 @@ rerun-incomplete: true
 printshellcmds: true
 show-failed-logs: true
 
-# Status queries. "squeue" works everywhere; "sacct" also reports *why* a job failed
-# (per-step Reason) but needs slurmdbd accounting.
-# SITE: set to sacct if `sacct -X` lists your jobs; with squeue keep MinJobAge >= 300
-# (`scontrol show config | grep MinJobAge`) or finished jobs vanish before they are seen.
+# Job status. "squeue" works on every cluster, with or without an accounting database,
+# as long as finished jobs stay listed for a while: keep MinJobAge >= 300
+# (`scontrol show config | grep MinJobAge`). SITE: if `sacct -X` lists your jobs, "sacct"
+# also gives the per-step reason of a failure.
 slurm-status-command: squeue
-slurm-init-seconds-before-status-checks: 20  # first query after 20 s, then +10 s per idle round (max 180 s)
-slurm-logdir: logs/slurm      # one log per SLURM job; kept when the job fails
+# First status query 20 s after a submission, then every 20 s, +10 s per round in which
+# no job finished (at most 180 s). Lower it for tiny test workflows (the test uses 5).
+slurm-init-seconds-before-status-checks: 20
+slurm-logdir: logs/slurm      # one log per SLURM job; logs of failed jobs are kept
 # slurm-jobname-prefix: granflow        # SITE (optional)
 # slurm-qos: normal                     # SITE (optional)
 
+# runtime (minutes, sbatch -t) and mem_mb (sbatch --mem) of each rule are set in the
+# workflow (workflow/rules/*.smk); these defaults cover the rules that set none.
+# cpus_per_task, when not set, is the rule's threads.
 default-resources:
   # SITE: partition. Unset = the cluster's default partition. Uncomment and name yours:
   # slurm_partition: "compute"
-  # SITE: account. Leave unset unless your site requires -A: setting it makes the plugin
-  # validate it with sacctmgr/sshare, which fails on clusters without slurmdbd.
+  # SITE: account. Leave unset unless your site requires -A: when set, the plugin checks
+  # it with sacctmgr/sshare and stops with an error on clusters without slurmdbd.
   # slurm_account: "myproject"
-  runtime: 30                # minutes (sbatch -t)
-  mem_mb: 2000               # MB per job (sbatch --mem)
-  cpus_per_task: 1
+  runtime: 30
+  mem_mb: 2000
 
-# Per-rule resources. Values may be Python expressions of threads/attempt/input.
-# simulate: the Snakefile sets tasks (MPI ranks) and mpi ("mpirun") per case when a case
-# asks for more than one rank; each rank is one core, so cpus_per_task stays 1.
-# The others are single-process (numba/torch threads = the rule's threads).
 set-resources:
+  # LAMMPS: one core per MPI rank. The rule sets tasks=<ranks> (sbatch --ntasks) and, for
+  # more than one rank, mpi="mpirun"; its threads (= ranks, for --cores runs) must not
+  # become cpus-per-task too, or N ranks would ask for N*N cores.
   simulate:
-    runtime: 120             # SITE: longest DEM case in minutes
-    mem_mb: 4000
     cpus_per_task: 1
-  parse:
-    runtime: 20
-    mem_mb: 4000
+    # runtime: 240            # SITE: a cluster-sized sweep's longest case, in minutes
+  simulate_contacts:
     cpus_per_task: 1
-  coarse_grain:
-    runtime: 30
-    mem_mb: 4000
-    cpus_per_task: threads
-  dataset:
-    runtime: 20
-    mem_mb: 4000
-    cpus_per_task: 1
-  train:
-    runtime: 120             # SITE: add slurm_partition / gpu here for a GPU partition
-    mem_mb: 8000
-    cpus_per_task: threads
-  report:
-    runtime: 15
-    mem_mb: 2000
-    cpus_per_task: 1
+  # SITE examples: more time for a bigger sweep, a GPU partition for training.
+  # coarse_grain:
+  #   runtime: 60
+  # train:
+  #   slurm_partition: "gpu"
+  #   gpu: 1
+  #   runtime: 240

@@ -37,10 +37,23 @@ parameter's 1-sigma error exceeds `max_rel_sigma` of its value. `fit_status` say
 
 Noise floor: the same errors between replicate seeds of the reference run, averaged
 over ordered pairs (a, b), a != b. A variant is *within tolerance* when, for every
-metric in `metrics` that is finite for it, error <= max(noise floor, tolerance): a
-difference below the noise floor cannot be resolved by this study, and `tolerance`
-(default 5 %) is accepted when the noise floor is smaller. NaN noise floors fall back to
-the tolerance; NaN errors (ill-posed fits) are left out of the test.
+metric in `metrics` that is finite for it, error <= max(noise_factor * noise floor,
+tolerance): a difference below the noise cannot be resolved by this study, and
+`tolerance` (default 5 %) is accepted when the noise floor is smaller. noise_factor
+defaults to 2: the noise floor is a *mean*, and the error of an unbiased variant is
+distributed like one replicate pair's, so with a factor of 1 about half of the unbiased
+variants would fail; below 2x the mean holds 90 to 97 % of them (a chi distribution with
+1 to 3 degrees of freedom). NaN noise floors fall back to the tolerance; NaN errors
+(ill-posed fits) are left out of the test. When noise_factor * noise floor exceeds the
+tolerance, the reference is *underpowered* and the recommendations say so.
+
+Shared trajectories: LAMMPS on one rank is deterministic, so runs with the same seed,
+dt and box that differ only in t_steady, t_sample or n_snapshots follow the *same*
+trajectory and sample different windows or subsets of it. Their differences hold the
+effect of the choice without the seed noise (common random numbers), which makes the
+noise-floor test lenient by about one replicate variance. Runs that change dt, kn or the
+box diverge chaotically and are independent realisations. The CG-width variants
+coarse-grain the very same particles, so their error is pure smoothing bias.
 
 Cost: wall and CPU seconds from the Snakemake benchmark files of simulate, parse and
 coarse_grain (the CG-width variants: the reference's simulate and parse plus their own
@@ -107,6 +120,7 @@ SIMULATION_PARAMETERS = ("steps_per_collision", "kappa", "lx_d", "ly_d", "t_stea
 
 DEFAULT_SETTINGS: dict[str, Any] = {
     "tolerance": 0.05,
+    "noise_factor": 2.0,
     "wall_d": 2.0,
     "phi_frac": 0.5,
     "metrics": ["vx", "phi", "mu", "mu_s", "mu_2", "I_0"],
@@ -312,12 +326,14 @@ def noise_floor(replicates: list, settings: dict | None = None, fits: list | Non
     return {c: (float(np.mean(v)) if v else float("nan")) for c, v in values.items()}
 
 
-def threshold(noise: float, tolerance: float) -> float:
-    """The error a variant may have: max(noise floor, tolerance); the tolerance if noise is NaN."""
-    return float(max(noise, tolerance)) if np.isfinite(noise) else float(tolerance)
+def threshold(noise: float, tolerance: float, noise_factor: float = 1.0) -> float:
+    """The error a variant may have: max(noise_factor * noise floor, tolerance); the
+    tolerance if the noise floor is NaN."""
+    return float(max(noise_factor * noise, tolerance)) if np.isfinite(noise) else float(tolerance)
 
 
-def within_tolerance(errors: dict, noise: dict, tolerance: float, metrics: Iterable[str]) -> tuple[bool, float]:
+def within_tolerance(errors: dict, noise: dict, tolerance: float, metrics: Iterable[str],
+                     noise_factor: float = 1.0) -> tuple[bool, float]:
     """(within, worst ratio error/threshold) over the finite metrics; (False, nan) if none is finite."""
     ratios = []
     for m in metrics:
@@ -325,7 +341,7 @@ def within_tolerance(errors: dict, noise: dict, tolerance: float, metrics: Itera
         e = errors.get(col, float("nan"))
         if e is None or not np.isfinite(e):
             continue
-        ratios.append(e / threshold(noise.get(col, float("nan")), tolerance))
+        ratios.append(e / threshold(noise.get(col, float("nan")), tolerance, noise_factor))
     if not ratios:
         return False, float("nan")
     worst = float(max(ratios))
@@ -475,6 +491,12 @@ def _value(case, parameter: str) -> float:
     return float(case.parameters[parameter])
 
 
+def _setting(case, parameter: str, also: list[str]) -> str:
+    """'lx_d=9, ly_d=8': the choice's parameter and its companions that are set."""
+    keys = [parameter, *also]
+    return ", ".join(f"{k}={_fmt(case.parameters[k])}" for k in keys if case.parameters.get(k) is not None)
+
+
 def width_tag(width: float) -> str:
     return f"{width:g}"
 
@@ -547,9 +569,7 @@ def plan(conv: dict, cases, results: str = "results") -> dict:
                     })
                     cg_jobs.append({"scene": label, "width": tag, "case": ref.name, "profiles": prof})
             else:
-                members = [{**ref_member, "value": _value(ref, param),
-                            "setting": ", ".join(f"{k}={ref.parameters.get(k)}" for k in [param, *c["also"]]
-                                                 if k in ref.parameters)}]
+                members = [{**ref_member, "value": _value(ref, param), "setting": _setting(ref, param, c["also"])}]
                 allowed = {param, *c["also"], "seed"}
                 if param == "kappa":
                     allowed |= {"kn"}
@@ -574,8 +594,7 @@ def plan(conv: dict, cases, results: str = "results") -> dict:
                         members.append({
                             "id": case.name, "case": case.name, "kind": "run", "is_reference": False,
                             "value": _value(case, param),
-                            "setting": ", ".join(f"{k}={case.parameters.get(k)}" for k in [param, *c["also"]]
-                                                 if k in case.parameters),
+                            "setting": _setting(case, param, c["also"]),
                             "atom_steps": float(case.derived["atom_steps"]),
                             "parameters": dict(case.parameters), **paths(case)})
             values = [m["value"] for m in members]
@@ -662,7 +681,7 @@ def build_table(p: dict, loader=_open) -> tuple[list[dict], dict]:
             for m in members:
                 ds_m, fit_m = get(m["profiles"])
                 err = compare(ds_m, ds_r, s, fit_variant=fit_m, fit_refined=fit_r)
-                within, worst = within_tolerance(err, noise, s["tolerance"], s["metrics"])
+                within, worst = within_tolerance(err, noise, s["tolerance"], s["metrics"], s["noise_factor"])
                 cost = member_cost(m)
                 row = {
                     "flow": label, "flow_type": scene["flow"], "choice": choice, "parameter": ch["parameter"],
@@ -726,6 +745,10 @@ def recommendations(p: dict, rows: list[dict]) -> list[dict]:
         as_comb = atom_steps_of(scene["flow"], combined)
         conv = scene["conventional_atom_steps"]
         keys = [k for k in SIMULATION_PARAMETERS if combined.get(k) != scene["parameters"].get(k)]
+        note = "every recommendation at once; computed, not run (interactions untested)"
+        loud = underpowered(rows, label, s)
+        if loud:
+            note += "; UNDERPOWERED: " + loud
         out.append({
             "flow": label, "choice": "combined", "parameter": "+".join(keys) or "-",
             "reference_value": float("nan"), "refined_value": float("nan"), "recommended_value": float("nan"),
@@ -733,9 +756,26 @@ def recommendations(p: dict, rows: list[dict]) -> list[dict]:
             + f", width_d={cg_width:g}",
             "variant": "", "worst_ratio": float("nan"), "atom_steps": as_comb,
             "speedup_vs_conventional": conv / as_comb, "speedup_wall_vs_conventional": float("nan"),
-            "note": "every recommendation at once; computed, not run (interactions untested)",
+            "note": note,
         })
     return out
+
+
+def underpowered(rows: list[dict], label: str, settings: dict) -> str:
+    """'' or which noise floors exceed the tolerance: errors below them are not resolved,
+    so 'within tolerance' means 'hidden by noise' (a longer or wider reference is needed)."""
+    row = next((r for r in rows if r["flow"] == label), None)
+    if row is None:
+        return ""
+    loud = []
+    for m in settings["metrics"]:
+        n = row.get(f"noise_{METRIC_COLUMN[m]}", float("nan"))
+        if np.isfinite(n) and settings["noise_factor"] * n > settings["tolerance"]:
+            loud.append(f"{m} {n:.2g}")
+    if not loud:
+        return ""
+    return (f"noise floor ({', '.join(loud)}) x {settings['noise_factor']:g} exceeds the "
+            f"{settings['tolerance']:.0%} tolerance")
 
 
 def _case_parameters(member: dict, p: dict) -> dict:
@@ -771,9 +811,10 @@ def write_csv(rows: list[dict], path: str | Path) -> None:
 
 
 def recommendations_markdown(recs: list[dict], scene_info: dict, settings: dict) -> str:
+    f = settings["noise_factor"]
     lines = [
         f"Cheapest setting per choice whose error (rel. L2 of vx, phi, mu in the bulk; mu(I) "
-        f"parameters where identifiable) stays within max(noise floor, {settings['tolerance']:.0%}) "
+        f"parameters where identifiable) stays within max({f:g} x noise floor, {settings['tolerance']:.0%}) "
         "of the most refined run; speed-up in atom-steps against the conventional setting "
         "(kn = 2e5 m g/d, dt = t_c/50) of the same scene.", "",
         "| flow | choice | reference | recommended | worst error/threshold | speed-up vs conventional | note |",
@@ -803,6 +844,7 @@ def plot_pareto(rows: list[dict], scene_info: dict, settings: dict, path: str | 
     """Cost against error, one curve per choice; rows: scenes, columns: vx, phi, mu."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
+    from matplotlib.ticker import NullFormatter
 
     fields = ["vx", "phi", "mu"]
     scenes = list(dict.fromkeys(r["flow"] for r in rows))
@@ -835,6 +877,7 @@ def plot_pareto(rows: list[dict], scene_info: dict, settings: dict, path: str | 
             ax.axhline(tol, color="k", ls="--", lw=0.8, label=f"{tol:.0%}")
             ax.set_xscale("log")
             ax.set_yscale("log")
+            ax.xaxis.set_minor_formatter(NullFormatter())
             ax.set_ylim(bottom=floor / 1.5)
             ax.grid(alpha=0.3, which="both")
             ax.set_title(f"{label}: {f}", fontsize="medium")
@@ -873,14 +916,13 @@ def plot_scene_profiles(p: dict, label: str, path: str | Path, loader=_open) -> 
                 ax.plot(ds[f].values, ds["z"].values * 1e3, color="k" if refined else f"C{k}",
                         lw=1.6 if refined else 1.0, label=f"{m['value']:g}" + (" (refined)" if refined else ""))
                 if refined:
-                    for zz in (lo, hi):
-                        ax.axhline(zz * 1e3, color="0.5", lw=0.6, ls=":")
+                    ax.axhspan(lo * 1e3, hi * 1e3, color="0.85", alpha=0.5, lw=0, zorder=0)
         for j, f in enumerate(fields):
             axes[i, j].set_xlabel(f)
             axes[i, j].grid(alpha=0.3)
         axes[i, 0].set_ylabel(f"{choice}\nz [mm]")
         axes[i, -1].legend(fontsize="x-small", title=ch["parameter"], title_fontsize="x-small")
-    fig.suptitle(f"{label}: profiles of every variant (dotted: bulk of the refined run)", fontsize="medium")
+    fig.suptitle(f"{label}: profiles of every variant (shaded: bulk of the refined run)", fontsize="medium")
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=100)
 

@@ -52,6 +52,10 @@ def lmp_command(ranks: int, input_name: str = "in.lmp", log_name: str = "log.lam
             mpirun.append("--allow-run-as-root")
         if os.environ.get("GRANFLOW_MPI_OVERSUBSCRIBE", "1") == "1":
             mpirun.append("--oversubscribe")
+        if os.environ.get("SLURM_JOB_ID") and not os.environ.get("SLURM_NODELIST"):
+            # inside a job of snakemake's SLURM executor, which strips SLURM_* but the job id:
+            # Open MPI's slurm components would look for a node list and abort
+            mpirun += ["--mca", "ras", "^slurm", "--mca", "plm", "^slurm"]
         cmd = mpirun + cmd
     return cmd
 
@@ -154,7 +158,8 @@ def run_case(workdir: str | Path, *, case_name: str, ranks: int, n_particles: in
         (workdir / name).unlink(missing_ok=True)
     cmd = lmp_command(ranks, lmp=lmp)
     t0 = time.perf_counter()
-    proc = subprocess.run(cmd, cwd=workdir, capture_output=True, text=True)
+    env = dict(os.environ, OMP_NUM_THREADS="1")  # MPI ranks, not threads (no OPENMP package)
+    proc = subprocess.run(cmd, cwd=workdir, capture_output=True, text=True, env=env)
     wall = time.perf_counter() - t0
     log_text = log.read_text() if log.exists() else proc.stdout + proc.stderr
     cause = _cause(log_text, proc.returncode)

@@ -12,6 +12,8 @@ def cg_inputs(wildcards):
 
 
 rule coarse_grain:
+    group:
+        "postprocess"
     input:
         unpack(cg_inputs),
     output:

@@ -2,6 +2,8 @@
 
 
 rule parse:
+    group:
+        "postprocess"
     input:
         dump=f"{RESULTS}/runs/{{case}}/particles.dump",
         case=f"{RESULTS}/runs/{{case}}/case.yaml",
