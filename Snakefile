@@ -24,6 +24,7 @@ localrules:
 include: "workflow/rules/simulate.smk"
 include: "workflow/rules/parse.smk"
 include: "workflow/rules/coarse_grain.smk"
+include: "workflow/rules/convergence.smk"
 include: "workflow/rules/dataset.smk"
 include: "workflow/rules/train.smk"
 
@@ -33,4 +34,5 @@ rule all:
     input:
         expand(f"{RESULTS}/runs/{{case}}/profiles.nc", case=CASE_NAMES),
         expand(f"{RESULTS}/runs/{{case}}/profiles.png", case=CASE_NAMES),
-        f"{RESULTS}/model/metrics.json",
+        # a convergence config studies cost against error; the closure trains on real sweeps
+        CONVERGENCE_TARGETS if config.get("convergence") else f"{RESULTS}/model/metrics.json",

@@ -5,9 +5,10 @@ frozen base under gravity) dumping a frame every 10 steps with the exact columns
 format of docs/interfaces.md (`%.9g`, `time yes`, `sort id`). Nothing is replicated: every
 frame is a genuine LAMMPS frame.
 
-Prints: median MB/s and rows/s of parse_particles over 3 runs, peak RSS of the process,
+Prints: median MB/s and rows/s of parse_particles over RUNS runs, peak RSS of the process,
 and the same bytes parsed frame by frame by pyarrow.csv.read_csv alone (the baseline: no
-frame splitting, no parquet write). Files go to benchmarks/out/ and the big ones are
+frame splitting, no parquet write), their ratio, and the load average next to each
+figure (the machine is shared). Files go to benchmarks/out/ and the big ones are
 deleted at the end. Run:  .venv/bin/python benchmarks/bench_parse.py
 """
 
@@ -28,6 +29,7 @@ from granflow.parse import parse_particles
 
 OUT = Path(__file__).resolve().parent / "out"
 TARGET_MB = 110
+RUNS = 5
 
 LMP_INPUT = """
 units si
@@ -122,13 +124,24 @@ def peak_rss_of_parse(dump: Path, out: Path) -> tuple[float, float]:
     return r0, r1
 
 
+def loadavg() -> str:
+    """The 1, 5 and 15 minute load averages (/proc/loadavg): the machine is shared."""
+    try:
+        return " ".join(Path("/proc/loadavg").read_text().split()[:3])
+    except OSError:
+        return " ".join(f"{v:.2f}" for v in os.getloadavg())
+
+
 def main() -> int:
     dump = make_dump()
     size = dump.stat().st_size
+    mb = size / 1e6
     out = OUT / "bench.parquet"
     r0, r1 = peak_rss_of_parse(dump, out)  # also warms the page cache and pyarrow
-    times, cpu, base, bcpu, summary = [], [], [], [], None
-    for _ in range(3):  # interleaved, so that load from other users hits both alike
+    rss_load = loadavg()
+    times, cpu, base, bcpu, loads, summary = [], [], [], [], [], None
+    print(f"{RUNS} interleaved runs on {os.cpu_count()} cores (load average 1/5/15 min):")
+    for k in range(RUNS):  # interleaved, so that load from other users hits both alike
         c0 = time.process_time()
         summary = parse_particles(dump, out)
         cpu.append(time.process_time() - c0)
@@ -136,20 +149,24 @@ def main() -> int:
         c0 = time.process_time()
         base.append(baseline_pyarrow(dump)[0])
         bcpu.append(time.process_time() - c0)  # includes the (untimed-wall) frame split
+        loads.append(loadavg())
+        print(f"  run {k + 1}: parse_particles {mb / times[-1]:6.0f} MB/s, "
+              f"pyarrow.csv alone {mb / base[-1]:6.0f} MB/s, ratio "
+              f"{base[-1] / times[-1]:.2f}   [load {loads[-1]}]")
     med, bmed = statistics.median(times), statistics.median(base)
-    print(f"parse_particles: {size / 1e6:.1f} MB, {summary['n_frames']} frames, "
-          f"{summary['n_rows']} rows; runs {', '.join(f'{t:.2f}' for t in times)} s "
-          f"(CPU {', '.join(f'{t:.2f}' for t in cpu)} s)")
-    print(f"  median {size / 1e6 / med:.0f} MB/s, {summary['n_rows'] / med / 1e6:.2f} M rows/s; "
+    print(f"dump: {mb:.1f} MB, {summary['n_frames']} frames, {summary['n_rows']} rows; "
           f"parquet {out.stat().st_size / 1e6:.1f} MB")
-    print(f"  peak RSS: {r1:.0f} MiB in a fresh process ({r0:.0f} MiB after imports, "
-          f"+{r1 - r0:.0f} MiB for parsing)")
-    print(f"pyarrow.csv.read_csv per frame, same bytes (in memory, no split, no write): "
-          f"runs {', '.join(f'{t:.2f}' for t in base)} s, median {size / 1e6 / bmed:.0f} MB/s")
-    print(f"  ratio parse_particles / pyarrow baseline throughput: {bmed / med:.2f} (wall)")
+    print(f"parse_particles       median {mb / med:6.0f} MB/s "
+          f"({summary['n_rows'] / med / 1e6:.2f} M rows/s; runs "
+          f"{', '.join(f'{t:.2f}' for t in times)} s)   [load {loads[len(loads) // 2]}]")
+    print(f"pyarrow.csv alone     median {mb / bmed:6.0f} MB/s "
+          f"(read_csv per frame on the same bytes in memory: no split, no write)")
+    print(f"ratio parse_particles / pyarrow.csv throughput: {bmed / med:.2f} (medians, wall)")
+    print(f"peak RSS: {r1:.0f} MiB in a fresh process ({r0:.0f} MiB after imports, "
+          f"+{r1 - r0:.0f} MiB for parsing {mb:.0f} MB)   [load {rss_load}]")
     print(f"CPU seconds per 100 MB: parse_particles {100e6 * statistics.median(cpu) / size:.2f}, "
-          f"baseline incl. its frame split {100e6 * statistics.median(bcpu) / size:.2f}; "
-          f"load average now {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
+          f"pyarrow.csv alone incl. its frame split {100e6 * statistics.median(bcpu) / size:.2f}")
+    print(f"load average now {loadavg()} on {os.cpu_count()} cores")
     for p in (dump, out):
         p.unlink(missing_ok=True)
     return 0

@@ -23,11 +23,11 @@ studies:
     vary: {V: [0.1, 0.2, 0.4]}
   - name: chute             # free-surface flow down a rough incline
     flow: chute
-    base: {h_d: 14, t_prepare: 0.05, t_steady: 0.35, t_sample: 0.2}
-    vary: {theta: [21, 23, 25]}
-  - name: bidisperse        # gravity shear of a 1.5:1 mixture
+    base: {h_d: 14, t_prepare: 0.05, t_steady: 0.8, t_sample: 0.3}
+    vary: {theta: [20.5, 21.25, 22]}  # steady range of this thin, soft bed; 22.5+ accelerates
+  - name: bidisperse        # gravity shear of a 1.5:1 mixture; stiffer: heavy grains settle hard
     flow: bidisperse_shear
-    base: {P: 100, V: 0.2, size_ratio: 1.5, h_d: 14, lx_d: 14, ly_d: 12,
+    base: {P: 100, V: 0.2, size_ratio: 1.5, h_d: 14, lx_d: 14, ly_d: 12, kappa: 10000,
            t_prepare: 0.06, t_steady: 0.25, t_sample: 0.25}
     vary: {fraction_large: [0.25, 0.5, 0.75]}
 

@@ -355,6 +355,7 @@ def test_reports_from_synthetic_runs(tmp_path):
     assert rec["combined"]["speedup_vs_conventional"] == pytest.approx(
         scene["conventional_atom_steps"] / scene["reference"]["atom_steps"])
     md = Path(outs["recommendations_md"]).read_text()
-    assert "| couette | steps_per_collision (steps_per_collision) | 25 | 25 |" in md
+    assert "| couette | steps_per_collision | 25 | 25 |" in md
+    assert "| couette | lateral (lx_d) | 6 | 6 |" in md
     assert Path(outs["pareto"]).stat().st_size > 10_000
     assert Path(outs["profiles"]["couette"]).exists()

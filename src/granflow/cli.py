@@ -16,6 +16,8 @@ COMMANDS = {
     "coarse-grain": ("granflow.profiles", "particles.parquet -> profiles.nc"),
     "dataset": ("granflow.dataset", "profiles.nc files -> dataset.nc"),
     "train": ("granflow.train", "fit the FNO and the baselines on dataset.nc"),
+    "convergence": ("granflow.convergence", "speed against error of every DEM choice (reports)"),
+    "checks": ("granflow.checks", "physics checks of every case's profiles (table, CSV)"),
 }
 
 
@@ -47,7 +49,8 @@ def run_logged(stage_main, argv: list[str], log_path: str) -> None:
     """Run a stage's main(argv) with its output in `log_path` (for the workflow's scripts).
 
     On failure the stage's message (its one-line cause and what follows it) is repeated
-    on the real stderr, so Snakemake shows it, and the job exits non-zero.
+    on the real stderr, so Snakemake shows it, and the job exits non-zero. Lines starting
+    with "WARNING" are repeated there too.
     """
     with open(log_path, "w") as log:
         saved = sys.stdout, sys.stderr
@@ -56,8 +59,11 @@ def run_logged(stage_main, argv: list[str], log_path: str) -> None:
             rc = int(stage_main(argv) or 0)
         finally:
             sys.stdout, sys.stderr = saved
+    with open(log_path) as fh:
+        text = fh.read().strip()
     if rc != 0:
-        with open(log_path) as fh:
-            text = fh.read().strip()
         print(text, file=sys.stderr)
         raise SystemExit(rc)
+    for line in text.splitlines():
+        if line.startswith("WARNING"):
+            print(line, file=sys.stderr)

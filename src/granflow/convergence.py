@@ -570,7 +570,7 @@ def plan(conv: dict, cases, results: str = "results") -> dict:
                     cg_jobs.append({"scene": label, "width": tag, "case": ref.name, "profiles": prof})
             else:
                 members = [{**ref_member, "value": _value(ref, param), "setting": _setting(ref, param, c["also"])}]
-                allowed = {param, *c["also"], "seed"}
+                allowed = {param, *c["also"], "seed", "ranks"}  # ranks: same physics, other cost
                 if param == "kappa":
                     allowed |= {"kn"}
                 if param == "steps_per_collision":
@@ -825,7 +825,8 @@ def recommendations_markdown(recs: list[dict], scene_info: dict, settings: dict)
             lines.append(f"| {r['flow']} | **combined** | | {r['setting']} | | "
                          f"**{r['speedup_vs_conventional']:.3g}x** | {r['note']} |")
         else:
-            lines.append(f"| {r['flow']} | {r['choice']} ({r['parameter']}) | {r['reference_value']:g} | "
+            name = r["choice"] if r["choice"] == r["parameter"] else f"{r['choice']} ({r['parameter']})"
+            lines.append(f"| {r['flow']} | {name} | {r['reference_value']:g} | "
                          f"{r['recommended_value']:g} | {_fmt(r['worst_ratio'])} | "
                          f"{r['speedup_vs_conventional']:.3g}x | {r['note']} |")
     lines += ["", "Noise floor (mean pairwise error between replicate seeds of the reference):", "",
@@ -874,6 +875,9 @@ def plot_pareto(rows: list[dict], scene_info: dict, settings: dict, path: str | 
                         ax.plot(xx, yy, "*", color="k", ms=9, zorder=5)
             if np.isfinite(noise[col]) and noise[col] > 0:
                 ax.axhspan(floor / 10, noise[col], color="0.6", alpha=0.3, lw=0, label="noise floor")
+                if settings["noise_factor"] != 1:
+                    ax.axhline(settings["noise_factor"] * noise[col], color="0.4", ls=":", lw=1,
+                               label=f"{settings['noise_factor']:g} x noise floor")
             ax.axhline(tol, color="k", ls="--", lw=0.8, label=f"{tol:.0%}")
             ax.set_xscale("log")
             ax.set_yscale("log")

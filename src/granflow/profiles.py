@@ -148,7 +148,7 @@ def derive(lin: dict[str, np.ndarray], z: np.ndarray, rho_p: float) -> dict[str,
 
 def _momentum_residual(lin, z, gravity, zlo, zhi, reach, d, sigma):
     dz = z[1] - z[0]
-    bulk = (z >= zlo + 2 * reach + d) & (z <= zhi - 2 * reach - d)
+    bulk = (z >= zlo + reach + 0.5 * d) & (z <= zhi - reach - 0.5 * d)
     if bulk.sum() < 3:
         return float("nan")
     res2 = np.zeros(bulk.sum())
@@ -391,6 +391,9 @@ def plot_profiles(ds, path: str | Path) -> None:
 # --------------------------------------------------------------------------------- CLI
 
 
+MOMENTUM_RESIDUAL_WARN = 0.05
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="granflow coarse-grain", description="particles.parquet -> profiles.nc")
     ap.add_argument("particles", help="particles.parquet")
@@ -426,6 +429,12 @@ def main(argv: list[str] | None = None) -> int:
     if args.plot:
         plot_profiles(ds, args.plot)
     a = ds.attrs
+    residual = a["momentum_residual"]
+    if residual > MOMENTUM_RESIDUAL_WARN:
+        case = attrs.get("case", args.particles)
+        print(f"WARNING: {case}: momentum_residual {residual:.3g} above {MOMENTUM_RESIDUAL_WARN:g}: "
+              "the profiles are not in steady balance (too short a window, or not steady yet)",
+              file=sys.stderr)
     print(f"wrote {args.output}: {a['n_snapshots']} snapshots, {ds.sizes['z']} grid points, "
           f"mass_error={a['mass_error']:.2e}, momentum_residual={a['momentum_residual']:.3g}")
     return 0

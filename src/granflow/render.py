@@ -52,9 +52,6 @@ def context(case: Case, *, particle_dump: str = "particles.dump",
     total_steps = sum(dv["steps"].values())
     thermo_every = max(1, total_steps // THERMO_LINES)
     contacts = bool(p.get("contacts")) or case.coarse_grain.get("stress") == "contact"
-    if contacts:
-        # contact dumps must land on the same steps as the particle dump
-        thermo_every = math.gcd(thermo_every, dv["sample_every"]) or 1
     return {
         "case": case.name,
         "flow": case.flow,

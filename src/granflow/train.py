@@ -61,6 +61,10 @@ DEFAULT_CONFIG = {
     "mlp_hidden": [64, 64],
     "mlp_epochs": None,      # None: same as epochs
     "mu_I_fit_min_I": 1e-3,  # fit mu(I) on train points with I above this (the flowing zone)
+    "mu_I_fit_flows": None,  # fit mu(I) only on training cases of these flows (None: all)
+    "cv_folds": 0,           # 0: off; k >= 2: k-fold over training cases; "loco": leave one case out
+    "cv_grid": {},           # {train key: [values]}: pick the combination with the best CV score
+    "cv_metric": "rel_l2",   # rel_l2 (FNO CV rel L2) | goal (max of the CV ratios / goal ratios)
     "inference_repeats": 20,
 }
 
@@ -84,6 +88,14 @@ def resolve_config(cfg: dict | None) -> dict:
     out["outputs"] = list(out["outputs"] or outs)
     if out["scheduler"] not in ("cosine", "step", "none"):
         raise ValueError(f"train.scheduler must be cosine, step or none, got {out['scheduler']!r}")
+    cv = out["cv_folds"]
+    if not (cv == "loco" or (isinstance(cv, int) and (cv == 0 or cv >= 2))):
+        raise ValueError(f"train.cv_folds must be 0, an integer >= 2 or 'loco', got {cv!r}")
+    bad = set(out["cv_grid"] or {}) - (set(DEFAULT_CONFIG) - {"cv_folds", "cv_grid", "cv_metric"})
+    if bad:
+        raise ValueError(f"train.cv_grid names unknown or forbidden key(s) {sorted(bad)}")
+    if out["cv_metric"] not in ("rel_l2", "goal"):
+        raise ValueError(f"train.cv_metric must be rel_l2 or goal, got {out['cv_metric']!r}")
     return out
 
 
@@ -266,34 +278,177 @@ def baseline_mu_I(ds, outputs, direction, fit, phi_fit, I_floor, I_ceil) -> np.n
 
 
 # ----------------------------------------------------------------------------- train
-def train(dataset: xr.Dataset, cfg: dict | None = None, *, fine_dataset: xr.Dataset | None = None):
-    """Train the FNO and the baselines. Returns (model, metrics, history).
+def fit_mu_I_baseline(ds, cfg, tr: np.ndarray) -> tuple[dict, dict, float, float]:
+    """Fit local mu(I) and phi(I) on the training cases ``tr`` (bool over case).
 
-    history: {"fno": {...}, "mlp": {...}, "predictions": xr.Dataset, "normalisers": {...}}.
+    mu(I) uses points with I > mu_I_fit_min_I of the cases whose flow is in mu_I_fit_flows
+    (all training cases when None). Returns (mu_I fit, phi fit, I_floor, I_ceil); the clip
+    range comes from every training case.
     """
-    cfg = resolve_config(cfg)
+    I_true = field(ds, "I")
+    sel = tr.copy()
+    if cfg["mu_I_fit_flows"]:
+        flows = np.asarray(ds["flow"].values).astype(str)
+        sel &= np.isin(flows, list(cfg["mu_I_fit_flows"]))
+        if not sel.any():
+            raise ValueError(f"train.mu_I_fit_flows={cfg['mu_I_fit_flows']} selects no training case")
+    fit = bl.fit_mu_I(field(ds, "mu")[sel], I_true[sel], I_min=cfg["mu_I_fit_min_I"])
+    I_tr = I_true[tr]
+    phi_fit = bl.fit_phi_I(field(ds, "phi")[tr], I_tr)
+    pos = I_tr[np.isfinite(I_tr) & (I_tr > 0)]
+    I_floor = float(max(pos.min(), float(ds.attrs.get("I_floor", 0.0)))) if pos.size else 1e-6
+    I_ceil = float(pos.max()) if pos.size else 1.0
+    return fit, phi_fit, I_floor, I_ceil
+
+
+def fit_predict(ds: xr.Dataset, cfg: dict, tr: np.ndarray, *, va: np.ndarray | None = None,
+                with_mlp: bool = True) -> dict:
+    """Fit normalisers, FNO (+ MLP) and the local mu(I) baseline on the cases ``tr``;
+    predict every case. ``cfg`` must be resolved. Returns a dict of models, predictions
+    (case, C, xi), fits, histories and the FNO training time."""
     set_determinism(cfg["seed"], cfg["num_threads"])
-    ds = dataset
-    split = np.asarray(ds["split"].values).astype(str)
-    tr, va = split == "train", split == "val"
-    if not tr.any():
-        raise ValueError("the dataset has no case in split 'train'; check the dataset split rules")
     x_raw, y = stack(ds, cfg["inputs"]), stack(ds, cfg["outputs"])
     x_norm, y_norm = Normaliser.fit(x_raw[tr]), Normaliser.fit(y[tr])
     x = np.nan_to_num(x_norm.encode(x_raw)).astype(np.float32)
     m = np.isfinite(y).astype(np.float32)
-    I_true = field(ds, "I")
     cin, cout = len(cfg["inputs"]), len(cfg["outputs"])
-    val = (x[va], y[va], m[va]) if va.any() else None
+    val = (x[va], y[va], m[va]) if va is not None and va.any() else None
 
-    # FNO
     torch.manual_seed(cfg["seed"])
     model = FNO1d(cin, cout, modes=cfg["modes"], width=cfg["width"], n_layers=cfg["n_layers"],
                   padding=cfg["padding"])
     t0 = time.perf_counter()
     model, hist = fit_operator(model, x[tr], y[tr], m[tr], y_norm, cfg, epochs=cfg["epochs"], val=val)
     train_seconds = time.perf_counter() - t0
-    p_fno = predict(model, x, y_norm)
+    out = {"x": x, "y": y, "x_norm": x_norm, "y_norm": y_norm, "model": model, "hist": hist,
+           "train_seconds": train_seconds, "preds": {"fno": predict(model, x, y_norm)}}
+    if with_mlp:
+        torch.manual_seed(cfg["seed"])
+        mlp = bl.PointwiseMLP(cin, cout, tuple(cfg["mlp_hidden"]))
+        mlp, hist_mlp = fit_operator(mlp, x[tr], y[tr], m[tr], y_norm, cfg,
+                                     epochs=cfg["mlp_epochs"] or cfg["epochs"], val=val)
+        out.update(mlp=mlp, hist_mlp=hist_mlp)
+        out["preds"]["mlp"] = predict(mlp, x, y_norm)
+    fit, phi_fit, I_floor, I_ceil = fit_mu_I_baseline(ds, cfg, tr)
+    out["preds"]["mu_I"] = baseline_mu_I(ds, cfg["outputs"], cfg["direction"], fit, phi_fit,
+                                         I_floor, I_ceil)
+    out["preds"]["mean"] = np.broadcast_to(bl.mean_profile(y[tr]), y.shape).copy()
+    out.update(mu_I_fit=fit, phi_I_fit=phi_fit, I_floor=I_floor, I_ceil=I_ceil)
+    return out
+
+
+def cv_folds(ds: xr.Dataset, tr: np.ndarray, folds) -> list[np.ndarray]:
+    """Held-out case indices per fold, over the training cases only.
+
+    ``folds == "loco"``: one training case per fold. An integer k: the training cases,
+    sorted by (study, case), are dealt round-robin into k folds, so each fold mixes studies.
+    """
+    idx = np.flatnonzero(tr)
+    if folds == "loco":
+        return [np.array([i]) for i in idx]
+    k = int(folds)
+    if k < 2 or k > idx.size:
+        raise ValueError(f"cv_folds={k} needs 2 <= k <= {idx.size} (the number of training cases)")
+    study = np.asarray(ds["study"].values).astype(str) if "study" in ds else np.array([""] * tr.size)
+    order = sorted(idx, key=lambda i: (study[i], i))
+    return [np.array(sorted(order[f::k])) for f in range(k)]
+
+
+def cross_validate(ds: xr.Dataset, cfg: dict | None = None, *, folds=None) -> dict:
+    """Cross-validate FNO and local mu(I) over the training split (test splits untouched).
+
+    Each fold refits everything (normalisers, FNO, mu(I)) on the other training cases and
+    predicts the held-out ones. Returns pooled held-out metrics per model (zone_metrics on
+    the first output: rel_l2 = mean over held-out cases, rmse_creeping pooled over points),
+    the CV ratios FNO / mu(I), the score (cv_metric) and the mean FNO training time.
+    """
+    cfg = resolve_config(cfg)
+    folds = folds if folds is not None else (cfg["cv_folds"] or "loco")
+    split = np.asarray(ds["split"].values).astype(str)
+    tr = split == "train"
+    held = {}
+    secs = []
+    for hold in cv_folds(ds, tr, folds):
+        sub = tr.copy()
+        sub[hold] = False
+        res = fit_predict(ds, cfg, sub, with_mlp=False)
+        secs.append(res["train_seconds"])
+        for name, p in res["preds"].items():
+            held.setdefault(name, {})
+            for i in hold:
+                held[name][int(i)] = p[i]
+    y = stack(ds, cfg["outputs"])
+    I_true = field(ds, "I")
+    cases = sorted(held["fno"])
+    out = {"folds": folds, "n_folds": len(secs), "cases": cases, "train_seconds_mean": float(np.mean(secs)),
+           "models": {}}
+    for name in held:
+        p = np.stack([held[name][i] for i in cases])
+        out["models"][name] = zone_metrics(p[:, 0], y[cases, 0], I_true[cases])
+    f, b = out["models"]["fno"], out["models"]["mu_I"]
+    r = lambda a, c: (a / c) if (a is not None and c) else None  # noqa: E731
+    out["rel_l2_ratio"] = r(f["rel_l2"], b["rel_l2"])
+    out["rmse_creeping_ratio"] = r(f["rmse_creeping"], b["rmse_creeping"])
+    if cfg["cv_metric"] == "goal" and out["rel_l2_ratio"] is not None:
+        out["score"] = max(out["rel_l2_ratio"] / 0.5, (out["rmse_creeping_ratio"] or 0.0) / 0.3)
+    else:
+        out["score"] = f["rel_l2"]
+    return out
+
+
+def grid_points(grid: dict) -> list[dict]:
+    """Every combination of a {key: [values]} grid, in declared order."""
+    import itertools
+    keys = list(grid or {})
+    return [dict(zip(keys, vals)) for vals in itertools.product(*(grid[k] for k in keys))]
+
+
+def select_by_cv(ds: xr.Dataset, cfg: dict) -> tuple[dict, list[dict]]:
+    """Return (cfg with the best cv_grid point applied, table of every point's CV result)."""
+    table = []
+    for point in grid_points(cfg["cv_grid"]):
+        c = {**cfg, **point, "cv_grid": {}}
+        t0 = time.perf_counter()
+        res = cross_validate(ds, c)
+        table.append({"point": point, "score": res["score"], "cv_seconds": time.perf_counter() - t0,
+                      "fno_rel_l2": res["models"]["fno"]["rel_l2"],
+                      "fno_rmse_creeping": res["models"]["fno"]["rmse_creeping"],
+                      "mu_I_rel_l2": res["models"]["mu_I"]["rel_l2"],
+                      "mu_I_rmse_creeping": res["models"]["mu_I"]["rmse_creeping"],
+                      "rel_l2_ratio": res["rel_l2_ratio"], "rmse_creeping_ratio": res["rmse_creeping_ratio"],
+                      "train_seconds_mean": res["train_seconds_mean"]})
+    best = min(table, key=lambda r: r["score"])
+    return {**cfg, **best["point"]}, table
+
+
+def train(dataset: xr.Dataset, cfg: dict | None = None, *, fine_dataset: xr.Dataset | None = None):
+    """Train the FNO and the baselines. Returns (model, metrics, history).
+
+    With ``cv_folds`` and a ``cv_grid``, the grid point with the best cross-validated score
+    over the training cases is chosen first (test splits are never looked at), then
+    everything is refitted on all training cases. The val split, when not empty, still
+    drives ``select_best``.
+
+    history: {"fno": {...}, "mlp": {...}, "predictions": xr.Dataset, "normalisers": {...}}.
+    """
+    cfg = resolve_config(cfg)
+    ds = dataset
+    split = np.asarray(ds["split"].values).astype(str)
+    tr, va = split == "train", split == "val"
+    if not tr.any():
+        raise ValueError("the dataset has no case in split 'train'; check the dataset split rules")
+    cv_table, cv_seconds = None, 0.0
+    if cfg["cv_folds"] and cfg["cv_grid"]:
+        t0 = time.perf_counter()
+        cfg, cv_table = select_by_cv(ds, cfg)
+        cv_seconds = time.perf_counter() - t0
+    res = fit_predict(ds, cfg, tr, va=va)
+    model, mlp, hist, hist_mlp = res["model"], res["mlp"], res["hist"], res["hist_mlp"]
+    x, y, x_norm, y_norm = res["x"], res["y"], res["x_norm"], res["y_norm"]
+    fit, phi_fit, I_floor, I_ceil = res["mu_I_fit"], res["phi_I_fit"], res["I_floor"], res["I_ceil"]
+    train_seconds = res["train_seconds"]
+    val = va.any()
+    I_true = field(ds, "I")
     xt = torch.tensor(x)
     with torch.no_grad():
         model(xt)
@@ -302,24 +457,7 @@ def train(dataset: xr.Dataset, cfg: dict | None = None, *, fine_dataset: xr.Data
             model(xt)
         infer = (time.perf_counter() - t1) / cfg["inference_repeats"] / x.shape[0]
 
-    # pointwise MLP
-    torch.manual_seed(cfg["seed"])
-    mlp = bl.PointwiseMLP(cin, cout, tuple(cfg["mlp_hidden"]))
-    mlp, hist_mlp = fit_operator(mlp, x[tr], y[tr], m[tr], y_norm, cfg,
-                                 epochs=cfg["mlp_epochs"] or cfg["epochs"], val=val)
-    p_mlp = predict(mlp, x, y_norm)
-
-    # local mu(I) + phi(I), mean profile
-    mu_tr, I_tr = field(ds, "mu")[tr], I_true[tr]
-    fit = bl.fit_mu_I(mu_tr, I_tr, I_min=cfg["mu_I_fit_min_I"])
-    phi_fit = bl.fit_phi_I(field(ds, "phi")[tr], I_tr)
-    pos = I_tr[np.isfinite(I_tr) & (I_tr > 0)]
-    I_floor = float(max(pos.min(), float(ds.attrs.get("I_floor", 0.0)))) if pos.size else 1e-6
-    I_ceil = float(pos.max()) if pos.size else 1.0
-    p_muI = baseline_mu_I(ds, cfg["outputs"], cfg["direction"], fit, phi_fit, I_floor, I_ceil)
-    p_mean = np.broadcast_to(bl.mean_profile(y[tr]), y.shape).copy()
-
-    preds = {"fno": p_fno, "mu_I": p_muI, "mlp": p_mlp, "mean": p_mean}
+    preds = {k: res["preds"][k] for k in ("fno", "mu_I", "mlp", "mean")}
     per_split = split_metrics(preds, y, I_true, split, cfg["outputs"])
 
     n_params = count_parameters(model)
@@ -328,16 +466,20 @@ def train(dataset: xr.Dataset, cfg: dict | None = None, *, fine_dataset: xr.Data
                  "creeping_zone": f"I < {CREEP_I:g}"},
         "splits": {s: int((split == s).sum()) for s in ("train", "val", "test_interp", "test_extrap")},
         "metrics": per_split,
-        "mu_I_fit": {**fit, "fit_min_I": cfg["mu_I_fit_min_I"], "I_floor": I_floor, "I_ceil": I_ceil},
+        "mu_I_fit": {**fit, "fit_min_I": cfg["mu_I_fit_min_I"], "fit_flows": cfg["mu_I_fit_flows"],
+                     "I_floor": I_floor, "I_ceil": I_ceil},
         "mu_I_jop_2006": dict(bl.JOP_2006),
         "phi_I_fit": phi_fit,
         "fno": {"n_params": n_params, "train_seconds": train_seconds,
                 "inference_seconds_per_profile": infer, "epochs": cfg["epochs"],
                 "final_train_loss": hist["train_loss"][-1],
-                "best_val_loss": (float(np.nanmin(hist["val_loss"])) if val is not None else None)},
+                "best_val_loss": (float(np.nanmin(hist["val_loss"])) if val else None)},
         "mlp": {"n_params": count_parameters(mlp)},
         "config": cfg,
     }
+    if cv_table is not None:
+        metrics["cv"] = {"folds": cfg["cv_folds"], "metric": cfg["cv_metric"], "seconds": cv_seconds,
+                         "table": cv_table}
     if "dem_wall_s" in ds:
         w = np.asarray(ds["dem_wall_s"].values, float)
         sp = w / infer

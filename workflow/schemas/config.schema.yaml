@@ -66,6 +66,54 @@ properties:
     type: boolean
     default: true
     description: also coarse-grain every case on a grid twice as fine, for the FNO resolution test
+  convergence:
+    type: object
+    additionalProperties: false
+    required: [flows]
+    description: convergence study (granflow.convergence, docs/convergence.md); studies and choices are checked by granflow.convergence.plan
+    properties:
+      tolerance: {type: number, exclusiveMinimum: 0, default: 0.05}
+      noise_factor: {type: number, exclusiveMinimum: 0, default: 2.0}
+      wall_d: {type: number, minimum: 0, default: 2.0}
+      phi_frac: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1, default: 0.5}
+      metrics:
+        type: array
+        minItems: 1
+        items: {enum: [vx, phi, mu, I, mu_s, mu_2, I_0]}
+      monotone: {type: boolean, default: true}
+      min_I_span: {type: number, minimum: 1, default: 3.0}
+      max_rel_sigma: {type: number, exclusiveMinimum: 0, default: 0.5}
+      min_points: {type: integer, minimum: 1, default: 3}
+      pareto_cost: {enum: [atom_steps, cpu_s, wall_s], default: atom_steps}
+      conventional:
+        type: object
+        additionalProperties: false
+        properties:
+          kn_mgd: {type: number, exclusiveMinimum: 0, default: 200000}
+          steps_per_collision: {type: number, minimum: 10, default: 50}
+          g: {type: number, exclusiveMinimum: 0, default: 9.81}
+      flows:
+        type: object
+        minProperties: 1
+        additionalProperties:
+          type: object
+          additionalProperties: false
+          required: [choices]
+          properties:
+            reference: {type: string}
+            choices:
+              type: object
+              additionalProperties:
+                oneOf:
+                  - {type: array, items: {type: string}, minItems: 1}
+                  - type: object
+                    additionalProperties: false
+                    properties:
+                      studies: {type: array, items: {type: string}}
+                      parameter: {type: string}
+                      also: {type: array, items: {type: string}}
+                      refined: {enum: [max, min]}
+                      widths: {type: array, items: {type: number, exclusiveMinimum: 0}, minItems: 1}
 $defs:
   parameter_names:
     enum: [d, rho_p, mu, restitution, kappa, kn, kt_ratio, gamma_t_ratio, steps_per_collision,

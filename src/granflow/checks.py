@@ -1,0 +1,136 @@
+"""Physics checks of steady depth profiles against what each flow must satisfy.
+
+    couette        no gravity: sigma_zz and sigma_xz uniform across the bulk
+                   (spread = (max - min)/|mean| over the bulk)
+    gravity_shear  hydrostatic: d sigma_zz/dz = rho g in the bulk (least-squares slope
+                   against the bulk mean of rho g); below the shear band vx decays
+                   exponentially, vx ~ exp(z/lambda): lambda from a fit of log vx
+    chute          mu = tan(theta) in the bulk; vx(z) follows Bagnold's
+                   v0 [h^1.5 - (h - z)^1.5] (R^2 of a one-parameter fit, h the surface)
+    every flow     mass_error and momentum_residual as written by granflow.profiles
+
+The bulk is where phi exceeds 80 % of its maximum, shrunk by `margin_d` diameters (3.5:
+a gaussian kernel of width d reaches 3 d) on each side: within the kernel's reach of the
+frozen base or plate, whose grains are left out of the particle sums but not of the
+contact stress, and of a free surface, the fields are not bulk fields.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+import yaml
+
+
+def bulk_mask(ds: xr.Dataset, d: float, margin_d: float = 3.5) -> np.ndarray:
+    z = ds["z"].values
+    phi = np.nan_to_num(ds["phi"].values)
+    dense = phi > 0.8 * phi.max()
+    if not dense.any():
+        return np.zeros_like(z, dtype=bool)
+    lo, hi = z[dense].min() + margin_d * d, z[dense].max() - margin_d * d
+    return (z >= lo) & (z <= hi)
+
+
+def spread(values: np.ndarray) -> float:
+    values = values[np.isfinite(values)]
+    return float((values.max() - values.min()) / abs(values.mean()))
+
+
+def hydrostatic(ds: xr.Dataset, mask: np.ndarray, g: float) -> dict:
+    z, szz, rho = ds["z"].values[mask], ds["sigma_zz"].values[mask], ds["rho"].values[mask]
+    slope = np.polyfit(z, szz, 1)[0]
+    expected = float(np.mean(rho) * g)
+    return {"dszz_dz": float(slope), "rho_g": expected,
+            "hydrostatic_error": float(abs(slope - expected) / expected)}
+
+
+def creep_decay_length(ds: xr.Dataset, d: float, V: float, mask: np.ndarray) -> dict:
+    """Fit log vx = a + z/lambda over the creeping part of the bulk (vx < 0.1 V)."""
+    z, vx = ds["z"].values, ds["vx"].values
+    sel = mask & np.isfinite(vx) & (vx > 1e-6 * V) & (vx < 0.1 * V)
+    if sel.sum() < 4:
+        return {"decay_length_d": float("nan"), "decay_r2": float("nan"), "n_creep": int(sel.sum())}
+    coef = np.polyfit(z[sel], np.log(vx[sel]), 1)
+    fit = np.polyval(coef, z[sel])
+    resid = np.log(vx[sel]) - fit
+    r2 = 1 - np.sum(resid**2) / np.sum((np.log(vx[sel]) - np.log(vx[sel]).mean()) ** 2)
+    return {"decay_length_d": float(1.0 / coef[0] / d), "decay_r2": float(r2),
+            "n_creep": int(sel.sum())}
+
+
+def bagnold(ds: xr.Dataset, mask: np.ndarray, d: float) -> dict:
+    """R^2 of vx = v_b + v0 [h^1.5 - (h - z')^1.5], z' from the bottom of the bulk region."""
+    z, vx = ds["z"].values, ds["vx"].values
+    phi = np.nan_to_num(ds["phi"].values)
+    dense = phi > 0.5 * phi.max()
+    z_base, z_top = z[dense].min(), z[dense].max()
+    h = z_top - z_base
+    sel = mask & np.isfinite(vx)
+    shape = h**1.5 - np.clip(z_top - z[sel], 0, None) ** 1.5
+    design = np.column_stack([np.ones(sel.sum()), shape])
+    coef, *_ = np.linalg.lstsq(design, vx[sel], rcond=None)
+    resid = vx[sel] - design @ coef
+    r2 = 1 - np.sum(resid**2) / np.sum((vx[sel] - vx[sel].mean()) ** 2)
+    return {"bagnold_r2": float(r2), "bagnold_slip_m_s": float(coef[0]),
+            "bagnold_v0": float(coef[1]), "height_d": float(h / d)}
+
+
+def check_case(profile_path: str | Path, case_yaml: str | Path, margin_d: float = 3.5) -> dict:
+    case = yaml.safe_load(Path(case_yaml).read_text())
+    p, flow = case["parameters"], case["flow"]
+    d = p["d"]
+    with xr.open_dataset(profile_path) as ds:
+        ds = ds.load()
+    mask = bulk_mask(ds, d, margin_d)
+    out = {"case": case["case"], "flow": flow, "n_bulk": int(mask.sum()),
+           "mass_error": float(ds.attrs.get("mass_error", np.nan)),
+           "momentum_residual": float(ds.attrs.get("momentum_residual", np.nan)),
+           "stress_method": ds.attrs.get("stress_method", "")}
+    if mask.sum() < 3:
+        out["note"] = "bulk too thin for the checks"
+        return out
+    mu_bulk = ds["mu"].values[mask]
+    out["mu_bulk"] = float(np.nanmean(mu_bulk))
+    if flow == "couette":
+        out["sigma_zz_spread"] = spread(ds["sigma_zz"].values[mask])
+        out["sigma_xz_spread"] = spread(ds["sigma_xz"].values[mask])
+        out["sigma_zz_over_P"] = float(-np.mean(ds["sigma_zz"].values[mask]) / p["P"])
+    if flow in ("gravity_shear", "bidisperse_shear"):
+        out.update(hydrostatic(ds, mask, p["g"]))
+        out.update(creep_decay_length(ds, d, p["V"], mask))
+    if flow == "chute":
+        tan = math.tan(math.radians(p["theta"]))
+        out["tan_theta"] = tan
+        out["mu_error"] = float(abs(out["mu_bulk"] - tan) / tan)
+        out.update(bagnold(ds, mask, d))
+    return out
+
+
+def main(argv: list[str]) -> int:
+    import argparse
+
+    import pandas as pd
+
+    ap = argparse.ArgumentParser(prog="granflow checks", description=__doc__.split("\n")[0])
+    ap.add_argument("runs", help="results/runs folder")
+    ap.add_argument("-o", "--output", help="CSV to write (one row per case)")
+    ap.add_argument("--profiles", default="profiles.nc", help="profile file name in each case")
+    ap.add_argument("--margin-d", type=float, default=3.5)
+    args = ap.parse_args(argv)
+    rows = []
+    for case_yaml in sorted(Path(args.runs).glob("*/*/case.yaml")):
+        prof = case_yaml.parent / args.profiles
+        if prof.exists():
+            rows.append(check_case(prof, case_yaml, args.margin_d))
+    table = pd.DataFrame(rows)
+    with pd.option_context("display.width", 200, "display.max_columns", 30,
+                           "display.float_format", "{:.4g}".format):
+        print(table.to_string(index=False))
+    if args.output:
+        Path(args.output).parent.mkdir(parents=True, exist_ok=True)
+        table.to_csv(args.output, index=False)
+    return 0
