@@ -2,9 +2,14 @@
 
 Synthetic dense bed (periodic 25d x 25d, ~10^4 particles, 40 d deep, 3 contact pairs per
 particle), 100 snapshots = 10^6 particle-snapshots, all fields, each stress method,
-gaussian w = d (dz = d/2), point weighting. Reports the median of 3 repeats, in
-particle-snapshots per second, for
-  * kernels: granflow.cg.particle_sums (+ contact_sums) on all snapshots, and
+gaussian w = d (dz = d/2), point weighting. Reports medians (of 5 interleaved repeats for
+the kernels, wall and process CPU time, with the load average), in particle-snapshots
+per second, for
+  * kernels: granflow.cg.particle_sums (+ contact_sums) on all snapshots, now and
+    "before" (src/granflow/cg.py at git BENCH_CG_BEFORE, default fc51550, imported from
+    a temp file in the same process, timed interleaved); for the contact method also
+    with the in-tree pairwise reference contact_sums(pairwise=True) and contact_sums
+    alone, and
   * end to end: granflow.profiles.coarse_grain (pandas grouping, averaging, blocks),
 and the numpy twin (tests/cg_numpy_twin.py) on a few snapshots, scaled.
 Prints figures, no pass/fail. Run: NUMBA_NUM_THREADS=2 .venv/bin/python benchmarks/bench_cg.py
@@ -90,6 +95,44 @@ def median_time(fn, repeats=3, cpu=False):
     return float(np.median(ts))
 
 
+def interleaved(fns, repeats=5):
+    """Median (wall, CPU) seconds of each fn, the fns run alternately so that they see the same load."""
+    wall = {k: [] for k in fns}
+    cpu = {k: [] for k in fns}
+    for _ in range(repeats):
+        for k, fn in fns.items():
+            t, c = time.perf_counter(), time.process_time()
+            fn()
+            wall[k].append(time.perf_counter() - t)
+            cpu[k].append(time.process_time() - c)
+    return {k: (float(np.median(wall[k])), float(np.median(cpu[k]))) for k in fns}
+
+
+def baseline_module(rev):
+    """granflow.cg as of git revision `rev` (the "before" code), imported from a temp file; None if unavailable."""
+    import importlib.util
+    import subprocess
+    import tempfile
+
+    root = Path(__file__).resolve().parents[1]
+    try:
+        src = subprocess.run(["git", "show", f"{rev}:src/granflow/cg.py"], cwd=root, capture_output=True, text=True,
+                             check=True).stdout
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    path = Path(tempfile.mkdtemp(prefix="cg_before_")) / "cg_before.py"
+    path.write_text(src)
+    spec = importlib.util.spec_from_file_location("cg_before", path)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules["cg_before"] = mod  # dataclasses look the module up
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def loadavg():
+    return "/".join(f"{x:.2f}" for x in os.getloadavg())
+
+
 def main():
     P, C, meta, d = synthetic()
     nps = len(P)
@@ -101,17 +144,41 @@ def main():
     qn, qw = np.zeros(1), np.ones(1)
     w, c = twin.kernel_wc("gaussian", d, kern.cutoff)
     print(f"grid: {grid.nz} points, dz = {dz / d:.2f} d, kernel reach {kern.reach / d:.2f} d")
+    nth = numba.get_num_threads()
+    rev = os.environ.get("BENCH_CG_BEFORE", "fc51550")  # commit before the per-particle contact sums / moments
+    old = baseline_module(rev)
+    print(f"before = granflow/cg.py at git {rev}" if old else f"before: git {rev} unavailable, pairwise reference only")
     for stress in ("virial", "contact"):
         off, z, rad, vals, coff, ci, cj, f, r = arrays(P, C, stress)
 
-        def run_numba():
+        def particles():
             cg.particle_sums(grid.z0, dz, grid.nz, kern.kind, kp, off, z, rad, vals, qn, qw, False)
-            if stress == "contact":
-                cg.contact_sums(grid.z0, dz, grid.nz, kern.kind, kp, off, z, coff, ci, cj, f, r)
 
-        run_numba()  # compile / warm up
-        t_nb = median_time(run_numba)
-        t_cpu = median_time(run_numba, cpu=True)
+        def contacts(pairwise=False):
+            cg.contact_sums(grid.z0, dz, grid.nz, kern.kind, kp, off, z, coff, ci, cj, f, r, pairwise=pairwise)
+
+        fns = {"kernels": particles} if stress == "virial" else {
+            "kernels": lambda: (particles(), contacts()),
+            "kernels, pairwise contact_sums": lambda: (particles(), contacts(True)),
+            "contact_sums alone": contacts,
+            "contact_sums alone, pairwise": lambda: contacts(True)}
+        if old is not None:
+            def particles_old():
+                old.particle_sums(grid.z0, dz, grid.nz, kern.kind, kp, off, z, rad, vals, qn, qw, False)
+
+            def contacts_old():
+                old.contact_sums(grid.z0, dz, grid.nz, kern.kind, kp, off, z, coff, ci, cj, f, r)
+
+            if stress == "virial":
+                fns["kernels (before)"] = particles_old
+            else:
+                fns["kernels (before)"] = lambda: (particles_old(), contacts_old())
+                fns["contact_sums alone (before)"] = contacts_old
+        for fn in fns.values():
+            fn()  # compile / warm up
+        la0 = loadavg()
+        res = interleaved(fns)
+        la1 = loadavg()
         nsub = 3  # twin on the first snapshots, scaled
         soff, scoff = off[: nsub + 1], coff[: nsub + 1]
 
@@ -120,15 +187,32 @@ def main():
             if stress == "contact":
                 twin.contact_sums(grid.z, "gaussian", w, c, kern.window, cg.SMALL_RZ * kern.scale, scoff, z, ci, cj, f, r)
 
-        t_tw = median_time(run_twin, repeats=1) * (nps / soff[-1])
+        tw = interleaved({"twin": run_twin}, repeats=1)["twin"]
+        t_tw, t_tw_cpu = (t * (nps / soff[-1]) for t in tw)
         t_e2e = median_time(lambda: profiles.coarse_grain(P, meta, C, kernel="gaussian", width_d=1.0, stress=stress))
-        t_tw_cpu = median_time(run_twin, repeats=1, cpu=True) * (nps / soff[-1])
-        print(f"{stress:8s} kernels {nps / t_nb:9.3g} /s wall, {nps / t_cpu:9.3g} /CPU-s "
-              f"(x{numba.get_num_threads()} threads = {numba.get_num_threads() * nps / t_cpu:9.3g} /s uncontended) | "
-              f"numpy twin {nps / t_tw:9.3g} /s wall, {nps / t_tw_cpu:9.3g} /CPU-s | "
-              f"ratio wall {t_tw / t_nb:6.1f}x, CPU {t_tw_cpu / t_cpu:6.1f}x | "
-              f"end-to-end coarse_grain {nps / t_e2e:9.3g} /s ({t_e2e:.2f} s)")
-    print(f"load average during the run: {os.getloadavg()}")
+        print(f"{stress}: load average {la0} before, {la1} after the numba timings (median of 5, interleaved)")
+        for name, (t_nb, t_cpu) in res.items():
+            line = (f"  {name:40s} {nps / t_nb:9.3g} /s wall, {nps / t_cpu:9.3g} /CPU-s "
+                    f"(x{nth} threads = {nth * nps / t_cpu:9.3g} /s uncontended)")
+            if name == "kernels":
+                line += (f" | numpy twin {nps / t_tw:9.3g} /s wall, {nps / t_tw_cpu:9.3g} /CPU-s | "
+                         f"ratio wall {t_tw / t_nb:6.1f}x, CPU {t_tw_cpu / t_cpu:6.1f}x")
+            print(line)
+        for name in res:
+            if name.endswith("(before)"):
+                (a, ac), (b, bc) = res[name.replace(" (before)", "")], res[name]
+                print(f"  speed-up of {name.replace(' (before)', ''):30s} wall x{b / a:5.2f}, CPU x{bc / ac:5.2f}")
+        if old is not None:
+            fn = (lambda m: m.particle_sums(grid.z0, dz, grid.nz, kern.kind, kp, off, z, rad, vals, qn, qw, False))
+            a, b = fn(cg), fn(old)
+            print(f"  particle_sums now vs before: max |diff| / max |before| = {np.abs(a - b).max() / np.abs(b).max():.2e}")
+        if stress == "contact":
+            got = cg.contact_sums(grid.z0, dz, grid.nz, kern.kind, kp, off, z, coff, ci, cj, f, r)
+            ref = cg.contact_sums(grid.z0, dz, grid.nz, kern.kind, kp, off, z, coff, ci, cj, f, r, pairwise=True)
+            print(f"  per-particle vs pairwise contact_sums: max |diff| / max |pairwise| = "
+                  f"{np.abs(got - ref).max() / np.abs(ref).max():.2e}")
+        print(f"  end-to-end coarse_grain {nps / t_e2e:9.3g} /s ({t_e2e:.2f} s)")
+    print(f"load average at the end: {loadavg()}")
 
 
 if __name__ == "__main__":

@@ -10,7 +10,7 @@ defaults:
   mu: 0.5
   lx_d: 10
   ly_d: 8
-  n_snapshots: 20
+  n_snapshots: 100          # 20 alias the bed's elastic breathing: d(szz)/dz off by 15 %
 
 studies:
   - name: couette           # plane shear, no gravity: uniform stress, linear-ish velocity
@@ -23,7 +23,7 @@ studies:
     vary: {V: [0.1, 0.2, 0.4]}
   - name: chute             # free-surface flow down a rough incline
     flow: chute
-    base: {h_d: 14, t_prepare: 0.05, t_steady: 0.8, t_sample: 0.3}
+    base: {h_d: 14, t_prepare: 0.05, t_steady: 1.6, t_sample: 0.3}
     vary: {theta: [20.5, 21.25, 22]}  # steady range of this thin, soft bed; 22.5+ accelerates
   - name: bidisperse        # gravity shear of a 1.5:1 mixture; stiffer: heavy grains settle hard
     flow: bidisperse_shear

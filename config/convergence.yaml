@@ -59,14 +59,14 @@ studies:
   # -------------------------------------------------------------------- chute
   - name: chute_ref
     flow: chute
-    base: &chute {theta: 23, h_d: 14, t_prepare: 0.05, t_steady: 0.35, t_sample: 0.2}
+    base: &chute {theta: 21.25, h_d: 14, t_prepare: 0.05, t_steady: 0.8, t_sample: 0.3}
     seeds: [1, 2, 3]
   - {name: chute_spc, flow: chute, base: *chute, vary: {steps_per_collision: [10, 20, 50, 100]}}
   - {name: chute_kappa, flow: chute, base: *chute, vary: {kappa: [1000, 10000, 100000]}}
   - {name: chute_lateral_6, flow: chute, base: {<<: *chute, lx_d: 6, ly_d: 5}}
   - {name: chute_lateral_20, flow: chute, base: {<<: *chute, lx_d: 20, ly_d: 16}}
-  - {name: chute_t_steady, flow: chute, base: *chute, vary: {t_steady: [0.1, 0.2, 0.7]}}
-  - {name: chute_t_sample, flow: chute, base: *chute, vary: {t_sample: [0.1, 0.4]}}
+  - {name: chute_t_steady, flow: chute, base: *chute, vary: {t_steady: [0.2, 0.4, 1.6]}}
+  - {name: chute_t_sample, flow: chute, base: *chute, vary: {t_sample: [0.15, 0.6]}}
   - {name: chute_n_snapshots, flow: chute, base: *chute, vary: {n_snapshots: [5, 10, 40]}}
 
   # --------------------------------------------------------------- bidisperse

@@ -506,3 +506,66 @@ def test_momentum_residual_small_for_static_hydrostatic_bed():
     narrow = {s: profiles.coarse_grain(P, meta(L=(L, L), g=(0, 0, g)), C, kernel="gaussian", width_d=0.25, stress=s)
               for s in ("contact", "virial")}
     assert narrow["virial"].attrs["momentum_residual"] > 10 * narrow["contact"].attrs["momentum_residual"]
+
+
+# ------------------------------------------------- per-particle form of the contact sums
+
+
+@pytest.mark.parametrize("name", KERNELS)
+@pytest.mark.parametrize("dz_frac", [None, 1 / 2.7])
+def test_contact_sums_per_particle_form_equals_pairwise_and_twin(name, dz_frac):
+    """The per-particle form (contacts scattered into C_p, Chebyshev moments per cell) equals
+    the pairwise loop and the twin to 1e-12, on the table path (default dz) and the direct
+    path (dz not on the kernel's breakpoints), with a grid that cuts some particles' windows
+    (clipped path); rows above every window are exactly zero, as in the pairwise sum."""
+    rng = np.random.default_rng(12)
+    pos, i, j, f, r = dense_bed(rng, n=120)
+    width = 0.6
+    dz = None if dz_frac is None else width * (1 / 3 if name == "heaviside" else dz_frac)
+    kern, dz = cg.make_kernel(name, width, dz=dz)
+    kp = kern.params(dz)
+    n = len(pos)
+    zp = np.concatenate([pos[:, 2], pos[:, 2]])
+    poff = np.array([0, n, 2 * n])
+    half = len(i) // 2
+    ci, cj = i.copy(), j.copy()
+    ci[half:] += n
+    cj[half:] += n
+    coff = np.array([0, half, len(i)])
+    w, c = twin.kernel_wc(name, width, kern.cutoff)
+    eps = cg.SMALL_RZ * kern.scale
+    full = cg.make_grid(pos[:, 2].min(), pos[:, 2].max(), kern, dz)
+    cut = cg.Grid(z0=full.z0 + 5 * dz, dz=dz, nz=full.nz - 9)  # windows of the lowest/highest particles cut
+    res = []
+    for grid in (full, cut):
+        got = cg.contact_sums(grid.z0, dz, grid.nz, kern.kind, kp, poff, zp, coff, ci, cj, f, r)
+        ref = cg.contact_sums(grid.z0, dz, grid.nz, kern.kind, kp, poff, zp, coff, ci, cj, f, r, pairwise=True)
+        want = twin.contact_sums(grid.z, name, w, c, kern.window, eps, coff, zp, ci, cj, f, r)
+        assert relmax(got, ref) < 1e-12
+        assert relmax(got, want) < 1e-12
+        res.append(got)
+    above = full.z > pos[:, 2].max() + kern.reach + dz
+    assert above.any() and np.all(res[0][:, above] == 0.0)
+
+
+def test_contact_sums_beta_z_components_are_total_force_sums():
+    """sigma_az (xz yz zz) = sum_p F_p,a G(z - z_p), F_p the total contact force on p (frozen
+    partners included): the pairwise form -sum_pairs f_a (G_j - G_i) regrouped (no small r_z)."""
+    rng = np.random.default_rng(13)
+    pos, i, j, f, r = dense_bed(rng, n=150, small=0)
+    kern, dz = cg.make_kernel("gaussian", 0.7)
+    kp = kern.params(dz)
+    n = len(pos)
+    grid = cg.make_grid(pos[:, 2].min(), pos[:, 2].max(), kern, dz)
+    eps = cg.SMALL_RZ * kern.scale
+    assert np.all(np.abs(r[:, 2]) >= eps)
+    sig = cg.contact_sums(grid.z0, dz, grid.nz, kern.kind, kp, np.array([0, n]), pos[:, 2], np.array([0, len(i)]),
+                          i, j, f, r)[0]
+    F = np.zeros((n, 3))
+    np.add.at(F, i, f)
+    np.add.at(F, j, -f)
+    w, c = twin.kernel_wc("gaussian", 0.7, kern.cutoff)
+    U = grid.z[:, None] - pos[None, :, 2]
+    G = (twin.cdf2("gaussian", U + dz / 2, w, c) - twin.cdf2("gaussian", U - dz / 2, w, c)) / dz
+    want = G @ F  # (nz, 3): x, y, z force components
+    assert relmax(sig[:, [4, 5, 2]], want) < 1e-12

@@ -45,7 +45,13 @@ Three orthogonal pieces
    Speed: per snapshot each particle's lattice values (window weights, windowed CDF G)
    come from a Chebyshev table in its fractional grid offset (`lattice_table`, exact to
    ~1e-15) and are shared by all fields and all of its contacts; `prange` runs over
-   snapshots (deterministic sums, no per-thread buffers).
+   snapshots (deterministic sums, no per-thread buffers). The contact sums use the
+   per-particle form: since every pair term is linear in G(z - z_j) - G(z - z_i),
+   -sum_pairs c_ab (G_j - G_i) = sum_p C_p,ab G_p with C_p = sum_{i=p} c - sum_{j=p} c,
+   c_ab = f_a r_b / r_z (= f_a for b = z, so C_p,az is p's total contact force, cg.md
+   identity 1). Contacts are only scattered into C_p; the lattice work (6 components) is
+   one pass over particles, not over contacts (`_contact_sums_pairwise` keeps the pairwise
+   loop as the reference).
 
 All sums here are raw (not divided by A). fastmath is off so that the numpy twins in
 tests/cg_numpy_twin.py agree to 1e-12.
@@ -389,13 +395,31 @@ def _particle_sums(z0, dz, nz, kind, kp, offsets, zp, radius, vals, qnodes, qwei
         wt = np.empty(ntab)
         vp = np.empty(nf)
         acc = out[s]
+        nd = tab.shape[1]
+        tk = np.empty(nd)
+        moments = np.zeros((2, nd, nz if ntab > 0 else 0, nf))
         for p in range(offsets[s], offsets[s + 1]):
             R = radius[p]
             nq = 1 if sphere_exact else qnodes.shape[0]
             for q in range(nq):
                 if ntab > 0:
                     zq = zp[p] + qnodes[q] * R
-                    kq = _eval_table(tab, (zq - z0) / dz, b1, b2, wt) + j0
+                    t = (zq - z0) / dz
+                    kc = int(math.floor(t))
+                    if kc + j0 >= 0 and kc + j0 + ntab <= nz:
+                        # window inside the grid: Chebyshev moments of the cell (_add_moments)
+                        theta = t - kc
+                        half = 1 if theta >= 0.5 else 0
+                        _cheb_t(4.0 * (theta - 0.25 - 0.5 * half), tk)
+                        wq = qweights[q]
+                        for f in range(nf):
+                            vp[f] = wq * vals[p, f]
+                        for d in range(nd):
+                            td = tk[d]
+                            for f in range(nf):
+                                moments[half, d, kc, f] += td * vp[f]
+                        continue
+                    kq = _eval_table(tab, t, b1, b2, wt) + j0
                     jlo = max(0, -kq)
                     jhi = min(ntab, nz - kq)
                     wq = qweights[q]
@@ -433,6 +457,8 @@ def _particle_sums(z0, dz, nz, kind, kp, offsets, zp, radius, vals, qnodes, qwei
                     if wgt != 0.0:
                         for f in range(nf):
                             acc[k, f] += wgt * vals[p, f]
+        if ntab > 0:
+            _add_moments(acc, moments, tab, j0, ntab)
     return out
 
 
@@ -448,6 +474,173 @@ def _windowed_cdf(kind, kp, u):
 @njit(cache=True, parallel=True)
 def _contact_sums(z0, dz, nz, kind, kp, p_offsets, zp, c_offsets, ci, cj, force, branch, tab, j0):
     """-sum_pairs f_a r_b psi(z_k) per snapshot, window-averaged; returns (n_snap, nz, 6).
+
+    p_offsets/zp: particle rows per snapshot and their heights (frozen included);
+    c_offsets: contact rows per snapshot; ci, cj: row indices (into zp) of i and j;
+    force: (n, 3) force on i from j; branch: (n, 3) r_i - r_j, of which r_x, r_y are used
+    (minimum image); r_z = z_i - z_j from the heights (z is not periodic).
+    Components xx yy zz xy xz yz with sigma_ab ~ f_a r_b.
+
+    Per-particle form. For |r_z| >= eps every component of a pair is its weight
+    c_ab = f_a r_b / r_z (for b = z simply f_a) times r_z psi = G(z - z_j) - G(z - z_i),
+    G the window-averaged CDF, so
+        -sum_pairs c (G_j - G_i) = sum_p C_p G_p(z),  C_p = sum_{i=p} c - sum_{j=p} c
+    (for b = z, C_p is the total contact force on p, frozen partners included). The
+    contacts are only scattered into C (O(1) each); the lattice work is one pass over the
+    particles, G_p on its lattice window plus a step (G = 1 above the window) whose
+    prefix sum is taken once per snapshot. Pairs with |r_z| < eps use the midpoint
+    expansion directly, as before. Algebraically identical to the pairwise sum.
+    """
+    nsnap = c_offsets.shape[0] - 1
+    h = kp[_H]
+    reach = kp[_C] + 0.5 * h
+    eps = kp[_EPS_RZ]
+    ntab = tab.shape[2]
+    span = ntab if ntab > 0 else int(math.ceil(2.0 * reach / dz)) + 4  # lattice values per particle
+    out = np.zeros((nsnap, nz, 6))
+    for s in prange(nsnap):
+        acc = out[s]
+        p0, p1 = p_offsets[s], p_offsets[s + 1]
+        npart = p1 - p0
+        wp = np.zeros((npart, 6))  # C_p
+        step = np.zeros((nz + 1, 6))  # C_p added where G_p becomes 1
+        g = np.empty(span)
+        kmax = 0
+        nd = tab.shape[1]
+        tk = np.empty(nd)
+        moments = np.zeros((2, nd, nz if ntab > 0 else 0, 6))  # sum_{p in cell, half} C_p T_d(y_p)
+        b1 = np.empty(ntab)
+        b2 = np.empty(ntab)
+        for q in range(c_offsets[s], c_offsets[s + 1]):
+            fx, fy, fz = force[q, 0], force[q, 1], force[q, 2]
+            rx, ry = branch[q, 0], branch[q, 1]
+            za = zp[ci[q]]
+            zb = zp[cj[q]]
+            rz = za - zb
+            if abs(rz) >= eps:
+                inv = 1.0 / rz
+                a = ci[q] - p0
+                b = cj[q] - p0
+                c0 = fx * rx * inv
+                c1 = fy * ry * inv
+                c3 = fx * ry * inv
+                wp[a, 0] += c0
+                wp[a, 1] += c1
+                wp[a, 2] += fz
+                wp[a, 3] += c3
+                wp[a, 4] += fx
+                wp[a, 5] += fy
+                wp[b, 0] -= c0
+                wp[b, 1] -= c1
+                wp[b, 2] -= fz
+                wp[b, 3] -= c3
+                wp[b, 4] -= fx
+                wp[b, 5] -= fy
+                continue
+            # small |r_z|: psi = phi(u_m) + (r_z^2/24) phi''(u_m), window-averaged
+            zm = 0.5 * (za + zb)
+            c2 = rz * rz / 24.0
+            klo = int(math.floor((zm - reach - z0) / dz)) - 1
+            khi = int(math.ceil((zm + reach - z0) / dz)) + 1
+            if klo < 0:
+                klo = 0
+            if khi > nz - 1:
+                khi = nz - 1
+            for k in range(klo, khi + 1):
+                u = z0 + k * dz - zm
+                psi = (kernel_cdf(kind, u + 0.5 * h, kp) - kernel_cdf(kind, u - 0.5 * h, kp)) / h
+                psi += c2 * (kernel_dpdf(kind, u + 0.5 * h, kp) - kernel_dpdf(kind, u - 0.5 * h, kp)) / h
+                if psi != 0.0:
+                    acc[k, 0] -= fx * rx * psi
+                    acc[k, 1] -= fy * ry * psi
+                    acc[k, 2] -= fz * rz * psi
+                    acc[k, 3] -= fx * ry * psi
+                    acc[k, 4] -= fx * rz * psi
+                    acc[k, 5] -= fy * rz * psi
+        for p in range(npart):
+            w0, w1, w2, w3, w4, w5 = wp[p, 0], wp[p, 1], wp[p, 2], wp[p, 3], wp[p, 4], wp[p, 5]
+            if w0 == 0.0 and w1 == 0.0 and w2 == 0.0 and w3 == 0.0 and w4 == 0.0 and w5 == 0.0:
+                continue  # no (large-r_z) contacts
+            zq = zp[p0 + p]
+            if ntab > 0:
+                t = (zq - z0) / dz
+                kq = int(math.floor(t))
+                if kq + j0 >= 0 and kq + j0 + ntab - 1 <= nz:
+                    # window inside the grid: accumulate the Chebyshev moments of its cell
+                    theta = t - kq
+                    half = 1 if theta >= 0.5 else 0
+                    _cheb_t(4.0 * (theta - 0.25 - 0.5 * half), tk)
+                    for d in range(nd):
+                        td = tk[d]
+                        moments[half, d, kq, 0] += w0 * td
+                        moments[half, d, kq, 1] += w1 * td
+                        moments[half, d, kq, 2] += w2 * td
+                        moments[half, d, kq, 3] += w3 * td
+                        moments[half, d, kq, 4] += w4 * td
+                        moments[half, d, kq, 5] += w5 * td
+                    ks = kq + j0 + ntab - 1
+                    if ks > kmax:
+                        kmax = ks
+                    if ks < nz:
+                        step[ks, 0] += w0
+                        step[ks, 1] += w1
+                        step[ks, 2] += w2
+                        step[ks, 3] += w3
+                        step[ks, 4] += w4
+                        step[ks, 5] += w5
+                    continue
+                k0 = _eval_table(tab, t, b1, b2, g) + j0
+            else:
+                k0 = int(math.floor((zq - reach - z0) / dz)) - 1
+                for m in range(span):
+                    g[m] = _windowed_cdf(kind, kp, z0 + (k0 + m) * dz - zq)
+            # g[span - 1] is exactly 1 (table: by construction; direct: u >= reach + dz),
+            # so it starts the step instead of the window (with any exact ones below it)
+            top = span - 1
+            while top > 0 and g[top - 1] == 1.0:
+                top -= 1
+            mlo = max(0, -k0)
+            mhi = min(top, nz - k0)
+            for m in range(mlo, mhi):
+                gm = g[m]
+                row = acc[k0 + m]
+                row[0] += w0 * gm
+                row[1] += w1 * gm
+                row[2] += w2 * gm
+                row[3] += w3 * gm
+                row[4] += w4 * gm
+                row[5] += w5 * gm
+            ks = k0 + top  # G_p = 1 from here up
+            if ks < 0:
+                ks = 0
+            if ks > kmax:
+                kmax = ks
+            if ks < nz:
+                srow = step[ks]
+                srow[0] += w0
+                srow[1] += w1
+                srow[2] += w2
+                srow[3] += w3
+                srow[4] += w4
+                srow[5] += w5
+        # G_p(k) = sum_d T_d(y_p) tab[half_p, d, k - k_p - j0], the last offset (exactly 1)
+        # being the step: a short convolution of the moments with the table
+        if ntab > 0:
+            _add_moments(acc, moments, tab, j0, ntab - 1)
+        # from kmax up every G_p = 1 and sum_p C_p = 0 exactly (each pair adds c and -c):
+        # leave those rows at exactly zero instead of the running sum's round-off
+        for c in range(6):
+            run = 0.0
+            for k in range(min(kmax, nz)):
+                run += step[k, c]
+                acc[k, c] += run
+    return out
+
+
+@njit(cache=True, parallel=True)
+def _contact_sums_pairwise(z0, dz, nz, kind, kp, p_offsets, zp, c_offsets, ci, cj, force, branch, tab, j0):
+    """Reference (pairwise) form of `_contact_sums`: the loop over contacts, kept for the
+    benchmark and the equivalence test; returns (n_snap, nz, 6).
 
     p_offsets/zp: particle rows per snapshot and their heights (frozen included);
     c_offsets: contact rows per snapshot; ci, cj: row indices (into zp) of i and j;
@@ -558,6 +751,45 @@ TABLE_DEGREE = 10  # max error 7e-16 (gaussian, dz = w/2); lucy/heaviside pieces
 
 
 @njit(cache=True)
+def _cheb_t(y, tk):
+    """tk[d] = T_d(y), Chebyshev polynomials of the first kind (|y| <= 1)."""
+    tk[0] = 1.0
+    if tk.shape[0] > 1:
+        tk[1] = y
+    for d in range(2, tk.shape[0]):
+        tk[d] = 2.0 * y * tk[d - 1] - tk[d - 2]
+
+
+@njit(cache=True)
+def _add_moments(acc, moments, tab, j0, nj):
+    """acc[k + j0 + jj, f] += sum_{half, d} tab[half, d, jj] moments[half, d, k, f], jj < nj.
+
+    moments[half, d, k, f] = sum over the sources in cell k and half-cell `half` of their
+    weight a_f times T_d(y): the table interpolant evaluated for all sources of a cell at
+    once. Only cells k whose whole lattice window lies in the grid may hold moments; the
+    product runs as flat axpys over the contiguous (cells x fields) blocks.
+    """
+    nz, nf = acc.shape
+    klo = -j0
+    khi = nz - nj - j0  # last cell k with k + j0 + nj - 1 <= nz - 1
+    if khi < klo:
+        return
+    n = (khi - klo + 1) * nf
+    accf = acc.reshape(nz * nf)
+    for half in range(2):
+        for d in range(tab.shape[1]):
+            mf = moments[half, d].reshape(nz * nf)
+            for jj in range(nj):
+                cf = tab[half, d, jj]
+                if cf == 0.0:
+                    continue
+                a0 = (klo + j0 + jj) * nf
+                m0 = klo * nf
+                for i in range(n):
+                    accf[a0 + i] += cf * mf[m0 + i]
+
+
+@njit(cache=True)
 def _eval_table(tab, t, b1, b2, out):
     """out[jj] = lattice function at offset j0 + jj for a particle at t; returns k_p = floor(t)."""
     kq = int(math.floor(t))
@@ -643,15 +875,18 @@ def particle_sums(z0, dz, nz, kind, kp, offsets, zp, radius, vals, qnodes, qweig
                           np.asarray(qweights, np.float64), bool(sphere_exact), tab, j0)
 
 
-def contact_sums(z0, dz, nz, kind, kp, p_offsets, zp, c_offsets, ci, cj, force, branch):
+def contact_sums(z0, dz, nz, kind, kp, p_offsets, zp, c_offsets, ci, cj, force, branch, *, pairwise=False):
     """-sum_pairs f_a r_b psi(z_k) per snapshot (see `_contact_sums`); returns (n_snap, nz, 6).
 
     p_offsets/zp: particle rows per snapshot and heights (frozen included); c_offsets:
     contact rows per snapshot; ci, cj: row indices into zp of i and j; force: force on i
     from j; branch: r_i - r_j (r_x, r_y used; r_z = z_i - z_j from the heights).
+    pairwise: use the reference loop over contacts (`_contact_sums_pairwise`, slower,
+    same result to round-off) instead of the per-particle form.
     """
     tab, j0 = lattice_table(kind, kp, dz, "cdf")
-    return _contact_sums(float(z0), float(dz), int(nz), int(kind), kp, np.asarray(p_offsets, np.int64),
+    fn = _contact_sums_pairwise if pairwise else _contact_sums
+    return fn(float(z0), float(dz), int(nz), int(kind), kp, np.asarray(p_offsets, np.int64),
                          np.ascontiguousarray(zp, dtype=np.float64), np.asarray(c_offsets, np.int64),
                          np.asarray(ci, np.int64), np.asarray(cj, np.int64),
                          np.ascontiguousarray(force, dtype=np.float64), np.ascontiguousarray(branch, dtype=np.float64),
