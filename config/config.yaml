@@ -38,5 +38,9 @@ dataset:
   wall_layer_d: 2.0
   seed: 0
 
-train: {}
+train:                      # lowest leave-one-case-out CV error on the training cases
+  width: 16                 # (benchmarks/closure_study.py); the default width 32 overfits
+  modes: 12
+  n_layers: 4
+  num_threads: 1            # 2 threads on a shared 2-core machine were 80x slower
 resolution_study: true

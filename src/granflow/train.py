@@ -354,7 +354,8 @@ def cv_folds(ds: xr.Dataset, tr: np.ndarray, folds) -> list[np.ndarray]:
     return [np.array(sorted(order[f::k])) for f in range(k)]
 
 
-def cross_validate(ds: xr.Dataset, cfg: dict | None = None, *, folds=None) -> dict:
+def cross_validate(ds: xr.Dataset, cfg: dict | None = None, *, folds=None,
+                   with_mlp: bool = False) -> dict:
     """Cross-validate FNO and local mu(I) over the training split (test splits untouched).
 
     Each fold refits everything (normalisers, FNO, mu(I)) on the other training cases and
@@ -371,7 +372,7 @@ def cross_validate(ds: xr.Dataset, cfg: dict | None = None, *, folds=None) -> di
     for hold in cv_folds(ds, tr, folds):
         sub = tr.copy()
         sub[hold] = False
-        res = fit_predict(ds, cfg, sub, with_mlp=False)
+        res = fit_predict(ds, cfg, sub, with_mlp=with_mlp)
         secs.append(res["train_seconds"])
         for name, p in res["preds"].items():
             held.setdefault(name, {})
@@ -385,6 +386,10 @@ def cross_validate(ds: xr.Dataset, cfg: dict | None = None, *, folds=None) -> di
     for name in held:
         p = np.stack([held[name][i] for i in cases])
         out["models"][name] = zone_metrics(p[:, 0], y[cases, 0], I_true[cases])
+    names = np.asarray(ds["case_name"].values).astype(str) if "case_name" in ds else np.array(cases).astype(str)
+    out["per_case_rel_l2"] = {
+        name: {str(names[i]): zone_metrics(np.stack([held[name][i]])[:, 0], y[[i], 0], I_true[[i]])["rel_l2"]
+               for i in cases} for name in held}
     f, b = out["models"]["fno"], out["models"]["mu_I"]
     r = lambda a, c: (a / c) if (a is not None and c) else None  # noqa: E731
     out["rel_l2_ratio"] = r(f["rel_l2"], b["rel_l2"])
