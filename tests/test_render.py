@@ -73,3 +73,13 @@ def test_no_rank_layout_for_one_rank(inputs):
     cfg = tiny_config(ranks=2)
     text = render(expand(cfg)[0])
     assert _has(text, r"^processors\s+\* \* 1")
+
+
+def test_template_files_follow_inheritance():
+    from granflow.render import template_files
+
+    names = {f: [p.name for p in template_files(f)]
+             for f in ("couette", "gravity_shear", "chute", "bidisperse_shear")}
+    assert names["chute"] == ["base.lmp.j2", "chute.lmp.j2"]
+    assert set(names["bidisperse_shear"]) == {"base.lmp.j2", "_plate.lmp.j2",
+                                              "gravity_shear.lmp.j2", "bidisperse_shear.lmp.j2"}

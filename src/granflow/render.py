@@ -39,6 +39,11 @@ def templates_dir() -> Path:
     raise FileNotFoundError("templates/base.lmp.j2 not found above " + str(here))
 
 
+def wants_contacts(case: Case) -> bool:
+    """Whether the scene dumps contacts: asked for, or needed by the contact stress method."""
+    return bool(case.parameters.get("contacts")) or case.coarse_grain.get("stress") == "contact"
+
+
 def context(case: Case, *, particle_dump: str = "particles.dump",
             contact_dump: str = "contacts.dump") -> dict[str, Any]:
     p = case.parameters
@@ -51,7 +56,7 @@ def context(case: Case, *, particle_dump: str = "particles.dump",
     m_max = dv["m_large"] or dv["m_small"]
     total_steps = sum(dv["steps"].values())
     thermo_every = max(1, total_steps // THERMO_LINES)
-    contacts = bool(p.get("contacts")) or case.coarse_grain.get("stress") == "contact"
+    contacts = wants_contacts(case)
     return {
         "case": case.name,
         "flow": case.flow,
@@ -69,13 +74,32 @@ def context(case: Case, *, particle_dump: str = "particles.dump",
     }
 
 
-def render(case: Case, **kwargs: Any) -> str:
-    env = jinja2.Environment(
+def _environment() -> jinja2.Environment:
+    return jinja2.Environment(
         loader=jinja2.FileSystemLoader(str(templates_dir())),
         undefined=jinja2.StrictUndefined,
         keep_trailing_newline=True,
     )
-    template = env.get_template(f"{case.flow}.lmp.j2")
+
+
+def template_files(flow: str) -> list[Path]:
+    """The flow's template and every template it extends or includes (for rerun triggers)."""
+    from jinja2 import meta
+
+    env, tdir = _environment(), templates_dir()
+    todo, seen = [f"{flow}.lmp.j2"], []
+    while todo:
+        name = todo.pop()
+        if name in seen:
+            continue
+        seen.append(name)
+        source = (tdir / name).read_text()
+        todo += [n for n in meta.find_referenced_templates(env.parse(source)) if n]
+    return [tdir / n for n in sorted(seen)]
+
+
+def render(case: Case, **kwargs: Any) -> str:
+    template = _environment().get_template(f"{case.flow}.lmp.j2")
     return template.render(**context(case, **kwargs))
 
 

@@ -197,7 +197,7 @@ def main(argv: list[str]) -> int:
 
     import yaml
 
-    from .render import render
+    from .render import render, wants_contacts
     from .sweep import Case
 
     ap = argparse.ArgumentParser(prog="granflow simulate", description=__doc__.split("\n")[0])
@@ -208,9 +208,8 @@ def main(argv: list[str]) -> int:
     case = Case(info["case"], info["study"], info["flow"], info["seed"], info["parameters"],
                 info.get("varied", {}), info.get("coarse_grain", {}))
     workdir = Path(args.case_yaml).parent
-    ctx_contacts = bool(case.parameters.get("contacts")) or case.coarse_grain.get("stress") == "contact"
     (workdir / "in.lmp").write_text(render(case))
-    outputs = ["particles.dump"] + (["contacts.dump"] if ctx_contacts else [])
+    outputs = ["particles.dump"] + (["contacts.dump"] if wants_contacts(case) else [])
     try:
         summary, thermo = run_case(workdir, case_name=case.name,
                                    ranks=int(case.parameters.get("ranks", 1)),

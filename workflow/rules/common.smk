@@ -1,7 +1,7 @@
 # Helpers that turn the config into cases, wildcards and inputs.
 import re
-from pathlib import Path
 
+from granflow.render import template_files, wants_contacts
 from granflow.sweep import ConfigError, expand as expand_cases
 
 
@@ -12,8 +12,7 @@ except ConfigError as exc:
 
 RESULTS = config.get("results", "results")
 CASE_NAMES = list(CASES)
-CONTACT_CASES = [n for n, c in CASES.items()
-                 if c.parameters.get("contacts") or c.coarse_grain.get("stress") == "contact"]
+CONTACT_CASES = [n for n, c in CASES.items() if wants_contacts(c)]
 PLAIN_CASES = [n for n in CASE_NAMES if n not in CONTACT_CASES]
 # an alternation that never matches, for an empty list
 _never = "(?!x)x"
@@ -38,11 +37,7 @@ def case_record(wildcards):
 
 def templates_of(wildcards):
     """The Jinja templates a case's input is rendered from: a changed template reruns it."""
-    tdir = Path(workflow.basedir) / "templates"
-    names = {"couette": ["_plate", "couette"], "gravity_shear": ["_plate", "gravity_shear"],
-             "bidisperse_shear": ["_plate", "gravity_shear", "bidisperse_shear"],
-             "chute": ["chute"]}[CASES[wildcards.case].flow]
-    return [str(tdir / "base.lmp.j2")] + [str(tdir / f"{n}.lmp.j2") for n in names]
+    return [str(p) for p in template_files(CASES[wildcards.case].flow)]
 
 
 def ranks_of(wildcards):
