@@ -40,6 +40,10 @@ rule coarse_grain:
 
 
 use rule coarse_grain as coarse_grain_fine with:
+    # its own cluster job: in the case's group it would run beside coarse_grain, and a
+    # group job asks for the sum of what its parallel members need (4 cores, 8 GB)
+    group:
+        "postprocess_fine"
     output:
         profiles=f"{RESULTS}/runs/{{case}}/profiles_fine.nc",
         plot=f"{RESULTS}/runs/{{case}}/profiles_fine.png",
