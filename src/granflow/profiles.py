@@ -264,8 +264,13 @@ def coarse_grain(
         lin_snap[f"sc_{c}"] = sc[:, :, i]
 
     # checks per snapshot
-    m_tot = np.add.reduceat(m, offsets[:-1])
-    mass_error = float(np.mean(np.abs(lin_snap["rho"].sum(axis=1) * area * dz - m_tot) / m_tot))
+    # flowing mass per snapshot (bincount, not reduceat: an empty snapshot sums to 0)
+    counts = np.diff(offsets)
+    m_tot = np.bincount(np.repeat(np.arange(len(counts)), counts), weights=m, minlength=len(counts))
+    has_mass = m_tot > 0
+    cg_mass = lin_snap["rho"].sum(axis=1) * area * dz
+    mass_error = (float(np.mean(np.abs(cg_mass[has_mass] - m_tot[has_mass]) / m_tot[has_mass]))
+                  if has_mass.any() else float("nan"))
 
     # time average, blocks
     lin = {k: v.mean(axis=0) for k, v in lin_snap.items()}

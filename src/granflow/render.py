@@ -17,6 +17,7 @@ Run-time guards rendered into every input (LAMMPS stops with an ERROR line):
 
 from __future__ import annotations
 
+import functools
 import math
 from pathlib import Path
 from typing import Any
@@ -82,7 +83,8 @@ def _environment() -> jinja2.Environment:
     )
 
 
-def template_files(flow: str) -> list[Path]:
+@functools.lru_cache(maxsize=None)
+def template_files(flow: str) -> tuple[Path, ...]:
     """The flow's template and every template it extends or includes (for rerun triggers)."""
     from jinja2 import meta
 
@@ -95,7 +97,7 @@ def template_files(flow: str) -> list[Path]:
         seen.append(name)
         source = (tdir / name).read_text()
         todo += [n for n in meta.find_referenced_templates(env.parse(source)) if n]
-    return [tdir / n for n in sorted(seen)]
+    return tuple(tdir / n for n in sorted(seen))
 
 
 def render(case: Case, **kwargs: Any) -> str:
