@@ -27,6 +27,7 @@ include: "workflow/rules/coarse_grain.smk"
 include: "workflow/rules/convergence.smk"
 include: "workflow/rules/dataset.smk"
 include: "workflow/rules/train.smk"
+include: "workflow/rules/report.smk"
 
 
 rule all:
@@ -34,5 +35,6 @@ rule all:
     input:
         expand(f"{RESULTS}/runs/{{case}}/profiles.nc", case=CASE_NAMES),
         expand(f"{RESULTS}/runs/{{case}}/profiles.png", case=CASE_NAMES),
+        f"{RESULTS}/reports/physics_checks.csv",
         # a convergence config studies cost against error; the closure trains on real sweeps
         CONVERGENCE_TARGETS if config.get("convergence") else f"{RESULTS}/model/metrics.json",

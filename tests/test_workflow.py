@@ -54,6 +54,9 @@ def test_smoke_outputs_follow_the_contract(smoke):
     metrics = json.loads((smoke / "results" / "model" / "metrics.json").read_text())
     assert metrics["fno"]["n_params"] > 0 and metrics["fno"]["train_seconds"] > 0
     assert set(metrics["metrics"]) >= {"train", "test_interp"}
+    import pandas as pd
+    checks = pd.read_csv(smoke / "results" / "reports" / "physics_checks.csv")
+    assert len(checks) == len(runs) and (checks["mass_error"] < 1e-10).all()
     for bench in ("simulate", "parse", "coarse_grain"):
         assert len(list((smoke / "results" / "benchmarks" / bench).glob("*/*.tsv"))) == len(runs)
 
