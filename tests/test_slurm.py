@@ -41,6 +41,7 @@ SMOKE = "config/smoke.yaml"
 SMOKE_TIMEOUT_S = int(os.environ.get("GRANFLOW_SLURM_SMOKE_TIMEOUT_S", "1800"))
 
 SUBMITTED_RE = re.compile(r"Job (\d+) has been submitted with SLURM jobid (\d+)")
+GROUP_SUBMITTED_RE = re.compile(r"Job ([0-9a-f-]{36}) has been submitted with SLURM jobid (\d+)")
 RUN_ID_RE = re.compile(r"SLURM run ID: ([0-9a-f-]{36})")
 
 
@@ -154,10 +155,18 @@ def _assert_went_through_sbatch(out: str, log_offset: int) -> list[str]:
     assert submitted, "no job was submitted to SLURM\n" + _tail(out)
     finished = re.findall(r"Finished jobid: (\d+) \(Rule: (\w+)\)", out)
     local = set(re.findall(r"^localrule (\w+):", out, flags=re.M))
-    remote_finished = {j for j, rule in finished if rule not in local}
+    # a group job (a case's parse + coarse_grain) is one sbatch job with a UUID; its
+    # members are listed, indented, under "Group job <name> (jobs in lexicogr. order):"
+    members = set(re.findall(r"^ {8}jobid: (\d+)$", out, flags=re.M))
+    groups = GROUP_SUBMITTED_RE.findall(out)
+    n_group_jobs = len(re.findall(r"Group job \w+ \(jobs in", out))
+    assert len(groups) == n_group_jobs, (
+        f"{n_group_jobs} group jobs but {len(groups)} group submissions to SLURM")
+    assert not members or groups, "group members ran but no group job went through sbatch"
+    remote_finished = {j for j, rule in finished if rule not in local and j not in members}
     assert remote_finished == set(submitted), (
         f"jobs finished without a SLURM job id: {sorted(remote_finished - set(submitted))}")
-    slurm_ids = sorted(submitted.values(), key=int)
+    slurm_ids = sorted(list(submitted.values()) + [sl for _, sl in groups], key=int)
     states = _squeue_states(run_id.group(1))
     assert {i: states.get(i) for i in slurm_ids} == {i: "COMPLETED" for i in slurm_ids}
     with open(CTLD_LOG, errors="replace") as fh:
