@@ -187,7 +187,7 @@ def _compare_runs(a: Path, b: Path) -> list[str]:
 
     Exactly (bytes): case.yaml, in.lmp -- rendered from config, no clock in them.
     Exactly (values): thermo.parquet, particles.parquet, contacts.parquet, profiles.nc,
-    dataset.nc -- the same lmp binary on the same number of MPI ranks with a fixed seed
+    dataset.nc (less its measured wall times) -- the same lmp binary on the same number of MPI ranks with a fixed seed
     is bit-for-bit reproducible, and everything downstream is deterministic numpy/numba.
     log.lammps differs in its timing lines, so only its thermo table (thermo.parquet)
     is compared. The trained model is only checked to exist (torch thread scheduling).
@@ -220,7 +220,9 @@ def _compare_runs(a: Path, b: Path) -> list[str]:
     for rel in ["results/dataset/dataset.nc"]:
         if (a / rel).exists():
             with xr.open_dataset(a / rel) as da, xr.open_dataset(b / rel) as db:
-                xr.testing.assert_equal(da, db)
+                # dem_wall_s is each case's measured LAMMPS wall time: a timing, not a result
+                assert (da["dem_wall_s"] > 0).all() and (db["dem_wall_s"] > 0).all()
+                xr.testing.assert_equal(da.drop_vars("dem_wall_s"), db.drop_vars("dem_wall_s"))
             compared.append(rel)
     assert any(p.endswith("in.lmp") for p in compared), compared
     return compared
