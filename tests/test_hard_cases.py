@@ -5,35 +5,49 @@ Every LAMMPS run here is a tiny case of tests/conftest.py (350 grains, a second 
 What a too-large time step does, measured (tiny couette and gravity_shear, kappa 2000,
 e = 0.9, mu = 0.5; LAMMPS 29Sep2021, one rank):
 
-    t_c/dt   caught?                        max overlap (d)        binary e_eff   elastic-gas energy error
-    25       -                              0.013 / 0.019          0.8995         4.9e-4 over 1000 t_c
-    10       -                              -                      0.9008         2.8e-3
-    5        no: runs to the end            0.012 / 0.020          0.9148         3.9e-2
-    3        no: runs to the end            0.013 / 0.023          0.8273         3.1e-1
-    2        yes, overlap guard, step 354/82                                      lost atoms
+    t_c/dt   caught?                              max overlap (d)        binary e_eff   elastic-gas energy error
+    25       -                                    0.013 / 0.019          0.8995         4.9e-4 over 1000 t_c
+    10       -                                    -                      0.9008         2.8e-3
+    5        yes, integration check (run time)    0.012 / 0.020          0.9148         3.9e-2
+    3        yes, integration check (run time)    0.013 / 0.023          0.8273         3.1e-1
+    2        yes, overlap guard, step 354/82                                            lost atoms
     1.5      yes, overlap guard, step 22/25
 
+(binary e_eff: one collision phase; max overlap and the guards: the flow run itself.)
 Velocity Verlet on one Hookean contact is stable for omega dt < 2 (t_c/dt > pi/2); the
 packings here go unstable between t_c/3 and t_c/2. At t_c/5 nothing blows up: the run is
-*inaccurate* (restitution off by 1.6 %, energy error 80 x that of t_c/25), not unstable,
-so no run-time overlap or kinetic-energy guard can see it. The guard against t_c/5 is the
-validation (dt <= t_c/10, first test); the run-time guards are tested where the
-integration really is unstable (t_c/dt = 1.5 < pi/2).
+*inaccurate*, not unstable, so no overlap or kinetic-energy guard of the flow run can see
+it. Two guards do: the validation (dt <= t_c/10, first test) and, for a dt forced past it
+(`unsafe_allow_large_dt`), the integration check that `granflow simulate` runs before the
+flow (granflow.integration: binary collisions of the case's contact law at its dt, 8
+contact phases per pair kind). Its figures, LAMMPS, phase mean of the restitution error /
+phase max of the elastic kinetic-energy error, limits 1 % / 2.5 %:
+
+    t_c/dt   small-small        small-large        large-large        verdict
+    5        3.2e-4 / 3.0e-2    2.0e-3 / 2.8e-2    1.1e-3 / 1.2e-2    fails (energy)
+    10       5.1e-4 / 4.4e-3    1.4e-3 / 1.2e-2    2.0e-4 / 5.5e-3    passes
+    25       3.0e-4 / 4.4e-4    3.6e-4 / 2.0e-4    3.0e-4 / 3.8e-4    passes
+
+The run-time overlap and energy guards are tested where the integration really is
+unstable (t_c/dt = 1.5 < pi/2, run_case alone).
 """
 from __future__ import annotations
 
 import math
+import re
 import warnings
 
 import numpy as np
 import pytest
+import yaml
 
 import cg_numpy_twin as twin
 from conftest import tiny_config
-from granflow import cg, parse, profiles
+
+from granflow import cg, integration, parse, profiles, simulate
 from granflow.render import render
 from granflow.simulate import SimulationError, run_case
-from granflow.sweep import ConfigError, expand
+from granflow.sweep import ConfigError, expand, write_case_yaml
 from test_cg import meta, particle_table
 
 pytestmark = pytest.mark.lammps
@@ -63,7 +77,8 @@ def test_dt_above_t_c_over_10_is_refused_at_validation():
 @pytest.mark.parametrize("study", ["couette", "gravity_shear"])
 def test_unstable_time_step_is_caught_with_a_clear_error(tmp_path, lmp_available, study):
     # t_c/dt = 1.5 < pi/2: velocity Verlet is unstable on a single contact (see the module doc:
-    # t_c/5 is stable, only inaccurate, and no run-time guard can catch it)
+    # t_c/5 is stable, only inaccurate, no guard of the flow run catches it: the integration
+    # check does, below)
     cfg = tiny_config(steps_per_collision=1.5, unsafe_allow_large_dt=True)
     case = [c for c in expand(cfg) if c.study == study][0]
     with pytest.raises(SimulationError) as info:
@@ -73,6 +88,100 @@ def test_unstable_time_step_is_caught_with_a_clear_error(tmp_path, lmp_available
     assert any(word in first for word in ("overlap", "unstable", "Lost atoms", "lost atoms"))
     assert (tmp_path / "run" / "log.lammps.failed").exists()
     assert not (tmp_path / "run" / "particles.dump").exists()
+
+
+def _case(study, **overrides):
+    return [c for c in expand(tiny_config(**overrides)) if c.study == study][0]
+
+
+@pytest.fixture(scope="module")
+def collision_checks(tmp_path_factory, lmp_available):
+    """integration.collision_check of tiny cases: (study, t_c/dt) -> figures (one lmp run each)."""
+    out = {}
+    for study, spc in [("couette", 5), ("couette", 10), ("couette", 25), ("bidisperse", 10),
+                       ("bidisperse", 25)]:
+        case = _case(study, steps_per_collision=spc, unsafe_allow_large_dt=spc < 10)
+        folder = tmp_path_factory.mktemp(f"check_{study}_{spc}")
+        out[study, spc] = integration.collision_check(case, folder)
+    return out
+
+
+def test_forced_t_c_over_5_is_caught_at_run_time(tmp_path, capsys, lmp_available):
+    # the workflow's entry point, granflow simulate CASE_YAML, on a dt forced past validation
+    case = _case("couette", steps_per_collision=5, unsafe_allow_large_dt=True)
+    folder = tmp_path / case.name
+    write_case_yaml(case, folder / "case.yaml")
+    (folder / "run.yaml").write_text("stale: true\n")  # an earlier result is not left behind
+    assert simulate.main([str(folder / "case.yaml")]) == 1
+    msg = capsys.readouterr().err
+    first = msg.splitlines()[0]
+    assert first.startswith(f"granflow simulate: case {case.name}: integration check failed: "
+                            "dt = t_c/5 ")
+    assert "small-small" in first and "measured vs 0.9000 requested" in first
+    assert "elastic energy error" in first and "limit 2.5 %" in first and "limit 1 %" in first
+    assert "steps_per_collision >= 10" in first
+    assert "small-small  e_n 0.9000" in msg  # the per-pair table follows
+    # it failed before the flow run: nothing looks complete
+    for name in ("particles.dump", "run.yaml", "thermo.parquet", "log.lammps"):
+        assert not (folder / name).exists(), name
+    assert (folder / "collision.lmp").exists() and (folder / "collision.log").exists()
+    # the same, from the check alone
+    with pytest.raises(SimulationError) as info:
+        integration.check_time_step(case, tmp_path)
+    assert str(info.value).splitlines()[0] == first.removeprefix("granflow simulate: ")
+
+
+def test_collision_check_reproduces_the_restitution_of_every_pair(collision_checks):
+    # t_c/25: e_eff of every pair of a bidisperse case within 0.5 % of sweep.derive's e_n, which
+    # differs by size (e_n = exp(-gamma_n t_c(m_eff)/2)): an independent check of that formula
+    check = collision_checks["bidisperse", 25]
+    assert check["passed"] and check["failure"] is None
+    pairs = check["pairs"]
+    assert list(pairs) == ["small-small", "small-large", "large-large"]
+    assert pairs["small-small"]["e_n"] == 0.9
+    assert pairs["small-small"]["e_n"] > pairs["small-large"]["e_n"] > pairs["large-large"]["e_n"] + 0.03
+    for kind, f in pairs.items():
+        assert abs(f["e_eff_mean"] / f["e_n"] - 1) < 0.005, kind
+        assert f["restitution_error"] < 0.005 and f["energy_error"] < 1e-3, kind
+
+
+def test_collision_check_passes_at_the_validation_limit(collision_checks):
+    for key in [("couette", 10), ("bidisperse", 10)]:
+        check = collision_checks[key]
+        assert check["passed"], check["failure"]
+        assert check["steps_per_collision"] == pytest.approx(10)
+    assert not collision_checks["couette", 5]["passed"]
+
+
+def test_elastic_energy_error_falls_as_dt_is_refined(collision_checks):
+    err = [collision_checks["couette", spc]["pairs"]["small-small"]["energy_error"]
+           for spc in (5, 10, 25)]
+    assert err[0] > integration.ENERGY_TOL > err[1] > err[2]
+    assert err[0] > 3 * err[1] and err[1] > 3 * err[2]  # about (dt/t_c)^2
+
+
+def test_collision_input_has_the_case_contact_law():
+    case = _case("bidisperse")
+    flow_input = render(case)
+    check_input = integration.render(case)
+    for command in ("pair_style", "timestep", "atom_style", "comm_modify"):
+        line = re.search(rf"^{command}\s.*$", flow_input, re.M).group(0)
+        assert line in check_input, command  # pair_style: the damped pass's is the flow's
+    assert check_input.count("fix             integrate all nve/sphere") == 2
+    assert "gravity" not in check_input
+
+
+def test_run_yaml_holds_the_collision_check(tmp_path, lmp_available):
+    case = _case("couette")
+    folder = tmp_path / case.name
+    write_case_yaml(case, folder / "case.yaml")
+    assert simulate.main([str(folder / "case.yaml")]) == 0
+    check = yaml.safe_load((folder / "run.yaml").read_text())["collision_check"]
+    assert check["passed"] and check["failure"] is None
+    assert check["energy_tol"] == integration.ENERGY_TOL
+    assert set(check["pairs"]) == {"small-small"}
+    assert check["pairs"]["small-small"]["energy_error"] < 1e-3
+    assert (folder / "collision.lmp").exists() and (folder / "collision.log").exists()
 
 
 # ------------------------------------------------------------- shear near jamming

@@ -96,6 +96,7 @@ def test_failing_case_names_case_and_cause(tmp_path, lmp_available):
     assert proc.returncode != 0
     out = proc.stdout + proc.stderr
     assert "case gravity_shear/seed~1: " in out
-    assert "last lines of log.lammps" in out
+    # t_c/2 is refused by the integration check before the flow runs (granflow.integration)
+    assert "case gravity_shear/seed~1: integration check failed: dt = t_c/2" in out
     folder = tmp_path / "results" / "runs" / "gravity_shear" / "seed~1"
     assert not (folder / "run.yaml").exists() and not (folder / "particles.dump").exists()

@@ -3,6 +3,12 @@
     lmp -in in.lmp -log log.lammps                  (ranks == 1)
     mpirun -np N lmp -in in.lmp -log log.lammps     (ranks > 1)
 
+`granflow simulate` first runs the integration check of granflow.integration (binary
+collisions of the case's contact law at its dt, collision.lmp / collision.log): a dt that
+integrates them inaccurately (t_c/5, forced past validation) fails before the run with
+`case <name>: integration check failed: ...`; the check's figures go into run.yaml
+under `collision_check`.
+
 A run fails, with one line naming the case and the cause followed by the last lines of
 log.lammps, when LAMMPS prints an ERROR (lost atoms, neighbour overflow, the rendered
 `fix halt` guards on overlap and kinetic energy, ...), when it quits on the initial
@@ -58,6 +64,16 @@ def lmp_command(ranks: int, input_name: str = "in.lmp", log_name: str = "log.lam
             mpirun += ["--mca", "ras", "^slurm", "--mca", "plm", "^slurm"]
         cmd = mpirun + cmd
     return cmd
+
+
+def lmp_env() -> dict[str, str]:
+    """Environment of an lmp process: one thread per MPI rank (no OPENMP package), and
+    PMIx's native security unless the caller chose one: Debian's Open MPI otherwise tries
+    munge first, which costs 2.3 s per lmp start wherever a munge socket exists without a
+    daemon (measured: 2.66 s -> 0.39 s for an empty input)."""
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    env.setdefault("PMIX_MCA_psec", "native")
+    return env
 
 
 def parse_thermo(log_text: str) -> pd.DataFrame:
@@ -158,7 +174,7 @@ def run_case(workdir: str | Path, *, case_name: str, ranks: int, n_particles: in
         (workdir / name).unlink(missing_ok=True)
     cmd = lmp_command(ranks, lmp=lmp)
     t0 = time.perf_counter()
-    env = dict(os.environ, OMP_NUM_THREADS="1")  # MPI ranks, not threads (no OPENMP package)
+    env = lmp_env()
     proc = subprocess.run(cmd, cwd=workdir, capture_output=True, text=True, env=env)
     wall = time.perf_counter() - t0
     log_text = log.read_text() if log.exists() else proc.stdout + proc.stderr
@@ -197,6 +213,7 @@ def main(argv: list[str]) -> int:
 
     import yaml
 
+    from .integration import check_time_step
     from .render import render, wants_contacts
     from .sweep import Case
 
@@ -210,7 +227,11 @@ def main(argv: list[str]) -> int:
     workdir = Path(args.case_yaml).parent
     (workdir / "in.lmp").write_text(render(case))
     outputs = ["particles.dump"] + (["contacts.dump"] if wants_contacts(case) else [])
+    for name in outputs + ["log.lammps", "thermo.parquet", "run.yaml"]:
+        (workdir / name).unlink(missing_ok=True)  # no earlier result survives a failure
     try:
+        # before the run: does dt integrate one collision of the contact law accurately?
+        check = check_time_step(case, workdir, lmp=args.lmp)
         summary, thermo = run_case(workdir, case_name=case.name,
                                    ranks=int(case.parameters.get("ranks", 1)),
                                    n_particles=case.derived["n_particles"],
@@ -218,8 +239,12 @@ def main(argv: list[str]) -> int:
     except SimulationError as exc:
         print(f"granflow simulate: {exc}", file=sys.stderr)
         return 1
+    summary["collision_check"] = check
     thermo.to_parquet(workdir / "thermo.parquet", index=False)
     (workdir / "run.yaml").write_text(yaml.safe_dump(summary, sort_keys=False))
+    worst = max(check["pairs"].values(), key=lambda f: f["energy_error"])
     print(f"{case.name}: {summary['steps']} steps in {summary['wall_s']:.1f} s, "
-          f"{summary['atom_steps_per_s']:.3g} atom-steps/s, ke drift {summary['ke_drift']:.3g}")
+          f"{summary['atom_steps_per_s']:.3g} atom-steps/s, ke drift {summary['ke_drift']:.3g}; "
+          f"collision check at t_c/{check['steps_per_collision']:.3g}: elastic energy error "
+          f"{worst['energy_error']:.2g} ({check['wall_s']:.2f} s)")
     return 0

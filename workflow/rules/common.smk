@@ -1,7 +1,7 @@
 # Helpers that turn the config into cases, wildcards and inputs.
 import re
 
-from granflow.render import template_files, wants_contacts
+from granflow.render import template_files, templates_dir, wants_contacts
 from granflow.sweep import ConfigError, expand as expand_cases
 
 
@@ -36,8 +36,10 @@ def case_record(wildcards):
 
 
 def templates_of(wildcards):
-    """The Jinja templates a case's input is rendered from: a changed template reruns it."""
-    return [str(p) for p in template_files(CASES[wildcards.case].flow)]
+    """The Jinja templates a case's inputs are rendered from (the flow's, and the integration
+    check's collision.lmp.j2): a changed template reruns the case."""
+    return [str(p) for p in template_files(CASES[wildcards.case].flow)] + [
+        str(templates_dir() / "collision.lmp.j2")]
 
 
 def ranks_of(wildcards):
