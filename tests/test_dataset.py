@@ -146,6 +146,7 @@ def test_build_dataset_wall_cut_and_fields(tmp_path):
     p_exact = ds["param_P"].values[c] + RHO_P * (PHI_0 - 0.05) * G * (H[c] - ds["z_xi"].values[c])
     np.testing.assert_allclose(ds["p"].values[c], p_exact, rtol=1e-9)
     np.testing.assert_allclose(ds["p_star"].values, ds["p"].values * D / KN, rtol=1e-12)
+    np.testing.assert_allclose(ds["T_star"].values, RHO_P * ds["T"].values / ds["p"].values, rtol=1e-12)
     I = ds["I"].values
     np.testing.assert_allclose(ds["log10_I"].values, np.log10(np.maximum(I, 1e-6)), rtol=1e-12)
     assert np.all(np.isfinite(ds["mu"].values)) and np.all(np.isfinite(ds["phi"].values))
@@ -227,3 +228,34 @@ def test_cli_main_writes_netcdf(tmp_path):
     with pytest.raises(ValueError, match="unknown dataset config"):
         cfg.write_text(json.dumps({"nxi": 3}))
         gd.load_config(str(cfg))
+
+
+def test_arrested_case_is_excluded_before_the_split(tmp_path, capsys):
+    # a couette point whose grains stopped (I ~ 1e-9): a static mu with no flow, which a
+    # steady-flow closure must not learn; it must also not take a test slot
+    profs, yamls = write_sweep(tmp_path)
+    stopped = [p for p in profs if "couette" in p and "mu~0.48" in p][0]
+    with xr.open_dataset(stopped) as ds:
+        ds = ds.load()
+    ds["I"] = ds["I"] * 1e-8
+    ds["gamma_dot"] = ds["gamma_dot"] * 1e-8
+    ds.to_netcdf(stopped)
+    out = tmp_path / "dataset.nc"
+    assert gd.main([*profs, "--cases", *yamls, "-o", str(out)]) == 0
+    err = capsys.readouterr().err
+    ds = xr.load_dataset(out)
+    names = list(ds["case_name"].values.astype(str))
+    split = dict(zip(names, ds["split"].values.astype(str)))
+    name = [n for n in names if n.startswith("couette") and "mu~0.48" in n][0]
+    assert split[name] == "excluded" and int(ds["arrested"].values[names.index(name)]) == 1
+    assert f"WARNING: dataset: case {name} is arrested" in err
+    assert err.count("WARNING") == 1
+    assert ds["max_I"].values[names.index(name)] < 1e-8
+    # the three flowing couette points split as a 3-point sweep: the middle one is test_interp
+    cou = {float(m): s for m, s, f in zip(ds["param_mu_top"].values, ds["split"].values.astype(str),
+                                          ds["flow"].values) if f == "couette"}
+    assert cou == {0.36: "train", 0.40: "test_interp", 0.44: "train", 0.48: "excluded"}
+    # arrested_I = 0 keeps every case
+    keep = gd.build_dataset(profs, yamls, n_xi=16, wall_layer_d=2.0, split_rules=RULES, seed=0,
+                            arrested_I=0.0)
+    assert "excluded" not in set(keep["split"].values.astype(str))

@@ -36,7 +36,9 @@ rheology should not depend on p_star at all; the data say how far we are from th
 Other derived variables: ``log10_I = log10(max(I, I_floor))`` (default floor 1e-6;
 a creeping layer with a time-averaged shear rate at or below the noise has I ~ 0 or < 0),
 ``p_rel = p / max_xi p`` (pressure shape, 1 for couette), ``H_d`` (layer thickness
-z_hi - z_lo in diameters, along ``case``).
+z_hi - z_lo in diameters, along ``case``), ``T_star = rho_p T / p`` (granular temperature
+over the pressure scale; the fluctuation state that kinetic theory and fluidity models
+carry; not a default input: see granflow.train).
 
 Per-case parameters
 -------------------
@@ -67,6 +69,21 @@ one interior in test_interp, one edge in test_extrap, two in train. Every study,
 every flow, keeps training cases. ``assign: {case_name: split}`` overrides single cases.
 The RNG is ``numpy.random.default_rng([seed, crc32(study)])``, so a split depends only on
 the seed and the study's own cases, not on the order of the input files.
+
+Arrested cases
+--------------
+A case whose largest I over its xi grid is below ``arrested_I`` (default 1e-4) does not
+flow anywhere: a chute below its stopping angle decelerates and jams (chute 20.5 and 20.75
+degrees of the first default sweep: max I 9e-8 and 5e-6, grain speeds below 1e-5 m/s).
+The maximum, not the median: a plate-driven bed that creeps over most of its depth
+(gravity_shear V = 0.1 m/s: median I 6e-5, max 0.05) flows in its shear band.
+Its mu is a static friction (0.38-0.42, the same as flowing chutes at I ~ 0.04), so it
+contradicts a steady-flow closure I(mu, ...) and it taught the FNO that mu ~ 0.38 means
+I = I_floor (test_interp error 0.140 with it, 0.097 without, same everything else).
+Such cases stay in the dataset with ``split = "excluded"`` and ``arrested = 1``; the split
+rules run on the flowing cases only, so they never take a test slot, and ``granflow
+dataset`` prints a WARNING line per excluded case. ``arrested_I: 0`` keeps every case.
+``max_I`` (case) is stored for every case.
 """
 
 from __future__ import annotations
@@ -83,6 +100,7 @@ import xarray as xr
 import yaml
 
 SPLITS = ("train", "val", "test_interp", "test_extrap")
+EXCLUDED = "excluded"  # split of an arrested case (see "Arrested cases")
 
 PROFILE_VARS = (
     "phi", "rho", "vx", "vy", "vz",
@@ -105,6 +123,7 @@ DEFAULT_CONFIG = {
     "wall_layer_d": 2.0,
     "extent_phi_fraction": 0.5,
     "I_floor": 1e-6,
+    "arrested_I": 1e-4,
     "seed": 0,
     "split": DEFAULT_SPLIT_RULES,
 }
@@ -221,11 +240,13 @@ def resample_profile(prof: xr.Dataset, xi: np.ndarray, *, wall_layer_d: float,
 
 
 # ----------------------------------------------------------------------------- splits
-def assign_splits(cases: list[dict], rules: dict, seed: int) -> list[str]:
+def assign_splits(cases: list[dict], rules: dict, seed: int,
+                  excluded: set[int] | frozenset = frozenset()) -> list[str]:
     """Split whole cases by the rules in the module docstring.
 
     ``cases``: dicts with ``case``, ``study`` and ``parameters`` (numeric values).
-    Returns one split name per case.
+    ``excluded``: indices of cases that get split ``"excluded"`` and take no part in the
+    rules (arrested cases); ``assign`` still overrides them. Returns one split per case.
     """
     r = {**DEFAULT_SPLIT_RULES, **(rules or {})}
     unknown = set(rules or {}) - set(DEFAULT_SPLIT_RULES)
@@ -235,10 +256,11 @@ def assign_splits(cases: list[dict], rules: dict, seed: int) -> list[str]:
         raise ValueError(f"split.test_extrap must be 'edges' or 'none', got {r['test_extrap']!r}")
     excl = set(r["exclude_params"])
     min_train = int(r["min_train_per_study"])
-    split = ["train"] * len(cases)
+    split = [EXCLUDED if i in excluded else "train" for i in range(len(cases))]
     studies: dict[str, list[int]] = {}
     for i, c in enumerate(cases):
-        studies.setdefault(str(c["study"]), []).append(i)
+        if i not in excluded:
+            studies.setdefault(str(c["study"]), []).append(i)
     for study in sorted(studies):
         idx = studies[study]
         names = sorted({k for i in idx for k, v in cases[i]["parameters"].items()
@@ -297,6 +319,7 @@ def assign_splits(cases: list[dict], rules: dict, seed: int) -> list[str]:
 def build_dataset(profile_paths: list[str], case_yaml_paths: list[str], *, n_xi: int,
                   wall_layer_d: float, split_rules: dict, seed: int,
                   extent_phi_fraction: float = 0.5, I_floor: float = 1e-6,
+                  arrested_I: float = 1e-4,
                   benchmark_paths: list[str] | None = None) -> xr.Dataset:
     """Resample every profile onto the common xi grid; add parameters and the split."""
     if len(profile_paths) != len(case_yaml_paths):
@@ -331,6 +354,8 @@ def build_dataset(profile_paths: list[str], case_yaml_paths: list[str], *, n_xi:
             f["log10_p_star"] = np.log10(np.where(f["p_star"] > 0, f["p_star"], np.nan))
             f["log10_I"] = np.where(np.isfinite(f["I"]), np.log10(np.maximum(f["I"], I_floor)), np.nan)
             f["p_rel"] = f["p"] / np.nanmax(f["p"])
+            rho_p = _scalar(case["parameters"].get("rho_p"))
+            f["T_star"] = f["T"] * rho_p / f["p"] if rho_p else np.full_like(f["p"], np.nan)
         cases.append(case)
         fields.append(f)
         geom.append(res)
@@ -340,7 +365,7 @@ def build_dataset(profile_paths: list[str], case_yaml_paths: list[str], *, n_xi:
                       "units": "1"}
     units = {"phi": "1", "rho": "kg/m^3", "vx": "m/s", "vy": "m/s", "vz": "m/s", "p": "Pa",
              "tau": "Pa", "mu": "1", "gamma_dot": "1/s", "I": "1", "T": "m^2/s^2", "d_mean": "m",
-             "p_star": "1", "log10_p_star": "1", "log10_I": "1", "p_rel": "1", "z_xi": "m"}
+             "p_star": "1", "log10_p_star": "1", "log10_I": "1", "p_rel": "1", "T_star": "1", "z_xi": "m"}
     for name in fields[0]:
         arr = np.stack([f[name] for f in fields])
         base = name[:-4] if name.endswith("_sem") else name
@@ -368,10 +393,20 @@ def build_dataset(profile_paths: list[str], case_yaml_paths: list[str], *, n_xi:
     split_cases = [{"case": str(c["case"]), "study": str(c["study"]),
                     "parameters": {k: v for k, v in c["parameters"].items() if _scalar(v) is not None}}
                    for c in cases]
-    ds["split"] = ("case", np.array(assign_splits(split_cases, split_rules, seed), dtype=object))
+    with np.errstate(invalid="ignore"):
+        max_I = np.array([np.nanmax(f["I"]) if np.isfinite(f["I"]).any() else np.nan
+                          for f in fields])
+    arrested = np.isfinite(max_I) & (max_I < float(arrested_I))
+    ds["max_I"] = ("case", max_I, {"units": "1", "long_name": "largest I over the xi grid"})
+    ds["arrested"] = ("case", arrested.astype(np.int8),
+                      {"long_name": f"1: no flow anywhere (max I < arrested_I = {arrested_I:g}), split 'excluded'"})
+    ds["split"] = ("case", np.array(assign_splits(split_cases, split_rules, seed,
+                                                  excluded=set(np.flatnonzero(arrested).tolist())),
+                                    dtype=object))
     ds.attrs.update({
         "n_xi": int(n_xi), "wall_layer_d": float(wall_layer_d),
         "extent_phi_fraction": float(extent_phi_fraction), "I_floor": float(I_floor),
+        "arrested_I": float(arrested_I),
         "seed": int(seed), "split_rules": json.dumps({**DEFAULT_SPLIT_RULES, **(split_rules or {})}),
         "p_star": "p * d_ref / kn", "conventions": "see granflow.dataset docstring",
     })
@@ -411,10 +446,16 @@ def main(argv: list[str] | None = None) -> int:
     ds = build_dataset(a.profiles, a.cases, n_xi=cfg["n_xi"], wall_layer_d=cfg["wall_layer_d"],
                        split_rules=cfg["split"], seed=cfg["seed"],
                        extent_phi_fraction=cfg["extent_phi_fraction"], I_floor=cfg["I_floor"],
-                       benchmark_paths=a.benchmarks or None)
+                       arrested_I=cfg["arrested_I"], benchmark_paths=a.benchmarks or None)
+    for name, mi, s, stopped in zip(ds["case_name"].values, ds["max_I"].values,
+                                    ds["split"].values, ds["arrested"].values):
+        if stopped:
+            print(f"WARNING: dataset: case {name} is arrested (max I = {mi:.2g} < arrested_I = "
+                  f"{cfg['arrested_I']:g}): split {s!r}, no steady flow to learn a closure from",
+                  file=sys.stderr)
     Path(a.output).parent.mkdir(parents=True, exist_ok=True)
     ds.to_netcdf(a.output)
-    counts = {s: int((ds["split"] == s).sum()) for s in SPLITS}
+    counts = {s: int((ds["split"] == s).sum()) for s in SPLITS + (EXCLUDED,)}
     print(f"granflow dataset: {ds.sizes['case']} cases x {ds.sizes['xi']} xi -> {a.output}; {counts}")
     return 0
 

@@ -15,7 +15,11 @@ output's own units (not normalised), averaged over cases and channels (Li et al.
 Metrics per split and output (FNO and each baseline, same masks): ``rel_l2`` (mean over
 cases of the per-case masked relative L2), ``rmse`` (all points), ``rmse_creeping`` (points
 with the DEM's I < 1e-3) and ``rmse_flowing`` (I >= 1e-3), in the output's units
-(decades for log10_I).
+(decades for log10_I). ``rmse_creeping_resolved``: the creeping points where the DEM
+resolves I at all, I_sem <= I / RESOLVED_SNR (SNR 2). Deep in a creeping layer the
+time-averaged shear rate is below its own standard error (gravity_shear V = 0.2 of the
+default sweep: 14 of 32 points have I_sem > I), so there the "truth" is noise that no
+model can predict; the goal is still stated on the plain creeping zone, as asked.
 
 Determinism: torch.manual_seed(seed), numpy seed, torch.use_deterministic_algorithms,
 torch.set_num_threads(num_threads); the batch order comes from a seeded generator.
@@ -39,6 +43,7 @@ from granflow import baselines as bl
 from granflow.fno import FNO1d, count_parameters
 
 CREEP_I = 1e-3
+RESOLVED_SNR = 2.0  # a creeping point counts as resolved when I >= RESOLVED_SNR * I_sem
 
 DEFAULT_CONFIG = {
     "direction": "inverse",
@@ -228,8 +233,10 @@ def prepare_inputs(ds, cfg, x_norm: Normaliser):
 
 
 # ----------------------------------------------------------------------------- metrics
-def zone_metrics(pred: np.ndarray, true: np.ndarray, I_true: np.ndarray) -> dict:
-    """rel_l2, rmse, rmse_creeping, rmse_flowing for (case, xi) arrays (NaN masked)."""
+def zone_metrics(pred: np.ndarray, true: np.ndarray, I_true: np.ndarray,
+                 I_sem: np.ndarray | None = None) -> dict:
+    """rel_l2, rmse, rmse_creeping, rmse_flowing for (case, xi) arrays (NaN masked); with
+    ``I_sem`` also rmse_creeping_resolved (creeping points with I >= RESOLVED_SNR I_sem)."""
     ok = np.isfinite(pred) & np.isfinite(true)
     out = {"n_cases": int(pred.shape[0])}
     if not ok.any():
@@ -240,7 +247,11 @@ def zone_metrics(pred: np.ndarray, true: np.ndarray, I_true: np.ndarray) -> dict
     per = np.sqrt((e ** 2).sum(1)) / np.maximum(np.sqrt((t ** 2).sum(1)), 1e-12)
     out["rel_l2"] = float(np.mean(per[ok.any(1)]))
     out["rmse"] = float(np.sqrt(np.mean((pred - true)[ok] ** 2)))
-    for zone, sel in (("creeping", I_true < CREEP_I), ("flowing", I_true >= CREEP_I)):
+    zones = [("creeping", I_true < CREEP_I), ("flowing", I_true >= CREEP_I)]
+    if I_sem is not None:
+        with np.errstate(invalid="ignore"):
+            zones.append(("creeping_resolved", (I_true < CREEP_I) & (I_true >= RESOLVED_SNR * I_sem)))
+    for zone, sel in zones:
         z = ok & sel & np.isfinite(I_true)
         out[f"n_points_{zone}"] = int(z.sum())
         out[f"rmse_{zone}"] = float(np.sqrt(np.mean((pred - true)[z] ** 2))) if z.any() else None
@@ -248,14 +259,15 @@ def zone_metrics(pred: np.ndarray, true: np.ndarray, I_true: np.ndarray) -> dict
 
 
 def split_metrics(preds: dict, true: np.ndarray, I_true: np.ndarray, split: np.ndarray,
-                  outputs: list[str]) -> dict:
+                  outputs: list[str], I_sem: np.ndarray | None = None) -> dict:
     """{split: {output: {model: zone_metrics}}} for every split present."""
     res = {}
     for s in ("train", "val", "test_interp", "test_extrap"):
         sel = split == s
         if not sel.any():
             continue
-        res[s] = {o: {name: zone_metrics(p[sel, j], true[sel, j], I_true[sel])
+        sem = None if I_sem is None else I_sem[sel]
+        res[s] = {o: {name: zone_metrics(p[sel, j], true[sel, j], I_true[sel], sem)
                       for name, p in preds.items()} for j, o in enumerate(outputs)}
     return res
 
@@ -463,7 +475,8 @@ def train(dataset: xr.Dataset, cfg: dict | None = None, *, fine_dataset: xr.Data
         infer = (time.perf_counter() - t1) / cfg["inference_repeats"] / x.shape[0]
 
     preds = {k: res["preds"][k] for k in ("fno", "mu_I", "mlp", "mean")}
-    per_split = split_metrics(preds, y, I_true, split, cfg["outputs"])
+    I_sem = field(ds, "I_sem") if "I_sem" in ds else None
+    per_split = split_metrics(preds, y, I_true, split, cfg["outputs"], I_sem)
 
     n_params = count_parameters(model)
     metrics = {
@@ -530,6 +543,9 @@ def goal_summary(per_split: dict, outputs: list[str]) -> dict:
         ro, rc = r(f["rel_l2"], b["rel_l2"]), r(f["rmse_creeping"], b["rmse_creeping"])
         out[o] = {"rel_l2_ratio": ro, "rmse_creeping_ratio": rc,
                   "met": bool(ro is not None and ro <= 0.5 and (rc is None or rc <= 0.3))}
+        if "rmse_creeping_resolved" in f:  # reported beside the goal, not part of it
+            out[o]["rmse_creeping_resolved_ratio"] = r(f["rmse_creeping_resolved"],
+                                                       b["rmse_creeping_resolved"])
     return out
 
 

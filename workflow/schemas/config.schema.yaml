@@ -55,6 +55,9 @@ properties:
     properties:
       n_xi: {type: integer, minimum: 4, default: 32}
       wall_layer_d: {type: number, minimum: 0, default: 2.0}
+      extent_phi_fraction: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1, default: 0.5, description: "material edge: phi >= this fraction of the bulk phi"}
+      I_floor: {type: number, exclusiveMinimum: 0, default: 1.0e-6, description: "log10_I = log10(max(I, I_floor))"}
+      arrested_I: {type: number, minimum: 0, default: 1.0e-4, description: "a case whose largest I is below this does not flow: split 'excluded' (0 keeps all)"}
       seed: {type: integer, default: 0}
       split:
         type: object
