@@ -53,7 +53,23 @@ CONFIGS = [
     ("w16 m8 L2 +H_d", {**SMALL, "inputs": ["mu", "p_star", "phi", "xi", "H_d"]}),
     ("w16 m8 L2 mu,p_rel,xi", {**SMALL, "inputs": ["mu", "p_rel", "xi"]}),
     ("w16 m8 L2 mu,xi", {**SMALL, "inputs": ["mu", "xi"]}),
+    # session 2 (16-case default sweep: denser gravity_shear, flowing chutes). The FNO at the
+    # default settings fits its training cases to 0.4 % (noise included: deep in the creeping
+    # zone I_sem > I), so: leave unresolved targets out of the loss, fewer modes, more decay
+    ("w16 m12 L4", {**SMALL, "modes": 12, "n_layers": 4}),
+    ("w16 m12 L4 snr1", {**SMALL, "modes": 12, "n_layers": 4, "loss_min_snr": 1.0}),
+    ("w16 m12 L4 snr2", {**SMALL, "modes": 12, "n_layers": 4, "loss_min_snr": 2.0}),
+    ("w16 m6 L4 snr1", {**SMALL, "modes": 6, "n_layers": 4, "loss_min_snr": 1.0}),
+    ("w16 m8 L2 snr1", {**SMALL, "loss_min_snr": 1.0}),
+    ("w16 m12 L4 snr1 wd1e-2", {**SMALL, "modes": 12, "n_layers": 4, "loss_min_snr": 1.0,
+                                "weight_decay": 1e-2}),
+    ("w16 m12 L4 snr1 ep250", {**SMALL, "modes": 12, "n_layers": 4, "loss_min_snr": 1.0, "epochs": 250}),
+    ("w8 m6 L2 snr1", {"width": 8, "modes": 6, "n_layers": 2, "loss_min_snr": 1.0}),
+    # other inputs (not the default task): + the granular temperature over the pressure scale
+    ("w16 m12 L4 snr1 +T*", {**SMALL, "modes": 12, "n_layers": 4, "loss_min_snr": 1.0,
+                             "inputs": ["mu", "p_star", "phi", "xi", "log10_T_star"]}),
 ]
+SESSION2 = [n for n, _ in CONFIGS[CONFIGS.index(("w16 m12 L4", {**SMALL, "modes": 12, "n_layers": 4})):]]
 MU_I_VARIANTS = [
     ("all flows, I>1e-3 (default)", {}),
     ("all flows, I>1e-2", {"mu_I_fit_min_I": 1e-2}),
@@ -168,6 +184,8 @@ def main(argv=None) -> int:
     ap.add_argument("--configs", nargs="*", default=None, help="names from CONFIGS (default: all)")
     ap.add_argument("--skip-cv", action="store_true", help="only the final report of --final")
     ap.add_argument("--final", default=None, help="name of the final config (default: best CV)")
+    ap.add_argument("--select", choices=["rel_l2", "goal"], default="rel_l2",
+                    help="best CV by FNO rel L2, or by max(CV ratio / 0.5, CV creeping ratio / 0.3)")
     ap.add_argument("--report", action="store_true",
                     help="train the final choice (--final, else best CV) and report test_interp")
     ap.add_argument("--json", default=None, help="write the rows and final metrics here")
@@ -176,11 +194,14 @@ def main(argv=None) -> int:
     split = np.asarray(ds["split"].values).astype(str)
     print(f"dataset: {ds.sizes['case']} cases; " + ", ".join(f"{s} {int((split == s).sum())}" for s in gd.SPLITS))
     mu_I_study(ds)
-    rows = [] if a.skip_cv else cv_study(ds, a.configs)
+    names = SESSION2 if a.configs == ["session2"] else a.configs
+    rows = [] if a.skip_cv else cv_study(ds, names)
     if not (a.report or a.skip_cv):
         return 0
     if a.final:
         name = a.final
+    elif rows and a.select == "goal":  # both goal ratios at once: max(ratio / 0.5, creep ratio / 0.3)
+        name = min(rows, key=lambda r: max(r["cv_ratio"] / 0.5, (r["cv_creep_ratio"] or 0) / 0.3))["name"]
     elif rows:
         name = min(rows, key=lambda r: r["cv_fno_rel_l2"])["name"]
     else:

@@ -33,13 +33,15 @@ studies:
   # ------------------------------------------------------------------ couette
   - name: couette_ref
     flow: couette
-    base: &couette {P: 200, V: 0.2, h_d: 14, t_prepare: 0.04, t_steady: 0.25, t_sample: 0.25}
+    # t_steady 0.5 s as in the default sweep: the first run of this study at 0.25 s had a vx
+    # noise floor of 32 % between seeds (the shear profile had not settled)
+    base: &couette {P: 200, V: 0.2, h_d: 14, t_prepare: 0.04, t_steady: 0.5, t_sample: 0.25}
     seeds: [1, 2, 3]
   - {name: couette_spc, flow: couette, base: *couette, vary: {steps_per_collision: [10, 20, 50, 100]}}
   - {name: couette_kappa, flow: couette, base: *couette, vary: {kappa: [1000, 10000, 100000]}}
   - {name: couette_lateral_6, flow: couette, base: {<<: *couette, lx_d: 6, ly_d: 5}}
   - {name: couette_lateral_20, flow: couette, base: {<<: *couette, lx_d: 20, ly_d: 16}}
-  - {name: couette_t_steady, flow: couette, base: *couette, vary: {t_steady: [0.05, 0.1, 0.5]}}
+  - {name: couette_t_steady, flow: couette, base: *couette, vary: {t_steady: [0.1, 0.25, 1.0]}}
   - {name: couette_t_sample, flow: couette, base: *couette, vary: {t_sample: [0.1, 0.5]}}
   - {name: couette_n_snapshots, flow: couette, base: *couette, vary: {n_snapshots: [5, 10, 40]}}
 
@@ -71,14 +73,15 @@ studies:
 
   # --------------------------------------------------------------- bidisperse
   # reference kappa is 1e4 here (the default sweep's: heavy grains settle hard), so the
-  # kappa study adds 1e3 and 1e5
+  # kappa study adds 3e3 and 1e5 (kappa 1e3 stops on the overlap guard while the bed settles:
+  # 5.5 % d at step 4125 of the prepare phase)
   - name: bidisperse_ref
     flow: bidisperse_shear
     base: &bidisperse {P: 100, V: 0.2, size_ratio: 1.5, fraction_large: 0.5, h_d: 14, lx_d: 14, ly_d: 12,
                        kappa: 10000, t_prepare: 0.06, t_steady: 0.25, t_sample: 0.25}
     seeds: [1, 2, 3]
   - {name: bidisperse_spc, flow: bidisperse_shear, base: *bidisperse, vary: {steps_per_collision: [10, 20, 50, 100]}}
-  - {name: bidisperse_kappa, flow: bidisperse_shear, base: *bidisperse, vary: {kappa: [1000, 100000]}}
+  - {name: bidisperse_kappa, flow: bidisperse_shear, base: *bidisperse, vary: {kappa: [3000, 100000]}}
   - {name: bidisperse_lateral_8, flow: bidisperse_shear, base: {<<: *bidisperse, lx_d: 8, ly_d: 7}}
   - {name: bidisperse_lateral_24, flow: bidisperse_shear, base: {<<: *bidisperse, lx_d: 24, ly_d: 20}}
   - {name: bidisperse_t_steady, flow: bidisperse_shear, base: *bidisperse, vary: {t_steady: [0.05, 0.1, 0.5]}}

@@ -267,9 +267,6 @@ def test_heaviside_particle_exactly_on_bin_edges_conserves_mass_all_or_nothing()
     assert abs(vol.rho.values.sum() * A * dz - 2.0) < 1e-12
 
 
-@pytest.mark.xfail(strict=True, reason="cg.particle_sums' Chebyshev-table path puts a heaviside particle on a "
-                   "window edge in [lo, hi) windows, the documented Phi(u) = 1 for u >= 0 (the exact path and "
-                   "the numpy twin) in (lo, hi]: same mass, other bin. Remove this mark once they agree.")
 def test_heaviside_edge_convention_matches_numpy_twin():
     kern, dz = cg.make_kernel("heaviside", 1.0)
     kp = kern.params(dz)

@@ -405,11 +405,11 @@ def _particle_sums(z0, dz, nz, kind, kp, offsets, zp, radius, vals, qnodes, qwei
                 if ntab > 0:
                     zq = zp[p] + qnodes[q] * R
                     t = (zq - z0) / dz
-                    kc = int(math.floor(t))
+                    kc = _cell(t)
                     if kc + j0 >= 0 and kc + j0 + ntab <= nz:
                         # window inside the grid: Chebyshev moments of the cell (_add_moments)
                         theta = t - kc
-                        half = 1 if theta >= 0.5 else 0
+                        half = 1 if theta > 0.5 else 0
                         _cheb_t(4.0 * (theta - 0.25 - 0.5 * half), tk)
                         wq = qweights[q]
                         for f in range(nf):
@@ -564,11 +564,11 @@ def _contact_sums(z0, dz, nz, kind, kp, p_offsets, zp, c_offsets, ci, cj, force,
             zq = zp[p0 + p]
             if ntab > 0:
                 t = (zq - z0) / dz
-                kq = int(math.floor(t))
+                kq = _cell(t)
                 if kq + j0 >= 0 and kq + j0 + ntab - 1 <= nz:
                     # window inside the grid: accumulate the Chebyshev moments of its cell
                     theta = t - kq
-                    half = 1 if theta >= 0.5 else 0
+                    half = 1 if theta > 0.5 else 0
                     _cheb_t(4.0 * (theta - 0.25 - 0.5 * half), tk)
                     for d in range(nd):
                         td = tk[d]
@@ -751,6 +751,17 @@ TABLE_DEGREE = 10  # max error 7e-16 (gaussian, dz = w/2); lucy/heaviside pieces
 
 
 @njit(cache=True)
+def _cell(t):
+    """Cell k of a source at lattice position t, with theta = t - k in (0, 1] (k = ceil(t) - 1).
+
+    Half-open on the left, like the exact path's Phi(u) = 1 for u >= 0: a source exactly on
+    a breakpoint (theta = 0 or 1/2; a heaviside window edge) takes the limit from below, so
+    it lands in the (lo, hi] windows of the exact kernels and of the numpy twins.
+    """
+    return int(math.ceil(t)) - 1
+
+
+@njit(cache=True)
 def _cheb_t(y, tk):
     """tk[d] = T_d(y), Chebyshev polynomials of the first kind (|y| <= 1)."""
     tk[0] = 1.0
@@ -791,10 +802,10 @@ def _add_moments(acc, moments, tab, j0, nj):
 
 @njit(cache=True)
 def _eval_table(tab, t, b1, b2, out):
-    """out[jj] = lattice function at offset j0 + jj for a particle at t; returns k_p = floor(t)."""
-    kq = int(math.floor(t))
+    """out[jj] = lattice function at offset j0 + jj for a particle at t; returns k_p = _cell(t)."""
+    kq = _cell(t)
     theta = t - kq
-    half = 1 if theta >= 0.5 else 0
+    half = 1 if theta > 0.5 else 0
     y = 4.0 * (theta - 0.25 - 0.5 * half)
     y2 = 2.0 * y
     nd = tab.shape[1]
