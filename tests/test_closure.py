@@ -211,3 +211,39 @@ def test_forward_direction_and_cli(synthetic_dataset, tmp_path):
     assert met["metrics"]["train"]["mu"]["mu_I"]["rmse_flowing"] < 0.01
     with pytest.raises(ValueError, match="unknown train config"):
         gt.resolve_config({"epoch": 3})
+
+
+def test_unresolved_targets_are_left_out_of_the_loss(synthetic_dataset):
+    # loss_min_snr: targets with I < snr * I_sem do not enter the loss or the normaliser, so
+    # garbage there changes nothing; they still count in the metrics
+    ds, _ = synthetic_dataset
+    d = ds.copy(deep=True)
+    I = d["I"].values
+    sem = 0.01 * np.abs(I)
+    sem[:, :6] = 2.0 * np.abs(I[:, :6])  # SNR 0.5 in the 6 lowest points of every case
+    d["I_sem"] = (("case", "xi"), sem)
+    mask = gt.resolved(d, ["log10_I"], 1.0)
+    assert mask.shape == (d.sizes["case"], 1, d.sizes["xi"])
+    assert not mask[:, 0, :6].any() and mask[:, 0, 6:].all()
+    assert gt.resolved(d, ["log10_I"], 0.0).all() and gt.resolved(d, ["mu"], 1.0).all()
+    bad = d.copy(deep=True)
+    y = bad["log10_I"].values.copy()
+    y[:, :6] += 3.0
+    bad["log10_I"] = (("case", "xi"), y)
+    cfg = {**SMALL, "loss_min_snr": 1.0, "epochs": 60}
+    _, m1, h1 = gt.train(d, cfg)
+    _, m2, h2 = gt.train(bad, cfg)
+    np.testing.assert_allclose(h2["predictions"]["log10_I_fno"].values,
+                               h1["predictions"]["log10_I_fno"].values, atol=1e-6)
+    np.testing.assert_allclose(h2["predictions"]["log10_I_mlp"].values,
+                               h1["predictions"]["log10_I_mlp"].values, atol=1e-6)
+    # ... while the metrics see the garbage (3 decades on 6 of 32 points)
+    r1 = m1["metrics"]["train"]["log10_I"]["fno"]["rmse"]
+    r2 = m2["metrics"]["train"]["log10_I"]["fno"]["rmse"]
+    assert r2 > r1 + 0.4  # measured 0.55 -> 1.04
+    # without the mask the garbage is learnt
+    _, m3, h3 = gt.train(bad, {**cfg, "loss_min_snr": 0.0})
+    assert np.abs(h3["predictions"]["log10_I_fno"].values - h1["predictions"]["log10_I_fno"].values).max() > 0.3
+    # the resolved creeping metric counts only the resolved points
+    z = m1["metrics"]["train"]["log10_I"]["fno"]
+    assert z["n_points_creeping_resolved"] <= z["n_points_creeping"]

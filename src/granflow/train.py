@@ -11,6 +11,11 @@ inputs become 0 after normalising; NaN targets are masked out of the loss and me
 
 Loss: masked relative L2 per case and output channel, ||m (y_hat - y)|| / ||m y||, in the
 output's own units (not normalised), averaged over cases and channels (Li et al. 2021).
+``loss_min_snr`` > 0 also masks the targets the DEM does not resolve, |v| < loss_min_snr
+v_sem (v = I for log10_I): deep in a creeping zone the time-averaged shear rate is below
+its standard error, and an FNO fitted to those points learns their noise (training rel
+L2 0.004 against 0.09 on test_interp, default sweep). They are left out of the output
+normaliser too, and they still count in every metric.
 
 Metrics per split and output (FNO and each baseline, same masks): ``rel_l2`` (mean over
 cases of the per-case masked relative L2), ``rmse`` (all points), ``rmse_creeping`` (points
@@ -67,6 +72,7 @@ DEFAULT_CONFIG = {
     "mlp_epochs": None,      # None: same as epochs
     "mu_I_fit_min_I": 1e-3,  # fit mu(I) on train points with I above this (the flowing zone)
     "mu_I_fit_flows": None,  # fit mu(I) only on training cases of these flows (None: all)
+    "loss_min_snr": 0.0,     # > 0: leave target points with |v| < loss_min_snr * v_sem out of the loss
     "cv_folds": 0,           # 0: off; k >= 2: k-fold over training cases; "loco": leave one case out
     "cv_grid": {},           # {train key: [values]}: pick the combination with the best CV score
     "cv_metric": "rel_l2",   # rel_l2 (FNO CV rel L2) | goal (max of the CV ratios / goal ratios)
@@ -227,6 +233,22 @@ def predict(model, x_norm: np.ndarray, y_norm: Normaliser) -> np.ndarray:
     return y_norm.decode(out)
 
 
+def resolved(ds: xr.Dataset, outputs: list[str], min_snr: float) -> np.ndarray:
+    """(case, C, xi) mask: True where the DEM resolves the output's variable v (v of
+    ``log10_v``), |v| >= min_snr * v_sem. All True when min_snr <= 0 or v has no ``_sem``."""
+    nc, nx = ds.sizes["case"], ds.sizes["xi"]
+    out = np.ones((nc, len(outputs), nx), bool)
+    if min_snr <= 0:
+        return out
+    for j, o in enumerate(outputs):
+        base = o[6:] if o.startswith("log10_") else o
+        if base in ds and f"{base}_sem" in ds:
+            v, sem = field(ds, base), field(ds, f"{base}_sem")
+            with np.errstate(invalid="ignore"):
+                out[:, j] = ~(np.abs(v) < min_snr * sem)
+    return out
+
+
 def prepare_inputs(ds, cfg, x_norm: Normaliser):
     x = stack(ds, cfg["inputs"])
     return np.nan_to_num(x_norm.encode(x)).astype(np.float32)
@@ -320,9 +342,10 @@ def fit_predict(ds: xr.Dataset, cfg: dict, tr: np.ndarray, *, va: np.ndarray | N
     (case, C, xi), fits, histories and the FNO training time."""
     set_determinism(cfg["seed"], cfg["num_threads"])
     x_raw, y = stack(ds, cfg["inputs"]), stack(ds, cfg["outputs"])
-    x_norm, y_norm = Normaliser.fit(x_raw[tr]), Normaliser.fit(y[tr])
+    keep = np.isfinite(y) & resolved(ds, cfg["outputs"], cfg["loss_min_snr"])
+    x_norm, y_norm = Normaliser.fit(x_raw[tr]), Normaliser.fit(np.where(keep, y, np.nan)[tr])
     x = np.nan_to_num(x_norm.encode(x_raw)).astype(np.float32)
-    m = np.isfinite(y).astype(np.float32)
+    m = keep.astype(np.float32)
     cin, cout = len(cfg["inputs"]), len(cfg["outputs"])
     val = (x[va], y[va], m[va]) if va is not None and va.any() else None
 
