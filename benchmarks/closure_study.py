@@ -56,7 +56,6 @@ CONFIGS = [
     # session 2 (16-case default sweep: denser gravity_shear, flowing chutes). The FNO at the
     # default settings fits its training cases to 0.4 % (noise included: deep in the creeping
     # zone I_sem > I), so: leave unresolved targets out of the loss, fewer modes, more decay
-    ("w16 m12 L4", {**SMALL, "modes": 12, "n_layers": 4}),
     ("w16 m12 L4 snr1", {**SMALL, "modes": 12, "n_layers": 4, "loss_min_snr": 1.0}),
     ("w16 m12 L4 snr2", {**SMALL, "modes": 12, "n_layers": 4, "loss_min_snr": 2.0}),
     ("w16 m6 L4 snr1", {**SMALL, "modes": 6, "n_layers": 4, "loss_min_snr": 1.0}),
@@ -69,7 +68,7 @@ CONFIGS = [
     ("w16 m12 L4 snr1 +T*", {**SMALL, "modes": 12, "n_layers": 4, "loss_min_snr": 1.0,
                              "inputs": ["mu", "p_star", "phi", "xi", "log10_T_star"]}),
 ]
-SESSION2 = [n for n, _ in CONFIGS[CONFIGS.index(("w16 m12 L4", {**SMALL, "modes": 12, "n_layers": 4})):]]
+SESSION2 = ["w16 m12 L4"] + [n for n, _ in CONFIGS[[n for n, _ in CONFIGS].index("w16 m12 L4 snr1"):]]
 MU_I_VARIANTS = [
     ("all flows, I>1e-3 (default)", {}),
     ("all flows, I>1e-2", {"mu_I_fit_min_I": 1e-2}),
@@ -200,10 +199,13 @@ def main(argv=None) -> int:
         return 0
     if a.final:
         name = a.final
-    elif rows and a.select == "goal":  # both goal ratios at once: max(ratio / 0.5, creep ratio / 0.3)
-        name = min(rows, key=lambda r: max(r["cv_ratio"] / 0.5, (r["cv_creep_ratio"] or 0) / 0.3))["name"]
     elif rows:
-        name = min(rows, key=lambda r: r["cv_fno_rel_l2"])["name"]
+        # the default task only: a row with other inputs is reported, never chosen
+        cands = [r for r in rows if "inputs" not in r["overrides"]] or rows
+        if a.select == "goal":  # both goal ratios at once: max(ratio / 0.5, creep ratio / 0.3)
+            name = min(cands, key=lambda r: max(r["cv_ratio"] / 0.5, (r["cv_creep_ratio"] or 0) / 0.3))["name"]
+        else:
+            name = min(cands, key=lambda r: r["cv_fno_rel_l2"])["name"]
     else:
         return 0
     over = dict(CONFIGS)[name]

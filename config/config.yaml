@@ -18,13 +18,16 @@ studies:
     base: {P: 200, h_d: 14, t_prepare: 0.04, t_steady: 0.5, t_sample: 0.25}  # 0.25 s: V = 0.4 not steady
     vary: {V: [0.05, 0.1, 0.2, 0.4]}
   - name: gravity_shear     # plate shear on a heavy bed: shear band, creep below
-    flow: gravity_shear
-    base: {P: 100, h_d: 18, t_prepare: 0.06, t_steady: 0.25, t_sample: 0.25}
-    vary: {V: [0.1, 0.2, 0.4]}
+    flow: gravity_shear     # the only flow with a deep creeping zone: densest sweep, and a 1 s
+    # window (0.25 s left 14 of 32 points of the creeping zone below their own SEM; 1 s: the
+    # closure's creeping error 0.72 -> 0.40 decades on the same test case)
+    base: {P: 100, h_d: 18, t_prepare: 0.06, t_steady: 0.25, t_sample: 1.0}
+    vary: {V: [0.05, 0.1, 0.15, 0.2, 0.3, 0.4]}
   - name: chute             # free-surface flow down a rough incline
     flow: chute
     base: {h_d: 14, t_prepare: 0.05, t_steady: 1.6, t_sample: 0.3}
-    vary: {theta: [20.5, 21.25, 22]}  # steady range of this thin, soft bed; 22.5+ accelerates
+    vary: {theta: [21.0, 21.5, 22.0]}  # flowing range of this thin, soft bed: 20.5 and 20.75
+                                       # stop (max I < 1e-5), 22.5+ accelerates
   - name: bidisperse        # gravity shear of a 1.5:1 mixture; stiffer: heavy grains settle hard
     flow: bidisperse_shear
     base: {P: 100, V: 0.2, size_ratio: 1.5, h_d: 14, lx_d: 14, ly_d: 12, kappa: 10000,
@@ -37,6 +40,8 @@ dataset:
   n_xi: 32
   wall_layer_d: 2.0
   seed: 0
+  arrested_I: 1.0e-4        # a case that flows nowhere (max I below this) is split 'excluded'
+  split: {val_fraction: 0}  # few cases: every non-test case trains (settings chosen by CV)
 
 train:                      # lowest leave-one-case-out CV error on the training cases
   width: 16                 # (benchmarks/closure_study.py); the default width 32 overfits

@@ -51,7 +51,8 @@ studies:
     base: &gravity_shear {P: 100, V: 0.2, h_d: 18, t_prepare: 0.06, t_steady: 0.25, t_sample: 0.25}
     seeds: [1, 2, 3]
   - {name: gravity_shear_spc, flow: gravity_shear, base: *gravity_shear, vary: {steps_per_collision: [10, 20, 50, 100]}}
-  - {name: gravity_shear_kappa, flow: gravity_shear, base: *gravity_shear, vary: {kappa: [1000, 10000, 100000]}}
+  # kappa 1e3 stops on the overlap guard while the heavy bed settles (5.05 % d, step 3575)
+  - {name: gravity_shear_kappa, flow: gravity_shear, base: *gravity_shear, vary: {kappa: [3000, 10000, 100000]}}
   - {name: gravity_shear_lateral_6, flow: gravity_shear, base: {<<: *gravity_shear, lx_d: 6, ly_d: 5}}
   - {name: gravity_shear_lateral_20, flow: gravity_shear, base: {<<: *gravity_shear, lx_d: 20, ly_d: 16}}
   - {name: gravity_shear_t_steady, flow: gravity_shear, base: *gravity_shear, vary: {t_steady: [0.05, 0.1, 0.5]}}
