@@ -5,7 +5,8 @@ results: results
 
 defaults:
   kappa: 2000               # kn/(P d): soft but overlaps stay ~1/kappa = 5e-4 d
-  steps_per_collision: 25   # dt = t_c/25
+  steps_per_collision: 10   # dt = t_c/10: the convergence study resolves no difference from
+                            # t_c/100 in any flow (docs/convergence.md); 2.5x cheaper than t_c/25
   restitution: 0.9
   mu: 0.5
   lx_d: 10
@@ -21,17 +22,19 @@ studies:
     flow: gravity_shear     # the only flow with a deep creeping zone: densest sweep, and a 1 s
     # window (0.25 s left 14 of 32 points of the creeping zone below their own SEM; 1 s: the
     # closure's creeping error 0.72 -> 0.40 decades on the same test case)
-    base: {P: 100, h_d: 18, t_prepare: 0.06, t_steady: 0.25, t_sample: 1.0}
+    # 400 snapshots keep the 2.5 ms interval of 100 in 0.25 s: 100 in 1 s alias the bed's
+    # breathing mode (d sigma_zz/dz off rho g by up to 8.7 %, as 20 in 0.25 s did)
+    base: {P: 100, h_d: 18, t_prepare: 0.06, t_steady: 0.25, t_sample: 1.0, n_snapshots: 400}
     vary: {V: [0.05, 0.1, 0.15, 0.2, 0.3, 0.4]}
   - name: chute             # free-surface flow down a rough incline
     flow: chute
     base: {h_d: 14, t_prepare: 0.05, t_steady: 1.6, t_sample: 0.3}
-    vary: {theta: [21.0, 21.5, 22.0]}  # flowing range of this thin, soft bed: 20.5 and 20.75
-                                       # stop (max I < 1e-5), 22.5+ accelerates
+    vary: {theta: [21.5, 21.75, 22.0]}  # flowing range of this thin, soft bed: 20.5 and 20.75
+                                        # stop (max I < 1e-5), 21.0 in one of two runs; 22.5+ accelerates
   - name: bidisperse        # gravity shear of a 1.5:1 mixture; stiffer: heavy grains settle hard
     flow: bidisperse_shear
     base: {P: 100, V: 0.2, size_ratio: 1.5, h_d: 14, lx_d: 14, ly_d: 12, kappa: 10000,
-           t_prepare: 0.06, t_steady: 0.25, t_sample: 0.25}
+           t_prepare: 0.06, t_steady: 0.5, t_sample: 0.25}  # t_steady 0.25 s: not steady (study)
     vary: {fraction_large: [0.25, 0.5, 0.75]}
 
 coarse_grain: {kernel: gaussian, width_d: 1.0, stress: virial, weighting: point, n_blocks: 5}

@@ -120,9 +120,12 @@ def main(argv: list[str]) -> int:
     ap.add_argument("-o", "--output", help="CSV to write (one row per case)")
     ap.add_argument("--profiles", default="profiles.nc", help="profile file name in each case")
     ap.add_argument("--margin-d", type=float, default=3.5)
+    ap.add_argument("--cases", nargs="*", default=None,
+                    help="check only these case.yaml files (default: every case below runs)")
     args = ap.parse_args(argv)
     rows = []
-    for case_yaml in sorted(Path(args.runs).glob("*/*/case.yaml")):
+    found = sorted(Path(args.runs).glob("*/*/case.yaml"))
+    for case_yaml in (sorted(Path(c) for c in args.cases) if args.cases else found):
         prof = case_yaml.parent / args.profiles
         if prof.exists():
             rows.append(check_case(prof, case_yaml, args.margin_d))
