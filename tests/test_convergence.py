@@ -293,7 +293,9 @@ def test_the_shipped_convergence_config_resolves():
         values = sorted(m["value"] for m in scene["choices"]["steps_per_collision"]["members"])
         assert values == [10, 20, 25, 50, 100]
         kappas = {m["value"] for m in scene["choices"]["kappa"]["members"]}
-        assert {1000, 10000, 100000} <= kappas
+        # softer and stiffer than the reference (1e3 under gravity stops on the overlap guard: 3e3)
+        expected = {1000, 10000, 100000} if label in ("couette", "chute") else {3000, 10000, 100000}
+        assert expected <= kappas
         assert scene["conventional_atom_steps"] > scene["reference"]["atom_steps"]
 
 

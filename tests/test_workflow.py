@@ -100,3 +100,20 @@ def test_failing_case_names_case_and_cause(tmp_path, lmp_available):
     assert "case gravity_shear/seed~1: integration check failed: dt = t_c/2" in out
     folder = tmp_path / "results" / "runs" / "gravity_shear" / "seed~1"
     assert not (folder / "run.yaml").exists() and not (folder / "particles.dump").exists()
+
+
+def test_checks_report_only_the_cases_they_are_given(smoke, tmp_path):
+    # a case folder left over from an earlier sweep is not a case of this config
+    import shutil
+
+    import pandas as pd
+
+    from granflow import checks
+    runs = tmp_path / "runs"
+    shutil.copytree(smoke / "results" / "runs", runs)
+    cases = sorted(runs.glob("*/*/case.yaml"))
+    shutil.copytree(cases[0].parent, runs / "old_study" / "x~1_seed~1")
+    assert checks.main([str(runs), "-o", str(tmp_path / "all.csv")]) == 0
+    assert checks.main([str(runs), "-o", str(tmp_path / "mine.csv"), "--cases", *map(str, cases)]) == 0
+    assert len(pd.read_csv(tmp_path / "all.csv")) == len(cases) + 1
+    assert len(pd.read_csv(tmp_path / "mine.csv")) == len(cases)
