@@ -46,9 +46,10 @@ dataset:
   arrested_I: 1.0e-4        # a case that flows nowhere (max I below this) is split 'excluded'
   split: {val_fraction: 0}  # few cases: every non-test case trains (settings chosen by CV)
 
-train:                      # lowest leave-one-case-out CV error on the training cases
-  width: 16                 # (benchmarks/closure_study.py); the default width 32 overfits
-  modes: 12
-  n_layers: 4
+train:                      # best leave-one-case-out CV score over the training cases, both goal
+  width: 8                  # ratios at once (benchmarks/closure_study.py --configs session2
+  modes: 6                  # --select goal); the default width 32 and 12 modes fit the noise
+  n_layers: 2
+  loss_min_snr: 1.0         # creeping targets below their own SEM stay out of the loss
   num_threads: 1            # 2 threads on a shared 2-core machine were 80x slower
 resolution_study: true
