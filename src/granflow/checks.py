@@ -124,8 +124,8 @@ def main(argv: list[str]) -> int:
                     help="check only these case.yaml files (default: every case below runs)")
     args = ap.parse_args(argv)
     rows = []
-    found = sorted(Path(args.runs).glob("*/*/case.yaml"))
-    for case_yaml in (sorted(Path(c) for c in args.cases) if args.cases else found):
+    listed = [Path(c) for c in args.cases] if args.cases else Path(args.runs).glob("*/*/case.yaml")
+    for case_yaml in sorted(listed):
         prof = case_yaml.parent / args.profiles
         if prof.exists():
             rows.append(check_case(prof, case_yaml, args.margin_d))

@@ -82,21 +82,18 @@ def pair_kinds(case: Case) -> dict[str, tuple[int, int, float, float]]:
     return out
 
 
-def _mass(rho: float, diameter: float) -> float:
-    return rho * math.pi * diameter**3 / 6.0
-
-
 def context(case: Case, phases: int = PHASES) -> dict[str, Any]:
     """Template context of templates/collision.lmp.j2: the pairs, their phases and layout."""
     p, dv = case.parameters, case.derived
     kn, dt = dv["kn"], dv["dt"]
     kinds = pair_kinds(case)
+    mass = {1: dv["m_small"], 2: dv["m_large"]}  # sweep.derive's grain masses, by atom type
     d_large = max(max(di, dj) for _, _, di, dj in kinds.values())
     spacing = 3.0 * d_large  # between pairs, in y: two grains touch only below d_large
     t_long = 0.0  # longest collision (elastic or damped; an overdamped one never ends)
     collisions = []
     for kind, (ti, tj, di, dj) in kinds.items():
-        mi, mj = _mass(p["rho_p"], di), _mass(p["rho_p"], dj)
+        mi, mj = mass[ti], mass[tj]
         m_eff = mi * mj / (mi + mj)
         t_damped = collision_time(kn, m_eff, dv["gamma_n"])
         t_long = max(t_long, math.pi * math.sqrt(m_eff / kn),
