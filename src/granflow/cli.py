@@ -8,6 +8,8 @@ from __future__ import annotations
 import importlib
 import sys
 
+from granflow.errors import EXIT_BAD_INPUT, GranflowError
+
 COMMANDS = {
     "cases": ("granflow.sweep", "list the cases of a config (validates it)"),
     "render": ("granflow.render", "render the LAMMPS input of one case"),
@@ -24,7 +26,8 @@ COMMANDS = {
 def _usage() -> str:
     lines = ["usage: granflow COMMAND [options]", "", "commands:"]
     lines += [f"  {name:<14}{help_}" for name, (_, help_) in COMMANDS.items()]
-    lines.append("\n`granflow COMMAND -h` for the options of one command.")
+    lines.append("\n`granflow COMMAND -h` for the options of one command; `granflow --version`.")
+    lines.append("Exit codes: 0 done, 1 a run failed, 2 usage or bad input.")
     return "\n".join(lines)
 
 
@@ -33,12 +36,29 @@ def main(argv: list[str] | None = None) -> int:
     if not argv or argv[0] in ("-h", "--help"):
         print(_usage())
         return 0
+    if argv[0] == "--version":
+        print(f"granflow {version()}")
+        return 0
     name, rest = argv[0], argv[1:]
     if name not in COMMANDS:
         print(f"granflow: unknown command {name!r}\n\n{_usage()}", file=sys.stderr)
-        return 2
+        return EXIT_BAD_INPUT
     module = importlib.import_module(COMMANDS[name][0])
-    return int(module.main(rest) or 0)
+    try:
+        return int(module.main(rest) or 0)
+    except GranflowError as exc:
+        # a stage's own error that its main() let through: one line, no traceback
+        print(f"granflow {name}: {exc}", file=sys.stderr)
+        return exc.exit_code
+
+
+def version() -> str:
+    """The installed package's version."""
+    from importlib.metadata import PackageNotFoundError, version as _version
+    try:
+        return _version("granflow")
+    except PackageNotFoundError:
+        return "unknown"
 
 
 if __name__ == "__main__":
