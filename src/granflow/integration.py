@@ -53,12 +53,12 @@ from __future__ import annotations
 
 import math
 import statistics
-import subprocess
-import time
 from pathlib import Path
 from typing import Any
 
-from .simulate import SimulationError, lmp_command, lmp_env
+from . import lammps
+from .lammps import LammpsError
+from .render import render_template
 from .sweep import STEPS_PER_COLLISION_MIN, Case, collision_time
 
 RESTITUTION_TOL = 0.01  # |mean_k e_eff / e_n - 1| above this fails
@@ -121,9 +121,7 @@ def context(case: Case, phases: int = PHASES) -> dict[str, Any]:
 
 
 def _render(ctx: dict[str, Any]) -> str:
-    from .render import _environment
-
-    return _environment().get_template("collision.lmp.j2").render(**ctx)
+    return render_template("collision.lmp.j2", ctx)
 
 
 def render(case: Case, phases: int = PHASES) -> str:
@@ -144,13 +142,9 @@ def _parse(log_text: str) -> dict[tuple[str, str, int], tuple[float, ...]]:
 def _run_failure(log_text: str, returncode: int, rows: dict, ctx: dict[str, Any],
                  e_n: dict[str, float]) -> str | None:
     """Why the LAMMPS run of the check gives no figures (None: it does)."""
-    for line in log_text.splitlines():
-        if line.startswith("ERROR"):
-            return line.strip()
-    if returncode != 0:
-        return f"lmp exited with status {returncode} without an ERROR line"
-    if "GRANFLOW-DONE" not in log_text:
-        return "lmp stopped before the end of the input (no GRANFLOW-DONE)"
+    cause = lammps.failure_cause(log_text, returncode)
+    if cause is not None:
+        return cause
     expected = len(ctx["passes"]) * len(ctx["collisions"])
     if len(rows) != expected:
         return f"{len(rows)} COLLISION lines in {LOG_NAME}, expected {expected}"
@@ -163,15 +157,16 @@ def _run_failure(log_text: str, returncode: int, rows: dict, ctx: dict[str, Any]
     return None
 
 
-def collision_check(case: Case, workdir: str | Path, *, lmp: str = "lmp",
+def collision_check(case: Case, workdir: str | Path, *, lmp: str | None = None,
                     phases: int = PHASES, tail: int = 25) -> dict[str, Any]:
     """Run templates/collision.lmp.j2 in `workdir` and measure it (see the module doc).
 
     Returns plain figures (for run.yaml): per pair kind the requested e_n, the mean, median
     and range of e_eff over the phases, the restitution error (None for an overdamped
     pair) and the elastic energy error; `failure` (None, or the cause in one line) and
-    `passed`. Raises SimulationError, with the tail of collision.log, when the LAMMPS run
-    itself fails.
+    `passed`. Raises LammpsError, with the tail of collision.log, when the LAMMPS run
+    itself fails, and before it when `lmp` (argument, $GRANFLOW_LMP or PATH) is missing
+    or lacks the pair style gran/hooke/history.
     """
     workdir = Path(workdir)
     dv = case.derived
@@ -180,20 +175,19 @@ def collision_check(case: Case, workdir: str | Path, *, lmp: str = "lmp",
     (workdir / INPUT_NAME).write_text(_render(ctx))
     log = workdir / LOG_NAME
     log.unlink(missing_ok=True)
-    cmd = lmp_command(1, INPUT_NAME, LOG_NAME, lmp=lmp)
-    env = lmp_env()
-    t0 = time.perf_counter()
-    proc = subprocess.run(cmd, cwd=workdir, capture_output=True, text=True, env=env)
-    wall = time.perf_counter() - t0
-    log_text = log.read_text() if log.exists() else proc.stdout + proc.stderr
+    try:
+        path = lammps.require_styles(lmp)
+    except LammpsError as exc:
+        raise LammpsError(f"case {case.name}: integration check: {exc}") from None
+    cmd = lammps.command(1, INPUT_NAME, LOG_NAME, lmp=path)
+    returncode, log_text, stderr, wall = lammps.launch(cmd, workdir, LOG_NAME)
     rows = _parse(log_text)
-    cause = _run_failure(log_text, proc.returncode, rows, ctx, e_n)
+    cause = _run_failure(log_text, returncode, rows, ctx, e_n)
     if cause is not None:
-        last = "\n".join(log_text.strip().splitlines()[-tail:])
-        extra = proc.stderr.strip()
-        raise SimulationError(f"case {case.name}: integration check: {cause}\n"
-                              f"--- last lines of {LOG_NAME} ---\n{last}"
-                              + (f"\n--- stderr ---\n{extra}" if extra else ""))
+        extra = stderr.strip()
+        raise LammpsError(f"case {case.name}: integration check: {cause}\n"
+                          f"--- last lines of {LOG_NAME} ---\n{lammps.log_tail(log_text, tail)}"
+                          + (f"\n--- stderr ---\n{extra}" if extra else ""))
 
     pairs: dict[str, dict[str, Any]] = {}
     for kind in ctx["kinds"]:
@@ -268,10 +262,11 @@ def report(result: dict[str, Any]) -> list[str]:
     return lines
 
 
-def check_time_step(case: Case, workdir: str | Path, *, lmp: str = "lmp") -> dict[str, Any]:
-    """collision_check that raises SimulationError('case <name>: integration check failed: ...')."""
+def check_time_step(case: Case, workdir: str | Path, *,
+                    lmp: str | None = None) -> dict[str, Any]:
+    """collision_check that raises LammpsError('case <name>: integration check failed: ...')."""
     result = collision_check(case, workdir, lmp=lmp)
     if not result["passed"]:
-        raise SimulationError("\n".join([f"case {case.name}: integration check failed: "
+        raise LammpsError("\n".join([f"case {case.name}: integration check failed: "
                                          f"{result['failure']}"] + report(result)))
     return result

@@ -30,6 +30,29 @@ MAX_OVERLAP_D = 0.05
 INITIAL_OVERLAP_D = 0.01
 KE_BLOWUP_FACTOR = 100.0
 THERMO_LINES = 200  # thermo rows over the whole run (about)
+TRAJECTORY_FRAMES = 10  # frames of the kept trajectory over the sampling window (about)
+PHASE_ORDER = ("initial", "prepare", "steady", "sample")
+
+
+def phase_ends(case: Case) -> dict[str, int]:
+    """Last timestep of each phase: prepare (0, P], steady (P, P + S], sample (P + S, end]."""
+    n = case.derived["steps"]
+    return {"initial": 0, "prepare": n["prepare"], "steady": n["prepare"] + n["steady"],
+            "sample": n["prepare"] + n["steady"] + n["sample"]}
+
+
+def restart_every(case: Case) -> int:
+    """Steps between restart files: restart_every_s of simulated time (0 or None: none)."""
+    every_s = case.parameters.get("restart_every_s")
+    if not every_s:
+        return 0
+    return max(1, round(every_s / case.derived["dt"]))
+
+
+def trajectory_every(case: Case) -> int:
+    """Steps between frames of the kept trajectory: every few snapshots of the sample."""
+    snapshots = case.parameters["n_snapshots"]
+    return case.derived["sample_every"] * max(1, snapshots // TRAJECTORY_FRAMES)
 
 
 def templates_dir() -> Path:
@@ -46,7 +69,12 @@ def wants_contacts(case: Case) -> bool:
 
 
 def context(case: Case, *, particle_dump: str = "particles.dump",
-            contact_dump: str = "contacts.dump") -> dict[str, Any]:
+            contact_dump: str = "contacts.dump", trajectory_dump: str = "trajectory.dump.gz",
+            restart_file: str = "restart.*", resume: dict[str, Any] | None = None,
+            ) -> dict[str, Any]:
+    """Template context of a flow. `resume` ({"file": restart file, "step": its timestep})
+    renders the input that continues a run from a restart file: what the file holds is
+    not recreated and only the phases still to run (whole or from that step) are run."""
     p = case.parameters
     dv = case.derived
     g = dv["geometry"]
@@ -72,6 +100,13 @@ def context(case: Case, *, particle_dump: str = "particles.dump",
         "contacts": contacts,
         "particle_dump": particle_dump,
         "contact_dump": contact_dump,
+        "trajectory_dump": trajectory_dump,
+        "trajectory_every": trajectory_every(case),
+        "restart_every": restart_every(case),
+        "restart_file": restart_file,
+        "resume": resume,
+        "start_step": int(resume["step"]) if resume else 0,
+        "phase_end": phase_ends(case),
     }
 
 
@@ -98,6 +133,11 @@ def template_files(flow: str) -> tuple[Path, ...]:
         source = (tdir / name).read_text()
         todo += [n for n in meta.find_referenced_templates(env.parse(source)) if n]
     return tuple(tdir / n for n in sorted(seen))
+
+
+def render_template(name: str, ctx: dict[str, Any]) -> str:
+    """Render templates/<name> with the context `ctx` (for inputs other than a flow's)."""
+    return _environment().get_template(name).render(**ctx)
 
 
 def render(case: Case, **kwargs: Any) -> str:

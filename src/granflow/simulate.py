@@ -24,66 +24,55 @@ flows), phase (initial / prepare / steady / sample).
 
 from __future__ import annotations
 
-import os
+import hashlib
 import re
 import shutil
-import subprocess
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import yaml
 
-from .render import MAX_OVERLAP_D
+from . import lammps
+from .atomic import atomic_path, write_text
+from .lammps import LammpsError
+from .render import MAX_OVERLAP_D, PHASE_ORDER, phase_ends, render, restart_every
 
-PHASES = ("initial", "prepare", "steady", "sample")
+PHASES = PHASE_ORDER
 THERMO_NAMES = {
     "Step": "step", "Time": "time", "Atoms": "atoms", "c_ke_flow": "ke_flow",
     "v_overlap_max": "overlap_max_d", "v_vx_flow": "vx_flow", "v_z_plate": "z_plate",
     "v_vx_plate": "vx_plate", "v_overlap_large": "overlap_large_d",
 }
+HALTS = {  # fix halt ids of templates/base.lmp.j2 -> what their ERROR line means
+    "halt_overlap_large": f"overlap above {MAX_OVERLAP_D:g} d",
+    "halt_overlap": f"overlap above {MAX_OVERLAP_D:g} d",
+    "halt_energy": "unstable run (kinetic-energy guard)",
+}
+CHECKPOINT_DIR = "checkpoint"  # per case: segment inputs, logs, dumps and restart files
+STATE_NAME = "state.yaml"
+KEEP_RESTARTS = 2  # newest restart files kept while lmp runs (one is whole if it was killed)
 
+SimulationError = LammpsError  # the one error type of a failed run (granflow.lammps)
 
-class SimulationError(RuntimeError):
-    """A LAMMPS run that failed; str() is the one-line cause plus the log tail."""
-
-
-def lmp_command(ranks: int, input_name: str = "in.lmp", log_name: str = "log.lammps",
-                lmp: str = "lmp") -> list[str]:
-    cmd = [lmp, "-in", input_name, "-log", log_name, "-screen", "none"]
-    if ranks > 1:
-        mpirun = ["mpirun", "-np", str(ranks)]
-        if os.geteuid() == 0:
-            mpirun.append("--allow-run-as-root")
-        if os.environ.get("GRANFLOW_MPI_OVERSUBSCRIBE", "1") == "1":
-            mpirun.append("--oversubscribe")
-        if os.environ.get("SLURM_JOB_ID") and not os.environ.get("SLURM_NODELIST"):
-            # inside a job of snakemake's SLURM executor, which strips SLURM_* but the job id:
-            # Open MPI's slurm components would look for a node list and abort
-            mpirun += ["--mca", "ras", "^slurm", "--mca", "plm", "^slurm"]
-        cmd = mpirun + cmd
-    return cmd
-
-
-def lmp_env() -> dict[str, str]:
-    """Environment of an lmp process: one thread per MPI rank (no OPENMP package), and
-    PMIx's native security unless the caller chose one: Debian's Open MPI otherwise tries
-    munge first, which costs 2.3 s per lmp start wherever a munge socket exists without a
-    daemon (measured: 2.66 s -> 0.39 s for an empty input)."""
-    env = dict(os.environ, OMP_NUM_THREADS="1")
-    env.setdefault("PMIX_MCA_psec", "native")
-    return env
+_PHASE_RE = re.compile(r"^GRANFLOW-PHASE (\w+)", re.M)
 
 
 def parse_thermo(log_text: str) -> pd.DataFrame:
-    """Thermo blocks of a LAMMPS log (one per `run`) as one table with a `phase` column."""
+    """Thermo blocks of a LAMMPS log (one per `run`) as one table with a `phase` column:
+    the phase printed last before the block (`GRANFLOW-PHASE <name>`), else by block
+    count (initial, prepare, steady, sample) for an input that prints none."""
     frames = []
     lines = log_text.splitlines()
-    i, block = 0, 0
+    i, block, phase = 0, 0, None
     while i < len(lines):
         line = lines[i]
-        if line.strip().startswith("Step ") and "Atoms" in line:
+        m = _PHASE_RE.match(line)
+        if m:
+            phase = m.group(1)
+        elif line.strip().startswith("Step ") and "Atoms" in line:
             names = line.split()
             rows = []
             i += 1
@@ -96,7 +85,7 @@ def parse_thermo(log_text: str) -> pd.DataFrame:
                         pass  # a WARNING line inside the block
                 i += 1
             df = pd.DataFrame(rows, columns=[THERMO_NAMES.get(n, n) for n in names])
-            df["phase"] = PHASES[min(block, len(PHASES) - 1)]
+            df["phase"] = phase or PHASES[min(block, len(PHASES) - 1)]
             frames.append(df)
             block += 1
         i += 1
@@ -112,23 +101,8 @@ def parse_thermo(log_text: str) -> pd.DataFrame:
 
 
 def _cause(log_text: str, returncode: int) -> str | None:
-    """The first reason a run failed, from its log and exit status (None: no failure)."""
-    m = re.search(r"^GRANFLOW-ERROR (.*)$", log_text, re.M)
-    if m:
-        return m.group(1)
-    m = re.search(r"^ERROR.*$", log_text, re.M)
-    if m:
-        text = m.group(0)
-        if "Fix halt condition" in text or "fix halt" in text.lower():
-            if "overlap" in log_text[max(0, m.start() - 400):m.end()] or "overlap_max" in text:
-                return f"overlap above {MAX_OVERLAP_D:g} d: {text}"
-            return f"unstable run (kinetic-energy or overlap guard): {text}"
-        return text
-    if returncode != 0:
-        return f"lmp exited with status {returncode} without an ERROR line"
-    if "GRANFLOW-DONE" not in log_text:
-        return "lmp stopped before the end of the input (no GRANFLOW-DONE)"
-    return None
+    """The first reason a flow run failed (None: no failure)."""
+    return lammps.failure_cause(log_text, returncode, HALTS)
 
 
 def check_thermo(thermo: pd.DataFrame, n_expected: int) -> str | None:
@@ -165,86 +139,237 @@ def steadiness(thermo: pd.DataFrame) -> dict[str, float]:
             "ke_fluctuation": float(np.std(ke) / mean) if mean else float("nan")}
 
 
-def run_case(workdir: str | Path, *, case_name: str, ranks: int, n_particles: int,
-             outputs: list[str], lmp: str = "lmp", tail: int = 25) -> dict:
-    """Run in.lmp in `workdir`; return (summary dict, thermo table) or raise SimulationError."""
-    workdir = Path(workdir)
-    log = workdir / "log.lammps"
+
+def _failed(workdir: Path, log_name: str, case_name: str, cause: str, log_text: str,
+            stderr: str, outputs: list[str], tail: int) -> LammpsError:
+    """Remove the outputs, keep the log as log.lammps.failed; the error to raise."""
     for name in outputs:
         (workdir / name).unlink(missing_ok=True)
-    cmd = lmp_command(ranks, lmp=lmp)
-    t0 = time.perf_counter()
-    env = lmp_env()
-    proc = subprocess.run(cmd, cwd=workdir, capture_output=True, text=True, env=env)
-    wall = time.perf_counter() - t0
-    log_text = log.read_text() if log.exists() else proc.stdout + proc.stderr
-    cause = _cause(log_text, proc.returncode)
-    thermo = parse_thermo(log_text)
-    if cause is None:
-        cause = check_thermo(thermo, n_particles)
-    if cause is not None:
-        for name in outputs:
-            (workdir / name).unlink(missing_ok=True)
-        if log.exists():
-            shutil.move(log, workdir / "log.lammps.failed")
-        last = "\n".join(log_text.strip().splitlines()[-tail:])
-        extra = proc.stderr.strip()
-        raise SimulationError(f"case {case_name}: {cause}\n--- last lines of log.lammps ---\n"
-                              f"{last}" + (f"\n--- stderr ---\n{extra}" if extra else ""))
-    m = re.search(r"Loop time of .* on (\d+) procs", log_text)
-    procs = int(m.group(1)) if m else ranks
+    (workdir / "log.lammps.failed").write_text(log_text)
+    if (workdir / log_name).exists() and log_name != "log.lammps.failed":
+        (workdir / log_name).unlink()
+    extra = stderr.strip()
+    return LammpsError(f"case {case_name}: {cause}\n--- last lines of log.lammps ---\n"
+                       f"{lammps.log_tail(log_text, tail)}"
+                       + (f"\n--- stderr ---\n{extra}" if extra else ""))
+
+
+def _summary(case_name: str, thermo: pd.DataFrame, log_text: str, ranks: int,
+             n_particles: int, wall: float, steps_run: int, cmd: list[str]) -> dict:
+    m = re.findall(r"Loop time of .* on (\d+) procs", log_text)
     steps = int(thermo["step"].iloc[-1]) if not thermo.empty else 0
     summary = {
         "case": case_name,
-        "ranks": procs,
+        "ranks": int(m[-1]) if m else ranks,
         "wall_s": wall,
         "steps": steps,
         "atom_steps": steps * n_particles,
-        "atom_steps_per_s": steps * n_particles / wall if wall > 0 else float("nan"),
+        "atom_steps_per_s": steps_run * n_particles / wall if wall > 0 else float("nan"),
         "command": " ".join(cmd),
     }
     summary.update(steadiness(thermo))
+    return summary
+
+
+def run_case(workdir: str | Path, *, case_name: str, ranks: int, n_particles: int,
+             outputs: list[str], lmp: str | None = None, tail: int = 25,
+             input_name: str = "in.lmp") -> tuple[dict, pd.DataFrame]:
+    """Run `input_name` in `workdir` once (no resume); return (summary, thermo) or raise
+    LammpsError. Used for inputs written by hand (tests); `simulate_case` runs a case."""
+    workdir = Path(workdir)
+    for name in outputs:
+        (workdir / name).unlink(missing_ok=True)
+    cmd = lammps.command(ranks, input_name, "log.lammps", lmp=lmp)
+    rc, log_text, stderr, wall = lammps.launch(cmd, workdir, "log.lammps")
+    thermo = parse_thermo(log_text)
+    cause = _cause(log_text, rc) or check_thermo(thermo, n_particles)
+    if cause is not None:
+        raise _failed(workdir, "log.lammps", case_name, cause, log_text, stderr, outputs, tail)
+    steps = int(thermo["step"].iloc[-1]) if not thermo.empty else 0
+    return _summary(case_name, thermo, log_text, ranks, n_particles, wall, steps, cmd), thermo
+
+
+# ---- a case run in segments: checkpoint/ holds each segment's input, log and dumps and
+# the restart files; a run started again after a kill resumes from the newest restart file
+def _phase_at(case, step: int) -> str:
+    """The phase a run resumed at `step` continues (the first whose last step is beyond)."""
+    ends = phase_ends(case)
+    return next((ph for ph in PHASES[1:] if step < ends[ph]), PHASES[-1])
+
+
+def _load_state(ck: Path, key: str) -> list[dict]:
+    """Segments of an earlier, unfinished attempt at the same input (else start afresh)."""
+    path = ck / STATE_NAME
+    if path.exists():
+        try:
+            state = yaml.safe_load(path.read_text()) or {}
+        except yaml.YAMLError:
+            state = {}
+        if state.get("input_sha256") == key and state.get("segments"):
+            return list(state["segments"])
+    shutil.rmtree(ck, ignore_errors=True)
+    ck.mkdir(parents=True)
+    return []
+
+
+def _save_state(ck: Path, key: str, segments: list[dict]) -> None:
+    write_text(ck / STATE_NAME, yaml.safe_dump({"input_sha256": key, "segments": segments},
+                                               sort_keys=False))
+
+
+def _merge_thermo(case, logs: list[str], starts: list[int]) -> pd.DataFrame:
+    """One thermo table from the segment logs: each segment's rows before the next one's
+    first step (a phase's closing row at that step is kept when the next resumes later)."""
+    order = {ph: i for i, ph in enumerate(PHASES)}
+    parts = []
+    for k, text in enumerate(logs):
+        t = parse_thermo(text)
+        if k + 1 < len(logs) and not t.empty:
+            nxt = starts[k + 1]
+            later = order[_phase_at(case, nxt)]
+            keep = (t["step"] < nxt) | ((t["step"] == nxt) & (t["phase"].map(order) < later))
+            t = t[keep]
+        parts.append(t)
+    parts = [p for p in parts if not p.empty]
+    return pd.concat(parts, ignore_index=True) if parts else parse_thermo("")
+
+
+def simulate_case(case, workdir: str | Path, *, outputs: list[str], lmp: str | None = None,
+                  watcher: lammps.Watcher | None = None, tail: int = 25) -> tuple[dict, pd.DataFrame]:
+    """Run the case's flow in `workdir`, resuming an attempt that was killed.
+
+    Writes the `outputs` (particles.dump, trajectory.dump.gz, contacts.dump as asked) and
+    log.lammps (the segments' logs one after the other); returns (summary, thermo) or
+    raises LammpsError (outputs removed, log kept as log.lammps.failed, checkpoints
+    dropped). A kill at any point loses at most restart_every steps.
+    """
+    workdir = Path(workdir)
+    ck = workdir / CHECKPOINT_DIR
+    ranks = int(case.parameters.get("ranks", 1))
+    n = case.derived["n_particles"]
+    key = hashlib.sha256(render(case).encode()).hexdigest()
+    segments = _load_state(ck, key)
+    lmp_path = lammps.require_styles(lmp)
+    walls: dict[int, float] = {}
+    while True:
+        k = len(segments)
+        resume = None
+        if k:
+            found = lammps.restart_files(ck)
+            if not found:  # killed before the first restart file: start again
+                shutil.rmtree(ck)
+                ck.mkdir()
+                segments, k = [], 0
+            else:
+                step, path = found[-1]
+                resume = {"file": path.name, "step": step}
+        names = {"particle_dump": f"particles.{k}.dump", "contact_dump": f"contacts.{k}.dump",
+                 "trajectory_dump": f"trajectory.{k}.dump.gz"}
+        segments.append({"start": resume["step"] if resume else 0,
+                         "restart": resume["file"] if resume else None})
+        _save_state(ck, key, segments)
+        (ck / f"in.{k}.lmp").write_text(render(case, **names, resume=resume))
+        cmd = lammps.command(ranks, f"in.{k}.lmp", f"log.{k}.lammps", lmp=lmp_path)
+        def watch(text: str) -> None:
+            lammps.prune_restarts(ck, KEEP_RESTARTS)
+            if watcher is not None:
+                watcher(text)
+
+        rc, log_text, stderr, wall = lammps.launch(cmd, ck, f"log.{k}.lammps", watch=watch)
+        walls[k] = wall
+        cause = _cause(log_text, rc)
+        if cause is not None and resume and "Step" not in log_text:
+            # the newest restart file is unreadable (killed while it was written): drop it
+            (ck / resume["file"]).unlink()
+            segments.pop()
+            continue
+        if cause is None:
+            break
+        shutil.rmtree(ck, ignore_errors=True)
+        raise _failed(workdir, "log.lammps.failed", case.name, cause, log_text, stderr,
+                      outputs, tail)
+    starts = [s["start"] for s in segments] + [None]
+    logs = [(ck / f"log.{i}.lammps").read_text(errors="replace") if (ck / f"log.{i}.lammps").exists()
+            else "" for i in range(len(segments))]
+    thermo = _merge_thermo(case, logs, starts[:-1])
+    cause = check_thermo(thermo, n)
+    if cause is not None:
+        shutil.rmtree(ck, ignore_errors=True)
+        raise _failed(workdir, "log.lammps.failed", case.name, cause, "\n".join(logs), "",
+                      outputs, tail)
+    for name in outputs:  # particles.dump <- checkpoint/particles.<k>.dump, ...
+        stem, _, ext = name.partition(".")
+        parts = [(ck / f"{stem}.{i}.{ext}", starts[i + 1]) for i in range(len(segments))]
+        lammps.merge_dumps([p for p in parts if p[0].exists()], workdir / name)
+    text = "".join(f"# ---- granflow: segment {i}"
+                   + (f", resumed from {s['restart']} at step {s['start']}" if s["restart"] else "")
+                   + "\n" + logs[i] for i, s in enumerate(segments))
+    write_text(workdir / "log.lammps", text)
+    # steps computed per segment: from its start to its last thermo row (a killed segment's
+    # steps past its last restart file are computed again by the next)
+    per = []
+    for i, s in enumerate(segments):
+        t = parse_thermo(logs[i])
+        per.append({"start_step": s["start"], "last_step": int(t["step"].max()) if not t.empty
+                    else s["start"], "restart": s["restart"], "wall_s": walls.get(i)})
+    steps_run = sum(p["last_step"] - p["start_step"] for i, p in enumerate(per) if i in walls)
+    summary = _summary(case.name, thermo, logs[-1], ranks, n, sum(walls.values()), steps_run, cmd)
+    summary["restart_every"] = restart_every(case)
+    summary["steps_computed"] = sum(p["last_step"] - p["start_step"] for p in per)
+    summary["segments"] = per
+    shutil.rmtree(ck, ignore_errors=True)
     return summary, thermo
+
+
+def outputs_of(case) -> list[str]:
+    """The dumps `granflow simulate` writes for the case (beside log.lammps, thermo.parquet,
+    run.yaml)."""
+    from .render import wants_contacts
+
+    return ["particles.dump", "trajectory.dump.gz"] + (["contacts.dump"] if wants_contacts(case)
+                                                       else [])
 
 
 def main(argv: list[str]) -> int:
     """granflow simulate CASE_YAML: render in.lmp next to it and run it there."""
     import argparse
 
-    import yaml
-
     from .integration import check_time_step
-    from .render import render, wants_contacts
     from .sweep import Case
 
     ap = argparse.ArgumentParser(prog="granflow simulate", description=__doc__.split("\n")[0])
     ap.add_argument("case_yaml")
-    ap.add_argument("--lmp", default="lmp")
+    ap.add_argument("--lmp", default=None,
+                    help=f"the lmp binary (default: ${lammps.LMP_VAR}, else lmp on PATH)")
     args = ap.parse_args(argv)
     info = yaml.safe_load(Path(args.case_yaml).read_text())
     case = Case(info["case"], info["study"], info["flow"], info["seed"], info["parameters"],
                 info.get("varied", {}), info.get("coarse_grain", {}))
     workdir = Path(args.case_yaml).parent
-    (workdir / "in.lmp").write_text(render(case))
-    outputs = ["particles.dump"] + (["contacts.dump"] if wants_contacts(case) else [])
+    write_text(workdir / "in.lmp", render(case))
+    outputs = outputs_of(case)
     for name in outputs + ["log.lammps", "thermo.parquet", "run.yaml"]:
         (workdir / name).unlink(missing_ok=True)  # no earlier result survives a failure
+    watcher = lammps.Watcher(case.name, phase_ends(case)["sample"])
     try:
         # before the run: does dt integrate one collision of the contact law accurately?
         check = check_time_step(case, workdir, lmp=args.lmp)
-        summary, thermo = run_case(workdir, case_name=case.name,
-                                   ranks=int(case.parameters.get("ranks", 1)),
-                                   n_particles=case.derived["n_particles"],
-                                   outputs=outputs, lmp=args.lmp)
-    except SimulationError as exc:
+        summary, thermo = simulate_case(case, workdir, outputs=outputs, lmp=args.lmp,
+                                        watcher=watcher)
+    except LammpsError as exc:
+        watcher.close()
         print(f"granflow simulate: {exc}", file=sys.stderr)
         return 1
+    watcher.close()
     summary["collision_check"] = check
-    thermo.to_parquet(workdir / "thermo.parquet", index=False)
-    (workdir / "run.yaml").write_text(yaml.safe_dump(summary, sort_keys=False))
+    with atomic_path(workdir / "thermo.parquet") as tmp:
+        thermo.to_parquet(tmp, index=False)
+    write_text(workdir / "run.yaml", yaml.safe_dump(summary, sort_keys=False))
     worst = max(check["pairs"].values(), key=lambda f: f["energy_error"])
+    resumed = [s["start_step"] for s in summary["segments"] if s["restart"]]
     print(f"{case.name}: {summary['steps']} steps in {summary['wall_s']:.1f} s, "
           f"{summary['atom_steps_per_s']:.3g} atom-steps/s, ke drift {summary['ke_drift']:.3g}; "
           f"collision check at t_c/{check['steps_per_collision']:.3g}: elastic energy error "
-          f"{worst['energy_error']:.2g} ({check['wall_s']:.2f} s)")
+          f"{worst['energy_error']:.2g} ({check['wall_s']:.2f} s)"
+          + (f"; resumed at step {', '.join(map(str, resumed))}" if resumed else ""))
     return 0

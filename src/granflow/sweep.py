@@ -58,6 +58,7 @@ COMMON_DEFAULTS: dict[str, Any] = {
     "ranks": 1,
     "roughness": 0.15,
     "contacts": False,
+    "restart_every_s": 0.05,
 }
 FLOW_DEFAULTS: dict[str, dict[str, Any]] = {
     "couette": {"V": 0.1, "P": 200.0},

@@ -121,7 +121,8 @@ $defs:
   parameter_names:
     enum: [d, rho_p, mu, restitution, kappa, kn, kt_ratio, gamma_t_ratio, steps_per_collision,
            dt, unsafe_allow_large_dt, lx_d, ly_d, h_d, V, P, theta, size_ratio, fraction_large,
-           t_prepare, t_steady, t_sample, n_snapshots, ranks, g, roughness, contacts]
+           t_prepare, t_steady, t_sample, n_snapshots, ranks, g, roughness, contacts,
+           restart_every_s]
   coarse_grain:
     type: object
     additionalProperties: false
@@ -164,3 +165,4 @@ $defs:
       g: {type: number, minimum: 0, description: "gravitational acceleration, m/s^2 (default 9.81; flows with gravity)"}
       roughness: {type: number, minimum: 0, maximum: 0.5, description: "z jitter of wall grains, diameters (default 0.15)"}
       contacts: {type: boolean, description: "also dump contacts (implied by the contact stress method)"}
+      restart_every_s: {type: [number, "null"], minimum: 0, description: "simulated time between LAMMPS restart files, s (default 0.05; 0 or null: none); a killed simulate resumes from the last"}
