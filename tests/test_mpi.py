@@ -1,29 +1,49 @@
-"""LAMMPS on 2 MPI ranks gives the same profiles, within statistical error, as on 1 rank."""
+"""LAMMPS on 2 MPI ranks, and a run killed mid-phase and resumed from its restart file,
+give the same profiles, within statistical error, as one uninterrupted run on 1 rank."""
 from __future__ import annotations
 
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
 import numpy as np
+import pandas as pd
 import pytest
 import yaml
 
-from granflow import parse, profiles, simulate
+from granflow import lammps, parse, profiles, simulate
+from granflow.render import phase_ends, restart_every
 from granflow.sweep import expand, write_case_yaml
 from conftest import tiny_config
 
 pytestmark = pytest.mark.lammps
 
+SRC = Path(__file__).resolve().parents[1] / "src"
 
-def _profiles(tmp_path, ranks: int):
-    cfg = tiny_config(ranks=ranks, t_steady=0.04, t_sample=0.06, n_snapshots=12, lx_d=7, ly_d=6)
-    case = [c for c in expand(cfg) if c.study == "couette"][0]
-    folder = tmp_path / f"np{ranks}"
-    write_case_yaml(case, folder / "case.yaml")
-    assert simulate.main([str(folder / "case.yaml")]) == 0
+
+def _case(ranks: int = 1, **overrides):
+    cfg = tiny_config(ranks=ranks, t_steady=0.04, t_sample=0.06, n_snapshots=12, lx_d=7, ly_d=6,
+                      **overrides)
+    return [c for c in expand(cfg) if c.study == "couette"][0]
+
+
+def _profiles(folder: Path):
     assert parse.main([str(folder / "particles.dump"), "-o", str(folder / "particles.parquet"),
                        "--case", str(folder / "case.yaml")]) == 0
     particles, meta = profiles.read_particles(folder / "particles.parquet")
-    ds = profiles.coarse_grain(particles, meta, kernel="gaussian", width_d=1.0, n_blocks=4)
+    return profiles.coarse_grain(particles, meta, kernel="gaussian", width_d=1.0, n_blocks=4)
+
+
+def _run(tmp_path, ranks: int, name: str | None = None, **overrides):
+    case = _case(ranks, **overrides)
+    folder = tmp_path / (name or f"np{ranks}")
+    write_case_yaml(case, folder / "case.yaml")
+    assert simulate.main([str(folder / "case.yaml")]) == 0
     run = yaml.safe_load((folder / "run.yaml").read_text())
-    return case, ds, run, (folder / "log.lammps").read_text()
+    return case, _profiles(folder), run, (folder / "log.lammps").read_text()
 
 
 def _bulk(ds, d):
@@ -34,12 +54,7 @@ def _bulk(ds, d):
     return slice(lo + margin, hi - margin + 1)
 
 
-def test_two_ranks_match_one_rank(tmp_path, lmp_available):
-    case, one, run1, log1 = _profiles(tmp_path, 1)
-    _, two, run2, log2 = _profiles(tmp_path, 2)
-    assert run1["ranks"] == 1 and run2["ranks"] == 2
-    assert "on 2 procs" in log2 and "2 MPI tasks" in log2
-    assert "mpirun -np 2" in run2["command"]
+def _assert_same_within_noise(case, one, two):
     d, P = case.parameters["d"], case.parameters["P"]
     for name in ("sigma_zz", "vx", "phi"):
         a, b = (ds[name].values[_bulk(ds, d)] for ds in (one, two))
@@ -47,7 +62,7 @@ def test_two_ranks_match_one_rank(tmp_path, lmp_available):
         n = min(len(a), len(b))
         diff = np.mean(a[:n]) - np.mean(b[:n])
         sem = np.sqrt(np.mean(sa[:n]) ** 2 + np.mean(sb[:n]) ** 2)
-        print(f"{name}: 1 rank {np.mean(a[:n]):.4g}, 2 ranks {np.mean(b[:n]):.4g}, "
+        print(f"{name}: first {np.mean(a[:n]):.4g}, second {np.mean(b[:n]):.4g}, "
               f"difference {diff:.3g}, combined SEM {sem:.3g}")
         scale = {"sigma_zz": P, "vx": case.parameters["V"], "phi": 0.6}[name]
         assert abs(diff) < 4 * sem + 0.02 * scale, name
@@ -55,3 +70,99 @@ def test_two_ranks_match_one_rank(tmp_path, lmp_available):
     for ds in (one, two):
         szz = ds["sigma_zz"].values[_bulk(ds, d)]
         assert np.mean(szz) == pytest.approx(-P, rel=0.15)
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory, lmp_available):
+    tmp = tmp_path_factory.mktemp("mpi")
+    case, ds, run, log = _run(tmp, 1, restart_every_s=0.004)
+    return case, ds, run, log, tmp / "np1"
+
+
+def test_two_ranks_match_one_rank(tmp_path, uninterrupted):
+    case, one, run1, log1, _ = uninterrupted
+    _, two, run2, log2 = _run(tmp_path, 2, restart_every_s=0.004)
+    assert run1["ranks"] == 1 and run2["ranks"] == 2
+    assert "on 2 procs" in log2 and "2 MPI tasks" in log2
+    assert "mpirun -np 2" in run2["command"]
+    _assert_same_within_noise(case, one, two)
+
+
+def _kill_at(folder: Path, step: int) -> int:
+    """Start `granflow simulate` on folder/case.yaml, SIGKILL it and its lmp (the whole
+    process group, as a SLURM time limit does) once log.lammps shows `step`; return the
+    last step the killed run's log shows."""
+    env = dict(os.environ, PYTHONPATH=f"{SRC}{os.pathsep}{os.environ.get('PYTHONPATH', '')}")
+    proc = subprocess.Popen([sys.executable, "-m", "granflow.cli", "simulate",
+                             str(folder / "case.yaml")], env=env, start_new_session=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    log = folder / simulate.CHECKPOINT_DIR / "log.0.lammps"
+    deadline = time.monotonic() + 120
+    try:
+        while time.monotonic() < deadline:
+            time.sleep(0.02)
+            seen = lammps.Watcher.read(log.read_text())[1] if log.exists() else None
+            if seen is not None and seen >= step:
+                break
+            assert proc.poll() is None, "simulate ended before it could be killed"
+        else:
+            pytest.fail("the run never reached the step to kill it at")
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    return lammps.Watcher.read(log.read_text())[1]
+
+
+@pytest.mark.parametrize("phase", ["steady", "sample"])
+def test_killed_run_resumes_from_its_last_restart(tmp_path, uninterrupted, phase):
+    """Killed mid-phase, `granflow simulate` started again continues from the newest
+    restart file: at most one restart interval is computed twice, the thermo steps and the
+    snapshot steps are those of the uninterrupted run (no frame missing or repeated),
+    the plate is driven as before, and (killed while sampling) the profiles agree within
+    noise with the uninterrupted run's."""
+    case, ref, ref_run, _, ref_folder = uninterrupted
+    ends, every = phase_ends(case), restart_every(case)
+    start = ends["prepare"] if phase == "steady" else ends["steady"]
+    kill = start + (ends[phase] - start) // 2
+    assert kill - every > start  # a restart file of this phase exists at the kill
+    folder = tmp_path / phase
+    write_case_yaml(case, folder / "case.yaml")
+    killed_at = _kill_at(folder, kill)
+    assert killed_at < ends["sample"] and not (folder / "run.yaml").exists()
+    assert simulate.main([str(folder / "case.yaml")]) == 0
+
+    run = yaml.safe_load((folder / "run.yaml").read_text())
+    first, second = run["segments"]
+    resumed = second["start_step"]
+    assert first["start_step"] == 0 and second["restart"] == f"restart.{resumed}"
+    assert start < resumed <= killed_at and resumed % every == 0
+    assert killed_at - resumed <= every
+    assert run["steps"] == ends["sample"] == ref_run["steps"]
+    assert run["steps"] < run["steps_computed"] <= run["steps"] + every
+    print(f"killed at step {killed_at} ({phase}), resumed at {resumed}, interval {every}, "
+          f"steps computed {run['steps_computed']} for {run['steps']}")
+
+    thermo = pd.read_parquet(folder / "thermo.parquet")
+    ref_thermo = pd.read_parquet(ref_folder / "thermo.parquet")
+    extra = set(thermo["step"]) - set(ref_thermo["step"])
+    assert set(ref_thermo["step"]) <= set(thermo["step"]) and extra <= {resumed}
+    for ph in ("prepare", "steady", "sample"):
+        assert (set(thermo.loc[thermo["phase"] == ph, "step"]) - {resumed}
+                == set(ref_thermo.loc[ref_thermo["phase"] == ph, "step"]) - {resumed}), ph
+    assert (np.diff(thermo["step"]) >= 0).all()
+    moving = thermo[thermo["phase"].isin(["steady", "sample"])]
+    assert np.allclose(moving["vx_plate"], case.parameters["V"], rtol=1e-9)
+    assert (thermo["atoms"] == case.derived["n_particles"]).all()
+
+    def steps(path):
+        lines = Path(path).read_text().splitlines()
+        return [int(lines[i + 1]) for i, ln in enumerate(lines) if ln == "ITEM: TIMESTEP"]
+
+    assert steps(folder / "particles.dump") == steps(ref_folder / "particles.dump")
+    assert len(steps(folder / "particles.dump")) == case.parameters["n_snapshots"]
+    assert not (folder / simulate.CHECKPOINT_DIR).exists()
+    log = (folder / "log.lammps").read_text()
+    assert f"resumed from restart.{resumed} at step {resumed}" in log
+    assert "Resetting peratom fix info from restart file:\n  fix style: NEIGH_HISTORY" in log
+    if phase == "sample":
+        _assert_same_within_noise(case, ref, _profiles(folder))

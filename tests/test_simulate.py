@@ -154,3 +154,116 @@ Loop time of 1 on 1 procs for 10 steps with 10 atoms
     assert list(t["phase"]) == ["initial", "prepare", "prepare"]
     assert t["ke_flow"].tolist() == [0.0, 1.0, 2.0]
     assert t["step"].dtype == np.int64
+
+
+def _gz_frames(path):
+    """Plain reading of a gzip text dump: list of (timestep, columns, rows)."""
+    import gzip
+
+    lines, frames, i = gzip.open(path, "rt").read().splitlines(), [], 0
+    while i < len(lines):
+        if lines[i] == "ITEM: TIMESTEP":
+            step, n = int(lines[i + 1]), int(lines[i + 3])
+            cols = lines[i + 8].split()[2:]
+            rows = np.array([[float(x) for x in ln.split()] for ln in lines[i + 9:i + 9 + n]])
+            frames.append((step, cols, rows))
+            i += 9 + n
+        else:
+            i += 1
+    return frames
+
+
+def _steps_of(path):
+    lines = open(path).read().splitlines()
+    return [int(lines[i + 1]) for i, ln in enumerate(lines) if ln == "ITEM: TIMESTEP"]
+
+
+def test_trajectory_is_kept_and_matches_the_dump(tiny_runs):
+    """trajectory.dump.gz (dump custom/gz): id type x y z radius vx vy vz, the same grains
+    and positions as particles.dump at the same steps."""
+    for study, (case, folder, _) in tiny_runs.items():
+        traj = _gz_frames(folder / "trajectory.dump.gz")
+        assert traj, study
+        assert all(cols == ["id", "type", "x", "y", "z", "radius", "vx", "vy", "vz"]
+                   for _, cols, _ in traj), study
+        dump = dict(zip(_steps_of(folder / "particles.dump"), _dump_frames(folder / "particles.dump")))
+        for step, cols, rows in traj:
+            dcols, drows = dump[step]  # every trajectory frame is a snapshot step
+            assert rows.shape[0] == case.derived["n_particles"]
+            assert np.array_equal(rows[:, 0], drows[:, dcols.index("id")])
+            for name in ("x", "y", "z", "vx"):  # %g: 6 significant digits
+                assert np.allclose(rows[:, cols.index(name)], drows[:, dcols.index(name)],
+                                   rtol=5e-6, atol=1e-12), (study, name)
+            assert np.allclose(2 * rows[:, cols.index("radius")], drows[:, dcols.index("diameter")])
+        assert not (folder / "checkpoint").exists(), study
+
+
+def test_progress_in_a_log_is_one_line_per_phase(tiny_runs):
+    """Not a terminal (a Snakemake log): `granflow simulate` writes a line per phase."""
+    case, folder, _ = tiny_runs["couette"]
+    log = (folder / "log.lammps").read_text()
+    import io
+
+    from granflow.lammps import Watcher
+
+    out = io.StringIO()
+    w = Watcher(case.name, case.derived["steps"]["sample"] * 10, stream=out, tty=False)
+    cut = [log.index(f"GRANFLOW-PHASE {ph}\n") + 40 for ph in ("prepare", "steady", "sample")]
+    for end in cut + [len(log)] * 3:  # polls: growing log, then the same final one
+        w(log[:end])
+    lines = out.getvalue().splitlines()
+    assert [ln.split("phase ")[1].split(",")[0] for ln in lines] == ["prepare", "steady", "sample"]
+    last_step = int(parse_thermo(log)["step"].iloc[-1])
+    assert w.step == last_step
+    # on a terminal: one line rewritten in place with the step and the time left
+    tty = io.StringIO()
+    w = Watcher(case.name, last_step, stream=tty, tty=True)
+    for end in cut + [len(log)]:
+        w(log[:end])
+    w.close()
+    text = tty.getvalue()
+    assert text.count("\r") == 4 and text.endswith("\n") and text.count("\n") == 1
+    assert f"step {last_step}/{last_step} (100 %), 0 s left" in text
+
+
+def _fake_lmp(tmp_path, help_text):
+    fake = tmp_path / "bin" / "lmp"
+    fake.parent.mkdir()
+    fake.write_text("#!/bin/sh\ncat <<'EOF'\n" + help_text + "\nEOF\n")
+    fake.chmod(0o755)
+    return fake
+
+
+def test_lmp_named_by_environment(tmp_path, monkeypatch, lmp_available, capsys):
+    """GRANFLOW_LMP names the binary; one without gran/hooke/history is refused in one line;
+    a missing one too; a real one (a wrapper script around Debian's) runs the case."""
+    import shutil
+    import subprocess
+
+    case = expand(tiny_config())[0]
+    real_help = subprocess.run([shutil.which("lmp"), "-h"], capture_output=True, text=True).stdout
+    assert "gran/hooke/history" in real_help
+    fake = _fake_lmp(tmp_path, real_help.replace("gran/hooke/history", "lj/cut/coul/long"))
+    folder = tmp_path / "case"
+    write_case_yaml(case, folder / "case.yaml")
+    monkeypatch.setenv("GRANFLOW_LMP", str(fake))
+    assert simulate.main([str(folder / "case.yaml")]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0] == (
+        f"granflow simulate: case {case.name}: integration check: lmp {fake} (GRANFLOW_LMP) "
+        f"lacks pair style gran/hooke/history (not listed by `{fake} -h`): use a LAMMPS "
+        f"built with the GRANULAR package")
+    assert not (folder / "run.yaml").exists() and not (folder / "particles.dump").exists()
+
+    monkeypatch.setenv("GRANFLOW_LMP", str(tmp_path / "nowhere" / "lmp"))
+    assert simulate.main([str(folder / "case.yaml")]) == 1
+    assert "lmp not found: GRANFLOW_LMP=" in capsys.readouterr().err
+
+    wrapper = tmp_path / "site" / "lmp"
+    wrapper.parent.mkdir()
+    wrapper.write_text(f"#!/bin/sh\nexec {shutil.which('lmp')} \"$@\"\n")
+    wrapper.chmod(0o755)
+    monkeypatch.setenv("GRANFLOW_LMP", str(wrapper))
+    assert simulate.main([str(folder / "case.yaml")]) == 0
+    run = yaml.safe_load((folder / "run.yaml").read_text())
+    assert run["command"].startswith(f"{wrapper} -in ")
