@@ -295,3 +295,50 @@ def test_mpi_ranks_through_slurm(slurm, tmp_path):
             f"{case}: expected {n} MPI tasks in log.lammps")
         assert re.search(rf"Loop time of \S+ on {n} procs", text)
     print(f"MPI through SLURM: {wall:.0f} s")
+
+
+def test_time_limit_then_retry_resumes(slurm, tmp_path):
+    """A `granflow simulate` killed by SLURM at its time limit (1 min) is retried
+    (--retries 1) and the retry continues from the newest restart file, not step 0:
+    at most one restart interval is computed twice, and the dump has every snapshot."""
+    sys.path.insert(0, str(REPO / "tests"))
+    from conftest import tiny_config
+    from granflow.render import restart_every
+    from granflow.sweep import expand, write_case_yaml
+
+    # about 3.5 min of lmp alone on this machine (4e6 atom-steps/s), well past the time
+    # limit's 60-90 s; a restart file every ~4 s of it
+    cfg = tiny_config(t_prepare=0.02, t_steady=7.5, t_sample=4.5, n_snapshots=10,
+                      restart_every_s=0.08)
+    case = [c for c in expand(cfg) if c.study == "couette"][0]
+    write_case_yaml(case, tmp_path / "case" / "case.yaml")
+    t0 = time.monotonic()
+    rc, out, wall = _run(
+        [str(SNAKEMAKE), "-s", str(SLURM_SCRIPTS / "resume" / "Snakefile"),
+         "--profile", str(REPO / "profiles" / "slurm"), "--retries", "1",
+         "--slurm-init-seconds-before-status-checks", "5"],
+        cwd=tmp_path, timeout=1500, log=tmp_path / "resume.log")
+    assert rc == 0, f"exit {rc} after {wall:.0f} s:\n{_tail(out)}"
+    m = re.search(r"SLURM-job '(\d+)' failed, SLURM status is: 'TIMEOUT'", out)
+    assert m, "the first attempt did not hit its time limit:\n" + _tail(out)
+    assert (tmp_path / "attempts.txt").read_text().split("\n")[:2] == [
+        "attempt 1 min", "attempt 20 min"]
+    run = yaml_load(tmp_path / "case" / "run.yaml")
+    every = restart_every(case)
+    assert len(run["segments"]) == 2, run["segments"]
+    first, second = run["segments"]
+    assert first["start_step"] == 0 and first["wall_s"] is None  # ran in the killed job
+    assert second["start_step"] > 0 and second["restart"] == f"restart.{second['start_step']}"
+    assert first["last_step"] - second["start_step"] <= every
+    assert run["steps"] < run["steps_computed"] <= run["steps"] + every
+    text = (tmp_path / "case" / "particles.dump").read_text()
+    assert text.count("ITEM: TIMESTEP") == case.parameters["n_snapshots"]
+    assert not (tmp_path / "case" / "checkpoint").exists()
+    print(f"killed at step {first['last_step']} (TIMEOUT), resumed at {second['start_step']} "
+          f"of {run['steps']}, interval {every}; {time.monotonic() - t0:.0f} s in all")
+
+
+def yaml_load(path: Path):
+    import yaml
+
+    return yaml.safe_load(path.read_text())

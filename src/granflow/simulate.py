@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import hashlib
 import re
+import signal
 import shutil
 import sys
 import time
@@ -351,6 +352,10 @@ def main(argv: list[str]) -> int:
     for name in outputs + ["log.lammps", "thermo.parquet", "run.yaml"]:
         (workdir / name).unlink(missing_ok=True)  # no earlier result survives a failure
     watcher = lammps.Watcher(case.name, phase_ends(case)["sample"])
+    try:  # SIGTERM (a SLURM time limit, Snakemake stopping) ends lmp too, then exits
+        signal.signal(signal.SIGTERM, lambda *_: sys.exit(128 + signal.SIGTERM))
+    except ValueError:
+        pass  # not the main thread
     try:
         # before the run: does dt integrate one collision of the contact law accurately?
         check = check_time_step(case, workdir, lmp=args.lmp)

@@ -1,4 +1,6 @@
-# Render the LAMMPS input of each case and run lmp on it.
+# Render the LAMMPS input of each case and run lmp on it. A simulate job killed (a
+# SLURM time limit, a node failure) leaves runs/<case>/checkpoint/ behind, which no rule
+# declares: its retry (--retries) or the next run continues from the newest restart file.
 
 
 rule case_yaml:
@@ -22,6 +24,7 @@ rule simulate:
         thermo=f"{RESULTS}/runs/{{case}}/thermo.parquet",
         run=f"{RESULTS}/runs/{{case}}/run.yaml",
         particles=temp(f"{RESULTS}/runs/{{case}}/particles.dump"),
+        trajectory=f"{RESULTS}/runs/{{case}}/trajectory.dump.gz",
     wildcard_constraints:
         case=_alternation(PLAIN_CASES),
     params:
@@ -47,6 +50,7 @@ use rule simulate as simulate_contacts with:
         thermo=f"{RESULTS}/runs/{{case}}/thermo.parquet",
         run=f"{RESULTS}/runs/{{case}}/run.yaml",
         particles=temp(f"{RESULTS}/runs/{{case}}/particles.dump"),
+        trajectory=f"{RESULTS}/runs/{{case}}/trajectory.dump.gz",
         contacts=temp(f"{RESULTS}/runs/{{case}}/contacts.dump"),
     wildcard_constraints:
         case=_alternation(CONTACT_CASES),
