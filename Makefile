@@ -25,11 +25,20 @@ test-slurm: setup
 
 setup: lammps venv
 
-# Debian's LAMMPS (lmp) and Open MPI (mpirun), installed only when absent.
+# Debian's LAMMPS (lmp) and Open MPI (mpirun), installed only when absent. With
+# GRANFLOW_LMP or GRANFLOW_MPIRUN set (a site module's binaries, no root needed) nothing
+# is installed: the named binaries (the other one from PATH) must exist.
 lammps:
-	@command -v lmp >/dev/null && command -v mpirun >/dev/null || { \
-	  echo "installing Debian's lammps and openmpi-bin"; \
-	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq lammps openmpi-bin; }
+	@if [ -n "$$GRANFLOW_LMP$$GRANFLOW_MPIRUN" ]; then \
+	  lmp="$${GRANFLOW_LMP:-lmp}"; mpi="$${GRANFLOW_MPIRUN:-mpirun}"; \
+	  command -v "$$lmp" >/dev/null || { echo "make: lmp not found: GRANFLOW_LMP=$${GRANFLOW_LMP:-(unset, lmp on PATH)}" >&2; exit 2; }; \
+	  command -v "$$mpi" >/dev/null || { echo "make: mpirun not found: GRANFLOW_MPIRUN=$${GRANFLOW_MPIRUN:-(unset, mpirun on PATH)}" >&2; exit 2; }; \
+	  echo "using lmp $$(command -v "$$lmp") and mpirun $$(command -v "$$mpi") (no apt)"; \
+	else \
+	  command -v lmp >/dev/null && command -v mpirun >/dev/null || { \
+	    echo "installing Debian's lammps and openmpi-bin"; \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq lammps openmpi-bin; }; \
+	fi
 
 # The virtual environment with pinned dependencies; redone only when a pin changes.
 venv: $(STAMP)

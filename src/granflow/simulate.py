@@ -3,6 +3,21 @@
     lmp -in in.lmp -log log.lammps                  (ranks == 1)
     mpirun -np N lmp -in in.lmp -log log.lammps     (ranks > 1)
 
+(granflow.lammps finds lmp and mpirun: --lmp, $GRANFLOW_LMP / $GRANFLOW_MPIRUN, PATH.)
+
+Checkpoints: the run goes in segments inside checkpoint/ of the case folder (segment k:
+in.<k>.lmp, log.<k>.lammps, particles.<k>.dump, trajectory.<k>.dump.gz, contacts.<k>.dump,
+restart.<step> every restart_every_s of simulated time, state.yaml with the input's hash
+and the segments' first steps). Segment 0 is in.lmp with those names; when `granflow
+simulate` finds an unfinished attempt at the same input, segment k + 1 starts from the
+newest restart file (`read_restart`: atoms, velocities, shear history), skips the phases
+already done (`run N upto`: each phase ends at a fixed step) and the drive that starts
+the steady phase if it was applied, and redefines the sample dumps when it resumes while
+sampling. At the end the segments' dumps are joined (each segment's frames before the
+next one's first step; a lone segment is renamed), their logs concatenated into
+log.lammps and their thermo rows merged the same way; checkpoint/ is removed. A
+restart file cut by a kill is dropped and the one before it used.
+
 `granflow simulate` first runs the integration check of granflow.integration (binary
 collisions of the case's contact law at its dt, collision.lmp / collision.log): a dt that
 integrates them inaccurately (t_c/5, forced past validation) fails before the run with
@@ -19,7 +34,8 @@ complete (log.lammps is kept as `log.lammps.failed` for inspection).
 thermo.parquet columns: step, time (s), atoms, ke_flow (J), overlap_max_d (largest overlap
 1 - r_ij/(R_i + R_j) of same-size pairs, from pair distances: exact),
 vx_flow (m/s, centre-of-mass velocity of the flowing grains), z_plate, vx_plate (plate
-flows), phase (initial / prepare / steady / sample).
+flows), phase (initial / prepare / steady / sample, from the `GRANFLOW-PHASE` lines the
+input prints before each run).
 """
 
 from __future__ import annotations
