@@ -267,3 +267,35 @@ def test_lmp_named_by_environment(tmp_path, monkeypatch, lmp_available, capsys):
     assert simulate.main([str(folder / "case.yaml")]) == 0
     run = yaml.safe_load((folder / "run.yaml").read_text())
     assert run["command"].startswith(f"{wrapper} -in ")
+
+
+def _frame(step, n=2):
+    rows = "".join(f"{i} 1 {step * 1e-3 + i:.6g}\n" for i in range(1, n + 1))
+    return (f"ITEM: TIME\n{step * 1e-6:.6g}\nITEM: TIMESTEP\n{step}\nITEM: NUMBER OF ATOMS\n{n}\n"
+            f"ITEM: BOX BOUNDS pp pp fm\n0 1\n0 1\n0 1\nITEM: ATOMS id type x\n{rows}")
+
+
+@pytest.mark.parametrize("suffix", [".dump", ".dump.gz"])
+def test_segments_join_without_missing_or_repeated_frames(tmp_path, suffix):
+    """A killed segment's dump (cut inside a frame after its last restart) and the resumed
+    one's (from step 20, whose first frame repeats step 20) join into frames 0..40 once."""
+    import gzip
+
+    from granflow import lammps
+
+    killed = "".join(_frame(s) for s in (0, 10, 20, 30)) + _frame(40)[:57]
+    resumed = "".join(_frame(s) for s in (20, 30, 40))
+    parts = []
+    for name, text, before in (("a", killed, 20), ("b", resumed, None)):
+        path = tmp_path / f"{name}{suffix}"
+        if suffix.endswith(".gz"):
+            data = gzip.compress(text.encode())
+            path.write_bytes(data if name == "b" else data[:-30])  # killed: stream cut
+        else:
+            path.write_text(text)
+        parts.append((path, before))
+    assert lammps.merge_dumps(parts, tmp_path / f"joined{suffix}") == 5
+    out = tmp_path / f"joined{suffix}"
+    text = gzip.open(out, "rt").read() if suffix.endswith(".gz") else out.read_text()
+    assert text == "".join(_frame(s) for s in (0, 10, 20, 30, 40))
+    assert parts[0][0].exists() and parts[1][0].exists()  # left for a second try

@@ -64,11 +64,9 @@ def _energy_drift(tmp_path, steps_per_collision: float, n_tc: float = 1000.0) ->
     text = text.replace("velocity        all scale 1.0",
                         f"velocity        all scale {m * 0.1**2 / 1.380649e-23 / 3:.6g}")
     (folder / "in.lmp").write_text(text)
-    import subprocess
-    subprocess.run(["lmp", "-in", "in.lmp", "-log", "log.lammps", "-screen", "none"],
-                   cwd=folder, check=True)
-    from granflow.simulate import parse_thermo
-    log = (folder / "log.lammps").read_text().replace("c_ke", "c_ke Atoms" * 0 + "c_ke")
+    from granflow import lammps
+    rc, log, _, _ = lammps.launch(lammps.command(1), folder, "log.lammps")
+    assert lammps.failure_cause(log, rc, done_marker="Total wall time") is None, log[-2000:]
     ke = _thermo_ke(log)
     pe = _pair_energy(folder / "pairs.dump", d, kn)
     n = min(len(ke), len(pe))

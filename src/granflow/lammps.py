@@ -121,7 +121,12 @@ def _styles(path: str, mtime: float) -> dict[str, set[str]]:
                               timeout=60)
     except (OSError, subprocess.TimeoutExpired) as exc:
         raise LammpsError(f"lmp {path} could not be started with -h: {exc}") from None
-    return parse_styles(proc.stdout)
+    styles = parse_styles(proc.stdout)
+    if not styles.get("pair"):
+        said = " ".join((proc.stderr.strip() or proc.stdout.strip()).splitlines()[-3:])[:300]
+        raise LammpsError(f"`{path} -h` lists no pair styles (exit status {proc.returncode}"
+                          + (f": {said}" if said else "") + "): is it LAMMPS?")
+    return styles
 
 
 def require_styles(lmp: str | None = None, pair: tuple[str, ...] = REQUIRED_PAIR_STYLES) -> str:
@@ -270,10 +275,16 @@ def copy_frames(src: str | Path, out, before: int | None) -> int:
 def merge_dumps(parts: list[tuple[Path, int | None]], target: str | Path) -> int:
     """Join the dumps of a run's segments into `target` (atomically): from each part
     [(path, first timestep of the next segment or None)] its frames before that step.
-    One part is renamed, not copied. Returns the number of frames (-1 when renamed)."""
+    One whole part is hard-linked, not copied. The parts are left as they are (a kill
+    while joining loses nothing). Returns the number of frames (-1 when linked)."""
     target = Path(target)
     if len(parts) == 1 and parts[0][1] is None:
-        os.replace(parts[0][0], target)
+        with atomic_path(target) as tmp:
+            tmp.unlink()
+            try:
+                os.link(parts[0][0], tmp)
+            except OSError:  # a filesystem without hard links
+                shutil.copyfile(parts[0][0], tmp)
         return -1
     n = 0
     with atomic_path(target) as tmp:

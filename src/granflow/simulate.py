@@ -14,7 +14,7 @@ newest restart file (`read_restart`: atoms, velocities, shear history), skips th
 already done (`run N upto`: each phase ends at a fixed step) and the drive that starts
 the steady phase if it was applied, and redefines the sample dumps when it resumes while
 sampling. At the end the segments' dumps are joined (each segment's frames before the
-next one's first step; a lone segment is renamed), their logs concatenated into
+next one's first step; a lone segment is hard-linked), their logs concatenated into
 log.lammps and their thermo rows merged the same way; checkpoint/ is removed. A
 restart file cut by a kill is dropped and the one before it used.
 
