@@ -1,0 +1,205 @@
+"""Is a run steady? Integrated autocorrelation time, statistical inefficiency, drift test.
+
+Autocorrelation (one scalar series x_0 .. x_{N-1}, equally spaced samples)
+--------------------------------------------------------------------------
+rho(t) is the normalised autocorrelation of x - mean(x) (FFT, biased estimator, rho(0) = 1).
+The integrated autocorrelation time, in samples, is
+
+    tau_int = 1 + 2 sum_{t=1}^{M} rho(t)
+
+with Sokal's automatic window: M is the smallest lag with M >= c tau_int(M) (c = 5).
+With this convention tau_int *is* the statistical inefficiency g: the variance of the mean
+of N correlated samples is g var(x) / N, so the series holds n_eff = N / g independent
+samples (for AR(1), x_t = phi x_{t-1} + e_t: rho(t) = phi^t, tau_int = (1 + phi)/(1 - phi)).
+g is never below 1 (an anticorrelated or white series counts as white) and never above N.
+
+Drift test (one window)
+-----------------------
+A least-squares line a + b (t - t_mean) through the window; drift = b (t_last - t_first),
+the change of the series over the window. Its standard error comes from the residuals:
+SEM(drift) = (t_last - t_first) sqrt(g_r s_r^2 / sum (t - t_mean)^2), with s_r^2 the
+residual variance and g_r the statistical inefficiency of the residuals (detrended, so that
+a trend does not masquerade as a long correlation and widen its own error bar). The
+series passes when |drift| <= n_sigma SEM(drift) (n_sigma = 2). The mean's SEM is
+std(x) sqrt(g_r / N).
+
+Verdict of a window (`assess_phase`)
+------------------------------------
+Series tested: ke_flow (flowing kinetic energy) and vx_flow (centre-of-mass velocity of the
+flowing grains: the surface velocity's proxy on a chute, the shear profile's on a plate
+flow), and vx_plate when it is not imposed (a constant series is skipped as imposed). On
+plate flows z_plate (the bed height under the imposed pressure) is *monitored*: its drift
+and SEM are reported under `series` with `tested: false` and do not enter the verdict (the
+default runs compact slowly, 0.4-0.9 % of the height over the window, at 3-17 SEM, while
+their ke and velocity are steady). Verdicts:
+
+    arrested   the flow stopped: the mean ke_flow of the window's last tenth is below
+               arrest_ratio (1e-3) of `ke_ref` (default: the largest ke_flow of the
+               window's first tenth), or |mean vx_flow| there is below arrest_ratio_v
+               (1e-2) of `v_ref` (when given: the plate speed V, or sqrt(g d) on a chute)
+    unsteady   a tested series drifts by more than n_sigma SEM over the window, or the
+               window has fewer than `min_samples` (20) rows
+    steady     otherwise
+
+tau_int_s (seconds) = g times the mean sample spacing, the largest over the tested series;
+`statistical_inefficiency` and `n_eff` are those of that series.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+
+from .errors import InputError
+
+SOKAL_C = 5.0
+N_SIGMA = 2.0
+ARREST_RATIO = 1e-3
+ARREST_RATIO_V = 1e-2
+MIN_SAMPLES = 20
+PLATE_FLOWS = ("couette", "gravity_shear", "bidisperse_shear")
+
+
+def autocorrelation(x: np.ndarray) -> np.ndarray:
+    """Normalised autocorrelation rho(0..N-1) of x - mean(x) (biased estimator, via FFT)."""
+    x = np.asarray(x, dtype=float)
+    n = len(x)
+    y = x - x.mean()
+    nfft = 1 << (2 * n - 1).bit_length()
+    f = np.fft.rfft(y, nfft)
+    acov = np.fft.irfft(f * np.conj(f), nfft)[:n]
+    if acov[0] <= 0:
+        return np.r_[1.0, np.zeros(n - 1)]
+    return acov / acov[0]
+
+
+def integrated_autocorr_time(x: np.ndarray, c: float = SOKAL_C) -> float:
+    """tau_int = 1 + 2 sum_{t<=M} rho(t) in samples, Sokal's window M >= c tau_int(M).
+
+    Equals the statistical inefficiency g; clipped to [1, N]. A constant series gives 1.
+    """
+    x = np.asarray(x, dtype=float)
+    n = len(x)
+    if n < 2:
+        return 1.0
+    rho = autocorrelation(x)
+    taus = 1.0 + 2.0 * np.cumsum(rho[1:])
+    lags = np.arange(1, n)
+    ok = lags >= c * taus
+    tau = taus[np.argmax(ok)] if ok.any() else taus[-1]
+    return float(min(max(tau, 1.0), n))
+
+
+def statistical_inefficiency(x: np.ndarray) -> float:
+    """g = var(mean) N / var(x) = tau_int (this module's convention)."""
+    return integrated_autocorr_time(x)
+
+
+def effective_samples(x: np.ndarray) -> float:
+    """n_eff = N / g: the number of independent samples the series is worth."""
+    return len(np.asarray(x)) / statistical_inefficiency(x)
+
+
+def drift_test(t: np.ndarray, x: np.ndarray, n_sigma: float = N_SIGMA) -> dict:
+    """Linear drift of x(t) over the window and its SEM from the residuals' tau_int."""
+    t = np.asarray(t, dtype=float)
+    x = np.asarray(x, dtype=float)
+    n = len(x)
+    if n < 3:
+        raise InputError(f"drift test: need at least 3 samples, got {n}")
+    tc = t - t.mean()
+    sxx = float(np.sum(tc**2))
+    if sxx <= 0:
+        raise InputError("drift test: the sample times are all equal")
+    b = float(np.sum(tc * (x - x.mean())) / sxx)
+    resid = x - x.mean() - b * tc
+    g = statistical_inefficiency(resid)
+    s2 = float(np.sum(resid**2) / (n - 2))
+    span = float(t[-1] - t[0])
+    drift = b * span
+    sem_drift = span * math.sqrt(g * s2 / sxx)
+    mean = float(x.mean())
+    sem_mean = float(np.std(x, ddof=1) * math.sqrt(g / n))
+    passed = bool(abs(drift) <= n_sigma * sem_drift) if sem_drift > 0 else bool(drift == 0)
+    return {"mean": mean, "sem": sem_mean, "drift": float(drift), "drift_sem": float(sem_drift),
+            "drift_sigmas": float(abs(drift) / sem_drift) if sem_drift > 0 else
+            (0.0 if drift == 0 else float("inf")),
+            "relative_drift": float(drift / mean) if mean else float("nan"),
+            "statistical_inefficiency": float(g), "n_eff": float(n / g), "n": int(n),
+            "passed": passed}
+
+
+MONITORED = ("z_plate",)
+
+
+def tested_series(thermo: pd.DataFrame, flow: str) -> list[str]:
+    """The thermo columns the steady test reports for this flow (constant ones skipped).
+
+    Those in MONITORED are reported but do not enter the verdict.
+    """
+    names = ["ke_flow", "vx_flow"]
+    if flow in PLATE_FLOWS:
+        names += ["vx_plate", "z_plate"]
+    out = []
+    for name in names:
+        if name in thermo.columns:
+            v = thermo[name].to_numpy(dtype=float)
+            if np.all(np.isfinite(v)) and np.ptp(v) > 1e-12 * max(np.abs(v).max(), 1e-300):
+                out.append(name)
+    return out
+
+
+def assess_phase(thermo: pd.DataFrame, flow: str, *, v_ref: float | None = None,
+                 ke_ref: float | None = None, n_sigma: float = N_SIGMA,
+                 arrest_ratio: float = ARREST_RATIO, arrest_ratio_v: float = ARREST_RATIO_V,
+                 min_samples: int = MIN_SAMPLES) -> dict:
+    """Verdict steady / unsteady / arrested of the thermo rows of one window (module doc)."""
+    for col in ("step", "time", "ke_flow", "vx_flow"):
+        if col not in thermo.columns:
+            raise InputError(f"steady test: thermo has no column {col!r}")
+    th = thermo.sort_values("step", kind="stable").drop_duplicates("step", keep="last")
+    n = len(th)
+    out: dict = {"verdict": "unsteady", "reason": "", "n_samples": int(n), "series": {},
+                 "tau_int_s": float("nan"), "statistical_inefficiency": float("nan"),
+                 "n_eff": float("nan"), "window_s": float("nan")}
+    if n < min_samples:
+        out["reason"] = f"only {n} thermo rows in the window (need {min_samples})"
+        return out
+    t = th["time"].to_numpy(dtype=float)
+    out["window_s"] = float(t[-1] - t[0])
+    dt = out["window_s"] / (n - 1)
+    ke = th["ke_flow"].to_numpy(dtype=float)
+    vx = th["vx_flow"].to_numpy(dtype=float)
+    tenth = max(n // 10, 1)
+    ke_start = float(ke_ref) if ke_ref is not None else float(np.max(ke[:tenth]))
+    ke_end = float(np.mean(ke[-tenth:]))
+    vx_end = float(np.mean(vx[-tenth:]))
+    out.update(ke_start=ke_start, ke_end=ke_end, vx_end=vx_end)
+    for name in tested_series(th, flow):
+        out["series"][name] = drift_test(t, th[name].to_numpy(dtype=float), n_sigma)
+        out["series"][name]["tested"] = name not in MONITORED
+    tested = [k for k, s in out["series"].items() if s["tested"]]
+    if tested:
+        worst = max(tested, key=lambda k: out["series"][k]["statistical_inefficiency"])
+        g = out["series"][worst]["statistical_inefficiency"]
+        out.update(statistical_inefficiency=g, n_eff=n / g, tau_int_s=g * dt, tau_series=worst)
+    if ke_start > 0 and ke_end < arrest_ratio * ke_start:
+        out.update(verdict="arrested", reason=f"ke_flow fell to {ke_end / ke_start:.2g} of its "
+                   f"start ({ke_end:.3g} J against {ke_start:.3g} J)")
+        return out
+    if v_ref is not None and v_ref > 0 and abs(vx_end) < arrest_ratio_v * v_ref:
+        out.update(verdict="arrested", reason=f"vx_flow {vx_end:.3g} m/s is below "
+                   f"{arrest_ratio_v:g} of the velocity scale {v_ref:.3g} m/s")
+        return out
+    failed = [k for k in tested if not out["series"][k]["passed"]]
+    if failed:
+        out["reason"] = "; ".join(
+            f"{k} drifts {s['drift']:+.3g} ({s['relative_drift']:+.2g} of its mean, "
+            f"{s['drift_sigmas']:.1f} SEM) over {out['window_s']:.3g} s" for k, s in
+            ((k, out["series"][k]) for k in failed))
+        return out
+    out.update(verdict="steady", reason="no drift beyond "
+               f"{n_sigma:g} SEM in {', '.join(tested) or 'any series'}")
+    return out

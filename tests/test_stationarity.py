@@ -1,0 +1,127 @@
+"""granflow.stationarity against series whose autocorrelation time and drift are known."""
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from granflow import stationarity as st
+from granflow.errors import InputError
+
+
+def ar1(phi, n, rng, sigma=1.0):
+    """x_t = phi x_{t-1} + e_t, started in its stationary distribution."""
+    e = rng.normal(0.0, sigma, n)
+    x = np.empty(n)
+    x[0] = e[0] / math.sqrt(1 - phi**2)
+    for i in range(1, n):
+        x[i] = phi * x[i - 1] + e[i]
+    return x
+
+
+@pytest.mark.parametrize("phi", [0.0, 0.5, 0.8, 0.9])
+def test_tau_int_of_ar1(phi):
+    rng = np.random.default_rng(12)
+    x = ar1(phi, 200_000, rng)
+    tau = (1 + phi) / (1 - phi)  # 1, 3, 9, 19 samples
+    est = st.integrated_autocorr_time(x)
+    # estimator's relative error ~ sqrt(2 (2M+1)/N) with M ~ 5 tau: < 5 % here
+    assert est == pytest.approx(tau, rel=0.10)
+    assert st.statistical_inefficiency(x) == est
+    assert st.effective_samples(x) == pytest.approx(len(x) / tau, rel=0.10)
+
+
+def test_autocorrelation_of_ar1_is_geometric():
+    rng = np.random.default_rng(3)
+    rho = st.autocorrelation(ar1(0.7, 100_000, rng))
+    assert rho[0] == 1.0
+    np.testing.assert_allclose(rho[1:5], 0.7 ** np.arange(1, 5), atol=0.02)
+
+
+def test_constant_series_counts_as_white():
+    assert st.integrated_autocorr_time(np.full(50, 3.0)) == 1.0
+
+
+def test_error_bars_match_the_spread_of_replicas():
+    """SEM of the mean and of the drift, from tau_int, against 300 replicas (no drift)."""
+    rng = np.random.default_rng(7)
+    n, phi = 2000, 0.9
+    t = np.arange(n) * 0.01
+    res = [st.drift_test(t, ar1(phi, n, rng)) for _ in range(300)]
+    means = np.array([r["mean"] for r in res])
+    drifts = np.array([r["drift"] for r in res])
+    sem = np.median([r["sem"] for r in res])
+    sem_drift = np.median([r["drift_sem"] for r in res])
+    # exact SEM of the mean of AR(1) for large n: sqrt(tau var(x)/n), var(x) = 1/(1-phi^2)
+    exact = math.sqrt(19 / (1 - phi**2) / n)
+    assert sem == pytest.approx(exact, rel=0.15)
+    # replica spread (300 replicas: ~4 % sampling error of a std) against the estimate
+    assert np.std(means) == pytest.approx(sem, rel=0.2)
+    assert np.std(drifts) == pytest.approx(sem_drift, rel=0.2)
+    passed = np.mean([r["passed"] for r in res])
+    assert 0.88 <= passed <= 0.995  # a 2-sigma test passes ~95 % of stationary series
+
+
+def test_known_linear_drift_is_found():
+    rng = np.random.default_rng(5)
+    n, phi = 2000, 0.9
+    t = np.linspace(0.0, 2.0, n)
+    noise = ar1(phi, n, rng)
+    std = 1 / math.sqrt(1 - phi**2)
+    r = st.drift_test(t, 10.0 + noise + 1.5 * std * t / 2.0)  # +1.5 std over the window
+    assert not r["passed"]
+    assert r["drift"] == pytest.approx(1.5 * std, abs=3 * r["drift_sem"])
+    # detrended: tau of the residuals is the noise's, not inflated by the trend
+    assert r["statistical_inefficiency"] == pytest.approx(19, rel=0.35)
+    assert st.drift_test(t, 10.0 + noise)["drift_sigmas"] < r["drift_sigmas"] / 3
+
+
+def test_drift_test_needs_samples():
+    with pytest.raises(InputError, match="at least 3 samples"):
+        st.drift_test(np.arange(2.0), np.arange(2.0))
+
+
+def thermo(ke, vx, dt=1e-3, plate=None):
+    n = len(ke)
+    df = pd.DataFrame({"step": np.arange(n) * 100, "time": np.arange(n) * dt,
+                       "ke_flow": ke, "vx_flow": vx, "phase": "sample"})
+    if plate is not None:
+        df["vx_plate"] = plate
+        df["z_plate"] = 0.02 + 1e-5 * np.random.default_rng(0).normal(size=n)
+    return df
+
+
+def test_assess_phase_verdicts():
+    rng = np.random.default_rng(11)
+    n = 400
+    ke = 1e-3 * (1 + 0.1 * ar1(0.8, n, rng))
+    vx = 0.1 * (1 + 0.05 * ar1(0.8, n, rng))
+    s = st.assess_phase(thermo(ke, vx, plate=np.full(n, 0.2)), "couette", v_ref=0.2)
+    assert s["verdict"] == "steady", s["reason"]
+    assert set(s["series"]) == {"ke_flow", "vx_flow", "z_plate"}  # vx_plate imposed: skipped
+    assert not s["series"]["z_plate"]["tested"] and s["series"]["ke_flow"]["tested"]
+    assert 3 < s["statistical_inefficiency"] < 20  # tau 9 samples for ke and vx
+    assert s["n_eff"] == pytest.approx(n / s["statistical_inefficiency"])
+    assert s["tau_int_s"] == pytest.approx(s["statistical_inefficiency"] * 1e-3)
+
+    ramp = ke * (1 + np.linspace(0, 1, n))  # accelerating chute: ke doubles
+    u = st.assess_phase(thermo(ramp, vx), "chute")
+    assert u["verdict"] == "unsteady"
+    assert "ke_flow drifts +" in u["reason"]
+
+    decay = 1e-3 * np.exp(-np.arange(n) / 30.0)  # 13 e-foldings: stops
+    a = st.assess_phase(thermo(decay, 0.1 * np.exp(-np.arange(n) / 30.0)), "chute")
+    assert a["verdict"] == "arrested" and "ke_flow fell" in a["reason"]
+
+    still = st.assess_phase(thermo(1e-12 * (1 + 0.1 * ar1(0.5, n, rng)), 1e-7 * ar1(0.5, n, rng)),
+                            "chute", v_ref=0.1)  # at rest over the whole window
+    assert still["verdict"] == "arrested" and "vx_flow" in still["reason"]
+
+    short = st.assess_phase(thermo(ke[:10], vx[:10]), "chute")
+    assert short["verdict"] == "unsteady" and "only 10 thermo rows" in short["reason"]
+
+
+def test_assess_phase_names_a_missing_column():
+    with pytest.raises(InputError, match="no column 'vx_flow'"):
+        st.assess_phase(pd.DataFrame({"step": [0], "time": [0.0], "ke_flow": [1.0]}), "chute")
