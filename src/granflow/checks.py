@@ -7,7 +7,13 @@
                    exponentially, vx ~ exp(z/lambda): lambda from a fit of log vx
     chute          mu = tan(theta) in the bulk; vx(z) follows Bagnold's
                    v0 [h^1.5 - (h - z)^1.5] (R^2 of a one-parameter fit, h the surface)
-    every flow     mass_error and momentum_residual as written by granflow.profiles
+    every flow     mass_error and momentum_residual as written by granflow.profiles;
+                   the steady verdict of granflow.stationarity (run.yaml's `steady:` block
+                   or the case's thermo.parquet): steady, steady_reason,
+                   statistical_inefficiency, n_eff, time_to_steady_s. The chute's mu_error
+                   and Bagnold fit are reported on steady cases only (an accelerating or
+                   arresting chute has neither mu = tan(theta) nor a Bagnold profile), and
+                   `granflow checks` prints a WARNING line per unsteady or arrested case.
 
 The bulk is where phi exceeds 80 % of its maximum, shrunk by `margin_d` diameters (3.5:
 a gaussian kernel of width d reaches 3 d) on each side: within the kernel's reach of the
@@ -18,11 +24,15 @@ contact stress, and of a free surface, the fields are not bulk fields.
 from __future__ import annotations
 
 import math
+import sys
 from pathlib import Path
 
 import numpy as np
 import xarray as xr
 import yaml
+
+from .atomic import atomic_path
+from .stationarity import case_steady
 
 
 def bulk_mask(ds: xr.Dataset, d: float, margin_d: float = 3.5) -> np.ndarray:
@@ -90,6 +100,11 @@ def check_case(profile_path: str | Path, case_yaml: str | Path, margin_d: float 
            "mass_error": float(ds.attrs.get("mass_error", np.nan)),
            "momentum_residual": float(ds.attrs.get("momentum_residual", np.nan)),
            "stress_method": ds.attrs.get("stress_method", "")}
+    rec = case_steady(Path(case_yaml).parent, case) or {}
+    out.update(steady=rec.get("verdict", "unknown"), steady_reason=rec.get("reason", "no thermo.parquet"),
+               statistical_inefficiency=float(rec.get("statistical_inefficiency", np.nan)),
+               n_eff=float(rec.get("n_eff", np.nan)),
+               time_to_steady_s=float(rec.get("time_to_steady_s", np.nan)))
     if mask.sum() < 3:
         out["note"] = "bulk too thin for the checks"
         return out
@@ -105,8 +120,11 @@ def check_case(profile_path: str | Path, case_yaml: str | Path, margin_d: float 
     if flow == "chute":
         tan = math.tan(math.radians(p["theta"]))
         out["tan_theta"] = tan
-        out["mu_error"] = float(abs(out["mu_bulk"] - tan) / tan)
-        out.update(bagnold(ds, mask, d))
+        if out["steady"] == "steady":
+            out["mu_error"] = float(abs(out["mu_bulk"] - tan) / tan)
+            out.update(bagnold(ds, mask, d))
+        else:
+            out["note"] = f"{out['steady']}: no mu = tan(theta) or Bagnold check"
     return out
 
 
@@ -129,11 +147,16 @@ def main(argv: list[str]) -> int:
         prof = case_yaml.parent / args.profiles
         if prof.exists():
             rows.append(check_case(prof, case_yaml, args.margin_d))
+    for row in rows:
+        if row["steady"] in ("unsteady", "arrested"):
+            print(f"WARNING: checks: case {row['case']} is {row['steady']}: {row['steady_reason']}",
+                  file=sys.stderr)
     table = pd.DataFrame(rows)
+    shown = table.drop(columns=["steady_reason"], errors="ignore")
     with pd.option_context("display.width", 200, "display.max_columns", 30,
                            "display.float_format", "{:.4g}".format):
-        print(table.to_string(index=False))
+        print(shown.to_string(index=False))
     if args.output:
-        Path(args.output).parent.mkdir(parents=True, exist_ok=True)
-        table.to_csv(args.output, index=False)
+        with atomic_path(args.output) as tmp:
+            table.to_csv(tmp, index=False)
     return 0

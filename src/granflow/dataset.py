@@ -84,6 +84,17 @@ Such cases stay in the dataset with ``split = "excluded"`` and ``arrested = 1``;
 rules run on the flowing cases only, so they never take a test slot, and ``granflow
 dataset`` prints a WARNING line per excluded case. ``arrested_I: 0`` keeps every case.
 ``max_I`` (case) is stored for every case.
+
+Unsteady cases
+--------------
+Every case folder's steady verdict (granflow.stationarity: run.yaml's ``steady:`` block,
+or computed from thermo.parquet for runs made before it) is stored along ``case``:
+``steady_verdict`` (steady | unsteady | arrested | unknown when the folder has no thermo),
+``steady_reason``, ``statistical_inefficiency``, ``n_eff`` and ``tau_int_s`` of the
+sampling window, ``time_to_steady_s``. With ``exclude_unsteady`` (default true) a case
+whose verdict is unsteady or arrested gets split ``excluded`` like an arrested one, with a
+WARNING line naming it and the reason: a drifting window is not a steady profile.
+``exclude_unsteady: false`` keeps them (still warned), for sweeps too short to be steady.
 """
 
 from __future__ import annotations
@@ -98,6 +109,9 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 import yaml
+
+from .atomic import atomic_path
+from .stationarity import case_steady
 
 SPLITS = ("train", "val", "test_interp", "test_extrap")
 EXCLUDED = "excluded"  # split of an arrested case (see "Arrested cases")
@@ -124,6 +138,7 @@ DEFAULT_CONFIG = {
     "extent_phi_fraction": 0.5,
     "I_floor": 1e-6,
     "arrested_I": 1e-4,
+    "exclude_unsteady": True,
     "seed": 0,
     "split": DEFAULT_SPLIT_RULES,
 }
@@ -320,8 +335,13 @@ def build_dataset(profile_paths: list[str], case_yaml_paths: list[str], *, n_xi:
                   wall_layer_d: float, split_rules: dict, seed: int,
                   extent_phi_fraction: float = 0.5, I_floor: float = 1e-6,
                   arrested_I: float = 1e-4,
-                  benchmark_paths: list[str] | None = None) -> xr.Dataset:
-    """Resample every profile onto the common xi grid; add parameters and the split."""
+                  benchmark_paths: list[str] | None = None,
+                  exclude_unsteady: bool = True) -> xr.Dataset:
+    """Resample every profile onto the common xi grid; add parameters and the split.
+
+    The steady verdict of each case comes from the folder of its case.yaml
+    (granflow.stationarity.case_steady); see "Unsteady cases".
+    """
     if len(profile_paths) != len(case_yaml_paths):
         raise ValueError(f"{len(profile_paths)} profiles but {len(case_yaml_paths)} case.yaml files; "
                          "pass them in the same order, one case.yaml per profiles.nc")
@@ -330,7 +350,7 @@ def build_dataset(profile_paths: list[str], case_yaml_paths: list[str], *, n_xi:
     if not profile_paths:
         raise ValueError("no profiles given")
     xi = xi_grid(int(n_xi))
-    cases, fields, geom = [], [], []
+    cases, fields, geom, steady = [], [], [], []
     for ppath, cpath in zip(profile_paths, case_yaml_paths):
         case = load_case_yaml(cpath)
         with xr.open_dataset(ppath) as prof:
@@ -359,6 +379,7 @@ def build_dataset(profile_paths: list[str], case_yaml_paths: list[str], *, n_xi:
         cases.append(case)
         fields.append(f)
         geom.append(res)
+        steady.append(case_steady(Path(cpath).parent, case) or {})
 
     ds = xr.Dataset(coords={"case": np.arange(len(cases)), "xi": xi})
     ds["xi"].attrs = {"long_name": "normalised depth (z - z_lo)/(z_hi - z_lo), cell centres",
@@ -400,13 +421,27 @@ def build_dataset(profile_paths: list[str], case_yaml_paths: list[str], *, n_xi:
     ds["max_I"] = ("case", max_I, {"units": "1", "long_name": "largest I over the xi grid"})
     ds["arrested"] = ("case", arrested.astype(np.int8),
                       {"long_name": f"1: no flow anywhere (max I < arrested_I = {arrested_I:g}), split 'excluded'"})
+    verdict = np.array([str(r.get("verdict", "unknown")) for r in steady], dtype=object)
+    ds["steady_verdict"] = ("case", verdict, {"long_name": "steady | unsteady | arrested | unknown "
+                                              "(granflow.stationarity)"})
+    ds["steady_reason"] = ("case", np.array([str(r.get("reason", "no thermo.parquet"))
+                                             for r in steady], dtype=object))
+    for key, unit, long_name in (
+            ("statistical_inefficiency", "1", "g = tau_int in thermo samples, sampling window"),
+            ("n_eff", "1", "effective independent thermo samples in the sampling window"),
+            ("tau_int_s", "s", "integrated autocorrelation time, sampling window"),
+            ("time_to_steady_s", "s", "time from the start of the steady phase to steady")):
+        ds[key] = ("case", np.array([float(r.get(key, np.nan)) for r in steady]),
+                   {"units": unit, "long_name": long_name})
+    unsteady = np.isin(verdict, ["unsteady", "arrested"]) if exclude_unsteady else np.zeros(len(cases), bool)
+    excluded = arrested | unsteady
     ds["split"] = ("case", np.array(assign_splits(split_cases, split_rules, seed,
-                                                  excluded=set(np.flatnonzero(arrested).tolist())),
+                                                  excluded=set(np.flatnonzero(excluded).tolist())),
                                     dtype=object))
     ds.attrs.update({
         "n_xi": int(n_xi), "wall_layer_d": float(wall_layer_d),
         "extent_phi_fraction": float(extent_phi_fraction), "I_floor": float(I_floor),
-        "arrested_I": float(arrested_I),
+        "arrested_I": float(arrested_I), "exclude_unsteady": int(bool(exclude_unsteady)),
         "seed": int(seed), "split_rules": json.dumps({**DEFAULT_SPLIT_RULES, **(split_rules or {})}),
         "p_star": "p * d_ref / kn", "conventions": "see granflow.dataset docstring",
     })
@@ -446,15 +481,21 @@ def main(argv: list[str] | None = None) -> int:
     ds = build_dataset(a.profiles, a.cases, n_xi=cfg["n_xi"], wall_layer_d=cfg["wall_layer_d"],
                        split_rules=cfg["split"], seed=cfg["seed"],
                        extent_phi_fraction=cfg["extent_phi_fraction"], I_floor=cfg["I_floor"],
-                       arrested_I=cfg["arrested_I"], benchmark_paths=a.benchmarks or None)
-    for name, mi, s, stopped in zip(ds["case_name"].values, ds["max_I"].values,
-                                    ds["split"].values, ds["arrested"].values):
+                       arrested_I=cfg["arrested_I"], benchmark_paths=a.benchmarks or None,
+                       exclude_unsteady=bool(cfg["exclude_unsteady"]))
+    for name, mi, s, stopped, verdict, reason in zip(
+            ds["case_name"].values, ds["max_I"].values, ds["split"].values, ds["arrested"].values,
+            ds["steady_verdict"].values, ds["steady_reason"].values):
         if stopped:
             print(f"WARNING: dataset: case {name} is arrested (max I = {mi:.2g} < arrested_I = "
                   f"{cfg['arrested_I']:g}): split {s!r}, no steady flow to learn a closure from",
                   file=sys.stderr)
-    Path(a.output).parent.mkdir(parents=True, exist_ok=True)
-    ds.to_netcdf(a.output)
+        elif verdict in ("unsteady", "arrested"):
+            print(f"WARNING: dataset: case {name} is {verdict} ({reason}): split {s!r}"
+                  + ("" if s == EXCLUDED else ", kept because exclude_unsteady is false"),
+                  file=sys.stderr)
+    with atomic_path(a.output) as tmp:
+        ds.to_netcdf(tmp)
     counts = {s: int((ds["split"] == s).sum()) for s in SPLITS + (EXCLUDED,)}
     print(f"granflow dataset: {ds.sizes['case']} cases x {ds.sizes['xi']} xi -> {a.output}; {counts}")
     return 0

@@ -48,6 +48,7 @@ tau_int_s (seconds) = g times the mean sample spacing, the largest over the test
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -203,3 +204,109 @@ def assess_phase(thermo: pd.DataFrame, flow: str, *, v_ref: float | None = None,
     out.update(verdict="steady", reason="no drift beyond "
                f"{n_sigma:g} SEM in {', '.join(tested) or 'any series'}")
     return out
+
+
+# ----------------------------------------------------------------------------- per case
+def velocity_scale(case: dict) -> float | None:
+    """The speed below which a case's flow counts as stopped: the plate speed V on plate
+    flows, sqrt(g d) on a chute (None when the case lacks the parameters)."""
+    p = case.get("parameters") or {}
+    flow = case.get("flow")
+    try:
+        if flow in PLATE_FLOWS and p.get("V") is not None:
+            return abs(float(p["V"]))
+        if flow == "chute" and p.get("g") is not None and p.get("d") is not None:
+            return math.sqrt(abs(float(p["g"])) * float(p["d"]))
+    except (TypeError, ValueError):
+        raise InputError(f"case {case.get('case')}: parameters V, g or d are not numbers") from None
+    return None
+
+
+def _plain(v):
+    if isinstance(v, (np.floating, float)):
+        return float(v)
+    if isinstance(v, (np.integer, int)) and not isinstance(v, bool):
+        return int(v)
+    if isinstance(v, np.bool_):
+        return bool(v)
+    return v
+
+
+def steady_record(thermo: pd.DataFrame, case: dict, *, sample_phase: str = "sample",
+                  steady_phase: str = "steady") -> dict:
+    """run.yaml's `steady:` block for one case, from its thermo table and case.yaml dict.
+
+    verdict, reason: `assess_phase` of the sampling window (the rows of phase `sample`),
+    with ke_ref the largest ke_flow after preparation (phases steady and sample) and the
+    velocity scale of `velocity_scale`.
+    statistical_inefficiency, n_eff, tau_int_s: of the sampling window (its most
+    correlated tested series).
+    time_to_steady_s: on a steady case, the earliest start t0, on a grid of half the
+    sampling window from the start of the steady phase, from which the whole rest of the
+    run passes the same test, measured from the start of the steady phase (t_steady_s
+    is t0 itself); NaN on a case that is not steady.
+    """
+    name = case.get("case", "?")
+    flow = case.get("flow")
+    if "phase" not in thermo.columns:
+        raise InputError(f"case {name}: thermo has no 'phase' column")
+    th = thermo.sort_values("step", kind="stable").drop_duplicates("step", keep="last")
+    sample = th[th["phase"] == sample_phase]
+    after = th[th["phase"].isin([steady_phase, sample_phase])]
+    if sample.empty:
+        raise InputError(f"case {name}: thermo has no rows of phase {sample_phase!r}")
+    ke_ref = float(after["ke_flow"].max())
+    v_ref = velocity_scale(case)
+    res = assess_phase(sample, flow, v_ref=v_ref, ke_ref=ke_ref)
+    rec = {"verdict": res["verdict"], "reason": res["reason"],
+           "test": f"drift within {N_SIGMA:g} SEM (from tau_int) of ke_flow and vx_flow over "
+                   "the sampling window; arrested below "
+                   f"{ARREST_RATIO:g} ke_ref or {ARREST_RATIO_V:g} v_ref",
+           "statistical_inefficiency": res["statistical_inefficiency"], "n_eff": res["n_eff"],
+           "tau_int_s": res["tau_int_s"], "n_samples": res["n_samples"],
+           "window_s": res["window_s"], "ke_ref": ke_ref,
+           "v_ref": float("nan") if v_ref is None else v_ref,
+           "time_to_steady_s": float("nan"), "t_steady_s": float("nan"),
+           "series": {k: {f: _plain(s[f]) for f in ("mean", "sem", "drift", "drift_sem",
+                                                    "relative_drift", "statistical_inefficiency",
+                                                    "tested", "passed")}
+                      for k, s in res["series"].items()}}
+    if res["verdict"] == "steady" and not after.empty:
+        t = after["time"].to_numpy(dtype=float)
+        t_first = float(t[0])
+        step = max(res["window_s"] / 2, 1e-300)
+        t0 = t_first
+        while t0 <= float(sample["time"].iloc[0]) + 1e-12 * max(abs(t0), 1.0):
+            win = after[after["time"] >= t0 - 1e-12 * max(abs(t0), 1.0)]
+            if assess_phase(win, flow, v_ref=v_ref, ke_ref=ke_ref)["verdict"] == "steady":
+                rec.update(t_steady_s=t0, time_to_steady_s=t0 - t_first)
+                break
+            t0 += step
+        else:  # only the sampling window itself passes
+            t0 = float(sample["time"].iloc[0])
+            rec.update(t_steady_s=t0, time_to_steady_s=t0 - t_first)
+    return {k: _plain(v) for k, v in rec.items()}
+
+
+def case_steady(case_dir: str | Path, case: dict | None = None) -> dict | None:
+    """The `steady:` record of a case folder: run.yaml's block when the run wrote one,
+    else computed from its thermo.parquet (runs made before the block existed); None when
+    the folder has neither (no run yet)."""
+    import yaml
+
+    folder = Path(case_dir)
+    if case is None:
+        case = yaml.safe_load((folder / "case.yaml").read_text()) or {}
+    run_yaml = folder / "run.yaml"
+    if run_yaml.exists():
+        doc = yaml.safe_load(run_yaml.read_text()) or {}
+        if isinstance(doc.get("steady"), dict) and "verdict" in doc["steady"]:
+            return doc["steady"]
+    thermo = folder / "thermo.parquet"
+    if not thermo.exists():
+        return None
+    try:
+        table = pd.read_parquet(thermo)
+    except Exception as exc:  # pyarrow raises its own types for a damaged file
+        raise InputError(f"{thermo}: cannot read thermo table: {exc}") from None
+    return steady_record(table, case)
