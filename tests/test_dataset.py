@@ -8,6 +8,7 @@ I = I_c exp(-(z_c - z)/ell). Also used by test_closure.py.
 from __future__ import annotations
 
 import json
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -258,4 +259,61 @@ def test_arrested_case_is_excluded_before_the_split(tmp_path, capsys):
     # arrested_I = 0 keeps every case
     keep = gd.build_dataset(profs, yamls, n_xi=16, wall_layer_d=2.0, split_rules=RULES, seed=0,
                             arrested_I=0.0)
+    assert "excluded" not in set(keep["split"].values.astype(str))
+
+
+def _thermo(n_prep: int, n_run: int, drift: float, seed: int):
+    """thermo.parquet-like table: AR(1) noise (phi 0.8) on ke and vx, `drift` x mean over
+    the sampling window (the last 40 % of the steady + sample rows)."""
+    import pandas as pd
+
+    rng = np.random.default_rng(seed)
+    n = n_prep + n_run
+    e = rng.normal(size=(2, n))
+    x = np.zeros((2, n))
+    for i in range(1, n):
+        x[:, i] = 0.8 * x[:, i - 1] + e[:, i]
+    n_sample = int(0.4 * n_run)
+    ramp = np.r_[np.zeros(n - n_sample), np.linspace(0, 1, n_sample)]
+    phase = ["prepare"] * n_prep + ["steady"] * (n_run - n_sample) + ["sample"] * n_sample
+    return pd.DataFrame({"step": np.arange(n) * 500, "time": np.arange(n) * 5e-3,
+                         "ke_flow": 1e-4 * (1 + 0.05 * x[0]) * (1 + drift * ramp),
+                         "vx_flow": 0.05 * (1 + 0.05 * x[1]), "vx_plate": 0.2,
+                         "z_plate": 0.02, "phase": phase})
+
+
+def test_unsteady_case_is_excluded_with_its_reason(tmp_path, capsys):
+    # the steady verdict comes from each case folder's thermo.parquet: a couette point whose
+    # ke grows by 60 % over its sampling window (~6 SEM) is excluded, the others are kept
+    profs, yamls = write_sweep(tmp_path)
+    for y in yamls:
+        drifting = "couette" in y and "mu~0.4_" in y
+        _thermo(20, 200, 0.6 if drifting else 0.0, seed=zlib.crc32(y.encode())).to_parquet(
+            Path(y).parent / "thermo.parquet")
+    out = tmp_path / "dataset.nc"
+    assert gd.main([*profs, "--cases", *yamls, "-o", str(out)]) == 0
+    err = capsys.readouterr().err
+    ds = xr.load_dataset(out)
+    names = list(ds["case_name"].values.astype(str))
+    verdict = dict(zip(names, ds["steady_verdict"].values.astype(str)))
+    split = dict(zip(names, ds["split"].values.astype(str)))
+    bad = [n for n in names if n.startswith("couette") and "mu~0.4_" in n][0]
+    assert verdict[bad] == "unsteady" and split[bad] == "excluded"
+    assert f"WARNING: dataset: case {bad} is unsteady (ke_flow drifts +" in err
+    # a 2-sigma test on 2 series passes a stationary case ~90 % of the time: of the 8
+    # stationary cases about 1 is a false alarm; what is excluded is exactly what is not steady
+    false_alarms = [n for n, v in verdict.items() if n != bad and v != "steady"]
+    assert len(false_alarms) <= 2, verdict
+    assert all((split[n] == "excluded") == (verdict[n] != "steady") for n in names)
+    assert err.count("is unsteady") == 1 + len(false_alarms)
+    i = names.index(bad)
+    # AR(1) phi = 0.8: g = 9 samples; 80 sampling rows -> n_eff ~ 9 (window estimate noisy)
+    g = ds["statistical_inefficiency"].values
+    assert np.all((g > 3) & (g < 20)), g
+    np.testing.assert_allclose(ds["n_eff"].values, 80 / g)
+    assert ds["tau_int_s"].values[i] == pytest.approx(g[i] * 5e-3)
+    ok = ds["time_to_steady_s"].values[[verdict[n] == "steady" for n in names]]
+    assert np.all((ok >= 0) & (ok <= 120 * 5e-3))
+    keep = gd.build_dataset(profs, yamls, n_xi=16, wall_layer_d=2.0, split_rules=RULES, seed=0,
+                            exclude_unsteady=False)
     assert "excluded" not in set(keep["split"].values.astype(str))

@@ -28,7 +28,8 @@ def test_tau_int_of_ar1(phi):
     est = st.integrated_autocorr_time(x)
     # estimator's relative error ~ sqrt(2 (2M+1)/N) with M ~ 5 tau: < 5 % here
     assert est == pytest.approx(tau, rel=0.10)
-    assert st.statistical_inefficiency(x) == est
+    assert st.statistical_inefficiency(x) == pytest.approx(tau, rel=0.10)
+    assert st.ar1_inefficiency(x) == pytest.approx(tau, rel=0.10)
     assert st.effective_samples(x) == pytest.approx(len(x) / tau, rel=0.10)
 
 
@@ -61,6 +62,16 @@ def test_error_bars_match_the_spread_of_replicas():
     assert np.std(drifts) == pytest.approx(sem_drift, rel=0.2)
     passed = np.mean([r["passed"] for r in res])
     assert 0.88 <= passed <= 0.995  # a 2-sigma test passes ~95 % of stationary series
+
+
+def test_short_windows_keep_their_false_alarm_rate():
+    """65 rows, tau 3 (a thermo window): the AR(1) floor keeps the 2-SEM test near 95 %."""
+    rng = np.random.default_rng(9)
+    t = np.arange(65.0)
+    res = [st.drift_test(t, ar1(0.5, 65, rng)) for _ in range(400)]
+    passed = np.mean([r["passed"] for r in res])
+    assert passed >= 0.87  # Sokal's window alone: ~0.83
+    assert np.median([r["statistical_inefficiency"] for r in res]) == pytest.approx(3, rel=0.35)
 
 
 def test_known_linear_drift_is_found():
