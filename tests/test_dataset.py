@@ -263,7 +263,7 @@ def test_arrested_case_is_excluded_before_the_split(tmp_path, capsys):
 
 
 def _thermo(n_prep: int, n_run: int, drift: float, seed: int):
-    """thermo.parquet-like table: AR(1) noise (phi 0.8) on ke and vx, `drift` x mean over
+    """thermo.parquet-like table: AR(1) noise (phi 0.5, g = 3) on ke and vx, `drift` x mean over
     the sampling window (the last 40 % of the steady + sample rows)."""
     import pandas as pd
 
@@ -272,7 +272,7 @@ def _thermo(n_prep: int, n_run: int, drift: float, seed: int):
     e = rng.normal(size=(2, n))
     x = np.zeros((2, n))
     for i in range(1, n):
-        x[:, i] = 0.8 * x[:, i - 1] + e[:, i]
+        x[:, i] = 0.5 * x[:, i - 1] + e[:, i]
     n_sample = int(0.4 * n_run)
     ramp = np.r_[np.zeros(n - n_sample), np.linspace(0, 1, n_sample)]
     phase = ["prepare"] * n_prep + ["steady"] * (n_run - n_sample) + ["sample"] * n_sample
@@ -284,11 +284,11 @@ def _thermo(n_prep: int, n_run: int, drift: float, seed: int):
 
 def test_unsteady_case_is_excluded_with_its_reason(tmp_path, capsys):
     # the steady verdict comes from each case folder's thermo.parquet: a couette point whose
-    # ke grows by 60 % over its sampling window (~6 SEM) is excluded, the others are kept
+    # ke grows by 30 % over its sampling window (~9 SEM) is excluded, the others are kept
     profs, yamls = write_sweep(tmp_path)
     for y in yamls:
         drifting = "couette" in y and "mu~0.4_" in y
-        _thermo(20, 200, 0.6 if drifting else 0.0, seed=zlib.crc32(y.encode())).to_parquet(
+        _thermo(20, 375, 0.3 if drifting else 0.0, seed=zlib.crc32(str(Path(y).relative_to(tmp_path)).encode())).to_parquet(
             Path(y).parent / "thermo.parquet")
     out = tmp_path / "dataset.nc"
     assert gd.main([*profs, "--cases", *yamls, "-o", str(out)]) == 0
@@ -307,13 +307,15 @@ def test_unsteady_case_is_excluded_with_its_reason(tmp_path, capsys):
     assert all((split[n] == "excluded") == (verdict[n] != "steady") for n in names)
     assert err.count("is unsteady") == 1 + len(false_alarms)
     i = names.index(bad)
-    # AR(1) phi = 0.8: g = 9 samples; 80 sampling rows -> n_eff ~ 9 (window estimate noisy)
+    # AR(1) phi = 0.5: g = 3 samples; 150 sampling rows -> n_eff ~ 50 (the estimate of one
+    # 150-row window spreads over 1.9-6, 5-95 %; g is the larger of two series' estimates)
     g = ds["statistical_inefficiency"].values
-    assert np.all((g > 3) & (g < 20)), g
-    np.testing.assert_allclose(ds["n_eff"].values, 80 / g)
+    assert np.all((g > 1.5) & (g < 10)), g
+    assert 2.5 < np.median(g) < 5, g
+    np.testing.assert_allclose(ds["n_eff"].values, 150 / g)
     assert ds["tau_int_s"].values[i] == pytest.approx(g[i] * 5e-3)
     ok = ds["time_to_steady_s"].values[[verdict[n] == "steady" for n in names]]
-    assert np.all((ok >= 0) & (ok <= 120 * 5e-3))
+    assert np.all((ok >= 0) & (ok <= 225 * 5e-3))
     keep = gd.build_dataset(profs, yamls, n_xi=16, wall_layer_d=2.0, split_rules=RULES, seed=0,
                             exclude_unsteady=False)
     assert "excluded" not in set(keep["split"].values.astype(str))

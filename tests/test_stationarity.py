@@ -29,7 +29,6 @@ def test_tau_int_of_ar1(phi):
     # estimator's relative error ~ sqrt(2 (2M+1)/N) with M ~ 5 tau: < 5 % here
     assert est == pytest.approx(tau, rel=0.10)
     assert st.statistical_inefficiency(x) == pytest.approx(tau, rel=0.10)
-    assert st.ar1_inefficiency(x) == pytest.approx(tau, rel=0.10)
     assert st.effective_samples(x) == pytest.approx(len(x) / tau, rel=0.10)
 
 
@@ -70,7 +69,7 @@ def test_short_windows_keep_their_false_alarm_rate():
     t = np.arange(65.0)
     res = [st.drift_test(t, ar1(0.5, 65, rng)) for _ in range(400)]
     passed = np.mean([r["passed"] for r in res])
-    assert passed >= 0.87  # Sokal's window alone: ~0.83
+    assert passed >= 0.89  # Sokal's window alone: ~0.83
     assert np.median([r["statistical_inefficiency"] for r in res]) == pytest.approx(3, rel=0.35)
 
 
