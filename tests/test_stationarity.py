@@ -135,3 +135,17 @@ def test_assess_phase_verdicts():
 def test_assess_phase_names_a_missing_column():
     with pytest.raises(InputError, match="no column 'vx_flow'"):
         st.assess_phase(pd.DataFrame({"step": [0], "time": [0.0], "ke_flow": [1.0]}), "chute")
+
+
+def test_block_correlation_of_snapshot_series():
+    rng = np.random.default_rng(4)
+    n = 4000
+    times = 0.5 + 1e-3 * np.arange(n)
+    out = st.block_correlation({"white": rng.normal(size=n), "slow": ar1(0.9, n, rng)}, times, 5)
+    assert out["tau_series"] == "slow"
+    assert out["statistical_inefficiency"] == pytest.approx(19, rel=0.25)
+    assert out["tau_int_s"] == pytest.approx(out["statistical_inefficiency"] * 1e-3)
+    assert out["n_eff"] == pytest.approx(n / out["statistical_inefficiency"])
+    assert out["block_tau"] == pytest.approx(n / 5 / out["statistical_inefficiency"])
+    # 40 blocks of 100 snapshots are ~5 tau long; 400 blocks of 10 are not 2
+    assert st.block_correlation({"slow": ar1(0.9, n, rng)}, times, 400)["block_tau"] < 2

@@ -95,6 +95,13 @@ sampling window, ``time_to_steady_s``. With ``exclude_unsteady`` (default true) 
 whose verdict is unsteady or arrested gets split ``excluded`` like an arrested one, with a
 WARNING line naming it and the reason: a drifting window is not a steady profile.
 ``exclude_unsteady: false`` keeps them (still warned), for sweeps too short to be steady.
+
+Pooled seeds
+------------
+``--ensembles``: ensemble profiles of points run with several seeds (granflow.ensemble,
+``results/ensembles/<point>/profiles{grid}.nc`` with its case{grid}.yaml). Each replaces its member
+seeds: one case per point, named by the point, ``n_seeds`` (case) the seeds pooled (1 for
+a single run). Its verdict is the ensemble's (steady when a steady seed was pooled).
 """
 
 from __future__ import annotations
@@ -409,11 +416,15 @@ def build_dataset(profile_paths: list[str], case_yaml_paths: list[str], *, n_xi:
                 [(_scalar(c[section].get(k)) if _scalar(c[section].get(k)) is not None else np.nan)
                  for c in cases], float))
     if benchmark_paths:
-        ds["dem_wall_s"] = ("case", np.array([read_benchmark_seconds(b) for b in benchmark_paths]),
+        ds["dem_wall_s"] = ("case", np.array([sum(read_benchmark_seconds(x) for x in b)
+                                              if isinstance(b, (list, tuple)) else
+                                              read_benchmark_seconds(b) for b in benchmark_paths]),
                             {"units": "s", "long_name": "DEM (simulate rule) wall time"})
     split_cases = [{"case": str(c["case"]), "study": str(c["study"]),
                     "parameters": {k: v for k, v in c["parameters"].items() if _scalar(v) is not None}}
                    for c in cases]
+    ds["n_seeds"] = ("case", np.array([int(c.get("n_seeds", 1)) for c in cases], np.int32),
+                     {"long_name": "seeds pooled in the profile (granflow.ensemble; 1: one run)"})
     with np.errstate(invalid="ignore"):
         max_I = np.array([np.nanmax(f["I"]) if np.isfinite(f["I"]).any() else np.nan
                           for f in fields])
@@ -464,6 +475,41 @@ def load_config(path: str | None) -> dict:
     return cfg
 
 
+def with_ensembles(profiles: list[str], case_paths: list[str], ensembles: list[str],
+                   benchmarks: list[str] | None = None):
+    """Replace the member seeds of each ensemble (its case.yaml `members`) by the ensemble.
+
+    Returns (profiles, case.yaml paths, benchmarks); an ensemble's benchmark entry is the
+    list of its members' (dem_wall_s sums them)."""
+    if len(profiles) != len(case_paths):
+        raise ValueError(f"{len(profiles)} profiles but {len(case_paths)} case.yaml files")
+    names = [str(load_case_yaml(c)["case"]) for c in case_paths]
+    bench = dict(zip(names, benchmarks)) if benchmarks else None
+    replaced: set[str] = set()
+    out_p, out_c, out_b = [], [], []
+    for ens in ensembles or []:
+        # profiles{grid}.nc -> case{grid}.yaml (granflow.ensemble writes both)
+        cpath = Path(ens).parent / Path(ens).name.replace("profiles", "case", 1).replace(".nc", ".yaml")
+        if not cpath.exists():
+            raise ValueError(f"{ens}: no case.yaml beside the ensemble profile")
+        members = [str(m) for m in (load_case_yaml(cpath).get("members") or [])]
+        missing = [m for m in members if m not in names]
+        if missing:
+            raise ValueError(f"{cpath}: member(s) {missing} are not among the given cases")
+        replaced.update(members)
+        out_p.append(str(ens))
+        out_c.append(str(cpath))
+        if bench is not None:
+            out_b.append([bench[m] for m in members])
+    for p, c, n in zip(profiles, case_paths, names):
+        if n not in replaced:
+            out_p.append(p)
+            out_c.append(c)
+            if bench is not None:
+                out_b.append(bench[n])
+    return out_p, out_c, (out_b if bench is not None else None)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="granflow dataset", description=__doc__.split("\n")[0])
     ap.add_argument("profiles", nargs="+", help="profiles.nc files")
@@ -471,6 +517,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--benchmarks", "--runs", nargs="*", default=None, dest="benchmarks",
                     help="run.yaml (wall_s) or Snakemake benchmark tsv of the simulate rule, "
                          "one per case, same order (optional): dem_wall_s")
+    ap.add_argument("--ensembles", nargs="*", default=[],
+                    help="ensemble profiles.nc (granflow.ensemble, case.yaml beside): each "
+                         "replaces its member seeds")
     ap.add_argument("-o", "--output", required=True)
     ap.add_argument("--config", default=None, help="dataset.yaml|json (keys: %s)" % ", ".join(DEFAULT_CONFIG))
     ap.add_argument("--n-xi", type=int, default=None, help="override n_xi (resolution study)")
@@ -478,10 +527,12 @@ def main(argv: list[str] | None = None) -> int:
     cfg = load_config(a.config)
     if a.n_xi:
         cfg["n_xi"] = a.n_xi
-    ds = build_dataset(a.profiles, a.cases, n_xi=cfg["n_xi"], wall_layer_d=cfg["wall_layer_d"],
+    profiles, case_paths, benchmarks = with_ensembles(a.profiles, a.cases, a.ensembles,
+                                                      a.benchmarks or None)
+    ds = build_dataset(profiles, case_paths, n_xi=cfg["n_xi"], wall_layer_d=cfg["wall_layer_d"],
                        split_rules=cfg["split"], seed=cfg["seed"],
                        extent_phi_fraction=cfg["extent_phi_fraction"], I_floor=cfg["I_floor"],
-                       arrested_I=cfg["arrested_I"], benchmark_paths=a.benchmarks or None,
+                       arrested_I=cfg["arrested_I"], benchmark_paths=benchmarks,
                        exclude_unsteady=bool(cfg["exclude_unsteady"]))
     for name, mi, s, stopped, verdict, reason in zip(
             ds["case_name"].values, ds["max_I"].values, ds["split"].values, ds["arrested"].values,

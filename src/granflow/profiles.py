@@ -29,7 +29,11 @@ I = |gamma_dot| d_mean / sqrt(p/rho_p), T = tr(k - rho V V)/(3 rho), d_mean = md
 (mass-weighted mean diameter). Where rho <= 1e-10 max(rho) (no material), V, T, d_mean,
 mu, I and gamma_dot are NaN; mu and I are NaN where p <= 0. SEM: the snapshots are split
 into `n_blocks` contiguous blocks, every derived field is computed per block from the
-block-averaged linear fields, SEM = std(blocks, ddof=1)/sqrt(n_blocks).
+block-averaged linear fields, SEM = std(blocks, ddof=1)/sqrt(n_blocks). Blocks are honest
+when at least two integrated autocorrelation times long: attributes tau_int_s,
+statistical_inefficiency, n_eff, block_tau, tau_series (granflow.stationarity
+.block_correlation of the depth-integrated j_x and sigma^c_xz per snapshot); `granflow
+coarse-grain` warns when block_tau < 2.
 
 Checks:
   mass_error = mean over snapshots of |sum_k rho_k A dz - M_flowing| / M_flowing.
@@ -53,7 +57,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from granflow import cg
+from granflow import cg, stationarity
 
 __all__ = ["coarse_grain", "read_particles", "read_contacts", "derive", "write_profiles", "plot_profiles", "main"]
 
@@ -283,6 +287,9 @@ def coarse_grain(
         sem = {k: np.std(v, axis=0, ddof=1) / math.sqrt(nb) for k, v in fb.items()}
     else:
         sem = {k: np.full_like(v, np.nan) for k, v in fields.items()}
+    # are the blocks longer than the correlation time? (momentum and shear stress integrals)
+    corr = stationarity.block_correlation({"jx": lin_snap["jx"].sum(axis=1), "sigma_xz":
+                                           lin_snap["sc_xz"].sum(axis=1)}, times, nb)
 
     zlo = float(np.mean([z[a:b][flowing[a:b]].min() for a, b in zip(offsets[:-1], offsets[1:]) if flowing[a:b].any()]))
     zhi = float(np.mean([z[a:b][flowing[a:b]].max() for a, b in zip(offsets[:-1], offsets[1:]) if flowing[a:b].any()]))
@@ -298,7 +305,7 @@ def coarse_grain(
         kernel_std=float(kern.std), dz=float(dz), window=float(kern.window), stress_method=stress,
         weighting=weighting, t_start=float(times[0]), t_end=float(times[-1]), n_snapshots=int(nsnap),
         n_blocks=int(nb), area=area, rho_p=rho_p, d_ref=d_ref, mass_error=mass_error,
-        momentum_residual=mom,
+        momentum_residual=mom, **corr,
         conventions=("tension-positive Cauchy stress; sigma_ab ~ f_a r_b (contact) or sum S_ab "
                      "(virial, transpose for off-diagonals); values are kernel fields averaged over "
                      "the window [z-window/2, z+window/2]; d_mean mass-weighted"),
@@ -440,6 +447,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"WARNING: {case}: momentum_residual {residual:.3g} above {MOMENTUM_RESIDUAL_WARN:g}: "
               "the profiles are not in steady balance (too short a window, or not steady yet)",
               file=sys.stderr)
+    if a["block_tau"] < stationarity.MIN_BLOCK_TAU:
+        print(f"WARNING: {attrs.get('case', args.particles)}: SEM blocks are {a['block_tau']:.2g} "
+              f"integrated autocorrelation times long (tau_int {a['tau_int_s']:.3g} s from "
+              f"{a['tau_series']}; need {stationarity.MIN_BLOCK_TAU:g}): the error bars are too "
+              "small; sample longer or use fewer blocks", file=sys.stderr)
     print(f"wrote {args.output}: {a['n_snapshots']} snapshots, {ds.sizes['z']} grid points, "
           f"mass_error={a['mass_error']:.2e}, momentum_residual={a['momentum_residual']:.3g}")
     return 0

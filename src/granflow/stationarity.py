@@ -334,8 +334,8 @@ def steady_record(thermo: pd.DataFrame, case: dict, *, sample_phase: str = "samp
 
 def case_steady(case_dir: str | Path, case: dict | None = None) -> dict | None:
     """The `steady:` record of a case folder: run.yaml's block when the run wrote one,
-    else computed from its thermo.parquet (runs made before the block existed); None when
-    the folder has neither (no run yet)."""
+    else computed from its thermo.parquet (runs made before the block existed), else the
+    `steady` block of case.yaml (an ensemble, granflow.ensemble); None when there is none."""
     import yaml
 
     folder = Path(case_dir)
@@ -347,10 +347,40 @@ def case_steady(case_dir: str | Path, case: dict | None = None) -> dict | None:
         if isinstance(doc.get("steady"), dict) and "verdict" in doc["steady"]:
             return doc["steady"]
     thermo = folder / "thermo.parquet"
-    if not thermo.exists():
-        return None
+    if not thermo.exists():  # an ensemble's case.yaml carries its own block
+        block = case.get("steady")
+        return block if isinstance(block, dict) and "verdict" in block else None
     try:
         table = pd.read_parquet(thermo)
     except Exception as exc:  # pyarrow raises its own types for a damaged file
         raise InputError(f"{thermo}: cannot read thermo table: {exc}") from None
     return steady_record(table, case)
+
+
+# ----------------------------------------------------------------------------- SEM blocks
+MIN_BLOCK_TAU = 2.0
+
+
+def block_correlation(series: dict[str, np.ndarray], times: np.ndarray, n_blocks: int) -> dict:
+    """Autocorrelation of the snapshot series behind profiles' SEM blocks.
+
+    series: one scalar per snapshot each (e.g. depth-integrated momentum and shear stress);
+    the most correlated sets g. Returns profiles.nc attributes: tau_int_s (g times the mean
+    snapshot spacing), statistical_inefficiency (g, in snapshots), n_eff (snapshots / g),
+    block_tau (block length in units of tau_int: the SEM of `n_blocks` blocks is honest
+    when it is >= MIN_BLOCK_TAU = 2) and tau_series (the series that set g).
+    """
+    times = np.asarray(times, dtype=float)
+    n = len(times)
+    g, name = 1.0, ""
+    for key, x in series.items():
+        x = np.asarray(x, dtype=float)
+        if len(x) != n:
+            raise InputError(f"block correlation: series {key!r} has {len(x)} values for {n} snapshots")
+        gk = statistical_inefficiency(x) if np.all(np.isfinite(x)) else float("nan")
+        if not name or gk > g:
+            g, name = gk, key
+    spacing = float((times[-1] - times[0]) / (n - 1)) if n > 1 else float("nan")
+    nb = max(int(n_blocks), 1)
+    return {"tau_int_s": float(g * spacing), "statistical_inefficiency": float(g),
+            "n_eff": float(n / g), "block_tau": float(n / nb / g), "tau_series": name}

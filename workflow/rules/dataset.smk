@@ -6,6 +6,7 @@ rule dataset:
         profiles=expand(f"{RESULTS}/runs/{{case}}/profiles{{{{grid}}}}.nc", case=CASE_NAMES),
         cases=expand(f"{RESULTS}/runs/{{case}}/case.yaml", case=CASE_NAMES),
         runs=expand(f"{RESULTS}/runs/{{case}}/run.yaml", case=CASE_NAMES),
+        ensembles=expand(f"{RESULTS}/ensembles/{{point}}/profiles{{{{grid}}}}.nc", point=ENSEMBLE_POINTS),
     output:
         f"{RESULTS}/dataset/dataset{{grid}}.nc",
     wildcard_constraints:

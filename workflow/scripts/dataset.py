@@ -9,6 +9,7 @@ settings = Path(snakemake.output[0] + ".settings.json")
 settings.write_text(json.dumps(dict(snakemake.params.settings)))
 argv = list(snakemake.input.profiles) + ["--cases", *snakemake.input.cases,
                                          "--runs", *snakemake.input.runs,
+                                         "--ensembles", *snakemake.input.ensembles,
                                          "-o", snakemake.output[0], "--config", str(settings),
                                          "--n-xi", str(snakemake.params.n_xi)]
 try:

@@ -1,0 +1,7 @@
+"""Pool the seeds of one point into its ensemble profile (granflow ensemble)."""
+from granflow import ensemble
+from granflow.cli import run_logged
+
+run_logged(ensemble.main, list(snakemake.input.profiles)
+           + ["-o", snakemake.output.profiles, "--case-out", snakemake.output.case,
+              "--point", snakemake.wildcards.point], snakemake.log[0])
