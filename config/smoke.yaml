@@ -36,6 +36,7 @@ dataset:
   n_xi: 16
   wall_layer_d: 1.5
   seed: 0
+  exclude_unsteady: false  # smoke runs are too short to pass the steady test: kept, each warned
 
 train:
   epochs: 30

@@ -149,3 +149,47 @@ def test_block_correlation_of_snapshot_series():
     assert out["block_tau"] == pytest.approx(n / 5 / out["statistical_inefficiency"])
     # 40 blocks of 100 snapshots are ~5 tau long; 400 blocks of 10 are not 2
     assert st.block_correlation({"slow": ar1(0.9, n, rng)}, times, 400)["block_tau"] < 2
+
+
+def relaxing_thermo(n=400, dt=5e-3, t_relax=0.1, seed=2):
+    """Steady phase (300 rows) then sample (100 rows): ke relaxes from 3x its final value."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) * dt
+    noise = 0.03 * ar1(0.5, n, rng)
+    ke = 1e-4 * (1 + 2 * np.exp(-t / t_relax) + noise)
+    vx = 0.2 * (1 + np.exp(-t / t_relax) + 0.03 * ar1(0.5, n, rng))
+    phase = ["steady"] * (n - 100) + ["sample"] * 100
+    return pd.DataFrame({"step": np.arange(n) * 500, "time": t, "ke_flow": ke, "vx_flow": vx,
+                         "phase": phase})
+
+
+def test_steady_record_time_to_steady():
+    case = {"case": "chute/theta~22_seed~1", "flow": "chute",
+            "parameters": {"g": 9.81, "d": 1e-3, "theta": 22}}
+    rec = st.steady_record(relaxing_thermo(), case)
+    assert rec["verdict"] == "steady", rec["reason"]
+    # transient 2 exp(-t/0.1) falls below the noise (3 %) after ~0.4-0.6 s; the grid is
+    # half the 0.5 s window: the first start that passes is 0.25-1.0 s
+    assert 0.25 <= rec["time_to_steady_s"] <= 1.0
+    assert rec["v_ref"] == pytest.approx(math.sqrt(9.81e-3))
+    assert rec["n_samples"] == 100 and rec["window_s"] == pytest.approx(99 * 5e-3)
+    # the same run sampled from the start of the steady phase is not steady
+    early = relaxing_thermo().assign(phase="sample")
+    assert st.steady_record(early, case)["verdict"] == "unsteady"
+
+
+def test_case_steady_prefers_run_yaml(tmp_path):
+    import yaml
+
+    case = {"case": "couette/V~0.1_seed~1", "flow": "couette", "parameters": {"V": 0.1}}
+    (tmp_path / "case.yaml").write_text(yaml.safe_dump(case))
+    assert st.case_steady(tmp_path) is None  # nothing run yet
+    relaxing_thermo().to_parquet(tmp_path / "thermo.parquet")
+    assert st.case_steady(tmp_path)["verdict"] == "steady"
+    (tmp_path / "run.yaml").write_text(yaml.safe_dump({"steady": {"verdict": "arrested",
+                                                                   "reason": "written by simulate"}}))
+    assert st.case_steady(tmp_path)["reason"] == "written by simulate"
+    (tmp_path / "thermo.parquet").write_text("not parquet")
+    (tmp_path / "run.yaml").unlink()
+    with pytest.raises(InputError, match="thermo.parquet: cannot read"):
+        st.case_steady(tmp_path)

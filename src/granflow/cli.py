@@ -16,6 +16,7 @@ COMMANDS = {
     "simulate": ("granflow.simulate", "run lmp for one case and check the run"),
     "parse": ("granflow.parse", "LAMMPS text dump(s) -> particles.parquet / contacts.parquet"),
     "coarse-grain": ("granflow.profiles", "particles.parquet -> profiles.nc"),
+    "ensemble": ("granflow.ensemble", "the seeds of one point -> ensemble profiles.nc"),
     "dataset": ("granflow.dataset", "profiles.nc files -> dataset.nc"),
     "train": ("granflow.train", "fit the FNO and the baselines on dataset.nc"),
     "convergence": ("granflow.convergence", "speed against error of every DEM choice (reports)"),

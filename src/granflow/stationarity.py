@@ -142,8 +142,10 @@ def effective_samples(x: np.ndarray) -> float:
     return len(np.asarray(x)) / statistical_inefficiency(x)
 
 
-def drift_test(t: np.ndarray, x: np.ndarray, n_sigma: float = N_SIGMA) -> dict:
-    """Linear drift of x(t) over the window and its SEM from the residuals' tau_int."""
+def drift_test(t: np.ndarray, x: np.ndarray, n_sigma: float = N_SIGMA,
+               g: float | None = None) -> dict:
+    """Linear drift of x(t) over the window and its SEM from the residuals' tau_int
+    (`g`: a statistical inefficiency known from elsewhere, instead of the residuals')."""
     t = np.asarray(t, dtype=float)
     x = np.asarray(x, dtype=float)
     n = len(x)
@@ -155,7 +157,7 @@ def drift_test(t: np.ndarray, x: np.ndarray, n_sigma: float = N_SIGMA) -> dict:
         raise InputError("drift test: the sample times are all equal")
     b = float(np.sum(tc * (x - x.mean())) / sxx)
     resid = x - x.mean() - b * tc
-    g = statistical_inefficiency(resid, trend=True)
+    g = statistical_inefficiency(resid, trend=True) if g is None else max(float(g), 1.0)
     s2 = float(np.sum(resid**2) / (n - 2))
     span = float(t[-1] - t[0])
     drift = b * span
@@ -194,8 +196,13 @@ def tested_series(thermo: pd.DataFrame, flow: str) -> list[str]:
 def assess_phase(thermo: pd.DataFrame, flow: str, *, v_ref: float | None = None,
                  ke_ref: float | None = None, n_sigma: float = N_SIGMA,
                  arrest_ratio: float = ARREST_RATIO, arrest_ratio_v: float = ARREST_RATIO_V,
-                 min_samples: int = MIN_SAMPLES, min_n_eff: float = MIN_N_EFF) -> dict:
-    """Verdict steady / unsteady / arrested of the thermo rows of one window (module doc)."""
+                 min_samples: int = MIN_SAMPLES, min_n_eff: float = MIN_N_EFF,
+                 g: dict[str, float] | None = None) -> dict:
+    """Verdict steady / unsteady / arrested of the thermo rows of one window (module doc).
+
+    g: {series: statistical inefficiency} to use instead of each window's own estimate
+    (steady_record: the sampling window's, for longer windows that may hold a transient).
+    """
     for col in ("step", "time", "ke_flow", "vx_flow"):
         if col not in thermo.columns:
             raise InputError(f"steady test: thermo has no column {col!r}")
@@ -218,7 +225,8 @@ def assess_phase(thermo: pd.DataFrame, flow: str, *, v_ref: float | None = None,
     vx_end = float(np.mean(vx[-tenth:]))
     out.update(ke_start=ke_start, ke_end=ke_end, vx_end=vx_end)
     for name in tested_series(th, flow):
-        out["series"][name] = drift_test(t, th[name].to_numpy(dtype=float), n_sigma)
+        out["series"][name] = drift_test(t, th[name].to_numpy(dtype=float), n_sigma,
+                                         None if g is None else g.get(name))
         out["series"][name]["tested"] = name not in MONITORED
     tested = [k for k, s in out["series"].items() if s["tested"]]
     if tested:
@@ -288,7 +296,9 @@ def steady_record(thermo: pd.DataFrame, case: dict, *, sample_phase: str = "samp
     time_to_steady_s: on a steady case, the earliest start t0, on a grid of half the
     sampling window from the start of the steady phase, from which the whole rest of the
     run passes the same test, measured from the start of the steady phase (t_steady_s
-    is t0 itself); NaN on a case that is not steady.
+    is t0 itself); NaN on a case that is not steady. These longer windows use the sampling
+    window's g per series (a transient's curvature left in the residuals of a line would
+    otherwise inflate g and hide itself).
     """
     name = case.get("case", "?")
     flow = case.get("flow")
@@ -320,9 +330,10 @@ def steady_record(thermo: pd.DataFrame, case: dict, *, sample_phase: str = "samp
         t_first = float(t[0])
         step = max(res["window_s"] / 2, 1e-300)
         t0 = t_first
+        g_sample = {k: v["statistical_inefficiency"] for k, v in res["series"].items()}
         while t0 <= float(sample["time"].iloc[0]) + 1e-12 * max(abs(t0), 1.0):
             win = after[after["time"] >= t0 - 1e-12 * max(abs(t0), 1.0)]
-            if assess_phase(win, flow, v_ref=v_ref, ke_ref=ke_ref)["verdict"] == "steady":
+            if assess_phase(win, flow, v_ref=v_ref, ke_ref=ke_ref, g=g_sample)["verdict"] == "steady":
                 rec.update(t_steady_s=t0, time_to_steady_s=t0 - t_first)
                 break
             t0 += step

@@ -58,6 +58,7 @@ properties:
       extent_phi_fraction: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1, default: 0.5, description: "material edge: phi >= this fraction of the bulk phi"}
       I_floor: {type: number, exclusiveMinimum: 0, default: 1.0e-6, description: "log10_I = log10(max(I, I_floor))"}
       arrested_I: {type: number, minimum: 0, default: 1.0e-4, description: "a case whose largest I is below this does not flow: split 'excluded' (0 keeps all)"}
+      exclude_unsteady: {type: boolean, default: true, description: "split 'excluded' for a case whose steady test (granflow.stationarity) says unsteady or arrested; false keeps them, warned"}
       seed: {type: integer, default: 0}
       split:
         type: object
