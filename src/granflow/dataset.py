@@ -84,6 +84,24 @@ Such cases stay in the dataset with ``split = "excluded"`` and ``arrested = 1``;
 rules run on the flowing cases only, so they never take a test slot, and ``granflow
 dataset`` prints a WARNING line per excluded case. ``arrested_I: 0`` keeps every case.
 ``max_I`` (case) is stored for every case.
+
+Unsteady cases
+--------------
+Every case folder's steady verdict (granflow.stationarity: run.yaml's ``steady:`` block,
+or computed from thermo.parquet for runs made before it) is stored along ``case``:
+``steady_verdict`` (steady | unsteady | arrested | unknown when the folder has no thermo),
+``steady_reason``, ``statistical_inefficiency``, ``n_eff`` and ``tau_int_s`` of the
+sampling window, ``time_to_steady_s``. With ``exclude_unsteady`` (default true) a case
+whose verdict is unsteady or arrested gets split ``excluded`` like an arrested one, with a
+WARNING line naming it and the reason: a drifting window is not a steady profile.
+``exclude_unsteady: false`` keeps them (still warned), for sweeps too short to be steady.
+
+Pooled seeds
+------------
+``--ensembles``: ensemble profiles of points run with several seeds (granflow.ensemble,
+``results/ensembles/<point>/profiles{grid}.nc`` with its case{grid}.yaml). Each replaces its member
+seeds: one case per point, named by the point, ``n_seeds`` (case) the seeds pooled (1 for
+a single run). Its verdict is the ensemble's (steady when a steady seed was pooled).
 """
 
 from __future__ import annotations
@@ -98,6 +116,9 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 import yaml
+
+from .atomic import atomic_path
+from .stationarity import case_steady
 
 SPLITS = ("train", "val", "test_interp", "test_extrap")
 EXCLUDED = "excluded"  # split of an arrested case (see "Arrested cases")
@@ -124,6 +145,7 @@ DEFAULT_CONFIG = {
     "extent_phi_fraction": 0.5,
     "I_floor": 1e-6,
     "arrested_I": 1e-4,
+    "exclude_unsteady": True,
     "seed": 0,
     "split": DEFAULT_SPLIT_RULES,
 }
@@ -320,8 +342,13 @@ def build_dataset(profile_paths: list[str], case_yaml_paths: list[str], *, n_xi:
                   wall_layer_d: float, split_rules: dict, seed: int,
                   extent_phi_fraction: float = 0.5, I_floor: float = 1e-6,
                   arrested_I: float = 1e-4,
-                  benchmark_paths: list[str] | None = None) -> xr.Dataset:
-    """Resample every profile onto the common xi grid; add parameters and the split."""
+                  benchmark_paths: list[str] | None = None,
+                  exclude_unsteady: bool = True) -> xr.Dataset:
+    """Resample every profile onto the common xi grid; add parameters and the split.
+
+    The steady verdict of each case comes from the folder of its case.yaml
+    (granflow.stationarity.case_steady); see "Unsteady cases".
+    """
     if len(profile_paths) != len(case_yaml_paths):
         raise ValueError(f"{len(profile_paths)} profiles but {len(case_yaml_paths)} case.yaml files; "
                          "pass them in the same order, one case.yaml per profiles.nc")
@@ -330,7 +357,7 @@ def build_dataset(profile_paths: list[str], case_yaml_paths: list[str], *, n_xi:
     if not profile_paths:
         raise ValueError("no profiles given")
     xi = xi_grid(int(n_xi))
-    cases, fields, geom = [], [], []
+    cases, fields, geom, steady = [], [], [], []
     for ppath, cpath in zip(profile_paths, case_yaml_paths):
         case = load_case_yaml(cpath)
         with xr.open_dataset(ppath) as prof:
@@ -359,6 +386,7 @@ def build_dataset(profile_paths: list[str], case_yaml_paths: list[str], *, n_xi:
         cases.append(case)
         fields.append(f)
         geom.append(res)
+        steady.append(case_steady(Path(cpath).parent, case) or {})
 
     ds = xr.Dataset(coords={"case": np.arange(len(cases)), "xi": xi})
     ds["xi"].attrs = {"long_name": "normalised depth (z - z_lo)/(z_hi - z_lo), cell centres",
@@ -388,11 +416,15 @@ def build_dataset(profile_paths: list[str], case_yaml_paths: list[str], *, n_xi:
                 [(_scalar(c[section].get(k)) if _scalar(c[section].get(k)) is not None else np.nan)
                  for c in cases], float))
     if benchmark_paths:
-        ds["dem_wall_s"] = ("case", np.array([read_benchmark_seconds(b) for b in benchmark_paths]),
+        ds["dem_wall_s"] = ("case", np.array([sum(read_benchmark_seconds(x) for x in b)
+                                              if isinstance(b, (list, tuple)) else
+                                              read_benchmark_seconds(b) for b in benchmark_paths]),
                             {"units": "s", "long_name": "DEM (simulate rule) wall time"})
     split_cases = [{"case": str(c["case"]), "study": str(c["study"]),
                     "parameters": {k: v for k, v in c["parameters"].items() if _scalar(v) is not None}}
                    for c in cases]
+    ds["n_seeds"] = ("case", np.array([int(c.get("n_seeds", 1)) for c in cases], np.int32),
+                     {"long_name": "seeds pooled in the profile (granflow.ensemble; 1: one run)"})
     with np.errstate(invalid="ignore"):
         max_I = np.array([np.nanmax(f["I"]) if np.isfinite(f["I"]).any() else np.nan
                           for f in fields])
@@ -400,13 +432,27 @@ def build_dataset(profile_paths: list[str], case_yaml_paths: list[str], *, n_xi:
     ds["max_I"] = ("case", max_I, {"units": "1", "long_name": "largest I over the xi grid"})
     ds["arrested"] = ("case", arrested.astype(np.int8),
                       {"long_name": f"1: no flow anywhere (max I < arrested_I = {arrested_I:g}), split 'excluded'"})
+    verdict = np.array([str(r.get("verdict", "unknown")) for r in steady], dtype=object)
+    ds["steady_verdict"] = ("case", verdict, {"long_name": "steady | unsteady | arrested | unknown "
+                                              "(granflow.stationarity)"})
+    ds["steady_reason"] = ("case", np.array([str(r.get("reason", "no thermo.parquet"))
+                                             for r in steady], dtype=object))
+    for key, unit, long_name in (
+            ("statistical_inefficiency", "1", "g = tau_int in thermo samples, sampling window"),
+            ("n_eff", "1", "effective independent thermo samples in the sampling window"),
+            ("tau_int_s", "s", "integrated autocorrelation time, sampling window"),
+            ("time_to_steady_s", "s", "time from the start of the steady phase to steady")):
+        ds[key] = ("case", np.array([float(r.get(key, np.nan)) for r in steady]),
+                   {"units": unit, "long_name": long_name})
+    unsteady = np.isin(verdict, ["unsteady", "arrested"]) if exclude_unsteady else np.zeros(len(cases), bool)
+    excluded = arrested | unsteady
     ds["split"] = ("case", np.array(assign_splits(split_cases, split_rules, seed,
-                                                  excluded=set(np.flatnonzero(arrested).tolist())),
+                                                  excluded=set(np.flatnonzero(excluded).tolist())),
                                     dtype=object))
     ds.attrs.update({
         "n_xi": int(n_xi), "wall_layer_d": float(wall_layer_d),
         "extent_phi_fraction": float(extent_phi_fraction), "I_floor": float(I_floor),
-        "arrested_I": float(arrested_I),
+        "arrested_I": float(arrested_I), "exclude_unsteady": int(bool(exclude_unsteady)),
         "seed": int(seed), "split_rules": json.dumps({**DEFAULT_SPLIT_RULES, **(split_rules or {})}),
         "p_star": "p * d_ref / kn", "conventions": "see granflow.dataset docstring",
     })
@@ -429,6 +475,41 @@ def load_config(path: str | None) -> dict:
     return cfg
 
 
+def with_ensembles(profiles: list[str], case_paths: list[str], ensembles: list[str],
+                   benchmarks: list[str] | None = None):
+    """Replace the member seeds of each ensemble (its case.yaml `members`) by the ensemble.
+
+    Returns (profiles, case.yaml paths, benchmarks); an ensemble's benchmark entry is the
+    list of its members' (dem_wall_s sums them)."""
+    if len(profiles) != len(case_paths):
+        raise ValueError(f"{len(profiles)} profiles but {len(case_paths)} case.yaml files")
+    names = [str(load_case_yaml(c)["case"]) for c in case_paths]
+    bench = dict(zip(names, benchmarks)) if benchmarks else None
+    replaced: set[str] = set()
+    out_p, out_c, out_b = [], [], []
+    for ens in ensembles or []:
+        # profiles{grid}.nc -> case{grid}.yaml (granflow.ensemble writes both)
+        cpath = Path(ens).parent / Path(ens).name.replace("profiles", "case", 1).replace(".nc", ".yaml")
+        if not cpath.exists():
+            raise ValueError(f"{ens}: no case.yaml beside the ensemble profile")
+        members = [str(m) for m in (load_case_yaml(cpath).get("members") or [])]
+        missing = [m for m in members if m not in names]
+        if missing:
+            raise ValueError(f"{cpath}: member(s) {missing} are not among the given cases")
+        replaced.update(members)
+        out_p.append(str(ens))
+        out_c.append(str(cpath))
+        if bench is not None:
+            out_b.append([bench[m] for m in members])
+    for p, c, n in zip(profiles, case_paths, names):
+        if n not in replaced:
+            out_p.append(p)
+            out_c.append(c)
+            if bench is not None:
+                out_b.append(bench[n])
+    return out_p, out_c, (out_b if bench is not None else None)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="granflow dataset", description=__doc__.split("\n")[0])
     ap.add_argument("profiles", nargs="+", help="profiles.nc files")
@@ -436,6 +517,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--benchmarks", "--runs", nargs="*", default=None, dest="benchmarks",
                     help="run.yaml (wall_s) or Snakemake benchmark tsv of the simulate rule, "
                          "one per case, same order (optional): dem_wall_s")
+    ap.add_argument("--ensembles", nargs="*", default=[],
+                    help="ensemble profiles.nc (granflow.ensemble, case.yaml beside): each "
+                         "replaces its member seeds")
     ap.add_argument("-o", "--output", required=True)
     ap.add_argument("--config", default=None, help="dataset.yaml|json (keys: %s)" % ", ".join(DEFAULT_CONFIG))
     ap.add_argument("--n-xi", type=int, default=None, help="override n_xi (resolution study)")
@@ -443,18 +527,26 @@ def main(argv: list[str] | None = None) -> int:
     cfg = load_config(a.config)
     if a.n_xi:
         cfg["n_xi"] = a.n_xi
-    ds = build_dataset(a.profiles, a.cases, n_xi=cfg["n_xi"], wall_layer_d=cfg["wall_layer_d"],
+    profiles, case_paths, benchmarks = with_ensembles(a.profiles, a.cases, a.ensembles,
+                                                      a.benchmarks or None)
+    ds = build_dataset(profiles, case_paths, n_xi=cfg["n_xi"], wall_layer_d=cfg["wall_layer_d"],
                        split_rules=cfg["split"], seed=cfg["seed"],
                        extent_phi_fraction=cfg["extent_phi_fraction"], I_floor=cfg["I_floor"],
-                       arrested_I=cfg["arrested_I"], benchmark_paths=a.benchmarks or None)
-    for name, mi, s, stopped in zip(ds["case_name"].values, ds["max_I"].values,
-                                    ds["split"].values, ds["arrested"].values):
+                       arrested_I=cfg["arrested_I"], benchmark_paths=benchmarks,
+                       exclude_unsteady=bool(cfg["exclude_unsteady"]))
+    for name, mi, s, stopped, verdict, reason in zip(
+            ds["case_name"].values, ds["max_I"].values, ds["split"].values, ds["arrested"].values,
+            ds["steady_verdict"].values, ds["steady_reason"].values):
         if stopped:
             print(f"WARNING: dataset: case {name} is arrested (max I = {mi:.2g} < arrested_I = "
                   f"{cfg['arrested_I']:g}): split {s!r}, no steady flow to learn a closure from",
                   file=sys.stderr)
-    Path(a.output).parent.mkdir(parents=True, exist_ok=True)
-    ds.to_netcdf(a.output)
+        elif verdict in ("unsteady", "arrested"):
+            print(f"WARNING: dataset: case {name} is {verdict} ({reason}): split {s!r}"
+                  + ("" if s == EXCLUDED else ", kept because exclude_unsteady is false"),
+                  file=sys.stderr)
+    with atomic_path(a.output) as tmp:
+        ds.to_netcdf(tmp)
     counts = {s: int((ds["split"] == s).sum()) for s in SPLITS + (EXCLUDED,)}
     print(f"granflow dataset: {ds.sizes['case']} cases x {ds.sizes['xi']} xi -> {a.output}; {counts}")
     return 0
