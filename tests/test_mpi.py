@@ -150,6 +150,8 @@ def test_killed_run_resumes_from_its_last_restart(tmp_path, uninterrupted, phase
         assert (set(thermo.loc[thermo["phase"] == ph, "step"]) - {resumed}
                 == set(ref_thermo.loc[ref_thermo["phase"] == ph, "step"]) - {resumed}), ph
     assert (np.diff(thermo["step"]) >= 0).all()
+    dt = case.derived["dt"]  # the resumed part's times continue the run's (not from 0)
+    assert np.allclose(thermo["time"], thermo["step"] * dt, rtol=1e-8, atol=1e-15)
     moving = thermo[thermo["phase"].isin(["steady", "sample"])]
     assert np.allclose(moving["vx_plate"], case.parameters["V"], rtol=1e-9)
     assert (thermo["atoms"] == case.derived["n_particles"]).all()
@@ -159,6 +161,9 @@ def test_killed_run_resumes_from_its_last_restart(tmp_path, uninterrupted, phase
         return [int(lines[i + 1]) for i, ln in enumerate(lines) if ln == "ITEM: TIMESTEP"]
 
     assert steps(folder / "particles.dump") == steps(ref_folder / "particles.dump")
+    lines = (folder / "particles.dump").read_text().splitlines()
+    times = [float(lines[i + 1]) for i, ln in enumerate(lines) if ln == "ITEM: TIME"]
+    assert np.allclose(times, np.array(steps(folder / "particles.dump")) * dt, rtol=1e-12)
     assert len(steps(folder / "particles.dump")) == case.parameters["n_snapshots"]
     assert not (folder / simulate.CHECKPOINT_DIR).exists()
     log = (folder / "log.lammps").read_text()

@@ -293,9 +293,45 @@ def test_segments_join_without_missing_or_repeated_frames(tmp_path, suffix):
             path.write_bytes(data if name == "b" else data[:-30])  # killed: stream cut
         else:
             path.write_text(text)
-        parts.append((path, before))
+        parts.append((path, before, 0.0))
     assert lammps.merge_dumps(parts, tmp_path / f"joined{suffix}") == 5
     out = tmp_path / f"joined{suffix}"
     text = gzip.open(out, "rt").read() if suffix.endswith(".gz") else out.read_text()
     assert text == "".join(_frame(s) for s in (0, 10, 20, 30, 40))
     assert parts[0][0].exists() and parts[1][0].exists()  # left for a second try
+
+
+def test_steady_phase_grows_in_chunks_until_steady(tmp_path, lmp_available):
+    """t_steady_max: the steady phase goes on in chunks of t_sample (restart-based) until
+    assess_phase on its last t_sample says steady (or the cap); each decision is the one
+    assess_phase gives on those rows of thermo.parquet, and sampling starts after it."""
+    from granflow.render import phase_ends
+    from granflow.stationarity import assess_phase, velocity_scale
+
+    cfg = tiny_config(t_steady=0.01, t_sample=0.02, n_snapshots=4, lx_d=7, ly_d=6,
+                      restart_every_s=0.004, t_steady_max=0.2)
+    case = [c for c in expand(cfg) if c.study == "couette"][0]
+    folder, thermo = _run(case, tmp_path)
+    run = yaml.safe_load((folder / "run.yaml").read_text())
+    ctl = run["steady_control"]
+    dt, chunk = case.derived["dt"], case.derived["steps"]["sample"]
+    verdicts = [c["verdict"] for c in ctl["chunks"]]
+    assert all(v == "unsteady" for v in verdicts[:-1])
+    assert verdicts[-1] == ctl["verdict"] and (ctl["verdict"] != "unsteady") != ctl["capped"]
+    extra = (len(verdicts) - 1) * chunk
+    assert ctl["t_steady_s"] == pytest.approx((case.derived["steps"]["steady"] + extra) * dt)
+    ends = phase_ends(case, extra)
+    steady = thermo[thermo["phase"] == "steady"]
+    sample = thermo[thermo["phase"] == "sample"]
+    assert steady["step"].max() == ends["steady"] == sample["step"].min()
+    assert run["steps"] == ends["sample"] and run["steps_computed"] == ends["sample"]
+    assert len(_steps_of(folder / "particles.dump")) == case.parameters["n_snapshots"]
+    print(f"steady control: {verdicts}, steady phase {ctl['t_steady_s']:.3g} s")
+    v_ref = velocity_scale({"flow": case.flow, "parameters": case.parameters})
+    for c in ctl["chunks"]:  # the same verdict from the final table, computed again
+        rows = steady[steady["time"] <= c["t_end_s"] * (1 + 1e-9)]
+        ke_ref = float(rows["ke_flow"].max())
+        window = rows[rows["time"] >= c["t_end_s"] - case.parameters["t_sample"] * (1 + 1e-9)]
+        again = assess_phase(window, case.flow, ke_ref=ke_ref, v_ref=v_ref)
+        assert (again["verdict"], again["reason"]) == (c["verdict"], c["reason"])
+    assert run["steady"]["verdict"] in ("steady", "unsteady", "arrested")

@@ -243,17 +243,25 @@ def _lines(fh):
         return
 
 
-def copy_frames(src: str | Path, out, before: int | None) -> int:
+def copy_frames(src: str | Path, out, before: int | None, time_offset: float = 0.0) -> int:
     """Write the frames of dump `src` whose timestep is below `before` (all: None) to the
     open text file `out`; return how many. A frame is everything from one `ITEM: TIMESTEP`
     (or the `ITEM: TIME` line before it) to the next; a half-written last frame of a
-    killed run always lies at or after `before`, since restart files follow the dumps."""
+    killed run always lies at or after `before`, since restart files follow the dumps.
+    `time_offset` (s) is added to each `ITEM: TIME` value: LAMMPS counts a run continued
+    by `read_restart` from time 0 at the restart's step (29Sep2021 does not restore it)."""
     n, keep, pending = 0, True, []
     with _open_text(Path(src), "r") as fh:
         lines = _lines(fh)
         for line in lines:
             if line.startswith("ITEM: TIME") and not line.startswith("ITEM: TIMESTEP"):
-                pending = [line, next(lines, "")]
+                value = next(lines, "")
+                if time_offset:
+                    try:
+                        value = repr(float(value) + time_offset) + "\n"
+                    except ValueError:
+                        break  # cut inside the header
+                pending = [line, value]
                 continue
             if line.startswith("ITEM: TIMESTEP"):
                 step_line = next(lines, "")
@@ -272,13 +280,14 @@ def copy_frames(src: str | Path, out, before: int | None) -> int:
     return n
 
 
-def merge_dumps(parts: list[tuple[Path, int | None]], target: str | Path) -> int:
+def merge_dumps(parts: list[tuple[Path, int | None, float]], target: str | Path) -> int:
     """Join the dumps of a run's segments into `target` (atomically): from each part
-    [(path, first timestep of the next segment or None)] its frames before that step.
+    [(path, first timestep of the next segment or None, time offset s)] its frames before
+    that step, with the offset added to their times.
     One whole part is hard-linked, not copied. The parts are left as they are (a kill
     while joining loses nothing). Returns the number of frames (-1 when linked)."""
     target = Path(target)
-    if len(parts) == 1 and parts[0][1] is None:
+    if len(parts) == 1 and parts[0][1] is None and not parts[0][2]:
         with atomic_path(target) as tmp:
             tmp.unlink()
             try:
@@ -289,9 +298,9 @@ def merge_dumps(parts: list[tuple[Path, int | None]], target: str | Path) -> int
     n = 0
     with atomic_path(target) as tmp:
         with _open_text(tmp, "w") as out:
-            for path, before in parts:
+            for path, before, offset in parts:
                 if path.exists():
-                    n += copy_frames(path, out, before)
+                    n += copy_frames(path, out, before, offset)
     return n
 
 

@@ -34,11 +34,14 @@ TRAJECTORY_FRAMES = 10  # frames of the kept trajectory over the sampling window
 PHASE_ORDER = ("initial", "prepare", "steady", "sample")
 
 
-def phase_ends(case: Case) -> dict[str, int]:
-    """Last timestep of each phase: prepare (0, P], steady (P, P + S], sample (P + S, end]."""
+def phase_ends(case: Case, extra_steady: int = 0) -> dict[str, int]:
+    """Last timestep of each phase: prepare (0, P], steady (P, P + S + extra],
+    sample (P + S + extra, end]; `extra_steady` steps extend the steady phase (chunks of
+    granflow.simulate's steady control)."""
     n = case.derived["steps"]
-    return {"initial": 0, "prepare": n["prepare"], "steady": n["prepare"] + n["steady"],
-            "sample": n["prepare"] + n["steady"] + n["sample"]}
+    steady = n["prepare"] + n["steady"] + int(extra_steady)
+    return {"initial": 0, "prepare": n["prepare"], "steady": steady,
+            "sample": steady + n["sample"]}
 
 
 def restart_every(case: Case) -> int:
@@ -71,10 +74,13 @@ def wants_contacts(case: Case) -> bool:
 def context(case: Case, *, particle_dump: str = "particles.dump",
             contact_dump: str = "contacts.dump", trajectory_dump: str = "trajectory.dump.gz",
             restart_file: str = "restart.*", resume: dict[str, Any] | None = None,
-            ) -> dict[str, Any]:
+            extra_steady: int = 0, pause_after_steady: bool = False) -> dict[str, Any]:
     """Template context of a flow. `resume` ({"file": restart file, "step": its timestep})
     renders the input that continues a run from a restart file: what the file holds is
-    not recreated and only the phases still to run (whole or from that step) are run."""
+    not recreated and only the phases still to run (whole or from that step) are run.
+    `extra_steady` steps lengthen the steady phase; `pause_after_steady` ends the input
+    after it with a restart file and `GRANFLOW-PAUSE` (granflow.simulate then judges the
+    last window and goes on)."""
     p = case.parameters
     dv = case.derived
     g = dv["geometry"]
@@ -106,7 +112,8 @@ def context(case: Case, *, particle_dump: str = "particles.dump",
         "restart_file": restart_file,
         "resume": resume,
         "start_step": int(resume["step"]) if resume else 0,
-        "phase_end": phase_ends(case),
+        "phase_end": phase_ends(case, extra_steady),
+        "pause_after_steady": pause_after_steady,
     }
 
 

@@ -208,14 +208,18 @@ def run_case(workdir: str | Path, *, case_name: str, ranks: int, n_particles: in
 
 # ---- a case run in segments: checkpoint/ holds each segment's input, log and dumps and
 # the restart files; a run started again after a kill resumes from the newest restart file
-def _phase_at(case, step: int) -> str:
+def _phase_at(ends: dict[str, int], step: int) -> str:
     """The phase a run resumed at `step` continues (the first whose last step is beyond)."""
-    ends = phase_ends(case)
     return next((ph for ph in PHASES[1:] if step < ends[ph]), PHASES[-1])
 
 
-def _load_state(ck: Path, key: str) -> list[dict]:
-    """Segments of an earlier, unfinished attempt at the same input (else start afresh)."""
+def _new_control() -> dict:
+    return {"extra_steady": 0, "decided": False, "chunks": []}
+
+
+def _load_state(ck: Path, key: str) -> tuple[list[dict], dict]:
+    """Segments and steady control of an earlier, unfinished attempt at the same input
+    (else start afresh)."""
     path = ck / STATE_NAME
     if path.exists():
         try:
@@ -223,27 +227,59 @@ def _load_state(ck: Path, key: str) -> list[dict]:
         except yaml.YAMLError:
             state = {}
         if state.get("input_sha256") == key and state.get("segments"):
-            return list(state["segments"])
+            return list(state["segments"]), dict(state.get("control") or _new_control())
     shutil.rmtree(ck, ignore_errors=True)
     ck.mkdir(parents=True)
-    return []
+    return [], _new_control()
 
 
-def _save_state(ck: Path, key: str, segments: list[dict]) -> None:
-    write_text(ck / STATE_NAME, yaml.safe_dump({"input_sha256": key, "segments": segments},
-                                               sort_keys=False))
+def _save_state(ck: Path, key: str, segments: list[dict], control: dict) -> None:
+    write_text(ck / STATE_NAME, yaml.safe_dump({"input_sha256": key, "segments": segments,
+                                                "control": control}, sort_keys=False))
 
 
-def _merge_thermo(case, logs: list[str], starts: list[int]) -> pd.DataFrame:
+def steady_control(case) -> dict | None:
+    """Steady control of a case with t_steady_max above t_steady: chunk (steps, one
+    t_sample) and max_extra (steps the steady phase may grow by); None: off."""
+    p, dv = case.parameters, case.derived
+    t_max = p.get("t_steady_max")
+    if not t_max or t_max <= p["t_steady"]:
+        return None
+    chunk = int(dv["steps"]["sample"])
+    chunks = int((t_max - p["t_steady"]) / (chunk * dv["dt"]) + 1e-9)
+    return {"chunk": chunk, "max_extra": chunks * chunk, "t_steady_max": float(t_max)} \
+        if chunks >= 1 else None
+
+
+def _judge_steady(case, thermo: pd.DataFrame) -> dict:
+    """assess_phase on the last t_sample of the steady phase so far (granflow.stationarity)."""
+    from .stationarity import assess_phase, velocity_scale
+
+    steady = thermo[thermo["phase"] == "steady"]
+    t_end = float(steady["time"].max())
+    window = steady[steady["time"] >= t_end - case.parameters["t_sample"] * (1 + 1e-9)]
+    res = assess_phase(window, case.flow, ke_ref=float(steady["ke_flow"].max()),
+                       v_ref=velocity_scale({"case": case.name, "flow": case.flow,
+                                             "parameters": case.parameters}))
+    return {"t_end_s": t_end, "verdict": res["verdict"], "reason": res["reason"],
+            "n_eff": float(res["n_eff"]), "tau_int_s": float(res["tau_int_s"])}
+
+
+def _merge_thermo(ends: dict[str, int], logs: list[str], starts: list[int],
+                  dt: float) -> pd.DataFrame:
     """One thermo table from the segment logs: each segment's rows before the next one's
-    first step (a phase's closing row at that step is kept when the next resumes later)."""
+    first step (a phase's closing row at that step is kept when the next resumes later).
+    A resumed segment's times count from its first step (LAMMPS does not restore the
+    time from a restart file): its first step times dt is added."""
     order = {ph: i for i, ph in enumerate(PHASES)}
     parts = []
     for k, text in enumerate(logs):
         t = parse_thermo(text)
+        if starts[k] and not t.empty:
+            t["time"] = t["time"] + starts[k] * dt
         if k + 1 < len(logs) and not t.empty:
             nxt = starts[k + 1]
-            later = order[_phase_at(case, nxt)]
+            later = order[_phase_at(ends, nxt)]
             keep = (t["step"] < nxt) | ((t["step"] == nxt) & (t["phase"].map(order) < later))
             t = t[keep]
         parts.append(t)
@@ -265,7 +301,8 @@ def simulate_case(case, workdir: str | Path, *, outputs: list[str], lmp: str | N
     ranks = int(case.parameters.get("ranks", 1))
     n = case.derived["n_particles"]
     key = hashlib.sha256(render(case).encode()).hexdigest()
-    segments = _load_state(ck, key)
+    segments, control = _load_state(ck, key)
+    limits = steady_control(case)
     lmp_path = lammps.require_styles(lmp)
     walls: dict[int, float] = {}
     while True:
@@ -276,7 +313,7 @@ def simulate_case(case, workdir: str | Path, *, outputs: list[str], lmp: str | N
             if not found:  # killed before the first restart file: start again
                 shutil.rmtree(ck)
                 ck.mkdir()
-                segments, k = [], 0
+                segments, k, control = [], 0, _new_control()
             else:
                 step, path = found[-1]
                 resume = {"file": path.name, "step": step}
@@ -284,8 +321,13 @@ def simulate_case(case, workdir: str | Path, *, outputs: list[str], lmp: str | N
                  "trajectory_dump": f"trajectory.{k}.dump.gz"}
         segments.append({"start": resume["step"] if resume else 0,
                          "restart": resume["file"] if resume else None})
-        _save_state(ck, key, segments)
-        (ck / f"in.{k}.lmp").write_text(render(case, **names, resume=resume))
+        _save_state(ck, key, segments, control)
+        pause = limits is not None and not control["decided"]
+        ends = phase_ends(case, control["extra_steady"])
+        if watcher is not None:
+            watcher.total = ends["sample"]
+        (ck / f"in.{k}.lmp").write_text(render(case, **names, resume=resume, pause_after_steady=pause,
+                                               extra_steady=control["extra_steady"]))
         cmd = lammps.command(ranks, f"in.{k}.lmp", f"log.{k}.lammps", lmp=lmp_path)
         def watch(text: str) -> None:
             lammps.prune_restarts(ck, KEEP_RESTARTS)
@@ -294,11 +336,25 @@ def simulate_case(case, workdir: str | Path, *, outputs: list[str], lmp: str | N
 
         rc, log_text, stderr, wall = lammps.launch(cmd, ck, f"log.{k}.lammps", watch=watch)
         walls[k] = wall
-        cause = _cause(log_text, rc)
+        cause = lammps.failure_cause(log_text, rc, HALTS,
+                                     done_marker="GRANFLOW-PAUSE" if pause else "GRANFLOW-DONE")
         if cause is not None and resume and "Step" not in log_text:
             # the newest restart file is unreadable (killed while it was written): drop it
             (ck / resume["file"]).unlink()
             segments.pop()
+            continue
+        if cause is None and pause:  # the steady phase's end: judge its last window
+            logs = [(ck / f"log.{i}.lammps").read_text(errors="replace") for i in range(k + 1)]
+            judged = _judge_steady(case, _merge_thermo(ends, logs, [s["start"] for s in segments],
+                                                       case.derived["dt"]))
+            judged["extra_steady_s"] = control["extra_steady"] * case.derived["dt"]
+            control["chunks"].append(judged)
+            if (judged["verdict"] != "unsteady"
+                    or control["extra_steady"] + limits["chunk"] > limits["max_extra"]):
+                control["decided"] = True
+            else:
+                control["extra_steady"] += limits["chunk"]
+            _save_state(ck, key, segments, control)
             continue
         if cause is None:
             break
@@ -308,7 +364,7 @@ def simulate_case(case, workdir: str | Path, *, outputs: list[str], lmp: str | N
     starts = [s["start"] for s in segments] + [None]
     logs = [(ck / f"log.{i}.lammps").read_text(errors="replace") if (ck / f"log.{i}.lammps").exists()
             else "" for i in range(len(segments))]
-    thermo = _merge_thermo(case, logs, starts[:-1])
+    thermo = _merge_thermo(ends, logs, starts[:-1], case.derived["dt"])
     cause = check_thermo(thermo, n)
     if cause is not None:
         shutil.rmtree(ck, ignore_errors=True)
@@ -316,7 +372,8 @@ def simulate_case(case, workdir: str | Path, *, outputs: list[str], lmp: str | N
                       outputs, tail)
     for name in outputs:  # particles.dump <- checkpoint/particles.<k>.dump, ...
         stem, _, ext = name.partition(".")
-        parts = [(ck / f"{stem}.{i}.{ext}", starts[i + 1]) for i in range(len(segments))]
+        parts = [(ck / f"{stem}.{i}.{ext}", starts[i + 1], starts[i] * case.derived["dt"])
+                 for i in range(len(segments))]
         lammps.merge_dumps([p for p in parts if p[0].exists()], workdir / name)
     text = "".join(f"# ---- granflow: segment {i}"
                    + (f", resumed from {s['restart']} at step {s['start']}" if s["restart"] else "")
@@ -334,6 +391,24 @@ def simulate_case(case, workdir: str | Path, *, outputs: list[str], lmp: str | N
     summary["restart_every"] = restart_every(case)
     summary["steps_computed"] = sum(p["last_step"] - p["start_step"] for p in per)
     summary["segments"] = per
+    from .stationarity import steady_record
+
+    summary["steady"] = steady_record(thermo, {"case": case.name, "flow": case.flow,
+                                               "parameters": case.parameters})
+    if limits is not None:
+        last = control["chunks"][-1] if control["chunks"] else {}
+        summary["steady_control"] = {
+            "t_steady_max_s": limits["t_steady_max"],
+            "chunk_s": limits["chunk"] * case.derived["dt"],
+            "t_steady_s": (case.derived["steps"]["steady"] + control["extra_steady"])
+                          * case.derived["dt"],
+            "verdict": last.get("verdict"),
+            "reason": last.get("reason"),
+            "time_to_steady_s": ((case.derived["steps"]["steady"] + control["extra_steady"])
+                                 * case.derived["dt"] if last.get("verdict") == "steady"
+                                 else float("nan")),
+            "capped": last.get("verdict") == "unsteady",
+            "chunks": control["chunks"]}
     shutil.rmtree(ck, ignore_errors=True)
     return summary, thermo
 

@@ -59,6 +59,7 @@ COMMON_DEFAULTS: dict[str, Any] = {
     "roughness": 0.15,
     "contacts": False,
     "restart_every_s": 0.05,
+    "t_steady_max": None,
 }
 FLOW_DEFAULTS: dict[str, dict[str, Any]] = {
     "couette": {"V": 0.1, "P": 200.0},

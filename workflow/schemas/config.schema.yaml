@@ -123,7 +123,7 @@ $defs:
     enum: [d, rho_p, mu, restitution, kappa, kn, kt_ratio, gamma_t_ratio, steps_per_collision,
            dt, unsafe_allow_large_dt, lx_d, ly_d, h_d, V, P, theta, size_ratio, fraction_large,
            t_prepare, t_steady, t_sample, n_snapshots, ranks, g, roughness, contacts,
-           restart_every_s]
+           restart_every_s, t_steady_max]
   coarse_grain:
     type: object
     additionalProperties: false
@@ -167,3 +167,4 @@ $defs:
       roughness: {type: number, minimum: 0, maximum: 0.5, description: "z jitter of wall grains, diameters (default 0.15)"}
       contacts: {type: boolean, description: "also dump contacts (implied by the contact stress method)"}
       restart_every_s: {type: [number, "null"], minimum: 0, description: "simulated time between LAMMPS restart files, s (default 0.05; 0 or null: none); a killed simulate resumes from the last"}
+      t_steady_max: {type: [number, "null"], exclusiveMinimum: 0, description: "steady control: lengthen the steady phase by t_sample at a time until the last t_sample of it is steady (granflow.stationarity.assess_phase), at most to this, s (default null: t_steady as given)"}
