@@ -18,6 +18,11 @@ next one's first step; a lone segment is hard-linked), their logs concatenated i
 log.lammps and their thermo rows merged the same way; checkpoint/ is removed. A
 restart file cut by a kill is dropped and the one before it used.
 
+Steady control (case parameter t_steady_max above t_steady): segments pause at the end
+of the steady phase; `assess_phase` (granflow.stationarity) on its last t_sample decides
+whether the next segment lengthens it by one chunk (t_sample of steps) or samples; the
+decisions go into run.yaml under `steady_control` (docs/interfaces.md).
+
 `granflow simulate` first runs the integration check of granflow.integration (binary
 collisions of the case's contact law at its dt, collision.lmp / collision.log): a dt that
 integrates them inaccurately (t_c/5, forced past validation) fails before the run with
