@@ -171,3 +171,23 @@ def test_killed_run_resumes_from_its_last_restart(tmp_path, uninterrupted, phase
     assert "Resetting peratom fix info from restart file:\n  fix style: NEIGH_HISTORY" in log
     if phase == "sample":
         _assert_same_within_noise(case, ref, _profiles(folder))
+
+
+def test_half_written_restart_file_is_dropped(tmp_path, uninterrupted):
+    """Killed while writing a restart file: the next attempt cannot read it, drops it and
+    resumes from the one before; the case still ends with every snapshot."""
+    case, _, _, _, ref_folder = uninterrupted
+    ends, every = phase_ends(case), restart_every(case)
+    folder = tmp_path / "cut"
+    write_case_yaml(case, folder / "case.yaml")
+    _kill_at(folder, ends["steady"] + 3 * every)
+    found = lammps.restart_files(folder / simulate.CHECKPOINT_DIR)
+    assert len(found) >= 2  # older ones are pruned every poll (0.5 s) while lmp runs
+    (older, _), (newest, path) = found[-2:]
+    path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+    assert simulate.main([str(folder / "case.yaml")]) == 0
+    run = yaml.safe_load((folder / "run.yaml").read_text())
+    assert [(s["start_step"], s["restart"]) for s in run["segments"]] == [
+        (0, None), (older, f"restart.{older}")]
+    lines = (folder / "particles.dump").read_text().count("ITEM: TIMESTEP")
+    assert lines == case.parameters["n_snapshots"]
