@@ -99,6 +99,8 @@ import numpy as np
 import xarray as xr
 import yaml
 
+from granflow import settings as _settings
+
 SPLITS = ("train", "val", "test_interp", "test_extrap")
 EXCLUDED = "excluded"  # split of an arrested case (see "Arrested cases")
 
@@ -108,25 +110,9 @@ PROFILE_VARS = (
     "p", "tau", "mu", "gamma_dot", "I", "T", "d_mean",
 )
 
-DEFAULT_SPLIT_RULES = {
-    "test_extrap": "edges",
-    "test_interp_fraction": 0.2,
-    "extrap_fraction": 0.25,
-    "val_fraction": 0.15,
-    "min_train_per_study": 2,
-    "exclude_params": ["seed"],
-    "assign": {},
-}
-
-DEFAULT_CONFIG = {
-    "n_xi": 64,
-    "wall_layer_d": 2.0,
-    "extent_phi_fraction": 0.5,
-    "I_floor": 1e-6,
-    "arrested_I": 1e-4,
-    "seed": 0,
-    "split": DEFAULT_SPLIT_RULES,
-}
+# the defaults are the config schema's (workflow/schemas/config.schema.yaml, their one owner)
+DEFAULT_CONFIG = _settings.defaults("dataset")
+DEFAULT_SPLIT_RULES = DEFAULT_CONFIG["split"]
 
 
 # ----------------------------------------------------------------------------- geometry

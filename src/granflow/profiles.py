@@ -54,9 +54,12 @@ import numpy as np
 import pandas as pd
 
 from granflow import cg
+from granflow import settings as _settings
 
 __all__ = ["coarse_grain", "read_particles", "read_contacts", "derive", "write_profiles", "plot_profiles", "main"]
 
+# coarse-graining defaults: the config schema's (granflow.settings, their one owner)
+_CG = _settings.defaults("coarse_grain")
 PARTICLE_COLUMNS = ["step", "time", "id", "x", "y", "z", "vx", "vy", "vz", "diameter", "mass", "frozen"]
 VIRIAL_COLUMNS = ["sxx", "syy", "szz", "sxy", "sxz", "syz"]
 CONTACT_COLUMNS = ["step", "i", "j", "fx", "fy", "fz", "dx", "dy", "dz"]
@@ -171,11 +174,11 @@ def coarse_grain(
     meta: dict,
     contacts: pd.DataFrame | None = None,
     *,
-    kernel: str = "gaussian",
-    width_d: float = 1.0,
-    stress: str = "virial",
-    weighting: str = "point",
-    n_blocks: int = 5,
+    kernel: str = _CG["kernel"],
+    width_d: float = _CG["width_d"],
+    stress: str = _CG["stress"],
+    weighting: str = _CG["weighting"],
+    n_blocks: int = _CG["n_blocks"],
     dz_d: float | None = None,
     cutoff: float | None = None,
     t_start: float | None = None,
@@ -405,12 +408,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("-o", "--output", required=True, help="profiles.nc to write")
     ap.add_argument("--contacts", help="contacts.parquet (needed for --stress contact)")
     ap.add_argument("--case", help="case.yaml: its resolved parameters become attributes")
-    ap.add_argument("--kernel", default="gaussian", choices=sorted(cg.KERNELS))
-    ap.add_argument("--width-d", type=float, default=1.0, help="kernel width in mean diameters (default 1)")
+    ap.add_argument("--kernel", default=_CG["kernel"], choices=sorted(cg.KERNELS))
+    ap.add_argument("--width-d", type=float, default=_CG["width_d"],
+                    help=f"kernel width in mean diameters (default {_CG['width_d']:g})")
     ap.add_argument("--dz-d", type=float, default=None, help="grid spacing in mean diameters (default per kernel)")
-    ap.add_argument("--stress", default="virial", choices=["virial", "contact"])
-    ap.add_argument("--weighting", default="point", choices=["point", "volume"])
-    ap.add_argument("--n-blocks", type=int, default=5)
+    ap.add_argument("--stress", default=_CG["stress"], choices=["virial", "contact"])
+    ap.add_argument("--weighting", default=_CG["weighting"], choices=["point", "volume"])
+    ap.add_argument("--n-blocks", type=int, default=_CG["n_blocks"])
     ap.add_argument("--t-start", type=float, default=None, help="start of the steady window (s)")
     ap.add_argument("--t-end", type=float, default=None, help="end of the steady window (s)")
     ap.add_argument("--plot", help="profiles.png to draw")

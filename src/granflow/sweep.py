@@ -31,102 +31,38 @@ from typing import Any
 
 import yaml
 
+from granflow import settings
+from granflow.errors import InputError
+from granflow.settings import ConfigError
+
 FLOWS = ("couette", "gravity_shear", "chute", "bidisperse_shear")
 PLATE_FLOWS = ("couette", "gravity_shear", "bidisperse_shear")
 GRAVITY_FLOWS = ("gravity_shear", "chute", "bidisperse_shear")
 PHI_0 = 0.6  # volume fraction assumed for the chute's basal pressure scale
 
-COMMON_DEFAULTS: dict[str, Any] = {
-    "d": 1.0e-3,
-    "rho_p": 2500.0,
-    "mu": 0.5,
-    "restitution": 0.9,
-    "kappa": 1.0e4,
-    "kn": None,
-    "kt_ratio": 2.0 / 7.0,
-    "gamma_t_ratio": 0.5,
-    "steps_per_collision": 50,
-    "dt": None,
-    "unsafe_allow_large_dt": False,
-    "lx_d": 10.0,
-    "ly_d": 8.0,
-    "h_d": 12.0,
-    "t_prepare": 0.05,
-    "t_steady": 0.2,
-    "t_sample": 0.1,
-    "n_snapshots": 10,
-    "ranks": 1,
-    "roughness": 0.15,
-    "contacts": False,
-}
+# the parameter defaults are the schema's (workflow/schemas/config.schema.yaml, the one
+# owner); a flow takes those of the parameters that apply to it
+_FLOW_KEYS = {"V", "P", "g", "theta", "size_ratio", "fraction_large"}
+_PARAMETER_DEFAULTS = settings.defaults("parameters")
+COMMON_DEFAULTS: dict[str, Any] = {k: v for k, v in _PARAMETER_DEFAULTS.items()
+                                   if k not in _FLOW_KEYS}
 FLOW_DEFAULTS: dict[str, dict[str, Any]] = {
-    "couette": {"V": 0.1, "P": 200.0},
-    "gravity_shear": {"V": 0.1, "P": 200.0, "g": 9.81},
-    "chute": {"theta": 24.0, "g": 9.81},
-    "bidisperse_shear": {"V": 0.1, "P": 200.0, "g": 9.81, "size_ratio": 1.5,
-                         "fraction_large": 0.5},
+    "couette": {k: _PARAMETER_DEFAULTS[k] for k in ("V", "P")},
+    "gravity_shear": {k: _PARAMETER_DEFAULTS[k] for k in ("V", "P", "g")},
+    "chute": {k: _PARAMETER_DEFAULTS[k] for k in ("theta", "g")},
+    "bidisperse_shear": {k: _PARAMETER_DEFAULTS[k]
+                         for k in ("V", "P", "g", "size_ratio", "fraction_large")},
 }
 
 STEPS_PER_COLLISION_MIN = 10.0
 
 
-class ConfigError(ValueError):
-    """A config that cannot run; the message names the key and the study."""
-
-
-def schema_path() -> Path:
-    """The JSON schema in workflow/schemas (the package lives in src/ of the same repo)."""
-    here = Path(__file__).resolve()
-    for parent in here.parents:
-        candidate = parent / "workflow" / "schemas" / "config.schema.yaml"
-        if candidate.exists():
-            return candidate
-    raise FileNotFoundError("workflow/schemas/config.schema.yaml not found above " + str(here))
-
-
-def _where(config: dict, path: list) -> str:
-    """Human-readable location of a schema error: 'studies[1] (name 'chute') base.theta'."""
-    parts: list[str] = []
-    node: Any = config
-    for i, key in enumerate(path):
-        if isinstance(key, int):
-            parts[-1] = f"{parts[-1]}[{key}]" if parts else f"[{key}]"
-            if i >= 1 and path[i - 1] == "studies" and isinstance(node, list):
-                name = node[key].get("name") if isinstance(node[key], dict) else None
-                if name:
-                    parts[-1] += f" (study {name!r})"
-        else:
-            parts.append(str(key))
-        try:
-            node = node[key]
-        except (KeyError, IndexError, TypeError):
-            node = None
-    return ".".join(parts) or "<top level>"
+schema_path = settings.schema_path
 
 
 def validate_schema(config: dict) -> None:
     """Check `config` against workflow/schemas/config.schema.yaml; raise ConfigError."""
-    import jsonschema
-
-    schema = yaml.safe_load(schema_path().read_text())
-    validator = jsonschema.Draft202012Validator(schema)
-    errors = sorted(validator.iter_errors(config), key=lambda e: list(e.absolute_path))
-    if not errors:
-        return
-    lines = []
-    for err in errors:
-        path = list(err.absolute_path)
-        where = _where(config, path)
-        if err.validator == "additionalProperties":
-            extra = sorted(set(err.instance) - set(err.schema.get("properties", {})))
-            msg = f"unknown key(s) {', '.join(map(repr, extra))}"
-        elif err.validator == "propertyNames":
-            msg = f"unknown parameter {err.instance!r}"
-            where = _where(config, path)
-        else:
-            msg = err.message
-        lines.append(f"config {where}: {msg}")
-    raise ConfigError("invalid config:\n  " + "\n  ".join(lines))
+    settings.validate(config)
 
 
 @dataclass(frozen=True)
@@ -344,35 +280,49 @@ def derive(flow: str, p: dict[str, Any], where: str = "") -> dict[str, Any]:
     }
 
 
-def _resolve(study: dict, defaults: dict, values: dict, seed: int) -> dict[str, Any]:
+def _resolve(study: dict, defaults: dict, values: dict, seed: int) -> tuple[dict, dict]:
+    """A case's parameters, and where each came from (for messages)."""
     flow = study["flow"]
     p = dict(COMMON_DEFAULTS)
     p.update(FLOW_DEFAULTS[flow])
+    origin = {k: f"{k} (default)" for k in p}
     allowed = applicable_parameters(flow)
-    for source_name, source in (("defaults", defaults), (f"studies ({study['name']!r}).base",
-                                                         study.get("base") or {}),
-                                (f"studies ({study['name']!r}).vary", values)):
+    for source_name, source in (("defaults", defaults), ("base", study.get("base") or {}),
+                                ("vary", values)):
         for key, value in source.items():
             if key not in allowed:
                 if source_name == "defaults":
                     continue  # shared defaults may name keys other flows use
                 raise ConfigError(
-                    f"config {source_name}.{key}: parameter {key!r} does not apply to "
-                    f"flow {flow!r} (it takes {', '.join(sorted(allowed))})")
+                    f"config studies ({study['name']!r}).{source_name}.{key}: parameter "
+                    f"{key!r} does not apply to flow {flow!r} (it takes "
+                    f"{', '.join(sorted(allowed))})")
             p[key] = value
+            origin[key] = f"{source_name}.{key}"
     p["seed"] = seed
-    return p
+    return p, origin
+
+
+def _caps(config: dict) -> tuple[int, float]:
+    top = settings.defaults("top")
+    return (config.get("max_particles", top["max_particles"]),
+            config.get("max_atom_steps", top["max_atom_steps"]))
 
 
 def expand(config: dict) -> list[Case]:
-    """Validate `config` and return its cases in a deterministic order."""
-    validate_schema(config)
+    """Validate `config` and return its cases in a deterministic order.
+
+    Every case is validated again after expansion (defaults + base + vary) against the
+    parameter schema, its derived quantities are computed (dt against t_c/10), and its
+    size is held against `max_particles` and `max_atom_steps`: all before any job."""
+    settings.validate(config)
     defaults = config.get("defaults") or {}
-    cg_top = config.get("coarse_grain") or {}
+    cg_top = settings.merge(settings.defaults("coarse_grain"), config.get("coarse_grain") or {})
+    max_particles, max_atom_steps = _caps(config)
     cases: list[Case] = []
     names: set[str] = set()
     study_names: set[str] = set()
-    for study in config["studies"]:
+    for index, study in enumerate(config["studies"]):
         if study["name"] in study_names:
             raise ConfigError(f"config studies: study name {study['name']!r} is used twice")
         study_names.add(study["name"])
@@ -381,36 +331,64 @@ def expand(config: dict) -> list[Case]:
         for combo in itertools.product(*(vary[k] for k in keys)):
             values = dict(zip(keys, combo))
             for seed in study.get("seeds") or [1]:
-                params = _resolve(study, defaults, values, seed)
+                params, origin = _resolve(study, defaults, values, seed)
                 label = "_".join([f"{k}~{_fmt(v)}" for k, v in values.items()]
                                  + [f"seed~{seed}"])
                 name = f"{study['name']}/{label}"
+                where = f"config studies[{index}] (study {study['name']!r}) case {name}"
                 if name in names:
-                    raise ConfigError(f"config studies ({study['name']!r}): case {name} twice")
+                    raise ConfigError(f"{where}: the case name occurs twice")
                 names.add(name)
-                cg = {"kernel": "gaussian", "width_d": 1.0, "stress": "virial",
-                      "weighting": "point", "n_blocks": 5}
-                cg.update(cg_top)
-                cg.update(study.get("coarse_grain") or {})
+                settings.check_parameters(params, where, lambda k: origin.get(k, k))
+                cg = settings.merge(cg_top, study.get("coarse_grain") or {})
                 case = Case(name, study["name"], study["flow"], seed, params, values, cg)
-                case.derived  # raises ConfigError on unsafe settings, before any job runs
+                dv = case.derived  # raises ConfigError on unsafe settings, before any job runs
+                if dv["n_particles"] > max_particles:
+                    raise ConfigError(
+                        f"{where}: {dv['n_particles']} grains exceed max_particles = "
+                        f"{max_particles:g} (lx_d, ly_d, h_d = {params['lx_d']:g}, "
+                        f"{params['ly_d']:g}, {params['h_d']:g}); raise max_particles in the "
+                        "config to run it")
+                if dv["atom_steps"] > max_atom_steps:
+                    raise ConfigError(
+                        f"{where}: {dv['atom_steps']:.3g} atom-steps exceed max_atom_steps = "
+                        f"{max_atom_steps:.3g} ({dv['n_particles']} grains x "
+                        f"{sum(dv['steps'].values())} steps); raise max_atom_steps in the "
+                        "config to run it")
                 cases.append(case)
     return cases
 
 
 def load(path: str | Path) -> dict:
-    with open(path) as fh:
-        config = yaml.safe_load(fh)
+    """Read a config file; a missing file or a YAML error is a ConfigError naming it."""
+    try:
+        with open(path) as fh:
+            config = yaml.safe_load(fh)
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read the config ({exc.strerror})") from None
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        at = f" line {mark.line + 1} column {mark.column + 1}" if mark else ""
+        raise ConfigError(f"{path}:{at} not valid YAML ({getattr(exc, 'problem', exc)})") \
+            from None
     if not isinstance(config, dict):
         raise ConfigError(f"{path}: a config must be a mapping with a `studies` list")
     return config
 
 
+def resolve(path: str | Path, *, default_config: bool = True) -> dict:
+    """The config the workflow runs for `snakemake --configfile path`: the file merged
+    over config/config.yaml (the Snakefile's `configfile:`), unless default_config=False."""
+    config = load(path)
+    if default_config and Path(path).resolve() != settings.default_config_path().resolve():
+        config = settings.with_default_config(config)
+    return config
+
+
 def write_case_yaml(case: Case, path: str | Path) -> None:
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(str(path) + ".tmp")
-    tmp.write_text(yaml.safe_dump(case.to_yaml_dict(), sort_keys=False))
-    tmp.replace(path)
+    from granflow.atomic import write_text
+
+    write_text(path, yaml.safe_dump(case.to_yaml_dict(), sort_keys=False))
 
 
 def main(argv: list[str]) -> int:
@@ -420,17 +398,22 @@ def main(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(prog="granflow cases", description=__doc__.split("\n")[0])
     ap.add_argument("config", help="config YAML")
     ap.add_argument("--case", help="print the case.yaml of this case")
+    ap.add_argument("--no-default-config", action="store_true",
+                    help="resolve the file alone; by default it is merged over "
+                         "config/config.yaml, as `snakemake --configfile FILE` does")
     args = ap.parse_args(argv)
     try:
-        cases = expand(load(args.config))
-    except ConfigError as exc:
-        print(f"granflow: {exc}", file=sys.stderr)
-        return 1
+        cases = expand(resolve(args.config, default_config=not args.no_default_config))
+        if args.case:
+            match = [c for c in cases if c.name == args.case]
+            if not match:
+                raise InputError(f"no case {args.case!r} in {args.config} (cases: "
+                                 f"{', '.join(c.name for c in cases[:5])}"
+                                 f"{', ...' if len(cases) > 5 else ''})")
+    except InputError as exc:
+        print(f"granflow cases: {exc}", file=sys.stderr)
+        return exc.exit_code
     if args.case:
-        match = [c for c in cases if c.name == args.case]
-        if not match:
-            print(f"granflow: no case {args.case!r} in {args.config}", file=sys.stderr)
-            return 1
         print(yaml.safe_dump(match[0].to_yaml_dict(), sort_keys=False))
         return 0
     for c in cases:

@@ -45,39 +45,15 @@ import torch
 import xarray as xr
 
 from granflow import baselines as bl
+from granflow import settings as _settings
 from granflow.fno import FNO1d, count_parameters
 
 CREEP_I = 1e-3
 RESOLVED_SNR = 2.0  # a creeping point counts as resolved when I >= RESOLVED_SNR * I_sem
 
-DEFAULT_CONFIG = {
-    "direction": "inverse",
-    "inputs": None,          # None: from direction
-    "outputs": None,
-    "modes": 12,
-    "width": 32,
-    "n_layers": 4,
-    "padding": 0.25,
-    "epochs": 500,
-    "lr": 3e-3,
-    "scheduler": "cosine",   # cosine | step | none
-    "step_size": None,       # step scheduler: epochs // 4 when None
-    "gamma": 0.5,
-    "batch_size": 8,
-    "weight_decay": 1e-4,
-    "seed": 0,
-    "num_threads": 2,
-    "select_best": True,     # keep the epoch with the lowest val loss, when val is not empty
-    "mlp_hidden": [64, 64],
-    "mlp_epochs": None,      # None: same as epochs
-    "mu_I_fit_min_I": 1e-3,  # fit mu(I) on train points with I above this (the flowing zone)
-    "mu_I_fit_flows": None,  # fit mu(I) only on training cases of these flows (None: all)
-    "loss_min_snr": 0.0,     # > 0: leave target points with |v| < loss_min_snr * v_sem out of the loss
-    "cv_folds": 0,           # 0: off; k >= 2: k-fold over training cases; "loco": leave one case out
-    "cv_grid": {},           # {train key: [values]}: pick the combination with the best CV score
-    "cv_metric": "rel_l2",   # rel_l2 (FNO CV rel L2) | goal (max of the CV ratios / goal ratios)
-    "inference_repeats": 20,
-}
+# every key, its type, range and default: the config schema (workflow/schemas/
+# config.schema.yaml, their one owner; granflow.settings reads it)
+DEFAULT_CONFIG = _settings.defaults("train")
 
 TASKS = {
     "inverse": (["mu", "p_star", "phi", "xi"], ["log10_I"]),

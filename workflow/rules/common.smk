@@ -1,14 +1,19 @@
 # Helpers that turn the config into cases, wildcards and inputs.
 import re
 
+from granflow import settings
 from granflow.render import template_files, templates_dir, wants_contacts
 from granflow.sweep import ConfigError, expand as expand_cases
 
 
+# every check of the config (each expanded case included) runs here, before any job;
+# then the schema (the one owner of every default) fills the defaults of every section,
+# so the rules pass complete settings to the library
 try:
     CASES = {c.name: c for c in expand_cases(config)}
 except ConfigError as exc:
     raise WorkflowError(str(exc)) from None
+config.update(settings.fill(config))
 
 RESULTS = config.get("results", "results")
 CASE_NAMES = list(CASES)

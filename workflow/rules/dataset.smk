@@ -11,9 +11,9 @@ rule dataset:
     wildcard_constraints:
         grid="|_fine",
     params:
-        settings=lambda wc: config.get("dataset", {}),
+        settings=lambda wc: config["dataset"],
         # the resolution study: profiles on a grid twice as fine, resampled on 2x as many xi
-        n_xi=lambda wc: config.get("dataset", {}).get("n_xi", 32) * (2 if wc.grid else 1),
+        n_xi=lambda wc: config["dataset"]["n_xi"] * (2 if wc.grid else 1),
     log:
         "logs/dataset/dataset{grid}.log",
     benchmark:

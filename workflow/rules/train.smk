@@ -22,7 +22,7 @@ rule train:
         curves=report(f"{RESULTS}/model/training.png", caption="../report/training.rst",
                       category="Closure"),
     params:
-        settings=lambda wc: config.get("train", {}),
+        settings=lambda wc: config["train"],
         outdir=f"{RESULTS}/model",
     log:
         "logs/train/train.log",

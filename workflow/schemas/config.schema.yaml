@@ -12,6 +12,16 @@ properties:
     type: string
     default: results
     description: folder that receives every output
+  max_particles:
+    type: integer
+    minimum: 1
+    default: 200000
+    description: largest grain count of a case; a bigger case is refused unless the config raises this
+  max_atom_steps:
+    type: number
+    exclusiveMinimum: 0
+    default: 1.0e+10
+    description: largest atom-steps (grains x steps) of a case; a bigger case is refused unless the config raises this
   defaults:
     $ref: "#/$defs/parameters"
     description: base parameters shared by every study (a study's `base` wins)
@@ -61,10 +71,47 @@ properties:
       seed: {type: integer, default: 0}
       split:
         type: object
-        description: rules that assign whole cases to train / val / test_interp / test_extrap
+        additionalProperties: false
+        description: rules that assign whole cases to train / val / test_interp / test_extrap (granflow.dataset)
+        properties:
+          test_extrap: {enum: [edges, none], default: edges}
+          test_interp_fraction: {type: number, minimum: 0, maximum: 1, default: 0.2}
+          extrap_fraction: {type: number, minimum: 0, maximum: 1, default: 0.25}
+          val_fraction: {type: number, minimum: 0, maximum: 1, default: 0.15}
+          min_train_per_study: {type: integer, minimum: 0, default: 2}
+          exclude_params: {type: array, items: {type: string}, default: [seed]}
+          assign: {type: object, additionalProperties: {enum: [train, val, test_interp, test_extrap, excluded]}, default: {}}
   train:
     type: object
+    additionalProperties: false
     description: FNO and baseline settings (granflow.train documents every key)
+    properties:
+      direction: {enum: [inverse, forward], default: inverse}
+      inputs: {type: [array, "null"], items: {type: string}, minItems: 1, default: null, description: "null: from direction"}
+      outputs: {type: [array, "null"], items: {type: string}, minItems: 1, default: null}
+      modes: {type: integer, minimum: 1, default: 12}
+      width: {type: integer, minimum: 1, default: 32}
+      n_layers: {type: integer, minimum: 1, default: 4}
+      padding: {type: number, minimum: 0, default: 0.25}
+      epochs: {type: integer, minimum: 1, default: 500}
+      lr: {type: number, exclusiveMinimum: 0, default: 3.0e-3}
+      scheduler: {enum: [cosine, step, none], default: cosine}
+      step_size: {type: [integer, "null"], minimum: 1, default: null, description: "step scheduler: epochs // 4 when null"}
+      gamma: {type: number, exclusiveMinimum: 0, maximum: 1, default: 0.5}
+      batch_size: {type: integer, minimum: 1, default: 8}
+      weight_decay: {type: number, minimum: 0, default: 1.0e-4}
+      seed: {type: integer, default: 0}
+      num_threads: {type: integer, minimum: 1, default: 2}
+      select_best: {type: boolean, default: true, description: "keep the epoch with the lowest val loss, when val is not empty"}
+      mlp_hidden: {type: array, items: {type: integer, minimum: 1}, default: [64, 64]}
+      mlp_epochs: {type: [integer, "null"], minimum: 1, default: null, description: "null: same as epochs"}
+      mu_I_fit_min_I: {type: number, minimum: 0, default: 1.0e-3}
+      mu_I_fit_flows: {type: [array, "null"], items: {enum: [couette, gravity_shear, chute, bidisperse_shear]}, default: null}
+      loss_min_snr: {type: number, minimum: 0, default: 0.0}
+      cv_folds: {oneOf: [{type: integer, enum: [0]}, {type: integer, minimum: 2}, {const: loco}], default: 0}
+      cv_grid: {type: object, additionalProperties: {type: array, minItems: 1}, default: {}}
+      cv_metric: {enum: [rel_l2, goal], default: rel_l2}
+      inference_repeats: {type: integer, minimum: 1, default: 20}
   resolution_study:
     type: boolean
     default: true
@@ -137,30 +184,30 @@ $defs:
     propertyNames:
       $ref: "#/$defs/parameter_names"
     properties:
-      d: {type: number, exclusiveMinimum: 0, description: "diameter of the (small) flowing grains, m (default 1e-3)"}
-      rho_p: {type: number, exclusiveMinimum: 0, description: "grain material density, kg/m^3 (default 2500)"}
-      mu: {type: number, minimum: 0, description: "contact friction coefficient (default 0.5)"}
-      restitution: {type: number, exclusiveMinimum: 0, maximum: 1, description: "normal restitution of the lightest pair; sets gamma_n (default 0.9)"}
-      kappa: {type: number, exclusiveMinimum: 0, description: "stiffness number kn/(P_ref d); sets kn unless kn is given (default 1e4)"}
-      kn: {type: [number, "null"], exclusiveMinimum: 0, description: "normal stiffness, N/m (overrides kappa)"}
-      kt_ratio: {type: number, minimum: 0, description: "kt/kn (default 2/7)"}
-      gamma_t_ratio: {type: number, minimum: 0, description: "gamma_t/gamma_n (default 0.5, LAMMPS' NULL)"}
-      steps_per_collision: {type: number, exclusiveMinimum: 0, description: "t_c/dt (default 50); below 10 is refused"}
-      dt: {type: [number, "null"], exclusiveMinimum: 0, description: "explicit time step, s (overrides steps_per_collision)"}
-      unsafe_allow_large_dt: {type: boolean, description: "skip the dt <= t_c/10 check (stability tests only)"}
-      lx_d: {type: number, exclusiveMinimum: 0, description: "periodic length in x, diameters (default 10)"}
-      ly_d: {type: number, exclusiveMinimum: 0, description: "periodic length in y, diameters (default 8)"}
-      h_d: {type: number, exclusiveMinimum: 0, description: "packed bed height, diameters (default 12)"}
-      V: {type: number, minimum: 0, description: "plate speed in x, m/s (plate flows)"}
-      P: {type: number, exclusiveMinimum: 0, description: "normal stress on the plate, Pa (plate flows)"}
-      theta: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 90, description: "chute inclination, degrees"}
-      size_ratio: {type: number, minimum: 1, description: "d_large/d (bidisperse)"}
-      fraction_large: {type: number, minimum: 0, maximum: 1, description: "number fraction of large grains (bidisperse)"}
-      t_prepare: {type: number, exclusiveMinimum: 0, description: "settling/compaction time, s"}
-      t_steady: {type: number, minimum: 0, description: "time run to steady state before sampling, s"}
-      t_sample: {type: number, exclusiveMinimum: 0, description: "sampling window, s"}
-      n_snapshots: {type: integer, minimum: 2, description: "snapshots dumped over the sampling window"}
-      ranks: {type: integer, minimum: 1, description: "MPI ranks for lmp (default 1)"}
-      g: {type: number, minimum: 0, description: "gravitational acceleration, m/s^2 (default 9.81; flows with gravity)"}
-      roughness: {type: number, minimum: 0, maximum: 0.5, description: "z jitter of wall grains, diameters (default 0.15)"}
-      contacts: {type: boolean, description: "also dump contacts (implied by the contact stress method)"}
+      d: {type: number, exclusiveMinimum: 0, default: 1.0e-3, description: "diameter of the (small) flowing grains, m"}
+      rho_p: {type: number, exclusiveMinimum: 0, default: 2500.0, description: "grain material density, kg/m^3"}
+      mu: {type: number, minimum: 0, default: 0.5, description: "contact friction coefficient"}
+      restitution: {type: number, exclusiveMinimum: 0, maximum: 1, default: 0.9, description: "normal restitution of the lightest pair; sets gamma_n"}
+      kappa: {type: number, exclusiveMinimum: 0, default: 1.0e+4, description: "stiffness number kn/(P_ref d); sets kn unless kn is given"}
+      kn: {type: [number, "null"], exclusiveMinimum: 0, default: null, description: "normal stiffness, N/m (overrides kappa)"}
+      kt_ratio: {type: number, minimum: 0, default: 0.2857142857142857, description: "kt/kn"}
+      gamma_t_ratio: {type: number, minimum: 0, default: 0.5, description: "gamma_t/gamma_n"}
+      steps_per_collision: {type: number, exclusiveMinimum: 0, default: 50, description: "t_c/dt (default 50); below 10 is refused"}
+      dt: {type: [number, "null"], exclusiveMinimum: 0, default: null, description: "explicit time step, s (overrides steps_per_collision)"}
+      unsafe_allow_large_dt: {type: boolean, default: false, description: "skip the dt <= t_c/10 check (stability tests only)"}
+      lx_d: {type: number, exclusiveMinimum: 0, default: 10.0, description: "periodic length in x, diameters"}
+      ly_d: {type: number, exclusiveMinimum: 0, default: 8.0, description: "periodic length in y, diameters"}
+      h_d: {type: number, exclusiveMinimum: 0, default: 12.0, description: "packed bed height, diameters"}
+      V: {type: number, exclusiveMinimum: 0, default: 0.1, description: "plate speed in x, m/s (plate flows)"}
+      P: {type: number, exclusiveMinimum: 0, default: 200.0, description: "normal stress on the plate, Pa (plate flows)"}
+      theta: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 90, default: 24.0, description: "chute inclination, degrees"}
+      size_ratio: {type: number, minimum: 1, default: 1.5, description: "d_large/d (bidisperse)"}
+      fraction_large: {type: number, minimum: 0, maximum: 1, default: 0.5, description: "number fraction of large grains (bidisperse)"}
+      t_prepare: {type: number, exclusiveMinimum: 0, default: 0.05, description: "settling/compaction time, s"}
+      t_steady: {type: number, minimum: 0, default: 0.2, description: "time run to steady state before sampling, s"}
+      t_sample: {type: number, exclusiveMinimum: 0, default: 0.1, description: "sampling window, s"}
+      n_snapshots: {type: integer, minimum: 2, default: 10, description: "snapshots dumped over the sampling window"}
+      ranks: {type: integer, minimum: 1, default: 1, description: "MPI ranks for lmp"}
+      g: {type: number, minimum: 0, default: 9.81, description: "gravitational acceleration, m/s^2"}
+      roughness: {type: number, minimum: 0, maximum: 0.5, default: 0.15, description: "z jitter of wall grains, diameters"}
+      contacts: {type: boolean, default: false, description: "also dump contacts (implied by the contact stress method)"}
