@@ -449,10 +449,10 @@ def test_cli_with_case_yaml(run_dir, tmp_path, capsys):
                                   tab.column("step").to_numpy() * 1e-6)
 
 
-def test_cli_error_is_one_line_exit_1(run_dir, tmp_path, capsys):
+def test_cli_error_is_one_line_exit_2(run_dir, tmp_path, capsys):
     bad = tmp_path / "cut.dump"
     _cut_last_frame(run_dir / "p.dump", bad, keep_lines_of_last=10)
-    assert main([str(bad), "-o", str(tmp_path / "p.parquet")]) == 1
+    assert main([str(bad), "-o", str(tmp_path / "p.parquet")]) == 2
     err = capsys.readouterr().err
     assert "cut.dump: frame 6 (timestep 300)" in err and "Traceback" not in err
     assert_no_output(tmp_path, "p.parquet")

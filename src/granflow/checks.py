@@ -24,6 +24,8 @@ import numpy as np
 import xarray as xr
 import yaml
 
+from granflow.atomic import atomic_path
+
 
 def bulk_mask(ds: xr.Dataset, d: float, margin_d: float = 3.5) -> np.ndarray:
     z = ds["z"].values
@@ -112,6 +114,7 @@ def check_case(profile_path: str | Path, case_yaml: str | Path, margin_d: float 
 
 def main(argv: list[str]) -> int:
     import argparse
+    import sys
 
     import pandas as pd
 
@@ -124,7 +127,11 @@ def main(argv: list[str]) -> int:
                     help="check only these case.yaml files (default: every case below runs)")
     args = ap.parse_args(argv)
     rows = []
-    listed = [Path(c) for c in args.cases] if args.cases else Path(args.runs).glob("*/*/case.yaml")
+    listed = [Path(c) for c in args.cases] if args.cases else list(Path(args.runs).glob("*/*/case.yaml"))
+    if not listed:
+        print(f"granflow checks: {args.runs}: no <study>/<case>/case.yaml below it",
+              file=sys.stderr)
+        return 2
     for case_yaml in sorted(listed):
         prof = case_yaml.parent / args.profiles
         if prof.exists():
@@ -134,6 +141,6 @@ def main(argv: list[str]) -> int:
                            "display.float_format", "{:.4g}".format):
         print(table.to_string(index=False))
     if args.output:
-        Path(args.output).parent.mkdir(parents=True, exist_ok=True)
-        table.to_csv(args.output, index=False)
+        with atomic_path(args.output) as tmp:
+            table.to_csv(tmp, index=False)
     return 0

@@ -89,6 +89,9 @@ from typing import Any, Iterable
 
 import numpy as np
 
+from granflow.atomic import atomic_path, write_text
+from granflow.errors import InputError
+
 PROFILE_FIELDS = ("vx", "phi", "mu", "I")
 FIT_PARAMS = ("mu_s", "mu_2", "I_0")
 ERROR_COLUMNS = tuple(f"rel_l2_{f}" for f in PROFILE_FIELDS) + tuple(f"rel_err_{q}" for q in FIT_PARAMS)
@@ -133,7 +136,7 @@ DEFAULT_SETTINGS: dict[str, Any] = {
 }
 
 
-class ConvergenceError(ValueError):
+class ConvergenceError(InputError):
     """A convergence block that cannot be evaluated; the message names the scene and key."""
 
 
@@ -801,9 +804,9 @@ def _fmt(v) -> str:
 def write_csv(rows: list[dict], path: str | Path) -> None:
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     if not rows:
-        Path(path).write_text("")
+        write_text(path, "")
         return
-    with open(path, "w", newline="") as fh:
+    with atomic_path(path) as tmp, open(tmp, "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=list(rows[0]))
         w.writeheader()
         for r in rows:
@@ -894,7 +897,8 @@ def plot_pareto(rows: list[dict], scene_info: dict, settings: dict, path: str | 
         fig.legend(handles, labels, loc="outside right upper", fontsize="small",
                    title="star: reference\nhollow: refined\n(plotted at the floor)", title_fontsize="x-small")
     Path(path).parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110)
 
 
 def plot_scene_profiles(p: dict, label: str, path: str | Path, loader=_open) -> None:
@@ -928,7 +932,8 @@ def plot_scene_profiles(p: dict, label: str, path: str | Path, loader=_open) -> 
         axes[i, -1].legend(fontsize="x-small", title=ch["parameter"], title_fontsize="x-small")
     fig.suptitle(f"{label}: profiles of every variant (shaded: bulk of the refined run)", fontsize="medium")
     Path(path).parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=100)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=100)
 
 
 def write_reports(p: dict, outputs: dict, loader=_open) -> tuple[list[dict], list[dict]]:
@@ -941,7 +946,7 @@ def write_reports(p: dict, outputs: dict, loader=_open) -> tuple[list[dict], lis
     recs = recommendations(p, rows)
     write_csv(rows, outputs["table"])
     write_csv(recs, outputs["recommendations"])
-    Path(outputs["recommendations_md"]).write_text(recommendations_markdown(recs, scene_info, p["settings"]))
+    write_text(outputs["recommendations_md"], recommendations_markdown(recs, scene_info, p["settings"]))
     plot_pareto(rows, scene_info, p["settings"], outputs["pareto"])
     for label, png in (outputs.get("profiles") or {}).items():
         plot_scene_profiles(p, label, png, loader)
@@ -981,7 +986,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--plan", action="store_true", help="print the resolved plan (JSON) and stop")
     args = ap.parse_args(argv)
     try:
-        config = sweep.load(args.config)
+        config = sweep.resolve(args.config)  # merged over config/config.yaml, as Snakemake does
         conv = config.pop("convergence", None)
         if not conv:
             raise ConvergenceError(f"{args.config}: no `convergence:` block")
@@ -995,9 +1000,10 @@ def main(argv: list[str] | None = None) -> int:
         if missing:
             raise ConvergenceError(f"{len(missing)} profiles.nc missing, e.g. {missing[0]}: run the workflow first")
         write_reports(p, report_paths(args.outdir or f"{results}/reports", p["scenes"]))
-    except (ConvergenceError, sweep.ConfigError, OSError) as exc:
-        print(f"granflow convergence: {exc}", file=sys.stderr)
-        return 1
+    except (InputError, OSError) as exc:
+        from granflow.errors import report
+
+        return report("granflow convergence", exc)
     return 0
 
 

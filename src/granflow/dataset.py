@@ -100,6 +100,7 @@ import xarray as xr
 import yaml
 
 from granflow import settings as _settings
+from granflow.atomic import atomic_path
 
 SPLITS = ("train", "val", "test_interp", "test_extrap")
 EXCLUDED = "excluded"  # split of an arrested case (see "Arrested cases")
@@ -426,21 +427,26 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--config", default=None, help="dataset.yaml|json (keys: %s)" % ", ".join(DEFAULT_CONFIG))
     ap.add_argument("--n-xi", type=int, default=None, help="override n_xi (resolution study)")
     a = ap.parse_args(argv)
-    cfg = load_config(a.config)
-    if a.n_xi:
-        cfg["n_xi"] = a.n_xi
-    ds = build_dataset(a.profiles, a.cases, n_xi=cfg["n_xi"], wall_layer_d=cfg["wall_layer_d"],
-                       split_rules=cfg["split"], seed=cfg["seed"],
-                       extent_phi_fraction=cfg["extent_phi_fraction"], I_floor=cfg["I_floor"],
-                       arrested_I=cfg["arrested_I"], benchmark_paths=a.benchmarks or None)
+    try:
+        cfg = load_config(a.config)
+        if a.n_xi:
+            cfg["n_xi"] = a.n_xi
+        ds = build_dataset(a.profiles, a.cases, n_xi=cfg["n_xi"], wall_layer_d=cfg["wall_layer_d"],
+                           split_rules=cfg["split"], seed=cfg["seed"],
+                           extent_phi_fraction=cfg["extent_phi_fraction"], I_floor=cfg["I_floor"],
+                           arrested_I=cfg["arrested_I"], benchmark_paths=a.benchmarks or None)
+    except (OSError, ValueError, KeyError) as exc:  # bad input: exit 2, one line
+        from granflow.errors import report
+
+        return report("granflow dataset", exc)
     for name, mi, s, stopped in zip(ds["case_name"].values, ds["max_I"].values,
                                     ds["split"].values, ds["arrested"].values):
         if stopped:
             print(f"WARNING: dataset: case {name} is arrested (max I = {mi:.2g} < arrested_I = "
                   f"{cfg['arrested_I']:g}): split {s!r}, no steady flow to learn a closure from",
                   file=sys.stderr)
-    Path(a.output).parent.mkdir(parents=True, exist_ok=True)
-    ds.to_netcdf(a.output)
+    with atomic_path(a.output) as tmp:
+        ds.to_netcdf(tmp)
     counts = {s: int((ds["split"] == s).sum()) for s in SPLITS + (EXCLUDED,)}
     print(f"granflow dataset: {ds.sizes['case']} cases x {ds.sizes['xi']} xi -> {a.output}; {counts}")
     return 0

@@ -39,3 +39,26 @@ def exit_code_of(exc: BaseException) -> int:
     if isinstance(exc, (FileNotFoundError, IsADirectoryError, NotADirectoryError)):
         return EXIT_BAD_INPUT
     return EXIT_RUN_FAILED
+
+
+def report(prog: str, exc: BaseException) -> int:
+    """Print `prog: message` on one line of stderr (no traceback); return the exit code.
+
+    For a stage's main(): bad input (InputError, a ValueError or KeyError of the input,
+    a missing or unreadable file) gives 2, a failed run (RunError) 1."""
+    import sys
+
+    if isinstance(exc, OSError) and getattr(exc, "filename", None):
+        text = f"{exc.filename}: {exc.strerror or exc}"
+    elif isinstance(exc, KeyError):
+        text = f"missing key {exc}"
+    else:
+        text = str(exc)
+    text = " ".join(text.split("\n")[:1]) if "\n" in text and not isinstance(exc, GranflowError) \
+        else text
+    print(f"{prog}: {text}", file=sys.stderr)
+    if isinstance(exc, GranflowError):
+        return exc.exit_code
+    if isinstance(exc, (OSError, ValueError, KeyError, TypeError)):
+        return EXIT_BAD_INPUT
+    return EXIT_RUN_FAILED

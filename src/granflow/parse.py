@@ -86,12 +86,14 @@ import pyarrow as pa
 import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
+from granflow.errors import InputError
+
 log = logging.getLogger(__name__)
 
 __all__ = ["DumpFormatError", "parse_particles", "parse_contacts", "main"]
 
 
-class DumpFormatError(ValueError):
+class DumpFormatError(InputError):
     """A LAMMPS dump that cannot be read: the message names the file, frame and problem."""
 
 
@@ -148,8 +150,42 @@ def _open(path: Path):
     with open(path, "rb") as fh:
         magic = fh.read(2)
     if magic == b"\x1f\x8b":
-        return gzip.open(path, "rb")
+        return _Gunzip(path)
     return open(path, "rb")
+
+
+class _Gunzip:
+    """A gzip file whose `read` returns what was decompressed before a truncated end
+    (gzip raises EOFError there, losing the data of that read): `truncated` tells."""
+
+    def __init__(self, path):
+        self.fh = gzip.open(path, "rb")
+        self.truncated = False
+
+    def read(self, size: int = -1) -> bytes:
+        if self.truncated:
+            return b""
+        parts, n = [], 0
+        while size < 0 or n < size:
+            try:
+                chunk = self.fh.read1(size - n if size >= 0 else CHUNK)
+            except EOFError:
+                self.truncated = True
+                break
+            if not chunk:
+                break
+            parts.append(chunk)
+            n += len(chunk)
+        return b"".join(parts)
+
+    def close(self):
+        self.fh.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
 
 
 def _where(path, frame: Frame | int, step=None) -> str:
@@ -237,6 +273,9 @@ def _iter_frames(path: Path, kind: str) -> Iterator[Frame]:
             if de == len(buf) and de > ds and buf[de - 1] != 0x0A:
                 fr.complete = False
                 fr.problem = "the last data line is cut off (the file ends inside it)"
+            elif de == len(buf) and getattr(fh, "truncated", False):
+                fr.complete = False
+                fr.problem = "the compressed stream ends early (truncated .gz)"
             yield fr
             if not fr.complete:
                 return
@@ -641,12 +680,75 @@ def _truncated_last(path, fr: Frame, nrows: int | None, frames, allow_truncated:
 
 
 # ---------------------------------------------------------------------------------------
+# checks of the values (vectorised: one pass per column on the good path)
+
+
+def _row_where(path, frames: list[Frame], counts: list[int], row: int, column: str | None):
+    """'<file>: frame k (timestep s), line L of the file (atom line l), column c (name)'."""
+    ends = np.cumsum(counts)
+    k = int(np.searchsorted(ends, row, side="right"))
+    fr = frames[k]
+    line = row - (int(ends[k - 1]) if k else 0) + 1
+    text = f"{_where(path, fr)}, line {_file_line(path, fr.offset) + line} of the file " \
+           f"(atom line {line})"
+    if column is not None and column in fr.columns:
+        text += f", column {fr.columns.index(column) + 1} ({column})"
+    return text
+
+
+def _check_particles(path, tab: pa.Table, frames: list[Frame], counts: list[int],
+                     mapping: dict) -> None:
+    """Refuse non-finite values, non-positive diameters or masses and an atom id twice
+    in one frame; the message names the frame, the line and the column."""
+    arrays = {c: _numpy(tab.column(c)) for c in FLOAT_COLUMNS if c in mapping}
+    with np.errstate(over="ignore", invalid="ignore"):
+        total = sum(float(np.add.reduce(a)) for a in arrays.values())
+    if not np.isfinite(total):  # NaN and inf propagate through a sum (or it overflowed)
+        for c, a in arrays.items():
+            bad = ~np.isfinite(a)
+            if bad.any():
+                row = int(np.argmax(bad))
+                raise DumpFormatError(
+                    f"{_row_where(path, frames, counts, row, mapping[c])}: value {a[row]!r} "
+                    "is not finite")
+    for c in ("diameter", "mass"):
+        a = arrays[c]
+        if a.size and not a.min() > 0:
+            row = int(np.argmax(~(a > 0)))
+            raise DumpFormatError(
+                f"{_row_where(path, frames, counts, row, mapping[c])}: {c} {a[row]!r} is not "
+                "positive")
+    ids = _numpy(tab.column("id"))
+    off = 0
+    for n in counts:
+        seg = ids[off:off + n]
+        if n > 1 and not (seg[1:] > seg[:-1]).all():  # sorted (dump_modify sort id): no twins
+            order = np.argsort(seg, kind="stable")
+            srt = seg[order]
+            twin = np.flatnonzero(srt[1:] == srt[:-1])
+            if twin.size:
+                row = off + int(order[twin[0] + 1])
+                raise DumpFormatError(
+                    f"{_row_where(path, frames, counts, row, mapping['id'])}: atom id "
+                    f"{int(srt[twin[0]])} appears twice in the frame")
+        off += n
+
+
+# ---------------------------------------------------------------------------------------
 # particles
 
 
 def parse_particles(dump_path, out_path, *, metadata: dict | None = None, frozen_types=(),
-                    dt: float | None = None, allow_truncated: bool = False) -> dict:
+                    dt: float | None = None, allow_truncated: bool = False,
+                    required: tuple[str, ...] = (), n_snapshots: int | None = None,
+                    why_required: str = "") -> dict:
     """Convert a LAMMPS `dump custom` text file (plain or .gz) to particles.parquet.
+
+    Refuses (DumpFormatError naming file, frame, line and column) non-finite values,
+    non-positive diameters or masses, an atom id twice in a frame, timesteps that repeat
+    or decrease, a missing contract column named in `required` (e.g. the stress columns
+    the virial method needs; `why_required` says why), and, when `n_snapshots` is given
+    (the case's), a frame count other than it.
 
     Returns a summary ``{"n_frames", "n_rows", "bytes", "seconds", "dropped_frames"}``
     (``bytes``: size of the dump file as stored).
@@ -682,7 +784,9 @@ def parse_particles(dump_path, out_path, *, metadata: dict | None = None, frozen
             _truncated_last(path, fr, tab.num_rows, nxt, allow_truncated)
             dropped += 1
             return False
-        out.write(_particle_table(tab, fr, mapping, frozen_types, dt))
+        ptab = _particle_table(tab, fr, mapping, frozen_types, dt)
+        _check_particles(path, ptab, [fr], [tab.num_rows], mapping)
+        out.write(ptab)
         written(fr, tab.num_rows)
         return True
 
@@ -696,6 +800,7 @@ def parse_particles(dump_path, out_path, *, metadata: dict | None = None, frozen
             return True
         counts = [fr.n for fr in todo]
         ptab = _particles_of(tab, todo, counts, mapping, frozen_types, dt)
+        _check_particles(path, ptab, todo, counts, mapping)
         off = 0
         for fr, n in zip(todo, counts):
             out.write(ptab.slice(off, n))  # zero-copy; row groups stay frame-aligned
@@ -729,6 +834,7 @@ def parse_particles(dump_path, out_path, *, metadata: dict | None = None, frozen
         dropped_cols: set[str] = set()
         plan_key = None
         stop = False
+        last_step = None
         for fr in frames:
             # anything but a batchable frame first finishes the frames before it, so that
             # errors come in file order, as frame-by-frame parsing gives them
@@ -738,6 +844,13 @@ def parse_particles(dump_path, out_path, *, metadata: dict | None = None, frozen
                 dropped += 1
                 stop = True
                 break
+            if last_step is not None and fr.step <= last_step:
+                drain(_Then(fr))
+                raise DumpFormatError(
+                    f"{_where(path, fr)}: timestep {fr.step} "
+                    f"{'repeats' if fr.step == last_step else 'is below'} the previous "
+                    f"frame's ({last_step}): timesteps must increase (two runs in one dump?)")
+            last_step = fr.step
             if fr.time is None and dt is None:
                 drain(_Then(fr))
                 raise DumpFormatError(
@@ -746,6 +859,12 @@ def parse_particles(dump_path, out_path, *, metadata: dict | None = None, frozen
             if tuple(fr.columns) != plan_key:
                 drain(_Then(fr))
                 types, mapping, dcols = _particle_plan(path, fr)
+                need = [c for c in required if c not in mapping]
+                if need:
+                    raise DumpFormatError(
+                        f"{_where(path, fr)}: column(s) {', '.join(need)} missing from "
+                        f"'ITEM: ATOMS {' '.join(fr.columns)}'"
+                        + (f": {why_required}" if why_required else ""))
                 plan_key = tuple(fr.columns)
                 dropped_cols.update(dcols)
                 missing.update(c for c in FLOAT_COLUMNS if c not in mapping)
@@ -763,6 +882,11 @@ def parse_particles(dump_path, out_path, *, metadata: dict | None = None, frozen
             drain(frames)
         if first is None:
             raise DumpFormatError(f"{path}: no complete frame in the dump")
+        if n_snapshots is not None and n_frames != n_snapshots:
+            msg = f"{path}: {n_frames} complete frames, the case's n_snapshots is {n_snapshots}"
+            if not (dropped and allow_truncated and n_frames < n_snapshots):
+                raise DumpFormatError(msg)
+            log.warning("%s (truncated dump accepted with allow_truncated)", msg)
         meta = _base_meta(first, metadata)
         if any(b != boxes[0] for b in boxes):
             meta["boxes"] = boxes
@@ -974,11 +1098,18 @@ def parse_contacts(dump_path, out_path, *, particles_path, metadata: dict | None
 # command line
 
 
-def _case_metadata(case_path) -> tuple[dict, float | None, list[int]]:
+def _case_metadata(case_path) -> tuple[dict, float | None, list[int], dict]:
     import yaml
 
-    with open(case_path) as fh:
-        case = yaml.safe_load(fh) or {}
+    try:
+        with open(case_path) as fh:
+            case = yaml.safe_load(fh) or {}
+    except OSError as exc:
+        raise InputError(f"--case {case_path}: cannot read it ({exc.strerror})") from None
+    except yaml.YAMLError as exc:
+        raise InputError(f"--case {case_path}: not valid YAML ({exc})") from None
+    if not isinstance(case, dict):
+        raise InputError(f"--case {case_path}: not a case.yaml (a mapping)")
     derived = case.get("derived", {}) or {}
     params = case.get("parameters", {}) or {}
     meta = {
@@ -989,7 +1120,7 @@ def _case_metadata(case_path) -> tuple[dict, float | None, list[int]]:
         "flow": case.get("flow"),
         "dt": derived.get("dt"),
     }
-    return meta, derived.get("dt"), list(derived.get("frozen_types") or [])
+    return meta, derived.get("dt"), list(derived.get("frozen_types") or []), case
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -1000,30 +1131,41 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("-o", "--out", required=True, help="particles.parquet to write")
     ap.add_argument("--contacts", help="contact dump (dump local)")
     ap.add_argument("--contacts-out", help="contacts.parquet to write (with --contacts)")
-    ap.add_argument("--case", help="case.yaml: gravity, rho_p, lammps_version, dt, "
-                                   "frozen_types")
+    ap.add_argument("--case", help="case.yaml: gravity, rho_p, dt, frozen_types; its frames "
+                                   "are counted against n_snapshots, and its stress method's "
+                                   "columns are required")
     ap.add_argument("--frozen-types", help="comma-separated atom types that are frozen "
                                            "(used when the dump has no i_frozen column)")
     ap.add_argument("--dt", type=float, help="time step (s), when the dump has no ITEM: TIME")
+    ap.add_argument("--stress", choices=["virial", "contact"],
+                    help="the stress method the parquet is for: virial requires the six "
+                         "stress/atom columns (default: the case's, else no requirement)")
     ap.add_argument("--allow-truncated", action="store_true",
                     help="drop a truncated last frame (with a warning) instead of failing")
     args = ap.parse_args(argv)
     if args.contacts and not args.contacts_out:
         ap.error("--contacts needs --contacts-out")
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
-    meta, dt, frozen = {}, None, []
-    if args.case:
-        meta, dt, frozen = _case_metadata(args.case)
-    if args.dt is not None:
-        dt = args.dt
-    if args.frozen_types:
-        try:
-            frozen = [int(t) for t in args.frozen_types.split(",") if t.strip()]
-        except ValueError:
-            ap.error(f"--frozen-types {args.frozen_types!r}: expected integers like 3,4")
     try:
+        meta, dt, frozen, case = {}, None, [], {}
+        if args.case:
+            meta, dt, frozen, case = _case_metadata(args.case)
+        if args.dt is not None:
+            dt = args.dt
+        if args.frozen_types:
+            try:
+                frozen = [int(t) for t in args.frozen_types.split(",") if t.strip()]
+            except ValueError:
+                raise InputError(f"--frozen-types {args.frozen_types!r}: expected integers "
+                                 "like 3,4") from None
+        stress = args.stress or (case.get("coarse_grain") or {}).get("stress")
+        required = _STRESS if stress == "virial" else ()
+        n_snap = (case.get("parameters") or {}).get("n_snapshots") if case else None
         s = parse_particles(args.dump, args.out, metadata=meta, frozen_types=frozen, dt=dt,
-                            allow_truncated=args.allow_truncated)
+                            allow_truncated=args.allow_truncated, required=required,
+                            n_snapshots=n_snap,
+                            why_required="the virial stress method needs the six "
+                                         "stress/atom columns (c_ID[1] .. c_ID[6])")
         print(f"{args.dump}: {s['n_frames']} frames, {s['n_rows']} rows, "
               f"{s['bytes'] / 1e6 / max(s['seconds'], 1e-9):.0f} MB/s -> {args.out}")
         if args.contacts:
@@ -1033,9 +1175,12 @@ def main(argv: list[str] | None = None) -> int:
                   f"({c['duplicates']} duplicates, {c['zero_force']} zero-force dropped), "
                   f"{c['bytes'] / 1e6 / max(c['seconds'], 1e-9):.0f} MB/s -> "
                   f"{args.contacts_out}")
-    except DumpFormatError as exc:
+    except InputError as exc:
         print(f"granflow parse: {exc}", file=sys.stderr)
-        return 1
+        return exc.exit_code
+    except FileNotFoundError as exc:
+        print(f"granflow parse: {exc.filename}: no such file", file=sys.stderr)
+        return 2
     return 0
 
 

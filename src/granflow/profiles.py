@@ -54,6 +54,7 @@ import numpy as np
 import pandas as pd
 
 from granflow import cg
+from granflow.atomic import atomic_path
 from granflow import settings as _settings
 
 __all__ = ["coarse_grain", "read_particles", "read_contacts", "derive", "write_profiles", "plot_profiles", "main"]
@@ -169,6 +170,34 @@ def _momentum_residual(lin, z, gravity, zlo, zhi, reach, d, sigma):
 # ------------------------------------------------------------------------- main entry
 
 
+RHO_P_RTOL = 1e-6
+
+
+def grain_density(df: pd.DataFrame) -> float:
+    """rho_p = mass / (pi d^3 / 6) of the flowing grains, for a dump without a case.
+
+    Refused (InputError) where it differs by more than RHO_P_RTOL relative between
+    grains of one type, or between the flowing types (then rho_p must be given)."""
+    from granflow.errors import InputError
+
+    rho = df["mass"].to_numpy(float) / (np.pi * df["diameter"].to_numpy(float) ** 3 / 6.0)
+    types = df["type"].to_numpy() if "type" in df else np.zeros(len(rho), int)
+    per_type = {}
+    for t in np.unique(types):
+        r = rho[types == t]
+        lo, hi = float(r.min()), float(r.max())
+        if hi - lo > RHO_P_RTOL * hi:
+            raise InputError(f"grain density mass/(pi d^3/6) of type {int(t)} ranges over "
+                             f"{lo:.7g} .. {hi:.7g} kg/m^3 (more than {RHO_P_RTOL:g} relative): "
+                             "no single rho_p; give a case (--case) with rho_p")
+        per_type[int(t)] = float(r.mean())
+    values = list(per_type.values())
+    if max(values) - min(values) > RHO_P_RTOL * max(values):
+        raise InputError(f"flowing grain types have densities {per_type} kg/m^3: no single "
+                         "rho_p; give a case (--case) with rho_p")
+    return float(np.mean(values))
+
+
 def coarse_grain(
     particles: pd.DataFrame,
     meta: dict,
@@ -221,13 +250,15 @@ def coarse_grain(
 
     box = np.asarray(meta["box"], dtype=float)
     area = float((box[0, 1] - box[0, 0]) * (box[1, 1] - box[1, 0]))
-    gravity = np.asarray(meta.get("gravity", [0.0, 0.0, 0.0]), dtype=float)
-    rho_p = float(meta["rho_p"])
+    # a dump from outside the workflow has no case: no gravity unless given, and the
+    # grain density from mass and diameter
+    gravity = np.asarray(meta.get("gravity") or [0.0, 0.0, 0.0], dtype=float)
 
     frozen = df["frozen"].to_numpy().astype(bool)
     flowing = ~frozen
     if not flowing.any():
         raise ValueError("every particle is frozen: nothing to coarse-grain")
+    rho_p = float(meta["rho_p"]) if meta.get("rho_p") is not None else grain_density(df[flowing])
     z = df["z"].to_numpy(dtype=float)
     diam = df["diameter"].to_numpy(dtype=float)
     mass = df["mass"].to_numpy(dtype=float)
@@ -365,8 +396,8 @@ def _flatten(d: dict, prefix: str = ""):
 
 def write_profiles(ds, path: str | Path) -> None:
     """Write profiles.nc (netCDF4)."""
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    ds.to_netcdf(path, engine="netcdf4")
+    with atomic_path(path) as tmp:
+        ds.to_netcdf(tmp, engine="netcdf4")
 
 
 def plot_profiles(ds, path: str | Path) -> None:
@@ -392,8 +423,8 @@ def plot_profiles(ds, path: str | Path) -> None:
     a = ds.attrs
     fig.suptitle(f"{a.get('case', '')} {a.get('kernel')} w={a.get('width', float('nan')):.3g} m, "
                  f"{a.get('stress_method')}, {a.get('weighting')}, {a.get('n_snapshots')} snapshots", fontsize="medium")
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=120)
 
 
 # --------------------------------------------------------------------------------- CLI
@@ -418,9 +449,28 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--t-start", type=float, default=None, help="start of the steady window (s)")
     ap.add_argument("--t-end", type=float, default=None, help="end of the steady window (s)")
     ap.add_argument("--plot", help="profiles.png to draw")
+    ap.add_argument("--gravity", help="gx,gy,gz in m/s^2 for a dump without a case "
+                                      "(default: the parquet's, else zero)")
     args = ap.parse_args(argv)
+    gravity = None
+    if args.gravity is not None:
+        try:
+            gravity = [float(v) for v in args.gravity.split(",")]
+        except ValueError:
+            gravity = []
+        if len(gravity) != 3 or not all(math.isfinite(g) for g in gravity):
+            print(f"granflow coarse-grain: --gravity {args.gravity!r}: expected three finite "
+                  "numbers gx,gy,gz", file=sys.stderr)
+            return 2
     try:
         particles, meta = read_particles(args.particles)
+        if gravity is not None:
+            meta["gravity"] = gravity
+        lacking = sorted(set(meta.get("missing_columns") or []) & set(VIRIAL_COLUMNS))
+        if args.stress == "virial" and lacking:
+            raise ValueError(f"column(s) {', '.join(lacking)} were not in the dump "
+                             "(missing_columns): the virial stress method needs them; "
+                             "dump compute stress/atom, or use --stress contact")
         contacts = read_contacts(args.contacts) if args.contacts else None
         attrs = {}
         if args.case:

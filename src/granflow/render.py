@@ -109,24 +109,29 @@ def main(argv: list[str]) -> int:
     import argparse
     import sys
 
-    from .sweep import ConfigError, expand, load
+    from .errors import InputError
+    from .sweep import expand, resolve
 
     ap = argparse.ArgumentParser(prog="granflow render", description=__doc__.split("\n")[0])
     ap.add_argument("config")
     ap.add_argument("case", help="case name, e.g. chute/theta~24_seed~1")
     ap.add_argument("-o", "--output", help="write here instead of stdout")
+    ap.add_argument("--no-default-config", action="store_true",
+                    help="resolve the config alone, not merged over config/config.yaml")
     args = ap.parse_args(argv)
     try:
-        cases = {c.name: c for c in expand(load(args.config))}
-    except ConfigError as exc:
-        print(f"granflow: {exc}", file=sys.stderr)
-        return 1
-    if args.case not in cases:
-        print(f"granflow: no case {args.case!r} in {args.config}", file=sys.stderr)
-        return 1
+        cases = {c.name: c for c in expand(resolve(args.config,
+                                                   default_config=not args.no_default_config))}
+        if args.case not in cases:
+            raise InputError(f"no case {args.case!r} in {args.config}")
+    except InputError as exc:
+        print(f"granflow render: {exc}", file=sys.stderr)
+        return exc.exit_code
     text = render(cases[args.case])
     if args.output:
-        Path(args.output).write_text(text)
+        from .atomic import write_text
+
+        write_text(args.output, text)
     else:
         sys.stdout.write(text)
     return 0

@@ -35,6 +35,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from .atomic import atomic_path, write_text
+from .errors import InputError, RunError, report
 from .render import MAX_OVERLAP_D
 
 PHASES = ("initial", "prepare", "steady", "sample")
@@ -45,7 +47,7 @@ THERMO_NAMES = {
 }
 
 
-class SimulationError(RuntimeError):
+class SimulationError(RunError):
     """A LAMMPS run that failed; str() is the one-line cause plus the log tail."""
 
 
@@ -221,9 +223,18 @@ def main(argv: list[str]) -> int:
     ap.add_argument("case_yaml")
     ap.add_argument("--lmp", default="lmp")
     args = ap.parse_args(argv)
-    info = yaml.safe_load(Path(args.case_yaml).read_text())
-    case = Case(info["case"], info["study"], info["flow"], info["seed"], info["parameters"],
-                info.get("varied", {}), info.get("coarse_grain", {}))
+    try:
+        info = yaml.safe_load(Path(args.case_yaml).read_text())
+        if not isinstance(info, dict):
+            raise InputError(f"{args.case_yaml}: not a case.yaml (a mapping)")
+        missing = [k for k in ("case", "study", "flow", "seed", "parameters") if k not in info]
+        if missing:
+            raise InputError(f"{args.case_yaml}: lacks key(s) {', '.join(missing)}")
+        case = Case(info["case"], info["study"], info["flow"], info["seed"], info["parameters"],
+                    info.get("varied", {}), info.get("coarse_grain", {}))
+    except (OSError, yaml.YAMLError, InputError) as exc:
+        return report("granflow simulate", exc if not isinstance(exc, yaml.YAMLError)
+                      else InputError(f"{args.case_yaml}: not valid YAML ({exc})"))
     workdir = Path(args.case_yaml).parent
     (workdir / "in.lmp").write_text(render(case))
     outputs = ["particles.dump"] + (["contacts.dump"] if wants_contacts(case) else [])
@@ -238,10 +249,11 @@ def main(argv: list[str]) -> int:
                                    outputs=outputs, lmp=args.lmp)
     except SimulationError as exc:
         print(f"granflow simulate: {exc}", file=sys.stderr)
-        return 1
+        return exc.exit_code
     summary["collision_check"] = check
-    thermo.to_parquet(workdir / "thermo.parquet", index=False)
-    (workdir / "run.yaml").write_text(yaml.safe_dump(summary, sort_keys=False))
+    with atomic_path(workdir / "thermo.parquet") as tmp:
+        thermo.to_parquet(tmp, index=False)
+    write_text(workdir / "run.yaml", yaml.safe_dump(summary, sort_keys=False))
     worst = max(check["pairs"].values(), key=lambda f: f["energy_error"])
     print(f"{case.name}: {summary['steps']} steps in {summary['wall_s']:.1f} s, "
           f"{summary['atom_steps_per_s']:.3g} atom-steps/s, ke drift {summary['ke_drift']:.3g}; "

@@ -45,6 +45,7 @@ import torch
 import xarray as xr
 
 from granflow import baselines as bl
+from granflow.atomic import atomic_path, write_text
 from granflow import settings as _settings
 from granflow.fno import FNO1d, count_parameters
 
@@ -572,7 +573,8 @@ def plot_all(ds, metrics, history, outdir: Path) -> list[Path]:
     ax.legend(fontsize=7)
     fig.tight_layout()
     paths.append(outdir / "mu_I.png")
-    fig.savefig(paths[-1], dpi=120)
+    with atomic_path(paths[-1]) as tmp:
+        fig.savefig(tmp, dpi=120)
     plt.close(fig)
 
     pred = history["predictions"]
@@ -598,7 +600,8 @@ def plot_all(ds, metrics, history, outdir: Path) -> list[Path]:
     axes[0, 0].legend(fontsize=7)
     fig.tight_layout()
     paths.append(outdir / "predictions.png")
-    fig.savefig(paths[-1], dpi=110)
+    with atomic_path(paths[-1]) as tmp:
+        fig.savefig(tmp, dpi=110)
     plt.close(fig)
 
     fig, ax = plt.subplots(figsize=(6, 4))
@@ -610,7 +613,8 @@ def plot_all(ds, metrics, history, outdir: Path) -> list[Path]:
     ax.legend()
     fig.tight_layout()
     paths.append(outdir / "training.png")
-    fig.savefig(paths[-1], dpi=120)
+    with atomic_path(paths[-1]) as tmp:
+        fig.savefig(tmp, dpi=120)
     plt.close(fig)
     return paths
 
@@ -618,15 +622,16 @@ def plot_all(ds, metrics, history, outdir: Path) -> list[Path]:
 def save(model, metrics, history, outdir: str | Path, ds: xr.Dataset | None = None) -> None:
     outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
-    torch.save({"state_dict": model.state_dict(), "model_config": model.config,
-                "inputs": metrics["task"]["inputs"], "outputs": metrics["task"]["outputs"],
-                "normalisers": history["normalisers"], "train_config": metrics["config"]},
-               outdir / "model.pt")
-    with open(outdir / "metrics.json", "w") as fh:
-        json.dump(metrics, fh, indent=2, default=float)
-    history["predictions"].to_netcdf(outdir / "predictions.nc")
-    with open(outdir / "history.json", "w") as fh:
-        json.dump({k: history[k] for k in ("fno", "mlp")}, fh)
+    # each file under a temporary name, then renamed: a killed run leaves none half-written
+    with atomic_path(outdir / "model.pt") as tmp:
+        torch.save({"state_dict": model.state_dict(), "model_config": model.config,
+                    "inputs": metrics["task"]["inputs"], "outputs": metrics["task"]["outputs"],
+                    "normalisers": history["normalisers"], "train_config": metrics["config"]},
+                   tmp)
+    write_text(outdir / "metrics.json", json.dumps(metrics, indent=2, default=float))
+    with atomic_path(outdir / "predictions.nc") as tmp:
+        history["predictions"].to_netcdf(tmp)
+    write_text(outdir / "history.json", json.dumps({k: history[k] for k in ("fno", "mlp")}))
     if ds is not None:
         plot_all(ds, metrics, history, outdir)
 
@@ -646,16 +651,22 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--config", default=None, help="train.json|yaml (keys: %s)" % ", ".join(DEFAULT_CONFIG))
     ap.add_argument("--fine-dataset", default=None, help="same cases on a 2x finer grid")
     a = ap.parse_args(argv)
-    cfg = {}
-    if a.config:
-        with open(a.config) as fh:
-            if a.config.endswith(".json"):
-                cfg = json.load(fh)
-            else:
-                import yaml
-                cfg = yaml.safe_load(fh) or {}
-    ds = xr.load_dataset(a.dataset)
-    fine = xr.load_dataset(a.fine_dataset) if a.fine_dataset else None
+    from granflow.errors import report
+
+    try:
+        cfg = {}
+        if a.config:
+            with open(a.config) as fh:
+                if a.config.endswith(".json"):
+                    cfg = json.load(fh)
+                else:
+                    import yaml
+                    cfg = yaml.safe_load(fh) or {}
+        resolve_config(cfg)  # bad settings: refused before the data is read
+        ds = xr.load_dataset(a.dataset)
+        fine = xr.load_dataset(a.fine_dataset) if a.fine_dataset else None
+    except (OSError, ValueError, KeyError) as exc:  # bad input: exit 2, one line
+        return report("granflow train", exc)
     model, metrics, history = train(ds, cfg, fine_dataset=fine)
     save(model, metrics, history, a.output, ds)
     g = metrics["goal"]
