@@ -709,14 +709,14 @@ def _check_particles(path, tab: pa.Table, frames: list[Frame], counts: list[int]
             if bad.any():
                 row = int(np.argmax(bad))
                 raise DumpFormatError(
-                    f"{_row_where(path, frames, counts, row, mapping[c])}: value {a[row]!r} "
+                    f"{_row_where(path, frames, counts, row, mapping[c])}: value {float(a[row])!r} "
                     "is not finite")
     for c in ("diameter", "mass"):
         a = arrays[c]
         if a.size and not a.min() > 0:
             row = int(np.argmax(~(a > 0)))
             raise DumpFormatError(
-                f"{_row_where(path, frames, counts, row, mapping[c])}: {c} {a[row]!r} is not "
+                f"{_row_where(path, frames, counts, row, mapping[c])}: {c} {float(a[row])!r} is not "
                 "positive")
     ids = _numpy(tab.column("id"))
     off = 0

@@ -466,7 +466,7 @@ def main(argv: list[str] | None = None) -> int:
         particles, meta = read_particles(args.particles)
         if gravity is not None:
             meta["gravity"] = gravity
-        lacking = sorted(set(meta.get("missing_columns") or []) & set(VIRIAL_COLUMNS))
+        lacking = [c for c in VIRIAL_COLUMNS if c in set(meta.get("missing_columns") or [])]
         if args.stress == "virial" and lacking:
             raise ValueError(f"column(s) {', '.join(lacking)} were not in the dump "
                              "(missing_columns): the virial stress method needs them; "
