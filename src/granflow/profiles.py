@@ -481,7 +481,12 @@ def main(argv: list[str] | None = None) -> int:
         ds = coarse_grain(particles, meta, contacts, kernel=args.kernel, width_d=args.width_d, stress=args.stress,
                           weighting=args.weighting, n_blocks=args.n_blocks, dz_d=args.dz_d, t_start=args.t_start,
                           t_end=args.t_end, attrs=attrs)
-    except (OSError, ValueError, KeyError) as exc:
+    except OSError as exc:
+        print(f"granflow coarse-grain: {exc.filename or args.particles}: "
+              f"{exc.strerror or ('no such file' if isinstance(exc, FileNotFoundError) else 'cannot read it')}",
+              file=sys.stderr)
+        return 2
+    except (ValueError, KeyError) as exc:
         print(f"granflow coarse-grain: {args.particles}: {exc}", file=sys.stderr)
         return 2
     write_profiles(ds, args.output)

@@ -203,12 +203,22 @@ def validate(config: dict) -> None:
     lines = [f"config {where(config, path)} = {value!r}: only finite numbers are allowed"
              for path, value in _nonfinite(config, [])]
     validator = jsonschema.Draft202012Validator(_schema())
-    for err in sorted(validator.iter_errors(config), key=lambda e: [str(p) for p in e.absolute_path]):
+    errors = sorted(validator.iter_errors(config), key=lambda e: [str(p) for p in e.absolute_path])
+    unknown_at = {tuple(e.absolute_path) for e in errors if e.validator == "additionalProperties"}
+    for err in errors:
         path = list(err.absolute_path)
+        if "propertyNames" in err.relative_schema_path:
+            if tuple(path) in unknown_at:
+                continue  # the same unknown key, already worded with its "did you mean"
+            known = _schema()["$defs"]["parameter_names"]["enum"]
+            lines.append(f"config {where(config, path)}: unknown parameter {err.instance!r}"
+                         f"{_suggest(err.instance, known)}")
+            continue
         if err.validator in ("minimum", "exclusiveMinimum", "maximum", "exclusiveMaximum") \
                 and isinstance(err.instance, float) and not math.isfinite(err.instance):
             continue  # already worded above
-        lines.append(f"config {where(config, path)} {_message(err)}")
+        msg = _message(err)
+        lines.append(f"config {where(config, path)}{'' if msg.startswith('=') else ':'} {msg}")
     if lines:
         raise ConfigError("invalid config: " + "; ".join(lines) if len(lines) == 1
                           else "invalid config:\n  " + "\n  ".join(lines))

@@ -280,7 +280,8 @@ def derive(flow: str, p: dict[str, Any], where: str = "") -> dict[str, Any]:
     }
 
 
-def _resolve(study: dict, defaults: dict, values: dict, seed: int) -> tuple[dict, dict]:
+def _resolve(study: dict, defaults: dict, values: dict, seed: int,
+             index: int = 0) -> tuple[dict, dict]:
     """A case's parameters, and where each came from (for messages)."""
     flow = study["flow"]
     p = dict(COMMON_DEFAULTS)
@@ -294,8 +295,8 @@ def _resolve(study: dict, defaults: dict, values: dict, seed: int) -> tuple[dict
                 if source_name == "defaults":
                     continue  # shared defaults may name keys other flows use
                 raise ConfigError(
-                    f"config studies ({study['name']!r}).{source_name}.{key}: parameter "
-                    f"{key!r} does not apply to flow {flow!r} (it takes "
+                    f"config studies[{index}] (study {study['name']!r}).{source_name}.{key} = "
+                    f"{value!r}: parameter {key!r} does not apply to flow {flow!r} (it takes "
                     f"{', '.join(sorted(allowed))})")
             p[key] = value
             origin[key] = f"{source_name}.{key}"
@@ -331,7 +332,7 @@ def expand(config: dict) -> list[Case]:
         for combo in itertools.product(*(vary[k] for k in keys)):
             values = dict(zip(keys, combo))
             for seed in study.get("seeds") or [1]:
-                params, origin = _resolve(study, defaults, values, seed)
+                params, origin = _resolve(study, defaults, values, seed, index)
                 label = "_".join([f"{k}~{_fmt(v)}" for k, v in values.items()]
                                  + [f"seed~{seed}"])
                 name = f"{study['name']}/{label}"
@@ -342,7 +343,11 @@ def expand(config: dict) -> list[Case]:
                 settings.check_parameters(params, where, lambda k: origin.get(k, k))
                 cg = settings.merge(cg_top, study.get("coarse_grain") or {})
                 case = Case(name, study["name"], study["flow"], seed, params, values, cg)
-                dv = case.derived  # raises ConfigError on unsafe settings, before any job runs
+                try:
+                    dv = case.derived  # raises ConfigError on unsafe settings, before any job
+                except ConfigError as exc:
+                    raise ConfigError(f"config studies[{index}] (study {study['name']!r}) {exc}") \
+                        from None
                 if dv["n_particles"] > max_particles:
                     raise ConfigError(
                         f"{where}: {dv['n_particles']} grains exceed max_particles = "
