@@ -354,25 +354,37 @@ def test_truncated_gzip_like_a_plain_file(lmp_dir, tmp_path, capsys):
     assert 0 < n < N_FRAMES * 252 and n % 252 == 0  # whole frames only
 
 
-def _case_yaml(tmp_path, n_snapshots, stress="virial") -> Path:
+def _case_yaml(tmp_path, n_snapshots, stress="virial", steps=None) -> Path:
     case = tmp_path / "case.yaml"
+    derived = {"dt": 1e-6, "gravity": [0.0, 0.0, -9.81], "frozen_types": [3]}
+    if steps is not None:
+        derived.update(steps=steps, sample_every=50)
     case.write_text(yaml.safe_dump({
         "case": "t/x", "flow": "gravity_shear",
         "parameters": {"rho_p": 2500.0, "n_snapshots": n_snapshots},
-        "derived": {"dt": 1e-6, "gravity": [0.0, 0.0, -9.81], "frozen_types": [3]},
-        "coarse_grain": {"stress": stress}}))
+        "derived": derived, "coarse_grain": {"stress": stress}}))
     return case
 
 
 def test_frames_counted_against_n_snapshots(lmp_dir, tmp_path, capsys):
     rc, err = run_cli(capsys, "parse", lmp_dir / "p.dump", "-o", tmp_path / "p.parquet",
                       "--case", _case_yaml(tmp_path, N_FRAMES + 3))
-    assert rc == 2 and f"{N_FRAMES} complete frames, the case's n_snapshots is {N_FRAMES + 3}" \
-        in err
+    assert rc == 2 and f"{N_FRAMES} complete frames, the case expects {N_FRAMES + 3} " \
+        f"(n_snapshots {N_FRAMES + 3})" in err
     nothing_complete(tmp_path, "p.parquet")
     rc, err = run_cli(capsys, "parse", lmp_dir / "p.dump", "-o", tmp_path / "p.parquet",
                       "--case", _case_yaml(tmp_path, N_FRAMES))
     assert rc == 0, err
+    # a sampling run that starts on a multiple of sample_every also dumps its first step:
+    # the dump (steps 0, 50, .., 300) is n_snapshots = 6 when sampling starts at step 0
+    aligned = {"prepare": 0, "steady": 0, "sample": 300}
+    rc, err = run_cli(capsys, "parse", lmp_dir / "p.dump", "-o", tmp_path / "p.parquet",
+                      "--case", _case_yaml(tmp_path, N_FRAMES - 1, steps=aligned))
+    assert rc == 0, err
+    rc, err = run_cli(capsys, "parse", lmp_dir / "p.dump", "-o", tmp_path / "p.parquet",
+                      "--case", _case_yaml(tmp_path, N_FRAMES - 1,
+                                           steps={**aligned, "prepare": 10}))
+    assert rc == 2 and f"the case expects {N_FRAMES - 1} (n_snapshots {N_FRAMES - 1})" in err
 
 
 def test_foreign_dump_without_a_case(lmp_dir, tmp_path, capsys):

@@ -740,15 +740,15 @@ def _check_particles(path, tab: pa.Table, frames: list[Frame], counts: list[int]
 
 def parse_particles(dump_path, out_path, *, metadata: dict | None = None, frozen_types=(),
                     dt: float | None = None, allow_truncated: bool = False,
-                    required: tuple[str, ...] = (), n_snapshots: int | None = None,
-                    why_required: str = "") -> dict:
+                    required: tuple[str, ...] = (), expected_frames: int | None = None,
+                    expected_why: str = "", why_required: str = "") -> dict:
     """Convert a LAMMPS `dump custom` text file (plain or .gz) to particles.parquet.
 
     Refuses (DumpFormatError naming file, frame, line and column) non-finite values,
     non-positive diameters or masses, an atom id twice in a frame, timesteps that repeat
     or decrease, a missing contract column named in `required` (e.g. the stress columns
-    the virial method needs; `why_required` says why), and, when `n_snapshots` is given
-    (the case's), a frame count other than it.
+    the virial method needs; `why_required` says why), and, when `expected_frames` is
+    given (the case's, see `expected_frames_of`), a frame count other than it.
 
     Returns a summary ``{"n_frames", "n_rows", "bytes", "seconds", "dropped_frames"}``
     (``bytes``: size of the dump file as stored).
@@ -882,9 +882,10 @@ def parse_particles(dump_path, out_path, *, metadata: dict | None = None, frozen
             drain(frames)
         if first is None:
             raise DumpFormatError(f"{path}: no complete frame in the dump")
-        if n_snapshots is not None and n_frames != n_snapshots:
-            msg = f"{path}: {n_frames} complete frames, the case's n_snapshots is {n_snapshots}"
-            if not (dropped and allow_truncated and n_frames < n_snapshots):
+        if expected_frames is not None and n_frames != expected_frames:
+            msg = f"{path}: {n_frames} complete frames, the case expects {expected_frames}" \
+                  + (f" ({expected_why})" if expected_why else "")
+            if not (dropped and allow_truncated and n_frames < expected_frames):
                 raise DumpFormatError(msg)
             log.warning("%s (truncated dump accepted with allow_truncated)", msg)
         meta = _base_meta(first, metadata)
@@ -1123,6 +1124,22 @@ def _case_metadata(case_path) -> tuple[dict, float | None, list[int], dict]:
     return meta, derived.get("dt"), list(derived.get("frozen_types") or []), case
 
 
+def expected_frames_of(case: dict) -> tuple[int | None, str]:
+    """Frames a case's particle dump holds: n_snapshots, plus one when the sampling run
+    starts on a multiple of sample_every (LAMMPS then also dumps its first step)."""
+    n = (case.get("parameters") or {}).get("n_snapshots")
+    if n is None:
+        return None, ""
+    derived = case.get("derived") or {}
+    steps, every = derived.get("steps") or {}, derived.get("sample_every")
+    if every and "prepare" in steps and "steady" in steps:
+        start = int(steps["prepare"]) + int(steps["steady"])
+        if start % int(every) == 0:
+            return int(n) + 1, f"n_snapshots {n} + the frame at the sampling start, step {start}"
+        return int(n), f"n_snapshots {n}"
+    return int(n), f"n_snapshots {n}"
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         prog="granflow parse",
@@ -1160,10 +1177,10 @@ def main(argv: list[str] | None = None) -> int:
                                  "like 3,4") from None
         stress = args.stress or (case.get("coarse_grain") or {}).get("stress")
         required = _STRESS if stress == "virial" else ()
-        n_snap = (case.get("parameters") or {}).get("n_snapshots") if case else None
+        expected, why = expected_frames_of(case) if case else (None, "")
         s = parse_particles(args.dump, args.out, metadata=meta, frozen_types=frozen, dt=dt,
                             allow_truncated=args.allow_truncated, required=required,
-                            n_snapshots=n_snap,
+                            expected_frames=expected, expected_why=why,
                             why_required="the virial stress method needs the six "
                                          "stress/atom columns (c_ID[1] .. c_ID[6])")
         print(f"{args.dump}: {s['n_frames']} frames, {s['n_rows']} rows, "
