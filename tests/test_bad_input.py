@@ -417,6 +417,18 @@ def test_foreign_dump_without_a_case(lmp_dir, tmp_path, capsys):
     assert frozen.sum() == N_FRAMES * 36
 
 
+def test_non_finite_contact_force(tmp_path, capsys):
+    from test_parse import HAND_CONTACTS, HAND_PARTICLES
+
+    (tmp_path / "p.dump").write_text(HAND_PARTICLES)
+    (tmp_path / "c.dump").write_text(HAND_CONTACTS.replace("4 3 2 0 0.5", "4 3 2 0 nan"))
+    rc, err = run_cli(capsys, "parse", tmp_path / "p.dump", "-o", tmp_path / "p.parquet",
+                      "--contacts", tmp_path / "c.dump", "--contacts-out", tmp_path / "c.parquet")
+    assert rc == 2 and "c.dump: frame 0 (timestep 1000), line" in err
+    assert "(entry line 4): contact force" in err and "not finite" in err
+    nothing_complete(tmp_path, "c.parquet")
+
+
 def test_foreign_dump_density_spread_within_a_type(lmp_dir, tmp_path, capsys):
     lines = _lines(lmp_dir)
     k = _data_line(lines, 0, 50)

@@ -990,6 +990,12 @@ def _contact_table(path, fr: Frame, tab: pa.Table, pos: _Positions, stats: dict)
                               "not integers; is the dump's column order index i j fn ft?")
     f = np.column_stack([tab.column(a).to_numpy() + tab.column(b).to_numpy()
                          for a, b in (("fnx", "ftx"), ("fny", "fty"), ("fnz", "ftz"))])
+    finite = np.isfinite(f).all(axis=1)
+    if not finite.all():
+        row = int(np.argmin(finite))
+        line = _file_line(path, fr.offset) + row + 1
+        raise DumpFormatError(f"{_where(path, fr)}, line {line} of the file (entry line "
+                              f"{row + 1}): contact force {f[row].tolist()} is not finite")
     keep = np.any(f != 0.0, axis=1)
     stats["zero_force"] += int(np.count_nonzero(~keep))
     self_pair = i == j
