@@ -579,3 +579,32 @@ def test_each_stage_killed_mid_write_leaves_no_final_file(lmp_dir, tmp_path):
     model.mkdir()
     assert _kill_mid_write(["train", tmp_path / "dataset.nc", "-o", model, "--config", cfg],
                            model, "model.pt") >= 1
+
+
+def test_simulate_killed_mid_run_leaves_no_run_record(tmp_path, lmp_available):
+    """SIGKILL to `granflow simulate` and its lmp (one process group) while lmp runs the
+    flow: no run.yaml or thermo.parquet, the files that say a run is complete."""
+    from conftest import tiny_config
+
+    case = sweep.expand(tiny_config(t_steady=0.2))[0]  # long enough to be caught running
+    folder = tmp_path / "run"
+    sweep.write_case_yaml(case, folder / "case.yaml")
+    proc = subprocess.Popen([PY, "-m", "granflow.cli", "simulate", str(folder / "case.yaml")],
+                            env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    try:
+        deadline = time.monotonic() + 120
+        while proc.poll() is None and time.monotonic() < deadline:
+            log = folder / "log.lammps"
+            if log.exists() and "run" in log.read_text():
+                break
+            time.sleep(0.02)
+        assert proc.poll() is None, "simulate ended before it could be killed"
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert not (folder / "run.yaml").exists() and not (folder / "thermo.parquet").exists()
+    assert not [p.name for p in folder.iterdir() if ".tmp" in p.name]
