@@ -535,12 +535,28 @@ def _kill_mid_write(argv, folder: Path, final: str, tries: int = 6) -> int:
             if proc.poll() is None:
                 proc.kill()
                 proc.wait()
-        assert not (folder / final).exists() or proc.returncode == 0, \
-            f"{final} exists after a kill"
+        if (folder / final).exists():
+            # renamed between our look and the kill (or never caught): it must be whole
+            _loads(folder / final)
+            caught = 0
+            continue
         if caught:
-            assert not (folder / final).exists()
             break
     return caught
+
+
+def _loads(path: Path):
+    """Read a finished output completely (a truncated one raises)."""
+    if path.suffix == ".parquet":
+        pq.read_table(path)
+    elif path.suffix == ".nc":
+        xr.load_dataset(path)
+    elif path.suffix == ".pt":
+        import torch
+
+        torch.load(path, weights_only=False)
+    else:
+        assert path.stat().st_size > 0
 
 
 def test_each_stage_killed_mid_write_leaves_no_final_file(lmp_dir, tmp_path):
