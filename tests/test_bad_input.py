@@ -97,6 +97,9 @@ CONFIGS = {
     "chute_theta_90": (lambda c: c["studies"].append(
         {"name": "ch", "flow": "chute", "vary": {"theta": [90]}}),
         ["study 'ch'", "vary.theta", "90", "< 90"]),
+    "chute_without_gravity": (lambda c: c["studies"].append(
+        {"name": "ch", "flow": "chute", "base": {"g": 0}}),
+        ["(study 'ch').base.g", "= 0", "> 0"]),
     "zero_sample_time": (study(base={"t_sample": 0}), ["base.t_sample", "= 0", "> 0"]),
     "zero_steps_per_collision": (study(base={"steps_per_collision": 0}),
                                  ["base.steps_per_collision", "= 0", "> 0"]),

@@ -348,6 +348,14 @@ def expand(config: dict) -> list[Case]:
                 except ConfigError as exc:
                     raise ConfigError(f"config studies[{index}] (study {study['name']!r}) {exc}") \
                         from None
+                except ArithmeticError as exc:  # a combination the ranges let through
+                    raise ConfigError(f"{where}: its parameters give no finite derived "
+                                      f"quantities ({exc})") from None
+                bad = [k for k in ("kn", "gamma_n", "t_c", "dt", "kappa")
+                       if not math.isfinite(dv[k]) or dv[k] < 0]
+                if bad:
+                    raise ConfigError(f"{where}: derived {', '.join(bad)} not finite "
+                                      f"({', '.join(f'{k} = {dv[k]:g}' for k in bad)})")
                 if dv["n_particles"] > max_particles:
                     raise ConfigError(
                         f"{where}: {dv['n_particles']} grains exceed max_particles = "

@@ -208,6 +208,6 @@ $defs:
       t_sample: {type: number, exclusiveMinimum: 0, default: 0.1, description: "sampling window, s"}
       n_snapshots: {type: integer, minimum: 2, default: 10, description: "snapshots dumped over the sampling window"}
       ranks: {type: integer, minimum: 1, default: 1, description: "MPI ranks for lmp"}
-      g: {type: number, minimum: 0, default: 9.81, description: "gravitational acceleration, m/s^2"}
+      g: {type: number, exclusiveMinimum: 0, default: 9.81, description: "gravitational acceleration, m/s^2"}
       roughness: {type: number, minimum: 0, maximum: 0.5, default: 0.15, description: "z jitter of wall grains, diameters"}
       contacts: {type: boolean, default: false, description: "also dump contacts (implied by the contact stress method)"}
