@@ -58,9 +58,13 @@ import numpy as np
 import pandas as pd
 
 from granflow import cg, stationarity
+from granflow.atomic import atomic_path
+from granflow import settings as _settings
 
 __all__ = ["coarse_grain", "read_particles", "read_contacts", "derive", "write_profiles", "plot_profiles", "main"]
 
+# coarse-graining defaults: the config schema's (granflow.settings, their one owner)
+_CG = _settings.defaults("coarse_grain")
 PARTICLE_COLUMNS = ["step", "time", "id", "x", "y", "z", "vx", "vy", "vz", "diameter", "mass", "frozen"]
 VIRIAL_COLUMNS = ["sxx", "syy", "szz", "sxy", "sxz", "syz"]
 CONTACT_COLUMNS = ["step", "i", "j", "fx", "fy", "fz", "dx", "dy", "dz"]
@@ -170,16 +174,44 @@ def _momentum_residual(lin, z, gravity, zlo, zhi, reach, d, sigma):
 # ------------------------------------------------------------------------- main entry
 
 
+RHO_P_RTOL = 1e-6
+
+
+def grain_density(df: pd.DataFrame) -> float:
+    """rho_p = mass / (pi d^3 / 6) of the flowing grains, for a dump without a case.
+
+    Refused (InputError) where it differs by more than RHO_P_RTOL relative between
+    grains of one type, or between the flowing types (then rho_p must be given)."""
+    from granflow.errors import InputError
+
+    rho = df["mass"].to_numpy(float) / (np.pi * df["diameter"].to_numpy(float) ** 3 / 6.0)
+    types = df["type"].to_numpy() if "type" in df else np.zeros(len(rho), int)
+    per_type = {}
+    for t in np.unique(types):
+        r = rho[types == t]
+        lo, hi = float(r.min()), float(r.max())
+        if hi - lo > RHO_P_RTOL * hi:
+            raise InputError(f"grain density mass/(pi d^3/6) of type {int(t)} ranges over "
+                             f"{lo:.7g} .. {hi:.7g} kg/m^3 (more than {RHO_P_RTOL:g} relative): "
+                             "no single rho_p; give a case (--case) with rho_p")
+        per_type[int(t)] = float(r.mean())
+    values = list(per_type.values())
+    if max(values) - min(values) > RHO_P_RTOL * max(values):
+        raise InputError(f"flowing grain types have densities {per_type} kg/m^3: no single "
+                         "rho_p; give a case (--case) with rho_p")
+    return float(np.mean(values))
+
+
 def coarse_grain(
     particles: pd.DataFrame,
     meta: dict,
     contacts: pd.DataFrame | None = None,
     *,
-    kernel: str = "gaussian",
-    width_d: float = 1.0,
-    stress: str = "virial",
-    weighting: str = "point",
-    n_blocks: int = 5,
+    kernel: str = _CG["kernel"],
+    width_d: float = _CG["width_d"],
+    stress: str = _CG["stress"],
+    weighting: str = _CG["weighting"],
+    n_blocks: int = _CG["n_blocks"],
     dz_d: float | None = None,
     cutoff: float | None = None,
     t_start: float | None = None,
@@ -222,13 +254,15 @@ def coarse_grain(
 
     box = np.asarray(meta["box"], dtype=float)
     area = float((box[0, 1] - box[0, 0]) * (box[1, 1] - box[1, 0]))
-    gravity = np.asarray(meta.get("gravity", [0.0, 0.0, 0.0]), dtype=float)
-    rho_p = float(meta["rho_p"])
+    # a dump from outside the workflow has no case: no gravity unless given, and the
+    # grain density from mass and diameter
+    gravity = np.asarray(meta.get("gravity") or [0.0, 0.0, 0.0], dtype=float)
 
     frozen = df["frozen"].to_numpy().astype(bool)
     flowing = ~frozen
     if not flowing.any():
         raise ValueError("every particle is frozen: nothing to coarse-grain")
+    rho_p = float(meta["rho_p"]) if meta.get("rho_p") is not None else grain_density(df[flowing])
     z = df["z"].to_numpy(dtype=float)
     diam = df["diameter"].to_numpy(dtype=float)
     mass = df["mass"].to_numpy(dtype=float)
@@ -369,8 +403,8 @@ def _flatten(d: dict, prefix: str = ""):
 
 def write_profiles(ds, path: str | Path) -> None:
     """Write profiles.nc (netCDF4)."""
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    ds.to_netcdf(path, engine="netcdf4")
+    with atomic_path(path) as tmp:
+        ds.to_netcdf(tmp, engine="netcdf4")
 
 
 def plot_profiles(ds, path: str | Path) -> None:
@@ -396,8 +430,8 @@ def plot_profiles(ds, path: str | Path) -> None:
     a = ds.attrs
     fig.suptitle(f"{a.get('case', '')} {a.get('kernel')} w={a.get('width', float('nan')):.3g} m, "
                  f"{a.get('stress_method')}, {a.get('weighting')}, {a.get('n_snapshots')} snapshots", fontsize="medium")
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=120)
 
 
 # --------------------------------------------------------------------------------- CLI
@@ -412,18 +446,38 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("-o", "--output", required=True, help="profiles.nc to write")
     ap.add_argument("--contacts", help="contacts.parquet (needed for --stress contact)")
     ap.add_argument("--case", help="case.yaml: its resolved parameters become attributes")
-    ap.add_argument("--kernel", default="gaussian", choices=sorted(cg.KERNELS))
-    ap.add_argument("--width-d", type=float, default=1.0, help="kernel width in mean diameters (default 1)")
+    ap.add_argument("--kernel", default=_CG["kernel"], choices=sorted(cg.KERNELS))
+    ap.add_argument("--width-d", type=float, default=_CG["width_d"],
+                    help=f"kernel width in mean diameters (default {_CG['width_d']:g})")
     ap.add_argument("--dz-d", type=float, default=None, help="grid spacing in mean diameters (default per kernel)")
-    ap.add_argument("--stress", default="virial", choices=["virial", "contact"])
-    ap.add_argument("--weighting", default="point", choices=["point", "volume"])
-    ap.add_argument("--n-blocks", type=int, default=5)
+    ap.add_argument("--stress", default=_CG["stress"], choices=["virial", "contact"])
+    ap.add_argument("--weighting", default=_CG["weighting"], choices=["point", "volume"])
+    ap.add_argument("--n-blocks", type=int, default=_CG["n_blocks"])
     ap.add_argument("--t-start", type=float, default=None, help="start of the steady window (s)")
     ap.add_argument("--t-end", type=float, default=None, help="end of the steady window (s)")
     ap.add_argument("--plot", help="profiles.png to draw")
+    ap.add_argument("--gravity", help="gx,gy,gz in m/s^2 for a dump without a case "
+                                      "(default: the parquet's, else zero)")
     args = ap.parse_args(argv)
+    gravity = None
+    if args.gravity is not None:
+        try:
+            gravity = [float(v) for v in args.gravity.split(",")]
+        except ValueError:
+            gravity = []
+        if len(gravity) != 3 or not all(math.isfinite(g) for g in gravity):
+            print(f"granflow coarse-grain: --gravity {args.gravity!r}: expected three finite "
+                  "numbers gx,gy,gz", file=sys.stderr)
+            return 2
     try:
         particles, meta = read_particles(args.particles)
+        if gravity is not None:
+            meta["gravity"] = gravity
+        lacking = [c for c in VIRIAL_COLUMNS if c in set(meta.get("missing_columns") or [])]
+        if args.stress == "virial" and lacking:
+            raise ValueError(f"column(s) {', '.join(lacking)} were not in the dump "
+                             "(missing_columns): the virial stress method needs them; "
+                             "dump compute stress/atom, or use --stress contact")
         contacts = read_contacts(args.contacts) if args.contacts else None
         attrs = {}
         if args.case:
@@ -434,7 +488,12 @@ def main(argv: list[str] | None = None) -> int:
         ds = coarse_grain(particles, meta, contacts, kernel=args.kernel, width_d=args.width_d, stress=args.stress,
                           weighting=args.weighting, n_blocks=args.n_blocks, dz_d=args.dz_d, t_start=args.t_start,
                           t_end=args.t_end, attrs=attrs)
-    except (OSError, ValueError, KeyError) as exc:
+    except OSError as exc:
+        print(f"granflow coarse-grain: {exc.filename or args.particles}: "
+              f"{exc.strerror or ('no such file' if isinstance(exc, FileNotFoundError) else 'cannot read it')}",
+              file=sys.stderr)
+        return 2
+    except (ValueError, KeyError) as exc:
         print(f"granflow coarse-grain: {args.particles}: {exc}", file=sys.stderr)
         return 2
     write_profiles(ds, args.output)
