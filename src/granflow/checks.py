@@ -31,8 +31,8 @@ import numpy as np
 import xarray as xr
 import yaml
 
-from .atomic import atomic_path
-from .stationarity import case_steady
+from granflow.atomic import atomic_path
+from granflow.stationarity import case_steady
 
 
 def bulk_mask(ds: xr.Dataset, d: float, margin_d: float = 3.5) -> np.ndarray:
@@ -130,6 +130,7 @@ def check_case(profile_path: str | Path, case_yaml: str | Path, margin_d: float 
 
 def main(argv: list[str]) -> int:
     import argparse
+    import sys
 
     import pandas as pd
 
@@ -142,7 +143,11 @@ def main(argv: list[str]) -> int:
                     help="check only these case.yaml files (default: every case below runs)")
     args = ap.parse_args(argv)
     rows = []
-    listed = [Path(c) for c in args.cases] if args.cases else Path(args.runs).glob("*/*/case.yaml")
+    listed = [Path(c) for c in args.cases] if args.cases else list(Path(args.runs).glob("*/*/case.yaml"))
+    if not listed:
+        print(f"granflow checks: {args.runs}: no <study>/<case>/case.yaml below it",
+              file=sys.stderr)
+        return 2
     for case_yaml in sorted(listed):
         prof = case_yaml.parent / args.profiles
         if prof.exists():

@@ -117,8 +117,9 @@ import numpy as np
 import xarray as xr
 import yaml
 
-from .atomic import atomic_path
-from .stationarity import case_steady
+from granflow import settings as _settings
+from granflow.atomic import atomic_path
+from granflow.stationarity import case_steady
 
 SPLITS = ("train", "val", "test_interp", "test_extrap")
 EXCLUDED = "excluded"  # split of an arrested case (see "Arrested cases")
@@ -129,26 +130,9 @@ PROFILE_VARS = (
     "p", "tau", "mu", "gamma_dot", "I", "T", "d_mean",
 )
 
-DEFAULT_SPLIT_RULES = {
-    "test_extrap": "edges",
-    "test_interp_fraction": 0.2,
-    "extrap_fraction": 0.25,
-    "val_fraction": 0.15,
-    "min_train_per_study": 2,
-    "exclude_params": ["seed"],
-    "assign": {},
-}
-
-DEFAULT_CONFIG = {
-    "n_xi": 64,
-    "wall_layer_d": 2.0,
-    "extent_phi_fraction": 0.5,
-    "I_floor": 1e-6,
-    "arrested_I": 1e-4,
-    "exclude_unsteady": True,
-    "seed": 0,
-    "split": DEFAULT_SPLIT_RULES,
-}
+# the defaults are the config schema's (workflow/schemas/config.schema.yaml, their one owner)
+DEFAULT_CONFIG = _settings.defaults("dataset")
+DEFAULT_SPLIT_RULES = DEFAULT_CONFIG["split"]
 
 
 # ----------------------------------------------------------------------------- geometry
@@ -524,16 +508,22 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--config", default=None, help="dataset.yaml|json (keys: %s)" % ", ".join(DEFAULT_CONFIG))
     ap.add_argument("--n-xi", type=int, default=None, help="override n_xi (resolution study)")
     a = ap.parse_args(argv)
-    cfg = load_config(a.config)
-    if a.n_xi:
-        cfg["n_xi"] = a.n_xi
-    profiles, case_paths, benchmarks = with_ensembles(a.profiles, a.cases, a.ensembles,
-                                                      a.benchmarks or None)
-    ds = build_dataset(profiles, case_paths, n_xi=cfg["n_xi"], wall_layer_d=cfg["wall_layer_d"],
-                       split_rules=cfg["split"], seed=cfg["seed"],
-                       extent_phi_fraction=cfg["extent_phi_fraction"], I_floor=cfg["I_floor"],
-                       arrested_I=cfg["arrested_I"], benchmark_paths=benchmarks,
-                       exclude_unsteady=bool(cfg["exclude_unsteady"]))
+    try:
+        cfg = load_config(a.config)
+        if a.n_xi:
+            cfg["n_xi"] = a.n_xi
+        profiles, case_paths, benchmarks = with_ensembles(a.profiles, a.cases, a.ensembles,
+                                                          a.benchmarks or None)
+        ds = build_dataset(profiles, case_paths, n_xi=cfg["n_xi"],
+                           wall_layer_d=cfg["wall_layer_d"], split_rules=cfg["split"],
+                           seed=cfg["seed"], extent_phi_fraction=cfg["extent_phi_fraction"],
+                           I_floor=cfg["I_floor"], arrested_I=cfg["arrested_I"],
+                           benchmark_paths=benchmarks,
+                           exclude_unsteady=bool(cfg["exclude_unsteady"]))
+    except (OSError, ValueError, KeyError) as exc:  # bad input: exit 2, one line
+        from granflow.errors import report
+
+        return report("granflow dataset", exc)
     for name, mi, s, stopped, verdict, reason in zip(
             ds["case_name"].values, ds["max_I"].values, ds["split"].values, ds["arrested"].values,
             ds["steady_verdict"].values, ds["steady_reason"].values):

@@ -59,6 +59,7 @@ import yaml
 
 from . import lammps
 from .atomic import atomic_path, write_text
+from .errors import InputError, report
 from .lammps import LammpsError
 from .render import MAX_OVERLAP_D, PHASE_ORDER, phase_ends, render, restart_every
 
@@ -439,9 +440,18 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--lmp", default=None,
                     help=f"the lmp binary (default: ${lammps.LMP_VAR}, else lmp on PATH)")
     args = ap.parse_args(argv)
-    info = yaml.safe_load(Path(args.case_yaml).read_text())
-    case = Case(info["case"], info["study"], info["flow"], info["seed"], info["parameters"],
-                info.get("varied", {}), info.get("coarse_grain", {}))
+    try:
+        info = yaml.safe_load(Path(args.case_yaml).read_text())
+        if not isinstance(info, dict):
+            raise InputError(f"{args.case_yaml}: not a case.yaml (a mapping)")
+        missing = [k for k in ("case", "study", "flow", "seed", "parameters") if k not in info]
+        if missing:
+            raise InputError(f"{args.case_yaml}: lacks key(s) {', '.join(missing)}")
+        case = Case(info["case"], info["study"], info["flow"], info["seed"], info["parameters"],
+                    info.get("varied", {}), info.get("coarse_grain", {}))
+    except (OSError, yaml.YAMLError, InputError) as exc:
+        return report("granflow simulate", exc if not isinstance(exc, yaml.YAMLError)
+                      else InputError(f"{args.case_yaml}: not valid YAML ({exc})"))
     workdir = Path(args.case_yaml).parent
     write_text(workdir / "in.lmp", render(case))
     outputs = outputs_of(case)
@@ -460,7 +470,7 @@ def main(argv: list[str]) -> int:
     except LammpsError as exc:
         watcher.close()
         print(f"granflow simulate: {exc}", file=sys.stderr)
-        return 1
+        return exc.exit_code
     watcher.close()
     summary["collision_check"] = check
     with atomic_path(workdir / "thermo.parquet") as tmp:
