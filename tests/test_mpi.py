@@ -25,8 +25,8 @@ SRC = Path(__file__).resolve().parents[1] / "src"
 
 
 def _case(ranks: int = 1, **overrides):
-    cfg = tiny_config(ranks=ranks, t_steady=0.04, t_sample=0.06, n_snapshots=12, lx_d=7, ly_d=6,
-                      **overrides)
+    cfg = tiny_config(**{"ranks": ranks, "t_steady": 0.04, "t_sample": 0.06, "n_snapshots": 12,
+                         "lx_d": 7, "ly_d": 6, **overrides})
     return [c for c in expand(cfg) if c.study == "couette"][0]
 
 
@@ -88,7 +88,7 @@ def test_two_ranks_match_one_rank(tmp_path, uninterrupted):
     _assert_same_within_noise(case, one, two)
 
 
-def _kill_at(folder: Path, step: int) -> int:
+def _kill_at(folder: Path, step: int, segment: int = 0) -> int:
     """Start `granflow simulate` on folder/case.yaml, SIGKILL it and its lmp (the whole
     process group, as a SLURM time limit does) once log.lammps shows `step`; return the
     last step the killed run's log shows."""
@@ -96,7 +96,7 @@ def _kill_at(folder: Path, step: int) -> int:
     proc = subprocess.Popen([sys.executable, "-m", "granflow.cli", "simulate",
                              str(folder / "case.yaml")], env=env, start_new_session=True,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    log = folder / simulate.CHECKPOINT_DIR / "log.0.lammps"
+    log = folder / simulate.CHECKPOINT_DIR / f"log.{segment}.lammps"
     deadline = time.monotonic() + 120
     try:
         while time.monotonic() < deadline:
@@ -191,3 +191,34 @@ def test_half_written_restart_file_is_dropped(tmp_path, uninterrupted):
         (0, None), (older, f"restart.{older}")]
     lines = (folder / "particles.dump").read_text().count("ITEM: TIMESTEP")
     assert lines == case.parameters["n_snapshots"]
+
+
+def test_killed_steady_control_resumes_with_its_decisions(tmp_path, lmp_available):
+    """Steady control (t_steady_max) killed in an extra chunk: the next attempt keeps the
+    decisions taken, goes on from the newest restart file inside that chunk, and at most
+    one restart interval is computed twice."""
+    cfg = dict(t_steady=0.01, t_sample=0.02, n_snapshots=4, restart_every_s=0.004,
+               t_steady_max=0.2)
+    ref_case, _, ref_run, _ = _run(tmp_path, 1, name="ref", **cfg)
+    case = _case(1, **cfg)
+    folder = tmp_path / "killed"
+    write_case_yaml(case, folder / "case.yaml")
+    chunk = case.derived["steps"]["sample"]
+    start = phase_ends(case, 2 * chunk)["steady"] - chunk  # the third chunk judged
+    killed_at = _kill_at(folder, start + chunk // 2, segment=2)
+    assert simulate.main([str(folder / "case.yaml")]) == 0
+    run = yaml.safe_load((folder / "run.yaml").read_text())
+    assert [s["start_step"] for s in run["segments"]][:3] == [
+        0, phase_ends(case)["steady"], phase_ends(case, chunk)["steady"]]
+    assert any(s["restart"] and start < s["start_step"] <= killed_at for s in run["segments"])
+    ctl, ref = run["steady_control"], ref_run["steady_control"]
+    # decisions taken before the kill are kept as taken (the same rows as uninterrupted);
+    # later ones are judged on the resumed run (statistically, not bitwise, the same)
+    assert ctl["chunks"][:2] == ref["chunks"][:2]
+    verdicts = [c["verdict"] for c in ctl["chunks"]]
+    assert all(v == "unsteady" for v in verdicts[:-1])
+    extra = (len(verdicts) - 1) * chunk
+    assert run["steps"] == phase_ends(case, extra)["sample"]
+    assert run["steps"] < run["steps_computed"] <= run["steps"] + restart_every(case)
+    print(f"controlled run killed at {killed_at}: decisions {verdicts}, uninterrupted "
+          f"{[c['verdict'] for c in ref['chunks']]}")
