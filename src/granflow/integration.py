@@ -176,13 +176,15 @@ def collision_check(case: Case, workdir: str | Path, *, lmp: str | None = None,
     log = workdir / LOG_NAME
     log.unlink(missing_ok=True)
     try:
-        path = lammps.require_styles(lmp)
+        path = lammps.find_lmp(lmp)
+        cmd = lammps.command(1, INPUT_NAME, LOG_NAME, lmp=path)
+        returncode, log_text, stderr, wall = lammps.launch(cmd, workdir, LOG_NAME)
+        rows = _parse(log_text)
+        cause = _run_failure(log_text, returncode, rows, ctx, e_n)
+        if cause is not None:  # a foreign lmp? `lmp -h` names what it lacks (one line)
+            lammps.require_styles(path)
     except LammpsError as exc:
         raise LammpsError(f"case {case.name}: integration check: {exc}") from None
-    cmd = lammps.command(1, INPUT_NAME, LOG_NAME, lmp=path)
-    returncode, log_text, stderr, wall = lammps.launch(cmd, workdir, LOG_NAME)
-    rows = _parse(log_text)
-    cause = _run_failure(log_text, returncode, rows, ctx, e_n)
     if cause is not None:
         extra = stderr.strip()
         raise LammpsError(f"case {case.name}: integration check: {cause}\n"

@@ -135,7 +135,8 @@ def require_styles(lmp: str | None = None, pair: tuple[str, ...] = REQUIRED_PAIR
     styles = _styles(path, os.stat(path).st_mtime)
     missing = [s for s in pair if s not in styles.get("pair", set())]
     if missing:
-        named = f" ({LMP_VAR})" if not lmp and os.environ.get(LMP_VAR) else ""
+        env = os.environ.get(LMP_VAR)
+        named = f" ({LMP_VAR})" if env and shutil.which(env) == path else ""
         raise LammpsError(f"lmp {path}{named} lacks pair style {', '.join(missing)} "
                           f"(not listed by `{path} -h`): use a LAMMPS built with the "
                           f"GRANULAR package")

@@ -309,7 +309,7 @@ def simulate_case(case, workdir: str | Path, *, outputs: list[str], lmp: str | N
     key = hashlib.sha256(render(case).encode()).hexdigest()
     segments, control = _load_state(ck, key)
     limits = steady_control(case)
-    lmp_path = lammps.require_styles(lmp)
+    lmp_path = lammps.find_lmp(lmp)  # its styles: granflow.integration checked them
     walls: dict[int, float] = {}
     while True:
         k = len(segments)
