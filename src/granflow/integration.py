@@ -165,8 +165,8 @@ def collision_check(case: Case, workdir: str | Path, *, lmp: str | None = None,
     and range of e_eff over the phases, the restitution error (None for an overdamped
     pair) and the elastic energy error; `failure` (None, or the cause in one line) and
     `passed`. Raises LammpsError, with the tail of collision.log, when the LAMMPS run
-    itself fails, and before it when `lmp` (argument, $GRANFLOW_LMP or PATH) is missing
-    or lacks the pair style gran/hooke/history.
+    itself fails, before it when `lmp` (argument, $GRANFLOW_LMP or PATH) is missing, and
+    in one line (no log tail) when a failed run's `lmp -h` lists no gran/hooke/history.
     """
     workdir = Path(workdir)
     dv = case.derived
