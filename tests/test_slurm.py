@@ -5,7 +5,7 @@ Run as root (CI does): ``make test-slurm``, i.e.
 
 - ``tests/slurm/start.sh`` starts munged, slurmctld and ``slurmd -N localhost`` with no
   accounting database (so the profile's ``slurm-status-command: squeue`` is the one that
-  works) and ``MinJobAge=300``; ``tests/slurm/stop.sh`` stops them afterwards.
+  works) and ``MinJobAge=3600``; ``tests/slurm/stop.sh`` stops them afterwards.
 - The smoke config runs through ``snakemake --profile profiles/slurm`` in one copy of the
   repository and through ``snakemake --cores 2`` in another; every job must have gone
   through sbatch (the plugin's "submitted with SLURM jobid N" lines, the same ids

@@ -5,8 +5,10 @@
 # - keeps state, spool, logs and pid files under $GRANFLOW_SLURM_DIR
 #   (default /tmp/granflow-slurm);
 # - no accounting database: AccountingStorageType=accounting_storage/none, so
-#   Snakemake must use `slurm-status-command: squeue`; MinJobAge=300 keeps
-#   finished jobs (and their final state, e.g. TIMEOUT) visible to squeue;
+#   Snakemake must use `slurm-status-command: squeue`; MinJobAge=3600 keeps
+#   finished jobs (and their final state, e.g. TIMEOUT) visible to squeue for the
+#   whole smoke run, whose first jobs the test checks at its end (at 300 s, the
+#   default, a 9-minute run on a loaded machine had forgotten them);
 # - daemons run as root (SlurmUser=root), as CI does.
 # Idempotent: a second call with the daemons alive only waits for the node.
 # Stop with tests/slurm/stop.sh.
@@ -73,7 +75,7 @@ SelectType=select/cons_tres
 SelectTypeParameters=CR_Core_Memory
 SchedulerType=sched/backfill
 ReturnToService=2
-MinJobAge=300
+MinJobAge=3600
 KillWait=5
 SlurmUser=root
 SlurmdUser=root
