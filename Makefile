@@ -13,6 +13,7 @@ run: setup
 	$(VENV)/bin/snakemake --cores $(CORES) --configfile config/config.yaml
 
 test: setup
+	bash tests/browser/install.sh
 	$(VENV)/bin/pytest -q
 	$(MAKE) test-slurm
 

@@ -36,5 +36,6 @@ rule all:
         expand(f"{RESULTS}/runs/{{case}}/profiles.nc", case=CASE_NAMES),
         expand(f"{RESULTS}/runs/{{case}}/profiles.png", case=CASE_NAMES),
         f"{RESULTS}/reports/physics_checks.csv",
+        f"{RESULTS}/index.html",  # the page to open first (rule index, granflow.page)
         # a convergence config studies cost against error; the closure trains on real sweeps
         CONVERGENCE_TARGETS if config.get("convergence") else f"{RESULTS}/model/metrics.json",

@@ -99,6 +99,8 @@ import numpy as np
 import xarray as xr
 import yaml
 
+from granflow import cf
+
 SPLITS = ("train", "val", "test_interp", "test_extrap")
 EXCLUDED = "excluded"  # split of an arrested case (see "Arrested cases")
 
@@ -330,7 +332,7 @@ def build_dataset(profile_paths: list[str], case_yaml_paths: list[str], *, n_xi:
     if not profile_paths:
         raise ValueError("no profiles given")
     xi = xi_grid(int(n_xi))
-    cases, fields, geom = [], [], []
+    cases, fields, geom, windows = [], [], [], []
     for ppath, cpath in zip(profile_paths, case_yaml_paths):
         case = load_case_yaml(cpath)
         with xr.open_dataset(ppath) as prof:
@@ -357,23 +359,13 @@ def build_dataset(profile_paths: list[str], case_yaml_paths: list[str], *, n_xi:
             rho_p = _scalar(case["parameters"].get("rho_p"))
             f["T_star"] = f["T"] * rho_p / f["p"] if rho_p else np.full_like(f["p"], np.nan)
         cases.append(case)
+        windows.append((float(prof.attrs.get("t_start", np.nan)), float(prof.attrs.get("t_end", np.nan))))
         fields.append(f)
         geom.append(res)
 
     ds = xr.Dataset(coords={"case": np.arange(len(cases)), "xi": xi})
-    ds["xi"].attrs = {"long_name": "normalised depth (z - z_lo)/(z_hi - z_lo), cell centres",
-                      "units": "1"}
-    units = {"phi": "1", "rho": "kg/m^3", "vx": "m/s", "vy": "m/s", "vz": "m/s", "p": "Pa",
-             "tau": "Pa", "mu": "1", "gamma_dot": "1/s", "I": "1", "T": "m^2/s^2", "d_mean": "m",
-             "p_star": "1", "log10_p_star": "1", "log10_I": "1", "p_rel": "1", "T_star": "1", "z_xi": "m"}
     for name in fields[0]:
-        arr = np.stack([f[name] for f in fields])
-        base = name[:-4] if name.endswith("_sem") else name
-        ds[name] = (("case", "xi"), arr)
-        ds[name].attrs["units"] = units.get(base, "Pa" if base.startswith("sigma") else "1")
-    ds["p_star"].attrs["long_name"] = "dimensionless pressure p d / kn (inverse stiffness number)"
-    ds["log10_I"].attrs["long_name"] = f"log10(max(I, {I_floor:g}))"
-    ds["z_xi"].attrs["long_name"] = "height of each xi grid point"
+        ds[name] = (("case", "xi"), np.stack([f[name] for f in fields]))
     ds["case_name"] = ("case", np.array([str(c["case"]) for c in cases], dtype=object))
     ds["flow"] = ("case", np.array([str(c["flow"]) for c in cases], dtype=object))
     ds["study"] = ("case", np.array([str(c["study"]) for c in cases], dtype=object))
@@ -408,8 +400,10 @@ def build_dataset(profile_paths: list[str], case_yaml_paths: list[str], *, n_xi:
         "extent_phi_fraction": float(extent_phi_fraction), "I_floor": float(I_floor),
         "arrested_I": float(arrested_I),
         "seed": int(seed), "split_rules": json.dumps({**DEFAULT_SPLIT_RULES, **(split_rules or {})}),
-        "p_star": "p * d_ref / kn", "conventions": "see granflow.dataset docstring",
+        "p_star": "p * d_ref / kn", "comment": "see the granflow.dataset docstring",
     })
+    cf.dataset(ds, windows)  # units, long_names, time bounds, Conventions (granflow.cf)
+    ds["log10_I"].attrs["long_name"] = f"log10(max(I, {I_floor:g}))"
     return ds
 
 
@@ -454,7 +448,7 @@ def main(argv: list[str] | None = None) -> int:
                   f"{cfg['arrested_I']:g}): split {s!r}, no steady flow to learn a closure from",
                   file=sys.stderr)
     Path(a.output).parent.mkdir(parents=True, exist_ok=True)
-    ds.to_netcdf(a.output)
+    ds.to_netcdf(a.output, encoding=cf.encoding(ds))
     counts = {s: int((ds["split"] == s).sum()) for s in SPLITS + (EXCLUDED,)}
     print(f"granflow dataset: {ds.sizes['case']} cases x {ds.sizes['xi']} xi -> {a.output}; {counts}")
     return 0

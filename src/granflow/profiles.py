@@ -53,7 +53,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from granflow import cg
+from granflow import cf, cg
 
 __all__ = ["coarse_grain", "read_particles", "read_contacts", "derive", "write_profiles", "plot_profiles", "main"]
 
@@ -66,21 +66,7 @@ LINEAR = ["rho", "phi", "jx", "jy", "jz", "kxx", "kyy", "kzz", "kxy", "kxz", "ky
 ]
 RHO_EPS = 1e-10
 
-VARIABLES = {  # name: (units, long_name)
-    "phi": ("1", "solid volume fraction"),
-    "rho": ("kg m-3", "mass density"),
-    "vx": ("m s-1", "velocity x (mass-weighted, j/rho)"),
-    "vy": ("m s-1", "velocity y (mass-weighted, j/rho)"),
-    "vz": ("m s-1", "velocity z (mass-weighted, j/rho)"),
-    **{f"sigma_{c}": ("Pa", f"Cauchy stress {c} (contact + kinetic, tension positive)") for c in cg.STRESS_COMPONENTS},
-    "p": ("Pa", "pressure -trace(sigma)/3"),
-    "tau": ("Pa", "shear stress |sigma_xz|"),
-    "mu": ("1", "stress ratio tau/p"),
-    "gamma_dot": ("s-1", "shear rate dvx/dz"),
-    "I": ("1", "inertial number |gamma_dot| d_mean / sqrt(p/rho_p)"),
-    "T": ("m2 s-2", "granular temperature tr(k - rho V V)/(3 rho)"),
-    "d_mean": ("m", "mass-weighted mean diameter"),
-}
+VARIABLES = cf.FIELDS  # name: (units, long_name); granflow.cf owns the table
 
 
 # ------------------------------------------------------------------------------ input
@@ -361,36 +347,72 @@ def _flatten(d: dict, prefix: str = ""):
 
 
 def write_profiles(ds, path: str | Path) -> None:
-    """Write profiles.nc (netCDF4)."""
+    """Write profiles.nc (netCDF4, CF-1.11 attributes from granflow.cf; `ds` is not changed)."""
+    out = cf.profiles(ds.copy())
     Path(path).parent.mkdir(parents=True, exist_ok=True)
-    ds.to_netcdf(path, engine="netcdf4")
+    out.to_netcdf(path, engine="netcdf4", encoding=cf.encoding(out))
 
 
-def plot_profiles(ds, path: str | Path) -> None:
-    """phi, vx, p, mu and I against z with mean +- SEM bands (Agg, no global state)."""
+def plot_profiles(ds, path: str | Path, *, mu_s: float | None = None) -> None:
+    """phi, vx, p, mu and I against z with mean +- SEM bands (Agg, no global state).
+
+    vx and I also get a log-axis panel beside the linear one (the creeping zone decays
+    over decades). The mu panel draws mu_s, dashed: `mu_s` if given (a couette
+    calibration), else Jop et al. (2006)'s 0.38; for a chute also tan(theta), dotted.
+    """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
+    from matplotlib.ticker import NullFormatter
 
-    names = ["phi", "vx", "p", "mu", "I"]
-    fig = Figure(figsize=(3.0 * len(names), 4.2), layout="constrained")
+    panels = [("phi", False), ("vx", False), ("vx", True), ("p", False), ("mu", False), ("I", False), ("I", True)]
+    fig = Figure(figsize=(2.5 * len(panels), 4.4), layout="constrained")
     FigureCanvasAgg(fig)
-    axes = fig.subplots(1, len(names), sharey=True)
+    axes = fig.subplots(1, len(panels), sharey=True)
     z = ds["z"].values
-    for ax, name in zip(axes, names):
-        v = ds[name].values
-        e = ds[f"{name}_sem"].values
+    a = ds.attrs
+    for ax, (name, log) in zip(axes, panels):
+        v = np.asarray(ds[name].values, float)
+        e = np.asarray(ds[f"{name}_sem"].values, float)
+        lo, hi = v - e, v + e
+        units = ds[name].attrs.get("units", "")
+        if log:
+            with np.errstate(invalid="ignore"):
+                pos = np.isfinite(v) & (v > 0)
+            if pos.any():
+                floor = 0.3 * float(np.min(v[pos]))
+                v = np.where(pos, v, np.nan)
+                lo = np.where(pos, np.maximum(lo, floor), np.nan)
+                hi = np.where(pos, hi, np.nan)
+                ax.set_xscale("log")
+                top = float(np.nanmax(hi))
+                ax.set_xlim(min(floor, top / 30.0), 1.5 * top)  # a decade at least: labelled ticks
+                ax.xaxis.set_minor_formatter(NullFormatter())
+            ax.set_xlabel(f"{name} [{units}], log ({name} > 0)")
+        else:
+            ax.set_xlabel(f"{name} [{units}]")
         ax.plot(v, z, color="C0", lw=1.2)
         with np.errstate(invalid="ignore"):
-            ax.fill_betweenx(z, v - e, v + e, color="C0", alpha=0.3, lw=0, label="± SEM")
-        ax.set_xlabel(f"{name} [{ds[name].attrs.get('units', '')}]")
+            ax.fill_betweenx(z, lo, hi, color="C0", alpha=0.3, lw=0, label="± SEM")
         ax.grid(alpha=0.3)
+        if name == "mu":
+            if mu_s is not None:
+                ax.axvline(mu_s, color="k", ls="--", lw=1, label=f"mu_s = {mu_s:.3g} (couette calibration)")
+            else:
+                from granflow.baselines import JOP_2006
+
+                ax.axvline(JOP_2006["mu_s"], color="k", ls="--", lw=1,
+                           label=f"mu_s = {JOP_2006['mu_s']:.2f} (Jop et al. 2006)")
+            theta = a.get("parameters_theta")
+            if str(a.get("flow", "")) == "chute" and theta is not None:
+                tan = math.tan(math.radians(float(theta)))
+                ax.axvline(tan, color="C3", ls=":", lw=1.5, label=f"tan(theta) = {tan:.3f}")
+            ax.legend(loc="best", fontsize="x-small")
     axes[0].set_ylabel("z [m]")
     axes[0].legend(loc="best", fontsize="small")
-    a = ds.attrs
     fig.suptitle(f"{a.get('case', '')} {a.get('kernel')} w={a.get('width', float('nan')):.3g} m, "
                  f"{a.get('stress_method')}, {a.get('weighting')}, {a.get('n_snapshots')} snapshots", fontsize="medium")
     Path(path).parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
+    fig.savefig(path, dpi=110)
 
 
 # --------------------------------------------------------------------------------- CLI

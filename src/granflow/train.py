@@ -45,6 +45,7 @@ import torch
 import xarray as xr
 
 from granflow import baselines as bl
+from granflow import cf, figures
 from granflow.fno import FNO1d, count_parameters
 
 CREEP_I = 1e-3
@@ -636,6 +637,7 @@ def plot_all(ds, metrics, history, outdir: Path) -> list[Path]:
     paths.append(outdir / "training.png")
     fig.savefig(paths[-1], dpi=120)
     plt.close(fig)
+    paths.append(figures.plot_parity(pred, outdir / "parity.png"))
     return paths
 
 
@@ -648,7 +650,8 @@ def save(model, metrics, history, outdir: str | Path, ds: xr.Dataset | None = No
                outdir / "model.pt")
     with open(outdir / "metrics.json", "w") as fh:
         json.dump(metrics, fh, indent=2, default=float)
-    history["predictions"].to_netcdf(outdir / "predictions.nc")
+    pred = cf.predictions(history["predictions"], metrics["task"]["outputs"])
+    pred.to_netcdf(outdir / "predictions.nc", encoding=cf.encoding(pred))
     with open(outdir / "history.json", "w") as fh:
         json.dump({k: history[k] for k in ("fno", "mlp")}, fh)
     if ds is not None:

@@ -70,8 +70,10 @@ if config.get("convergence"):
             table=CONVERGENCE_REPORTS["table"],
             recommendations=CONVERGENCE_REPORTS["recommendations"],
             recommendations_md=CONVERGENCE_REPORTS["recommendations_md"],
-            pareto=CONVERGENCE_REPORTS["pareto"],
-            profiles=list(CONVERGENCE_REPORTS["profiles"].values()),
+            pareto=report(CONVERGENCE_REPORTS["pareto"], caption="../report/convergence.rst",
+                          category="Convergence"),
+            profiles=[report(p, caption="../report/convergence.rst", category="Convergence")
+                      for p in CONVERGENCE_REPORTS["profiles"].values()],
         params:
             plan=CONVERGENCE,
             profile_plots=CONVERGENCE_REPORTS["profiles"],

@@ -1,4 +1,5 @@
-# Physics checks of every case's profiles, one table (granflow checks).
+# What users look at: the physics-check table, each case's run history, and
+# results/index.html, the page to open first (granflow.checks, granflow.figures, granflow.page).
 
 
 rule physics_checks:
@@ -12,3 +13,43 @@ rule physics_checks:
         "logs/physics_checks.log",
     script:
         "../scripts/physics_checks.py"
+
+
+rule thermo_plot:
+    input:
+        thermo=f"{RESULTS}/runs/{{case}}/thermo.parquet",
+        run=f"{RESULTS}/runs/{{case}}/run.yaml",
+    output:
+        report(f"{RESULTS}/runs/{{case}}/thermo.png", caption="../report/thermo.rst",
+               category="Run histories", subcategory="{case}"),
+    log:
+        "logs/thermo_plot/{case}.log",
+    resources:
+        runtime=5,
+        mem_mb=1000,
+    script:
+        "../scripts/thermo_plot.py"
+
+
+def index_inputs(wildcards):
+    inputs = expand(f"{RESULTS}/runs/{{case}}/{{f}}", case=CASE_NAMES,
+                    f=["profiles.png", "thermo.png"])
+    inputs.append(f"{RESULTS}/reports/physics_checks.csv")
+    if not config.get("convergence"):
+        inputs += [f"{RESULTS}/model/{f}" for f in
+                   ("metrics.json", "mu_I.png", "predictions.png", "training.png")]
+    return inputs
+
+
+rule index:
+    input:
+        index_inputs,
+    output:
+        f"{RESULTS}/index.html",
+    params:
+        results=RESULTS,
+        cases=CASE_NAMES,
+    log:
+        "logs/index.log",
+    script:
+        "../scripts/index.py"

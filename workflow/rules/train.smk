@@ -21,6 +21,8 @@ rule train:
                         caption="../report/predictions.rst", category="Closure"),
         curves=report(f"{RESULTS}/model/training.png", caption="../report/training.rst",
                       category="Closure"),
+        parity=report(f"{RESULTS}/model/parity.png", caption="../report/parity.rst",
+                      category="Closure"),
     params:
         settings=lambda wc: config.get("train", {}),
         outdir=f"{RESULTS}/model",

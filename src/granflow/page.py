@@ -1,0 +1,142 @@
+"""results/index.html: the one page a person opens first (rule index, `python -m granflow.page`).
+
+It links every case's figures (profiles.png, thermo.png) and files (profiles.nc,
+case.yaml, run.yaml, thermo.parquet), the closure's figures and files (model/), and the
+physics-check table, with a short legend of which file is what. Links are relative to
+the results folder, so the folder can be moved or zipped. Only files that exist when the
+page is written are shown; a figure that the browser cannot decode is marked on the page
+(its frame turns red and the banner at the top counts it), by a small inline script that
+also writes `data-images-ok` / `data-images-broken` on <body> (read by tests/test_page.py).
+"""
+
+from __future__ import annotations
+
+import argparse
+import html
+import sys
+from pathlib import Path
+
+CASE_FIGURES = {
+    "profiles.png": "steady depth profiles: phi, vx (linear and log), p, mu (with mu_s, tan(theta) on chutes), "
+                    "I (linear and log); bands are one standard error",
+    "thermo.png": "run history: kinetic energy and plate (or mean flow) velocity against time, phases shaded",
+}
+CASE_FILES = {
+    "profiles.nc": "the profiles as CF-1.11 NetCDF (ncdump -h, xarray)",
+    "case.yaml": "the resolved parameters of the case",
+    "run.yaml": "wall time, cost, KE drift, integration check",
+    "thermo.parquet": "the thermo table behind thermo.png",
+}
+CLOSURE_FIGURES = {
+    "model/parity.png": "predicted against DEM log10 I per model, creeping zone (I < 1e-3) shaded",
+    "model/predictions.png": "predicted against DEM profiles of the test cases",
+    "model/mu_I.png": "mu against I of every case and depth, the local mu(I) fit and Jop et al. (2006)",
+    "model/training.png": "FNO and MLP loss per epoch",
+}
+CLOSURE_FILES = {
+    "model/metrics.json": "every error figure of the closure and its baselines",
+    "model/predictions.nc": "the predictions behind the figures (CF-1.11 NetCDF)",
+    "dataset/dataset.nc": "the training dataset, every case on the normalised depth grid",
+    "reports/physics_checks.csv": "physics checks of every case (mass, momentum, the flow's own check)",
+}
+
+_SCRIPT = """
+window.addEventListener("load", function () {
+  var ok = 0, broken = [];
+  document.querySelectorAll("img").forEach(function (img) {
+    if (img.complete && img.naturalWidth > 0 && img.naturalHeight > 0) { ok += 1; }
+    else { broken.push(img.getAttribute("src")); img.parentNode.classList.add("broken"); }
+  });
+  document.body.setAttribute("data-images-ok", String(ok));
+  document.body.setAttribute("data-images-broken", String(broken.length));
+  var banner = document.getElementById("status");
+  banner.textContent = broken.length ? broken.length + " figure(s) could not be shown: " + broken.join(", ")
+                                     : ok + " figures shown";
+  if (broken.length) { banner.classList.add("bad"); }
+});
+"""
+
+_STYLE = """
+body { font-family: sans-serif; margin: 1.5em; max-width: 1400px; color: #222; }
+h1 { margin-bottom: 0.2em; } h2 { border-bottom: 1px solid #ccc; margin-top: 1.6em; }
+table.legend td { padding: 0.15em 0.8em 0.15em 0; vertical-align: top; }
+figure { display: inline-block; margin: 0.5em 1em 0.5em 0; border: 2px solid transparent; }
+figure.broken { border-color: #c00; }
+figure img { max-width: 100%; height: auto; display: block; }
+figcaption { font-size: 0.85em; color: #555; }
+#status { padding: 0.3em 0.6em; background: #e8f4e8; display: inline-block; }
+#status.bad { background: #f8d7d7; }
+nav a { margin-right: 0.8em; }
+"""
+
+
+def _link(rel: str, text: str | None = None) -> str:
+    return f'<a href="{html.escape(rel, quote=True)}">{html.escape(text or rel)}</a>'
+
+
+def _figure(rel: str, caption: str) -> str:
+    src = html.escape(rel, quote=True)
+    return (f'<figure><a href="{src}"><img src="{src}" alt="{html.escape(rel, quote=True)}"></a>'
+            f"<figcaption>{html.escape(rel)}: {html.escape(caption)}</figcaption></figure>")
+
+
+def _anchor(case: str) -> str:
+    return "case-" + "".join(c if c.isalnum() else "-" for c in case)
+
+
+def build(results: str | Path, cases: list[str], title: str = "granflow results") -> str:
+    """The page's HTML for the results folder `results` and its cases (names below runs/)."""
+    root = Path(results)
+    have = lambda rel: (root / rel).is_file()  # noqa: E731
+    out = ["<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
+           f"<title>{html.escape(title)}</title><style>{_STYLE}</style></head><body>",
+           f"<h1>{html.escape(title)}</h1>", '<p id="status">checking figures…</p>']
+    out.append("<h2>Which file is what</h2><table class=\"legend\">")
+    for rel, what in {**{f"runs/&lt;case&gt;/{k}": v for k, v in {**CASE_FIGURES, **CASE_FILES}.items()},
+                      **CLOSURE_FIGURES, **CLOSURE_FILES}.items():
+        out.append(f"<tr><td><code>{rel}</code></td><td>{html.escape(what)}</td></tr>")
+    out.append("</table>")
+    closure = [r for r in {**CLOSURE_FIGURES, **CLOSURE_FILES} if have(r)]
+    if closure:
+        out.append("<h2 id=\"closure\">Closure</h2><p>")
+        out.append(" · ".join(_link(r) for r in CLOSURE_FILES if have(r)) + "</p>")
+        out += [_figure(r, c) for r, c in CLOSURE_FIGURES.items() if have(r)]
+    out.append(f"<h2 id=\"cases\">Cases ({len(cases)})</h2><nav>")
+    out.append(" ".join(_link(f"#{_anchor(c)}", c) for c in cases) + "</nav>")
+    for case in cases:
+        base = f"runs/{case}"
+        out.append(f'<h3 id="{_anchor(case)}">{html.escape(case)}</h3><p>')
+        out.append(" · ".join(_link(f"{base}/{f}", f) for f in CASE_FILES if have(f"{base}/{f}")) + "</p>")
+        out += [_figure(f"{base}/{f}", c) for f, c in CASE_FIGURES.items() if have(f"{base}/{f}")]
+    out.append(f"<script>{_SCRIPT}</script></body></html>")
+    return "\n".join(out) + "\n"
+
+
+def write(results: str | Path, cases: list[str], path: str | Path | None = None) -> Path:
+    """Write the page (default results/index.html) atomically; returns its path."""
+    from granflow.atomic import write_text
+
+    target = Path(path) if path else Path(results) / "index.html"
+    return write_text(target, build(results, cases))
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m granflow.page", description=__doc__.split("\n")[0])
+    ap.add_argument("results", help="the results folder (holds runs/, model/, reports/)")
+    ap.add_argument("--cases", nargs="*", default=None,
+                    help="case names below runs/ (default: every runs/<study>/<case>/case.yaml found)")
+    ap.add_argument("-o", "--output", default=None, help="default: RESULTS/index.html")
+    a = ap.parse_args(argv)
+    root = Path(a.results)
+    if not root.is_dir():
+        print(f"granflow.page: results folder {root} does not exist", file=sys.stderr)
+        return 2
+    cases = a.cases if a.cases is not None else sorted(
+        str(p.parent.relative_to(root / "runs")) for p in (root / "runs").glob("*/*/case.yaml"))
+    path = write(root, cases, a.output)
+    print(f"wrote {path}: {len(cases)} cases")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,6 @@
+"""results/index.html, the page to open first (granflow.page)."""
+from granflow import page
+from granflow.cli import run_logged
+
+run_logged(page.main, [snakemake.params.results, "-o", snakemake.output[0],
+                       "--cases", *snakemake.params.cases], snakemake.log[0])

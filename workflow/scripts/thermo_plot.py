@@ -1,0 +1,7 @@
+"""A case's run history, KE and plate / mean flow velocity against time (granflow.figures)."""
+from granflow import figures
+from granflow.cli import run_logged
+
+run_logged(figures.main, [snakemake.input.thermo, "-o", snakemake.output[0],
+                          "--run", snakemake.input.run, "--case", snakemake.wildcards.case],
+           snakemake.log[0])
