@@ -57,7 +57,14 @@ DATASET_FIELDS = {
     "T_star": ("1", "dimensionless granular temperature rho_p T / p"),
     "z_xi": ("m", "height of each xi grid point"),
 }
-STANDARD_NAMES = {"z": "height", "z_xi": "height", "time": "time"}
+# per-case geometry of dataset.nc (granflow.dataset.resample_profile)
+GEOMETRY = {
+    "z_bot": "lowest height where phi crosses extent_phi_fraction of its bulk value",
+    "z_top": "highest height where phi crosses extent_phi_fraction of its bulk value",
+    "z_lo": "bottom of the cut layer, z_bot + wall_layer_d d_ref (xi = 0)",
+    "z_hi": "top of the cut layer, z_top - wall_layer_d d_ref (xi = 1)",
+    "d_ref": "median mass-weighted mean diameter inside the layer",
+}
 # simulated time; CF asks for a reference time, which stands here for the start of the LAMMPS
 # run (xarray decodes it as a date: open with decode_times=False, or read the global
 # attributes t_start / t_end, for seconds)
@@ -170,6 +177,9 @@ def dataset(ds, windows=None):
             _link_sem(ds, name[:-4], "blocks of the sampling window, interpolated onto xi")
     if "z_xi" in ds:
         ds["z_xi"].attrs.update(standard_name="height", positive="up")
+    for name, long_name in GEOMETRY.items():
+        if name in ds:
+            ds[name].attrs.update(units="m", long_name=long_name)
     for name in ("case_name", "flow", "study", "split"):
         if name in ds:
             ds[name].attrs.setdefault("long_name", {"case_name": "case name (study/parameters)",

@@ -37,7 +37,7 @@ def index_inputs(wildcards):
     inputs.append(f"{RESULTS}/reports/physics_checks.csv")
     if not config.get("convergence"):
         inputs += [f"{RESULTS}/model/{f}" for f in
-                   ("metrics.json", "mu_I.png", "predictions.png", "training.png")]
+                   ("metrics.json", "mu_I.png", "predictions.png", "training.png", "parity.png")]
     return inputs
 
 
