@@ -2,7 +2,7 @@
 
 It links every case's figures (profiles.png, thermo.png) and files (profiles.nc,
 case.yaml, run.yaml, thermo.parquet), the closure's figures and files (model/), and the
-physics-check table, with a short legend of which file is what. Links are relative to
+physics-check table, the convergence study's figures when there are any, with a short legend of which file is what. Links are relative to
 the results folder, so the folder can be moved or zipped. Only files that exist when the
 page is written are shown; a figure that the browser cannot decode is marked on the page
 (its frame turns red and the banner at the top counts it), by a small inline script that
@@ -38,6 +38,11 @@ CLOSURE_FILES = {
     "model/predictions.nc": "the predictions behind the figures (CF-1.11 NetCDF)",
     "dataset/dataset.nc": "the training dataset, every case on the normalised depth grid",
     "reports/physics_checks.csv": "physics checks of every case (mass, momentum, the flow's own check)",
+}
+CONVERGENCE_FILES = {
+    "reports/pareto.png": "convergence study: error against cost of every DEM and coarse-graining choice",
+    "reports/recommendations.md": "convergence study: the recommended setting of each choice",
+    "reports/speed_vs_error.csv": "convergence study: the table behind pareto.png",
 }
 
 _SCRIPT = """
@@ -93,7 +98,7 @@ def build(results: str | Path, cases: list[str], title: str = "granflow results"
            f"<h1>{html.escape(title)}</h1>", '<p id="status">checking figures…</p>']
     out.append("<h2>Which file is what</h2><table class=\"legend\">")
     for rel, what in {**{f"runs/&lt;case&gt;/{k}": v for k, v in {**CASE_FIGURES, **CASE_FILES}.items()},
-                      **CLOSURE_FIGURES, **CLOSURE_FILES}.items():
+                      **CLOSURE_FIGURES, **CLOSURE_FILES, **CONVERGENCE_FILES}.items():
         out.append(f"<tr><td><code>{rel}</code></td><td>{html.escape(what)}</td></tr>")
     out.append("</table>")
     closure = [r for r in {**CLOSURE_FIGURES, **CLOSURE_FILES} if have(r)]
@@ -101,6 +106,14 @@ def build(results: str | Path, cases: list[str], title: str = "granflow results"
         out.append("<h2 id=\"closure\">Closure</h2><p>")
         out.append(" · ".join(_link(r) for r in CLOSURE_FILES if have(r)) + "</p>")
         out += [_figure(r, c) for r, c in CLOSURE_FIGURES.items() if have(r)]
+    conv = sorted(root.glob("reports/convergence_*.png"))
+    if have("reports/pareto.png") or conv:
+        out.append("<h2 id=\"convergence\">Convergence study</h2><p>")
+        out.append(" · ".join(_link(r) for r in CONVERGENCE_FILES if have(r)) + "</p>")
+        if have("reports/pareto.png"):
+            out.append(_figure("reports/pareto.png", CONVERGENCE_FILES["reports/pareto.png"]))
+        out += [_figure(str(p.relative_to(root)), "a scene's profiles at every setting against its reference")
+                for p in conv]
     out.append(f"<h2 id=\"cases\">Cases ({len(cases)})</h2><nav>")
     out.append(" ".join(_link(f"#{_anchor(c)}", c) for c in cases) + "</nav>")
     for case in cases:

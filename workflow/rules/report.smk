@@ -35,7 +35,9 @@ def index_inputs(wildcards):
     inputs = expand(f"{RESULTS}/runs/{{case}}/{{f}}", case=CASE_NAMES,
                     f=["profiles.png", "thermo.png"])
     inputs.append(f"{RESULTS}/reports/physics_checks.csv")
-    if not config.get("convergence"):
+    if config.get("convergence"):
+        inputs += CONVERGENCE_TARGETS
+    else:
         inputs += [f"{RESULTS}/model/{f}" for f in
                    ("metrics.json", "mu_I.png", "predictions.png", "training.png", "parity.png")]
     return inputs
