@@ -19,7 +19,8 @@ import xarray as xr
 
 from outputs_run import small_run
 
-pytestmark = pytest.mark.workflow
+pytestmark = [pytest.mark.workflow,
+              pytest.mark.filterwarnings("ignore:The ioos_sos checker is deprecated:DeprecationWarning")]
 
 SCALAR_BOUNDS_WARNING = "Boundary variable time_bnds specified by time should have at least two dimensions"
 
