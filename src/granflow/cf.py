@@ -141,12 +141,12 @@ def profiles(ds):
         if name in ds:
             _field(ds[name], units, long_name, mean_over_time=True)
             _link_sem(ds, name, f"{nb} contiguous blocks of the sampling window")
-    case = a.get("case", "")
-    _globals(ds, title=f"granflow steady depth profiles {case}".strip(),
-             source=(f"LAMMPS {a.get('derived_lammps_version', '')} DEM (gran/hooke/history), "
-                     f"coarse-grained by granflow {_version()} ({a.get('kernel')} kernel, "
-                     f"{a.get('stress_method')} stress)").replace("LAMMPS  ", "LAMMPS "),
-             what=f"coarse-grain {case} t in [{t0:.6g}, {t1:.6g}] s".replace("  ", " "))
+    case = str(a.get("case", "")).strip()
+    lammps = str(a.get("derived_lammps_version", "")).strip()
+    _globals(ds, title=" ".join(["granflow steady depth profiles", case]).strip(),
+             source=(f"LAMMPS{' ' + lammps if lammps else ''} DEM (gran/hooke/history), coarse-grained by "
+                     f"granflow {_version()} ({a.get('kernel')} kernel, {a.get('stress_method')} stress)"),
+             what=f"coarse-grain{' ' + case if case else ''}, t in [{t0:.6g}, {t1:.6g}] s")
     return ds
 
 
