@@ -104,7 +104,7 @@ def plot_parity(pred, path: str | Path, output: str | None = None) -> Path:
     y = np.asarray(pred[true_name].values, float)
     split = np.asarray(pred["split"].values).astype(str) if "split" in pred else np.full(y.shape[0], "?")
     test = np.isin(split, ["test_interp", "test_extrap"])[:, None] & np.ones_like(y, bool)
-    fig, axes = _figure(3.3 * max(len(models), 1), 3.6, 1, max(len(models), 1))
+    fig, axes = _figure(3.4 * max(len(models), 1), 4.3, 1, max(len(models), 1))
     finite = y[np.isfinite(y)]
     lo, hi = (float(finite.min()), float(finite.max())) if finite.size else (-6.0, 0.0)
     pad = 0.05 * (hi - lo or 1.0)
@@ -117,11 +117,11 @@ def plot_parity(pred, path: str | Path, output: str | None = None) -> Path:
             ax.axvspan(lo, creep, color="#dbe8f6", lw=0, zorder=0, label=f"creeping (DEM I < {CREEP_I:g})")
         ax.plot([lo, hi], [lo, hi], color="k", lw=0.8, label="y = x")
         ax.scatter(y[ok & ~test], p[ok & ~test], s=6, color="0.55", alpha=0.6, label="train/val")
-        ax.scatter(y[ok & test], p[ok & test], s=8, color="C3", alpha=0.8, label="test")
+        ax.scatter(y[ok & test], p[ok & test], s=8, color="C3", alpha=0.8, label="test (interp, extrap)")
         tz = ok & test
         rmse = float(np.sqrt(np.mean((p[tz] - y[tz]) ** 2))) if tz.any() else float("nan")
-        ax.set(xlim=(lo, hi), ylim=(lo, hi), xlabel=f"DEM {output}", title=f"{MODEL_LABELS[m]}: test RMSE {rmse:.2f}")
-        ax.set_aspect("equal")
+        ax.set(xlim=(lo, hi), ylim=(lo, hi), xlabel=f"DEM {output}", title=f"{MODEL_LABELS[m]}\ntest RMSE {rmse:.2f}")
+        ax.set_box_aspect(1)
         ax.grid(alpha=0.3)
     axes[0, 0].set_ylabel(f"predicted {output}")
     axes[0, 0].legend(loc="upper left", fontsize="x-small")
