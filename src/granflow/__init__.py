@@ -11,6 +11,9 @@ Modules, one concept each:
   fno       the Fourier neural operator (torch)
   baselines local mu(I), pointwise MLP, mean profile
   train     fitting, evaluation, metrics
+  cf        CF-1.11 attributes of every NetCDF output
+  figures   run-history (thermo.png) and closure parity figures
+  page      results/index.html, the page to open first
 """
 
 __version__ = "0.1.0"
