@@ -45,8 +45,9 @@ import torch
 import xarray as xr
 
 from granflow import baselines as bl
-from granflow.atomic import atomic_path, write_text
+from granflow import cf, figures
 from granflow import settings as _settings
+from granflow.atomic import atomic_path, write_text
 from granflow.fno import FNO1d, count_parameters
 
 CREEP_I = 1e-3
@@ -616,6 +617,7 @@ def plot_all(ds, metrics, history, outdir: Path) -> list[Path]:
     with atomic_path(paths[-1]) as tmp:
         fig.savefig(tmp, dpi=120)
     plt.close(fig)
+    paths.append(figures.plot_parity(pred, outdir / "parity.png"))
     return paths
 
 
@@ -629,8 +631,9 @@ def save(model, metrics, history, outdir: str | Path, ds: xr.Dataset | None = No
                     "normalisers": history["normalisers"], "train_config": metrics["config"]},
                    tmp)
     write_text(outdir / "metrics.json", json.dumps(metrics, indent=2, default=float))
+    pred = cf.predictions(history["predictions"], metrics["task"]["outputs"])
     with atomic_path(outdir / "predictions.nc") as tmp:
-        history["predictions"].to_netcdf(tmp)
+        pred.to_netcdf(tmp, encoding=cf.encoding(pred))
     write_text(outdir / "history.json", json.dumps({k: history[k] for k in ("fno", "mlp")}))
     if ds is not None:
         plot_all(ds, metrics, history, outdir)
