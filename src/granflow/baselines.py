@@ -1,44 +1,36 @@
 """Baselines for the closure model, all fitted on the training split only.
 
-Local mu(I) (Jop, Forterre & Pouliquen, Nature 441, 727, 2006):
+Local laws (vocabulary in granflow.rheology), scored in log10 I like the operator:
 
-    mu(I) = mu_s + (mu_2 - mu_s) / (1 + I_0 / I)
+(a) ``mu_I_couette``: the linear law mu = mu_s + b I calibrated as the field does, on
+    homogeneous shear (the couette training cases, least squares in mu, points with
+    I > fit_min_I), with a below-yield floor fitted on all training points in log10 I.
+(b) ``mu_I``: the Jop et al. (2006) law mu(I) = mu_s + (mu_2 - mu_s)/(1 + I_0/I) and its
+    floor, all four numbers fitted on all training points by least squares in log10 I
+    (Nelder-Mead from the least-squares fit in mu; `fit_jop_log10`).
 
-fitted by least squares (scipy.optimize.curve_fit) on (I, mu) points with I > 0;
-1-sigma uncertainties are the square roots of the covariance diagonal (scaled by the
-residual variance, absolute_sigma=False). Jop et al. give mu_s = 0.38, mu_2 = 0.64,
-I_0 = 0.279 for glass beads.
-
-Inverted pointwise, I(mu) = I_0 (mu - mu_s) / (mu_2 - mu) for mu_s < mu < mu_2. For
-mu <= mu_s the law predicts no flow (I = 0) and for mu >= mu_2 no steady state (I -> inf):
-we clip I to [I_floor, I_ceil], with I_floor the smallest positive I seen in the training
-split and I_ceil the largest, so log10 I stays finite. The creeping zone, where the DEM
-gives I > 0 at mu < mu_s, is exactly where this local law fails.
+Prediction of either law: log10 I = clip(log10 I_law(mu), floor, ceil), I_law = 0 at and
+below yield (so the floor there) and inf at or above mu_2 (so the ceiling: the largest
+training log10 I). The floor is one number, fitted by a 1-D search (`fit_floor`).
 
 phi(I) = phi_0 - b I (linear, least squares on train), the companion of mu(I).
 
 PointwiseMLP: the same inputs as the FNO, point by point (no coupling across depth), so
 the FNO's gain over it is the nonlocal part. Mean profile: the mean training output at
-every xi.
+every xi. Nonlocal granular fluidity is in granflow.ngf.
 """
 
 from __future__ import annotations
 
 import numpy as np
 import torch
-from scipy.optimize import curve_fit
+from scipy.optimize import curve_fit, minimize, minimize_scalar
 from torch import nn
 
-JOP_2006 = {"mu_s": 0.38, "mu_2": 0.64, "I_0": 0.279}
+from granflow import rheology as rh
+from granflow.rheology import JOP_2006, mu_of_I  # noqa: F401  (re-exported)
 
-
-def mu_of_I(I, mu_s: float, mu_2: float, I_0: float):
-    """Local mu(I) law of Jop et al. (2006); mu(0) = mu_s."""
-    I = np.asarray(I, float)
-    return mu_s + (mu_2 - mu_s) * I / (I + I_0)
-
-
-def fit_mu_I(mu, I, *, I_min: float = 0.0, p0=(0.38, 0.64, 0.279)) -> dict:
+def fit_mu_I(mu, I, *, I_min: float = 0.0, p0=tuple(JOP_2006.values())) -> dict:
     """Fit mu(I) to points with finite mu and I > I_min. Returns params and 1-sigma errors.
 
     Returns {"mu_s", "mu_2", "I_0", "mu_s_err", "mu_2_err", "I_0_err", "n_points", "rms"}.
@@ -62,14 +54,85 @@ def fit_mu_I(mu, I, *, I_min: float = 0.0, p0=(0.38, 0.64, 0.279)) -> dict:
 
 
 def I_of_mu(mu, mu_s: float, mu_2: float, I_0: float, *, I_floor: float, I_ceil: float = np.inf):
-    """Pointwise inversion of mu(I), clipped to [I_floor, I_ceil] (see module docstring)."""
-    mu = np.asarray(mu, float)
+    """Jop inversion (granflow.rheology.I_of_mu) clipped to [I_floor, I_ceil]: I_floor at
+    and below yield, I_ceil (NaN when infinite) at and above mu_2."""
+    I = rh.I_of_mu(mu, mu_s, mu_2, I_0)
+    I = np.where(np.isinf(I), I_ceil if np.isfinite(I_ceil) else np.nan, I)
+    return np.where(np.isfinite(np.asarray(mu, float)), np.clip(I, I_floor, I_ceil), np.nan)
+
+
+def fit_linear_law(mu, I, *, I_min: float = 0.0) -> dict:
+    """Least squares in mu of mu = mu_s + b I on points with finite mu and I > I_min.
+    Returns {"mu_s", "b", "mu_s_err", "b_err", "n_points", "rms"}."""
+    mu, I = np.ravel(np.asarray(mu, float)), np.ravel(np.asarray(I, float))
+    ok = np.isfinite(mu) & np.isfinite(I) & (I > max(I_min, 0.0))
+    if ok.sum() < 3:
+        raise ValueError(f"linear mu(I) fit needs at least 3 points with I > {I_min}, got {int(ok.sum())}")
+    A = np.stack([np.ones(ok.sum()), I[ok]], axis=1)
+    coef, *_ = np.linalg.lstsq(A, mu[ok], rcond=None)
+    res = mu[ok] - A @ coef
+    cov = np.linalg.pinv(A.T @ A) * (res @ res) / max(ok.sum() - 2, 1)
+    err = np.sqrt(np.clip(np.diag(cov), 0, None))
+    return {"mu_s": float(coef[0]), "b": float(coef[1]), "mu_s_err": float(err[0]),
+            "b_err": float(err[1]), "n_points": int(ok.sum()), "rms": float(np.sqrt(np.mean(res ** 2)))}
+
+
+def law_log10_I(mu, law: str, params: dict, floor: float, ceil: float = np.inf) -> np.ndarray:
+    """log10 I of a local law ("linear": mu_s, b; "jop": mu_s, mu_2, I_0), clipped to
+    [floor, ceil] (decades); NaN where mu is NaN."""
+    if law == "linear":
+        I = rh.I_linear(mu, params["mu_s"], params["b"])
+    elif law == "jop":
+        I = rh.I_of_mu(mu, params["mu_s"], params["mu_2"], params["I_0"])
+    else:
+        raise ValueError(f"unknown local law {law!r} (linear | jop)")
     with np.errstate(divide="ignore", invalid="ignore"):
-        I = I_0 * (mu - mu_s) / (mu_2 - mu)
-    I = np.where(mu <= mu_s, I_floor, I)
-    I = np.where(mu >= mu_2, I_ceil if np.isfinite(I_ceil) else np.nan, I)
-    I = np.clip(I, I_floor, I_ceil)
-    return np.where(np.isfinite(mu), I, np.nan)
+        L = np.log10(I)
+    return np.where(np.isnan(np.asarray(I, float)), np.nan, np.clip(L, floor, ceil))
+
+
+def _sse(pred, y):
+    ok = np.isfinite(pred) & np.isfinite(y)
+    return float(np.sum((pred[ok] - y[ok]) ** 2))
+
+
+def fit_floor(law_log10, y, *, lo: float = -8.0, hi: float = 0.0) -> float:
+    """The floor c (decades) minimising sum (max(law_log10, c) - y)^2 over finite points:
+    a grid of 801 values on [lo, hi], refined by a bounded scalar search around the best."""
+    L, y = np.ravel(np.asarray(law_log10, float)), np.ravel(np.asarray(y, float))
+    grid = np.linspace(lo, hi, 801)
+    cost = [_sse(np.maximum(L, c), y) for c in grid]
+    k = int(np.argmin(cost))
+    step = grid[1] - grid[0]
+    r = minimize_scalar(lambda c: _sse(np.maximum(L, c), y), method="bounded",
+                        bounds=(grid[k] - step, grid[k] + step))
+    return float(r.x if r.fun <= cost[k] else grid[k])
+
+
+def fit_jop_log10(mu, y, *, start: dict, ceil: float = np.inf) -> dict:
+    """Fit (mu_s, mu_2, I_0, floor) of the Jop law by least squares in log10 I (y, decades)
+    on finite points; Nelder-Mead from ``start`` (mu_s, mu_2, I_0; its floor from `fit_floor`).
+    Returns {"mu_s", "mu_2", "I_0", "floor", "sse", "n_points"}."""
+    mu, y = np.ravel(np.asarray(mu, float)), np.ravel(np.asarray(y, float))
+    ok = np.isfinite(mu) & np.isfinite(y)
+    mu, y = mu[ok], y[ok]
+
+    def unpack(v):
+        return {"mu_s": v[0], "mu_2": v[0] + np.exp(v[1]), "I_0": 10.0 ** v[2]}, v[3]
+
+    def cost(v):
+        par, c = unpack(v)
+        return _sse(law_log10_I(mu, "jop", par, c, ceil), y)
+
+    f0 = fit_floor(law_log10_I(mu, "jop", start, -np.inf, ceil), y)
+    v0 = np.array([start["mu_s"], np.log(max(start["mu_2"] - start["mu_s"], 1e-3)),
+                   np.log10(max(start["I_0"], 1e-8)), f0])
+    r = minimize(cost, v0, method="Nelder-Mead",
+                 options={"xatol": 1e-6, "fatol": 1e-10, "maxiter": 20000, "maxfev": 20000})
+    v = r.x if r.fun <= cost(v0) else v0
+    par, c = unpack(v)
+    return {**{k: float(x) for k, x in par.items()}, "floor": float(c), "sse": float(cost(v)),
+            "n_points": int(ok.sum())}
 
 
 def fit_phi_I(phi, I) -> dict:

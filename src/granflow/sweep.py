@@ -31,6 +31,8 @@ from typing import Any
 
 import yaml
 
+from granflow.rheology import JOP_2006
+
 FLOWS = ("couette", "gravity_shear", "chute", "bidisperse_shear")
 PLATE_FLOWS = ("couette", "gravity_shear", "bidisperse_shear")
 GRAVITY_FLOWS = ("gravity_shear", "chute", "bidisperse_shear")
@@ -256,7 +258,7 @@ def geometry(flow: str, p: dict[str, Any]) -> dict[str, Any]:
     }
 
 
-JOP_MU_S, JOP_MU_2, JOP_I_0 = 0.3819, 0.6435, 0.279  # Jop, Forterre & Pouliquen 2006
+JOP_MU_S, JOP_MU_2, JOP_I_0 = (JOP_2006[k] for k in ("mu_s", "mu_2", "I_0"))  # granflow.rheology
 
 
 def bagnold_guess(p: dict[str, Any]) -> dict[str, float]:

@@ -1,0 +1,77 @@
+"""Shared rheology vocabulary: the local mu(I) laws, their inverses and the fluidity.
+
+Ground floor: imports only numpy. Every module that speaks of mu(I) takes it from here
+(sweep's Bagnold guess, the baselines, nonlocal granular fluidity, predict).
+
+Jop, Forterre & Pouliquen 2006 (Nature 441:727), glass beads:
+
+    mu(I) = mu_s + (mu_2 - mu_s) / (1 + I_0 / I),   mu_s = tan 20.9 deg, mu_2 = tan 32.76 deg,
+    I_0 = 0.279;  inverse I(mu) = I_0 (mu - mu_s) / (mu_2 - mu) for mu_s < mu < mu_2.
+
+Linear local law (the local limit of nonlocal granular fluidity, Kamrin & Koval 2012):
+
+    mu = mu_s + b I,   inverse I(mu) = (mu - mu_s) / b for mu > mu_s, 0 otherwise.
+
+Fluidity g = gamma_dot / mu, with gamma_dot = I sqrt(p / rho_p) / d; its local value
+
+    g_loc(mu, p) = sqrt(p / (rho_p d^2)) (mu - mu_s) / (b mu)   for mu > mu_s, 0 otherwise.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+JOP_2006 = {"mu_s": math.tan(math.radians(20.9)), "mu_2": math.tan(math.radians(32.76)),
+            "I_0": 0.279}  # mu_s 0.3819, mu_2 0.6435
+
+
+def mu_of_I(I, mu_s: float, mu_2: float, I_0: float):
+    """Jop et al. (2006) mu(I); mu(0) = mu_s."""
+    I = np.asarray(I, float)
+    return mu_s + (mu_2 - mu_s) * I / (I + I_0)
+
+
+def I_of_mu(mu, mu_s: float, mu_2: float, I_0: float):
+    """Inverse of `mu_of_I`: 0 for mu <= mu_s, inf for mu >= mu_2, NaN for NaN mu."""
+    mu = np.asarray(mu, float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        I = I_0 * (mu - mu_s) / (mu_2 - mu)
+    I = np.where(mu <= mu_s, 0.0, np.where(mu >= mu_2, np.inf, I))
+    return np.where(np.isfinite(mu), I, np.nan)
+
+
+def mu_linear(I, mu_s: float, b: float):
+    """Linear local law mu = mu_s + b I."""
+    return mu_s + b * np.asarray(I, float)
+
+
+def I_linear(mu, mu_s: float, b: float):
+    """Inverse of `mu_linear`: (mu - mu_s)/b above yield, 0 at and below it, NaN for NaN mu."""
+    mu = np.asarray(mu, float)
+    I = np.where(mu > mu_s, (mu - mu_s) / b, 0.0)
+    return np.where(np.isfinite(mu), I, np.nan)
+
+
+def shear_rate(I, p, d, rho_p):
+    """gamma_dot = I sqrt(p / rho_p) / d."""
+    return np.asarray(I, float) * np.sqrt(np.asarray(p, float) / rho_p) / d
+
+
+def fluidity_of_I(I, mu, p, d, rho_p):
+    """g = gamma_dot / mu for an inertial number I at stress ratio mu and pressure p."""
+    return shear_rate(I, p, d, rho_p) / np.asarray(mu, float)
+
+
+def I_of_fluidity(g, mu, p, d, rho_p):
+    """Back to the target: I = mu g d sqrt(rho_p / p)."""
+    return np.asarray(mu, float) * np.asarray(g, float) * d * np.sqrt(rho_p / np.asarray(p, float))
+
+
+def g_loc(mu, p, mu_s: float, b: float, d: float, rho_p: float):
+    """Local fluidity of the linear law (module docstring); 0 where mu <= mu_s."""
+    mu, p = np.asarray(mu, float), np.asarray(p, float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        g = np.sqrt(np.maximum(p, 0.0) / (rho_p * d * d)) * (mu - mu_s) / (b * mu)
+    return np.where(mu > mu_s, g, 0.0)
