@@ -19,12 +19,11 @@ Fluidity g = gamma_dot / mu, with gamma_dot = I sqrt(p / rho_p) / d; its local v
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-JOP_2006 = {"mu_s": math.tan(math.radians(20.9)), "mu_2": math.tan(math.radians(32.76)),
-            "I_0": 0.279}  # mu_s 0.3819, mu_2 0.6435
+# tan 20.9 deg and tan 32.76 deg to four places, as sweep's Bagnold guess always used them
+# (the chute's initial velocities, hence its DEM trajectories, depend on these digits)
+JOP_2006 = {"mu_s": 0.3819, "mu_2": 0.6435, "I_0": 0.279}
 
 
 def mu_of_I(I, mu_s: float, mu_2: float, I_0: float):
