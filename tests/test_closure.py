@@ -169,18 +169,33 @@ def test_train_metrics_and_outputs(synthetic_dataset, tmp_path):
     met = metrics["metrics"]
     assert set(met) >= {"train", "test_interp", "test_extrap"}
     ti = met["test_interp"]["log10_I"]
-    assert set(ti) == {"fno", "mu_I", "mlp", "mean"}
+    assert set(ti) == {"fno", "mu_I", "mu_I_couette", "ngf_bc", "ngf_v", "mlp", "mean"}
     for k in ("rel_l2", "rmse", "rmse_creeping", "rmse_flowing"):
         assert k in ti["fno"]
-    # the local law fitted on train (I > 1e-3) follows the synthetic law in the flowing range;
-    # mu_2 and I_0 are correlated when train has I <~ 0.4 only, so compare the curve
-    fit = metrics["mu_I_fit"]
+    # the local law fitted in mu on train (I > 1e-3), the start of baseline (b), follows the
+    # synthetic law in the flowing range; mu_2 and I_0 are correlated when train has I <~ 0.4
+    # only, so compare the curve
+    b = metrics["baselines"]["mu_I"]
+    start = b["start_fit_in_mu"]
     Ig = np.logspace(-1.5, -0.5, 20)
-    dev = np.abs(bl.mu_of_I(Ig, fit["mu_s"], fit["mu_2"], fit["I_0"]) - mu_law(Ig)).max()
-    assert dev < 0.02, (fit, dev)  # measured 0.011: the creeping tail (I > 1e-3, mu < mu_s) pulls mu_s down
+    dev = np.abs(bl.mu_of_I(Ig, start["mu_s"], start["mu_2"], start["I_0"]) - mu_law(Ig)).max()
+    assert dev < 0.02, (start, dev)  # measured 0.011: the creeping tail (I > 1e-3, mu < mu_s) pulls mu_s down
+    # (b) is fitted in log10 I: on train it beats the mu-space fit with its own best floor
+    tr = ds["split"].values.astype(str) == "train"
+    mu_tr, y_tr = gt.field(ds, "mu")[tr], gt.field(ds, "log10_I")[tr]
+    L = bl.law_log10_I(mu_tr, "jop", start, -np.inf, b["ceil"])
+    sse_start = np.nansum((bl.law_log10_I(mu_tr, "jop", start, bl.fit_floor(L, y_tr), b["ceil"]) - y_tr) ** 2)
+    assert b["sse"] <= sse_start + 1e-9 and b["sse"] < 0.8 * sse_start, (b["sse"], sse_start)
+    # (a), the linear law calibrated on the couette training cases: close to the synthetic
+    # law over the couette range of I
+    a = metrics["baselines"]["mu_I_couette"]
+    cou = tr & (ds["flow"].values.astype(str) == "couette")
+    Ic = gt.field(ds, "I")[cou]
+    Ic = Ic[np.isfinite(Ic) & (Ic > 1e-3)]
+    assert np.abs(a["mu_s"] + a["b"] * Ic - mu_law(Ic)).max() < 0.01, a
+    assert set(metrics["information"]) >= {"fno", "mlp", "mu_I", "mu_I_couette", "ngf_bc", "ngf_v"}
     # mean-profile baseline: exactly the train nanmean
     y = gt.stack(ds, ["log10_I"])
-    tr = ds["split"].values.astype(str) == "train"
     np.testing.assert_allclose(history["predictions"]["log10_I_mean"].values[0], np.nanmean(y[tr, 0], 0))
     assert metrics["fno"]["n_params"] == model.n_params()
     sp = metrics["fno"]["speedup_vs_dem"]["median"]

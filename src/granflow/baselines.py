@@ -28,6 +28,7 @@ from scipy.optimize import curve_fit, minimize, minimize_scalar
 from torch import nn
 
 from granflow import rheology as rh
+from granflow.errors import InputError
 from granflow.rheology import JOP_2006, mu_of_I  # noqa: F401  (re-exported)
 
 def fit_mu_I(mu, I, *, I_min: float = 0.0, p0=tuple(JOP_2006.values())) -> dict:
@@ -172,3 +173,47 @@ class PointwiseMLP(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.net(x)
+
+
+# ----------------------------------------------------------------------------- per dataset
+LOCAL_LAWS = {"mu_I_couette": "linear", "mu_I": "jop"}
+
+
+def fit_local_laws(mu, I, y, flows, tr, *, tr_b=None, fit_min_I: float,
+                   calib_flows=("couette",)) -> dict:
+    """Fit baselines (a) and (b) (module docstring) on the training cases ``tr`` (bool over
+    case; ``tr_b``, default ``tr``, for (b)). mu, I, y = log10 I target: (case, xi); flows: (case,). Returns
+    {"mu_I_couette": {law, mu_s, b, floor, ceil, ...}, "mu_I": {law, mu_s, mu_2, I_0, floor, ceil, ...}}."""
+    mu, I, y = (np.asarray(a, float) for a in (mu, I, y))
+    flows = np.asarray(flows).astype(str)
+    ceil = float(np.nanmax(y[tr]))
+    sel = tr & np.isin(flows, list(calib_flows))
+    if not sel.any():
+        raise InputError(f"baseline mu_I_couette: no training case of flow {list(calib_flows)} "
+                         "to calibrate the local law on (dataset split 'train')")
+    lin = fit_linear_law(mu[sel], I[sel], I_min=fit_min_I)
+    lin["floor"] = fit_floor(law_log10_I(mu[tr], "linear", lin, -np.inf, ceil), y[tr])
+    tr_b = tr if tr_b is None else tr_b
+    start = fit_mu_I(mu[tr_b], I[tr_b], I_min=fit_min_I)
+    jop = fit_jop_log10(mu[tr_b], y[tr_b], start=start, ceil=ceil)
+    return {"mu_I_couette": {"law": "linear", **lin, "ceil": ceil, "calibration_flows": list(calib_flows),
+                             "fit_min_I": fit_min_I},
+            "mu_I": {"law": "jop", **jop, "ceil": ceil, "start_fit_in_mu": start}}
+
+
+def local_law_predict(mu, I_true, output: str, fit: dict, phi_fit: dict | None = None):
+    """One output (``log10_I``, ``I``, ``mu`` or ``phi``) of a fitted local law, (case, xi).
+    ``mu`` and ``phi`` are the forward direction: from the DEM's I (floored); there (b) uses
+    its least-squares fit in mu (``start_fit_in_mu``), the metric that judges it."""
+    if output in ("log10_I", "I"):
+        L = law_log10_I(mu, fit["law"], fit, fit["floor"], fit["ceil"])
+        return L if output == "log10_I" else 10.0 ** L
+    Ipos = np.maximum(np.asarray(I_true, float), 10.0 ** fit["floor"])
+    if output == "mu":
+        if fit["law"] == "linear":
+            return rh.mu_linear(Ipos, fit["mu_s"], fit["b"])
+        f = fit.get("start_fit_in_mu", fit)
+        return rh.mu_of_I(Ipos, f["mu_s"], f["mu_2"], f["I_0"])
+    if output == "phi" and phi_fit is not None:
+        return phi_of_I(Ipos, phi_fit["phi_0"], phi_fit["b"])
+    return np.full(np.shape(mu), np.nan)

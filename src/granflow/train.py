@@ -70,8 +70,11 @@ DEFAULT_CONFIG = {
     "select_best": True,     # keep the epoch with the lowest val loss, when val is not empty
     "mlp_hidden": [64, 64],
     "mlp_epochs": None,      # None: same as epochs
-    "mu_I_fit_min_I": 1e-3,  # fit mu(I) on train points with I above this (the flowing zone)
-    "mu_I_fit_flows": None,  # fit mu(I) only on training cases of these flows (None: all)
+    "mu_I_fit_min_I": 1e-3,  # the fits in mu (law (a); the start of (b)) use train points with I above this
+    "mu_I_fit_flows": None,  # fit baseline (b) only on training cases of these flows (None: all)
+    "mu_I_calib_flows": ["couette"],  # baseline (a): the local law calibrated on these (homogeneous shear)
+    "ngf": True,             # nonlocal granular fluidity baselines (log10_I outputs only)
+    "extra_tasks": ["stress", "stress_v"],  # trained after the main task by `granflow train`
     "loss_min_snr": 0.0,     # > 0: leave target points with |v| < loss_min_snr * v_sem out of the loss
     "cv_folds": 0,           # 0: off; k >= 2: k-fold over training cases; "loco": leave one case out
     "cv_grid": {},           # {train key: [values]}: pick the combination with the best CV score
@@ -82,6 +85,22 @@ DEFAULT_CONFIG = {
 TASKS = {
     "inverse": (["mu", "p_star", "phi", "xi"], ["log10_I"]),
     "forward": (["log10_I", "phi", "xi"], ["mu"]),
+    # issue 13.2: what a continuum solver knows in a steady 1-D flow. `state` is today's
+    # inverse task; `stress` adds the position in diameters and the DEM's I at both ends of
+    # the profile (the information of NGF-bc); `stress_v` the velocity difference across
+    # the profile instead (the information of NGF-velocity).
+    "state": (["mu", "p_star", "phi", "xi"], ["log10_I"]),
+    "stress": (["mu", "p_star", "z_d", "H_d", "bc_log10_I_lo", "bc_log10_I_hi"], ["log10_I"]),
+    "stress_v": (["mu", "p_star", "z_d", "H_d", "log10_dv_star"], ["log10_I"]),
+}
+# which boundary information each model gets (metrics.json "information")
+INFORMATION = {
+    "mu_I_couette": "mu pointwise; law calibrated on couette training cases, floor on all training cases",
+    "mu_I": "mu pointwise; law and floor fitted on all training cases in log10 I",
+    "ngf_bc": "mu(z), p(z), d, rho_p of the profile + the DEM's I at both ends (z_xi[0], z_xi[-1])",
+    "ngf_v": "mu(z), p(z), d, rho_p of the profile + dv = vx[-1] - vx[0] across the profile "
+             "(DEM); driven end shot, zero flux at the other",
+    "mean": "nothing (mean training profile)",
 }
 
 
@@ -116,6 +135,20 @@ def field(ds: xr.Dataset, name: str) -> np.ndarray:
     nc, nx = ds.sizes["case"], ds.sizes["xi"]
     if name == "xi":
         return np.broadcast_to(ds["xi"].values, (nc, nx)).astype(float).copy()
+    if name == "z_d":  # height above the lower end of the profile, in diameters
+        return (field(ds, "z_xi") - field(ds, "z_xi")[:, :1]) / field(ds, "d_ref")
+    if name in ("bc_log10_I_lo", "bc_log10_I_hi"):  # the DEM's log10 I at one end, broadcast
+        v = field(ds, "log10_I")[:, 0 if name.endswith("lo") else -1]
+        return np.repeat(v[:, None], nx, axis=1)
+    if name == "log10_dv_star":  # dv d / (H sqrt(<p>/rho_p)): the layer's mean I from its velocity
+        from granflow.ngf import profile_inputs
+        dv = np.array([c["dv"] for c in profile_inputs(ds)])
+        z = field(ds, "z_xi")
+        scale = (z[:, -1] - z[:, 0]) / ds["d_ref"].values * np.sqrt(
+            np.nanmean(field(ds, "p"), axis=1) / ds["param_rho_p"].values)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            v = np.where(dv > 0, np.log10(np.where(dv > 0, dv, 1.0) / scale), np.nan)
+        return np.repeat(v[:, None], nx, axis=1)
     if name in ds:
         v = ds[name]
         if v.dims == ("case", "xi"):
@@ -294,45 +327,39 @@ def split_metrics(preds: dict, true: np.ndarray, I_true: np.ndarray, split: np.n
     return res
 
 
-def baseline_mu_I(ds, outputs, direction, fit, phi_fit, I_floor, I_ceil) -> np.ndarray:
-    """Local mu(I) (+ linear phi(I)) prediction of each output, (case, C, xi)."""
-    if direction == "inverse":
-        I_pred = bl.I_of_mu(field(ds, "mu"), fit["mu_s"], fit["mu_2"], fit["I_0"],
-                            I_floor=I_floor, I_ceil=I_ceil)
-    else:
-        I_pred = np.maximum(field(ds, "I"), I_floor)
-    maps = {
-        "log10_I": lambda: np.log10(I_pred),
-        "I": lambda: I_pred,
-        "mu": lambda: bl.mu_of_I(I_pred, fit["mu_s"], fit["mu_2"], fit["I_0"]),
-        "phi": lambda: bl.phi_of_I(I_pred, phi_fit["phi_0"], phi_fit["b"]),
-    }
-    nan = np.full(I_pred.shape, np.nan)
-    return np.stack([maps.get(o, lambda: nan)() for o in outputs], axis=1)
-
-
 # ----------------------------------------------------------------------------- train
-def fit_mu_I_baseline(ds, cfg, tr: np.ndarray) -> tuple[dict, dict, float, float]:
-    """Fit local mu(I) and phi(I) on the training cases ``tr`` (bool over case).
+def fit_baselines(ds: xr.Dataset, cfg: dict, tr: np.ndarray) -> tuple[dict, dict]:
+    """Fit the physics baselines on the training cases ``tr`` (bool over case) and predict
+    every case: (a) ``mu_I_couette``, (b) ``mu_I`` (granflow.baselines), and for a log10_I
+    output (c) ``ngf_bc`` and ``ngf_v`` (granflow.ngf: mu_s, b from (a), A fitted on train
+    per closure). Returns ({name: (case, C, xi)}, {name: fit})."""
+    from granflow import ngf
 
-    mu(I) uses points with I > mu_I_fit_min_I of the cases whose flow is in mu_I_fit_flows
-    (all training cases when None). Returns (mu_I fit, phi fit, I_floor, I_ceil); the clip
-    range comes from every training case.
-    """
-    I_true = field(ds, "I")
-    sel = tr.copy()
+    I_true, mu, y = field(ds, "I"), field(ds, "mu"), field(ds, "log10_I")
+    flows = np.asarray(ds["flow"].values).astype(str) if "flow" in ds else np.array([""] * tr.size)
+    tr_b = tr.copy()
     if cfg["mu_I_fit_flows"]:
-        flows = np.asarray(ds["flow"].values).astype(str)
-        sel &= np.isin(flows, list(cfg["mu_I_fit_flows"]))
-        if not sel.any():
+        tr_b &= np.isin(flows, list(cfg["mu_I_fit_flows"]))
+        if not tr_b.any():
             raise ValueError(f"train.mu_I_fit_flows={cfg['mu_I_fit_flows']} selects no training case")
-    fit = bl.fit_mu_I(field(ds, "mu")[sel], I_true[sel], I_min=cfg["mu_I_fit_min_I"])
-    I_tr = I_true[tr]
-    phi_fit = bl.fit_phi_I(field(ds, "phi")[tr], I_tr)
-    pos = I_tr[np.isfinite(I_tr) & (I_tr > 0)]
-    I_floor = float(max(pos.min(), float(ds.attrs.get("I_floor", 0.0)))) if pos.size else 1e-6
-    I_ceil = float(pos.max()) if pos.size else 1.0
-    return fit, phi_fit, I_floor, I_ceil
+    fits = bl.fit_local_laws(mu, I_true, y, flows, tr, tr_b=tr_b, fit_min_I=cfg["mu_I_fit_min_I"],
+                             calib_flows=tuple(cfg["mu_I_calib_flows"]))
+    phi_fit = bl.fit_phi_I(field(ds, "phi")[tr], I_true[tr])
+    fits["phi_I"] = phi_fit
+    preds = {name: np.stack([bl.local_law_predict(mu, I_true, o, fits[name], phi_fit)
+                             for o in cfg["outputs"]], axis=1) for name in bl.LOCAL_LAWS}
+    need = ("z_xi", "p", "vx", "d_ref", "param_rho_p", "flow")
+    if cfg["ngf"] and cfg["outputs"] == ["log10_I"] and all(v in ds for v in need):
+        I_floor = float(ds.attrs.get("I_floor", 1e-6))
+        a = fits["mu_I_couette"]
+        cases = ngf.profile_inputs(ds)
+        cases_tr = [cases[i] for i in np.flatnonzero(tr)]
+        for name, closure in (("ngf_bc", "bc"), ("ngf_v", "velocity")):
+            fA = ngf.fit_A(cases_tr, y[tr], mu_s=a["mu_s"], b=a["b"], closure=closure, I_floor=I_floor)
+            fits[name] = {**fA, "mu_s": a["mu_s"], "b": a["b"], "I_floor": I_floor}
+            I = ngf.predict_cases(cases, mu_s=a["mu_s"], b=a["b"], A=fA["A"], closure=closure)
+            preds[name] = ngf.log10_clipped(I, I_floor)[:, None, :]
+    return preds, fits
 
 
 def fit_predict(ds: xr.Dataset, cfg: dict, tr: np.ndarray, *, va: np.ndarray | None = None,
@@ -364,11 +391,10 @@ def fit_predict(ds: xr.Dataset, cfg: dict, tr: np.ndarray, *, va: np.ndarray | N
                                      epochs=cfg["mlp_epochs"] or cfg["epochs"], val=val)
         out.update(mlp=mlp, hist_mlp=hist_mlp)
         out["preds"]["mlp"] = predict(mlp, x, y_norm)
-    fit, phi_fit, I_floor, I_ceil = fit_mu_I_baseline(ds, cfg, tr)
-    out["preds"]["mu_I"] = baseline_mu_I(ds, cfg["outputs"], cfg["direction"], fit, phi_fit,
-                                         I_floor, I_ceil)
+    bpreds, fits = fit_baselines(ds, cfg, tr)
+    out["preds"].update(bpreds)
     out["preds"]["mean"] = np.broadcast_to(bl.mean_profile(y[tr]), y.shape).copy()
-    out.update(mu_I_fit=fit, phi_I_fit=phi_fit, I_floor=I_floor, I_ceil=I_ceil)
+    out["fits"] = fits
     return out
 
 
@@ -485,7 +511,7 @@ def train(dataset: xr.Dataset, cfg: dict | None = None, *, fine_dataset: xr.Data
     res = fit_predict(ds, cfg, tr, va=va)
     model, mlp, hist, hist_mlp = res["model"], res["mlp"], res["hist"], res["hist_mlp"]
     x, y, x_norm, y_norm = res["x"], res["y"], res["x_norm"], res["y_norm"]
-    fit, phi_fit, I_floor, I_ceil = res["mu_I_fit"], res["phi_I_fit"], res["I_floor"], res["I_ceil"]
+    fits = res["fits"]
     train_seconds = res["train_seconds"]
     val = va.any()
     I_true = field(ds, "I")
@@ -497,9 +523,12 @@ def train(dataset: xr.Dataset, cfg: dict | None = None, *, fine_dataset: xr.Data
             model(xt)
         infer = (time.perf_counter() - t1) / cfg["inference_repeats"] / x.shape[0]
 
-    preds = {k: res["preds"][k] for k in ("fno", "mu_I", "mlp", "mean")}
+    preds = dict(res["preds"])
     I_sem = field(ds, "I_sem") if "I_sem" in ds else None
     per_split = split_metrics(preds, y, I_true, split, cfg["outputs"], I_sem)
+    flows = np.asarray(ds["flow"].values).astype(str) if "flow" in ds else np.array(["?"] * split.size)
+    per_flow = {fl: split_metrics(preds, y, I_true, np.where(flows == fl, split, ""), cfg["outputs"], I_sem)
+                for fl in sorted(set(flows))}
 
     n_params = count_parameters(model)
     metrics = {
@@ -507,10 +536,13 @@ def train(dataset: xr.Dataset, cfg: dict | None = None, *, fine_dataset: xr.Data
                  "creeping_zone": f"I < {CREEP_I:g}"},
         "splits": {s: int((split == s).sum()) for s in ("train", "val", "test_interp", "test_extrap")},
         "metrics": per_split,
-        "mu_I_fit": {**fit, "fit_min_I": cfg["mu_I_fit_min_I"], "fit_flows": cfg["mu_I_fit_flows"],
-                     "I_floor": I_floor, "I_ceil": I_ceil},
+        "metrics_per_flow": per_flow,
+        "information": {"fno": f"inputs {cfg['inputs']}", "mlp": f"inputs {cfg['inputs']}, pointwise",
+                        **{k: v for k, v in INFORMATION.items() if k in preds}},
+        "baselines": {k: v for k, v in fits.items() if k != "phi_I"},
+        "mu_I_fit": {**fits["mu_I"], "fit_flows": cfg["mu_I_fit_flows"]},
         "mu_I_jop_2006": dict(bl.JOP_2006),
-        "phi_I_fit": phi_fit,
+        "phi_I_fit": fits["phi_I"],
         "fno": {"n_params": n_params, "train_seconds": train_seconds,
                 "inference_seconds_per_profile": infer, "epochs": cfg["epochs"],
                 "final_train_loss": hist["train_loss"][-1],
@@ -528,7 +560,7 @@ def train(dataset: xr.Dataset, cfg: dict | None = None, *, fine_dataset: xr.Data
             "median": float(np.nanmedian(sp)),
             "per_case": {str(n): float(s) for n, s in zip(ds["case_name"].values, sp)},
         }
-    metrics["goal"] = goal_summary(per_split, cfg["outputs"])
+    metrics["goal"] = goal_summary(per_split, cfg["outputs"], cfg["direction"], per_flow)
 
     if fine_dataset is not None:
         fx = prepare_inputs(fine_dataset, cfg, x_norm)
@@ -555,20 +587,53 @@ def train(dataset: xr.Dataset, cfg: dict | None = None, *, fine_dataset: xr.Data
     return model, metrics, history
 
 
-def goal_summary(per_split: dict, outputs: list[str]) -> dict:
-    """FNO / local mu(I) error ratios on test_interp (goal: <= 0.5 overall, <= 0.3 creeping)."""
+def _ratio(a, c):
+    return (a / c) if (a is not None and c) else None
+
+
+NGF_OF_TASK = {"stress": "ngf_bc", "stress_v": "ngf_v"}
+BASELINES = ("mu_I_couette", "mu_I", "ngf_bc", "ngf_v", "mlp")
+
+
+def goal_summary(per_split: dict, outputs: list[str], task: str = "inverse",
+                 per_flow: dict | None = None) -> dict:
+    """Goal ratios on test_interp (issue 13). Every task: FNO / baseline (b) ``mu_I``
+    (state goal: rel. L2 <= 0.5) and the creeping ratio. ``stress``/``stress_v``: against
+    the NGF closure with the same boundary information, creeping RMSE <= 0.5x, rel. L2 <= 1x,
+    and rel. L2 <= 0.7x the MLP's. Per flow: FNO rel. L2 <= 1.1x that flow's best baseline."""
     if "test_interp" not in per_split:
         return {"test_interp": None, "note": "no test_interp cases"}
     out = {}
     for o in outputs:
-        f, b = per_split["test_interp"][o]["fno"], per_split["test_interp"][o]["mu_I"]
-        r = lambda a, c: (a / c) if (a is not None and c) else None  # noqa: E731
-        ro, rc = r(f["rel_l2"], b["rel_l2"]), r(f["rmse_creeping"], b["rmse_creeping"])
-        out[o] = {"rel_l2_ratio": ro, "rmse_creeping_ratio": rc,
-                  "met": bool(ro is not None and ro <= 0.5 and (rc is None or rc <= 0.3))}
+        m = per_split["test_interp"][o]
+        f, b = m["fno"], m["mu_I"]
+        ro, rc = _ratio(f["rel_l2"], b["rel_l2"]), _ratio(f["rmse_creeping"], b["rmse_creeping"])
+        g = {"baseline": "mu_I", "rel_l2_ratio": ro, "rmse_creeping_ratio": rc}
         if "rmse_creeping_resolved" in f:  # reported beside the goal, not part of it
-            out[o]["rmse_creeping_resolved_ratio"] = r(f["rmse_creeping_resolved"],
-                                                       b["rmse_creeping_resolved"])
+            g["rmse_creeping_resolved_ratio"] = _ratio(f["rmse_creeping_resolved"], b["rmse_creeping_resolved"])
+        ngf = NGF_OF_TASK.get(task)
+        if ngf in m:
+            n = m[ngf]
+            g.update(ngf=ngf, rel_l2_ratio_ngf=_ratio(f["rel_l2"], n["rel_l2"]),
+                     rmse_creeping_ratio_ngf=_ratio(f["rmse_creeping"], n["rmse_creeping"]),
+                     rel_l2_ratio_mlp=_ratio(f["rel_l2"], m["mlp"]["rel_l2"]) if "mlp" in m else None)
+            g["met"] = bool(g["rmse_creeping_ratio_ngf"] is not None and g["rmse_creeping_ratio_ngf"] <= 0.5
+                            and g["rel_l2_ratio_ngf"] is not None and g["rel_l2_ratio_ngf"] <= 1.0
+                            and g["rel_l2_ratio_mlp"] is not None and g["rel_l2_ratio_mlp"] <= 0.7)
+        else:
+            g["met"] = bool(ro is not None and ro <= 0.5)
+        if per_flow:
+            pf = {}
+            for fl, res in per_flow.items():
+                mm = res.get("test_interp", {}).get(o)
+                if not mm:
+                    continue
+                best = min(((k, mm[k]["rel_l2"]) for k in BASELINES if k in mm and mm[k]["rel_l2"] is not None),
+                           key=lambda t: t[1], default=(None, None))
+                r = _ratio(mm["fno"]["rel_l2"], best[1])
+                pf[fl] = {"best_baseline": best[0], "ratio": r, "met": bool(r is not None and r <= 1.1)}
+            g["per_flow"] = pf
+        out[o] = g
     return out
 
 
@@ -613,7 +678,10 @@ def plot_all(ds, metrics, history, outdir: Path) -> list[Path]:
             a = axes[j, k]
             xi = pred["xi"].values
             a.plot(pred[f"{o}_true"].values[c], xi, "k-", lw=2, label="DEM")
-            for name, st in (("fno", "C0-"), ("mu_I", "C3--"), ("mlp", "C2:"), ("mean", "0.6")):
+            for name, st in (("fno", "C0-"), ("mu_I", "C3--"), ("mlp", "C2:"), ("mean", "0.6"),
+                             ("ngf_bc", "C1-.")):
+                if f"{o}_{name}" not in pred:
+                    continue
                 a.plot(pred[f"{o}_{name}"].values[c], xi, st, label=name)
             a.set(xlabel=o, title=f"{names[c]}\n({split[c]})")
             a.title.set_fontsize(7)
@@ -639,13 +707,19 @@ def plot_all(ds, metrics, history, outdir: Path) -> list[Path]:
     return paths
 
 
+def save_model(model, metrics, normalisers, path: str | Path) -> None:
+    """model.pt: weights, architecture, task, normalisers, train config and baseline fits."""
+    torch.save({"state_dict": model.state_dict(), "model_config": model.config,
+                "inputs": metrics["task"]["inputs"], "outputs": metrics["task"]["outputs"],
+                "task": metrics["task"]["direction"], "normalisers": normalisers,
+                "train_config": metrics["config"], "baselines": metrics.get("baselines", {}),
+                "phi_I_fit": metrics.get("phi_I_fit")}, path)
+
+
 def save(model, metrics, history, outdir: str | Path, ds: xr.Dataset | None = None) -> None:
     outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
-    torch.save({"state_dict": model.state_dict(), "model_config": model.config,
-                "inputs": metrics["task"]["inputs"], "outputs": metrics["task"]["outputs"],
-                "normalisers": history["normalisers"], "train_config": metrics["config"]},
-               outdir / "model.pt")
+    save_model(model, metrics, history["normalisers"], outdir / "model.pt")
     with open(outdir / "metrics.json", "w") as fh:
         json.dump(metrics, fh, indent=2, default=float)
     history["predictions"].to_netcdf(outdir / "predictions.nc")
@@ -681,6 +755,14 @@ def main(argv: list[str] | None = None) -> int:
     ds = xr.load_dataset(a.dataset)
     fine = xr.load_dataset(a.fine_dataset) if a.fine_dataset else None
     model, metrics, history = train(ds, cfg, fine_dataset=fine)
+    extra = resolve_config(cfg)["extra_tasks"] if resolve_config(cfg)["direction"] in ("inverse", "state") else []
+    metrics["tasks"] = {metrics["task"]["direction"]: {"see": "top level"}}
+    for task in extra:
+        m_t, met_t, hist_t = train(ds, {**(cfg.get("train", cfg)), "direction": task, "inputs": None,
+                                   "outputs": None})
+        metrics["tasks"][task] = {k: met_t[k] for k in ("task", "metrics", "metrics_per_flow", "goal",
+                                                        "information", "baselines", "fno")}
+        save_model(m_t, met_t, hist_t["normalisers"], Path(a.output) / f"model_{task}.pt")
     save(model, metrics, history, a.output, ds)
     g = metrics["goal"]
     print(f"granflow train: {metrics['fno']['n_params']} params, "
