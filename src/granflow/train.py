@@ -709,6 +709,7 @@ def plot_all(ds, metrics, history, outdir: Path) -> list[Path]:
 
 def save_model(model, metrics, normalisers, path: str | Path) -> None:
     """model.pt: weights, architecture, task, normalisers, train config and baseline fits."""
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
     torch.save({"state_dict": model.state_dict(), "model_config": model.config,
                 "inputs": metrics["task"]["inputs"], "outputs": metrics["task"]["outputs"],
                 "task": metrics["task"]["direction"], "normalisers": normalisers,
