@@ -37,4 +37,4 @@ rule all:
         expand(f"{RESULTS}/runs/{{case}}/profiles.png", case=CASE_NAMES),
         f"{RESULTS}/reports/physics_checks.csv",
         # a convergence config studies cost against error; the closure trains on real sweeps
-        CONVERGENCE_TARGETS if config.get("convergence") else f"{RESULTS}/model/metrics.json",
+        CONVERGENCE_TARGETS if config.get("convergence") else CLOSURE_TARGETS,

@@ -549,6 +549,8 @@ def train(dataset: xr.Dataset, cfg: dict | None = None, *, fine_dataset: xr.Data
                 "best_val_loss": (float(np.nanmin(hist["val_loss"])) if val else None)},
         "mlp": {"n_params": count_parameters(mlp)},
         "config": cfg,
+        "dataset": {k: ds.attrs[k] for k in ("n_xi", "wall_layer_d", "extent_phi_fraction", "I_floor",
+                                             "arrested_I") if k in ds.attrs},
     }
     if cv_table is not None:
         metrics["cv"] = {"folds": cfg["cv_folds"], "metric": cfg["cv_metric"], "seconds": cv_seconds,
@@ -582,7 +584,7 @@ def train(dataset: xr.Dataset, cfg: dict | None = None, *, fine_dataset: xr.Data
     for v in ("split", "flow", "case_name"):
         if v in ds:
             pred_ds[v] = ("case", np.asarray(ds[v].values).astype(str).astype(object))
-    history = {"fno": hist, "mlp": hist_mlp, "predictions": pred_ds,
+    history = {"fno": hist, "mlp": hist_mlp, "predictions": pred_ds, "mlp_model": mlp,
                "normalisers": {"inputs": x_norm.state(), "outputs": y_norm.state()}}
     return model, metrics, history
 
@@ -707,20 +709,24 @@ def plot_all(ds, metrics, history, outdir: Path) -> list[Path]:
     return paths
 
 
-def save_model(model, metrics, normalisers, path: str | Path) -> None:
-    """model.pt: weights, architecture, task, normalisers, train config and baseline fits."""
+def save_model(model, metrics, normalisers, path: str | Path, mlp=None) -> None:
+    """model.pt: FNO weights and architecture, task, normalisers, train config, the
+    pointwise MLP's weights, every baseline's fit and the dataset conventions (n_xi,
+    wall_layer_d, ...) that `granflow predict` needs to rebuild inputs from profiles.nc."""
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     torch.save({"state_dict": model.state_dict(), "model_config": model.config,
                 "inputs": metrics["task"]["inputs"], "outputs": metrics["task"]["outputs"],
                 "task": metrics["task"]["direction"], "normalisers": normalisers,
                 "train_config": metrics["config"], "baselines": metrics.get("baselines", {}),
-                "phi_I_fit": metrics.get("phi_I_fit")}, path)
+                "phi_I_fit": metrics.get("phi_I_fit"), "dataset": metrics.get("dataset", {}),
+                "mlp_state_dict": None if mlp is None else mlp.state_dict(),
+                "mlp_hidden": list(metrics["config"]["mlp_hidden"])}, path)
 
 
 def save(model, metrics, history, outdir: str | Path, ds: xr.Dataset | None = None) -> None:
     outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
-    save_model(model, metrics, history["normalisers"], outdir / "model.pt")
+    save_model(model, metrics, history["normalisers"], outdir / "model.pt", history.get("mlp_model"))
     with open(outdir / "metrics.json", "w") as fh:
         json.dump(metrics, fh, indent=2, default=float)
     history["predictions"].to_netcdf(outdir / "predictions.nc")
@@ -763,7 +769,8 @@ def main(argv: list[str] | None = None) -> int:
                                    "outputs": None})
         metrics["tasks"][task] = {k: met_t[k] for k in ("task", "metrics", "metrics_per_flow", "goal",
                                                         "information", "baselines", "fno")}
-        save_model(m_t, met_t, hist_t["normalisers"], Path(a.output) / f"model_{task}.pt")
+        save_model(m_t, met_t, hist_t["normalisers"], Path(a.output) / f"model_{task}.pt",
+                   hist_t["mlp_model"])
     save(model, metrics, history, a.output, ds)
     g = metrics["goal"]
     print(f"granflow train: {metrics['fno']['n_params']} params, "

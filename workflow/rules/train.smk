@@ -34,3 +34,29 @@ rule train:
         mem_mb=4000,
     script:
         "../scripts/train.py"
+
+
+# Forward use of the closure (granflow.predict): I, gamma_dot and vx of the test cases
+# for the FNO and every baseline, beside the DEM's; per-case files <case>.nc beside these.
+rule predict:
+    input:
+        model=f"{RESULTS}/model/model.pt",
+        dataset=f"{RESULTS}/dataset/dataset.nc",
+    output:
+        metrics=f"{RESULTS}/predict/predict_metrics.json",
+        figure=report(f"{RESULTS}/predict/velocity_profiles.png",
+                      caption="../report/velocity.rst", category="Closure"),
+    params:
+        outdir=f"{RESULTS}/predict",
+        splits=["test_interp", "test_extrap"],
+    log:
+        "logs/predict/predict.log",
+    threads: 1
+    resources:
+        runtime=10,
+        mem_mb=2000,
+    script:
+        "../scripts/predict.py"
+
+
+CLOSURE_TARGETS = [f"{RESULTS}/model/metrics.json", f"{RESULTS}/predict/predict_metrics.json"]

@@ -1,0 +1,7 @@
+"""Predicted against DEM kinematics of the test cases (granflow predict)."""
+from granflow import predict
+from granflow.cli import run_logged
+
+argv = [snakemake.input.model, snakemake.input.dataset, "-o", snakemake.params.outdir,
+        "--splits", *snakemake.params.splits]
+run_logged(predict.main, argv, snakemake.log[0])
