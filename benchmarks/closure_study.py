@@ -106,13 +106,13 @@ def mu_I_study(ds) -> None:
     print("\n== local mu(I) baseline: fit variants (train cases; LOCO CV of the inverted law) ==")
     print(f"{'variant':32s} {'mu_s':>6s} {'mu_2':>6s} {'I_0':>7s} {'n':>4s} {'CV rel':>7s} {'CV creep':>8s}")
     for name, over in MU_I_VARIANTS:
-        cfg = gt.resolve_config(over)
-        fit = gt.fit_mu_I_baseline(ds, cfg, tr)[0]
+        cfg = gt.resolve_config({**over, "ngf": False})
+        fit = gt.fit_baselines(ds, cfg, tr)[1]["mu_I"]
         held = {}
         for i in np.flatnonzero(tr):
             sub = tr.copy()
             sub[i] = False
-            held[i] = gt.baseline_mu_I(ds, ["log10_I"], "inverse", *gt.fit_mu_I_baseline(ds, cfg, sub))[i, 0]
+            held[i] = gt.fit_baselines(ds, cfg, sub)[0]["mu_I"][i, 0]
         cs = sorted(held)
         z = gt.zone_metrics(np.stack([held[i] for i in cs]), y[cs, 0], I[cs])
         print(f"{name:32s} {fit['mu_s']:6.3f} {fit['mu_2']:6.3f} {fit['I_0']:7.3f} {fit['n_points']:4d} "
@@ -176,6 +176,264 @@ def final_report(ds, over: dict, label: str) -> dict:
     return metrics
 
 
+# ----------------------------------------------------------------------------- issue 13.4/13.5
+MODELS = ("fno", "mlp", "mu_I_couette", "mu_I", "ngf_bc", "ngf_v")
+GEN_TASKS = ("state", "stress")
+N_SEEDS = 5
+TRAIN_SIZES = (4, 6, 8, 10)
+N_SUBSETS = 2
+N_BOOT = 2000
+
+
+def default_train() -> dict:
+    import yaml
+    with open(ROOT / "config/config.yaml") as fh:
+        return dict(yaml.safe_load(fh).get("train") or {})
+
+
+def metrics_on(ds, preds: dict, sel: np.ndarray) -> dict:
+    """{model: zone_metrics} of log10_I on the cases ``sel``."""
+    y, I = gt.field(ds, "log10_I"), gt.field(ds, "I")
+    return {k: gt.zone_metrics(p[sel, 0], y[sel], I[sel]) for k, p in preds.items()}
+
+
+def run_fit(ds, task: str, tr: np.ndarray, **over) -> dict:
+    cfg = gt.resolve_config({**default_train(), "direction": task, "extra_tasks": [], **over})
+    return gt.fit_predict(ds, cfg, tr)["preds"]
+
+
+def lofo(ds) -> dict:
+    """Train on the training cases of three flows, test on every flowing case of the fourth.
+    With couette held out, law (a) (and NGF's mu_s, b) is calibrated on the chutes instead."""
+    split = np.asarray(ds["split"].values).astype(str)
+    flows = np.asarray(ds["flow"].values).astype(str)
+    out = {}
+    for task in GEN_TASKS:
+        for fl in sorted(set(flows)):
+            tr = (split == "train") & (flows != fl)
+            test = (flows == fl) & (split != "excluded")
+            over = {"mu_I_calib_flows": ["chute"]} if fl == "couette" else {}
+            out.setdefault(task, {})[fl] = {"n_train": int(tr.sum()), "n_test": int(test.sum()),
+                                            "calib": over.get("mu_I_calib_flows", ["couette"]),
+                                            "metrics": metrics_on(ds, run_fit(ds, task, tr, **over), test)}
+            print(f"  LOFO {task} {fl}: " + ", ".join(
+                f"{k} {f3(v['rel_l2'])}" for k, v in out[task][fl]["metrics"].items()), flush=True)
+    return out
+
+
+def data_efficiency(ds) -> dict:
+    """test_interp error against the number of training cases: nested random subsets of the
+    training split that keep at least one couette case (law (a) needs it)."""
+    split = np.asarray(ds["split"].values).astype(str)
+    flows = np.asarray(ds["flow"].values).astype(str)
+    idx = np.flatnonzero(split == "train")
+    test = split == "test_interp"
+    out = {}
+    for task in GEN_TASKS:
+        for rep in range(N_SUBSETS):
+            rng = np.random.default_rng(rep)
+            cou = [i for i in idx if flows[i] == "couette"]
+            first = int(rng.choice(cou))
+            order = [first] + [int(i) for i in rng.permutation([i for i in idx if i != first])]
+            for n in TRAIN_SIZES:
+                if n > idx.size:
+                    continue
+                tr = np.zeros(split.size, bool)
+                tr[order[:n]] = True
+                m = metrics_on(ds, run_fit(ds, task, tr), test)
+                out.setdefault(task, {}).setdefault(str(n), []).append(m)
+                print(f"  size {task} n={n} rep {rep}: " + ", ".join(
+                    f"{k} {f3(v['rel_l2'])}" for k, v in m.items() if k in MODELS), flush=True)
+    return out
+
+
+def ensemble(ds) -> dict:
+    """N_SEEDS FNOs per task: ensemble mean metrics, mean spread, the fraction of DEM points
+    of test_interp inside mean +- 2 sigma; per-seed predictions for the bootstrap."""
+    split = np.asarray(ds["split"].values).astype(str)
+    tr, test = split == "train", split == "test_interp"
+    y, I = gt.field(ds, "log10_I"), gt.field(ds, "I")
+    out = {}
+    for task in GEN_TASKS:
+        runs = [run_fit(ds, task, tr, seed=s) for s in range(N_SEEDS)]
+        P = np.stack([r["fno"][:, 0] for r in runs])
+        mean, sd = P.mean(0), P.std(0, ddof=1)
+        ok = test[:, None] & np.isfinite(y)
+        inside = np.abs(y - mean) <= 2 * sd
+        creep = ok & (I < gt.CREEP_I)
+        per_seed = [gt.zone_metrics(p[test], y[test], I[test]) for p in P]
+        out[task] = {
+            "n_seeds": N_SEEDS,
+            "per_seed_rel_l2": [m["rel_l2"] for m in per_seed],
+            "per_seed_rmse_creeping": [m["rmse_creeping"] for m in per_seed],
+            "ensemble_mean": gt.zone_metrics(mean[test], y[test], I[test]),
+            "mean_sigma": float(sd[ok].mean()),
+            "coverage_2sigma": float(inside[ok].mean()),
+            "coverage_2sigma_creeping": float(inside[creep].mean()) if creep.any() else None,
+            "preds": {**{k: v for k, v in runs[0].items() if k != "fno"}, "fno": mean[:, None, :]},
+        }
+        print(f"  ensemble {task}: per-seed rel L2 " + " ".join(f3(v) for v in out[task]["per_seed_rel_l2"])
+              + f"; mean {f3(out[task]['ensemble_mean']['rel_l2'])}; coverage(2 sigma) "
+              f"{out[task]['coverage_2sigma']:.3f}", flush=True)
+    return out
+
+
+def bootstrap(ds, preds: dict, *, n: int = N_BOOT, seed: int = 0) -> dict:
+    """95 % intervals over test_interp cases (resampled with replacement) of each model's
+    rel. L2 and creeping RMSE, and of the FNO's ratios to each baseline."""
+    split = np.asarray(ds["split"].values).astype(str)
+    cases = np.flatnonzero(split == "test_interp")
+    y, I = gt.field(ds, "log10_I"), gt.field(ds, "I")
+    rng = np.random.default_rng(seed)
+    draws = {k: {"rel_l2": [], "rmse_creeping": []} for k in preds}
+    for _ in range(n):
+        pick = rng.choice(cases, cases.size, replace=True)
+        for k, p in preds.items():
+            z = gt.zone_metrics(p[pick, 0], y[pick], I[pick])
+            draws[k]["rel_l2"].append(z["rel_l2"])
+            draws[k]["rmse_creeping"].append(np.nan if z["rmse_creeping"] is None else z["rmse_creeping"])
+    out = {}
+    for k, d in draws.items():
+        out[k] = {m: [float(np.nanpercentile(v, 2.5)), float(np.nanpercentile(v, 97.5))] for m, v in d.items()}
+    for k in preds:
+        if k == "fno":
+            continue
+        for m in ("rel_l2", "rmse_creeping"):
+            r = np.array(draws["fno"][m]) / np.array(draws[k][m])
+            out["fno"][f"{m}_ratio_to_{k}"] = [float(np.nanpercentile(r, 2.5)), float(np.nanpercentile(r, 97.5))]
+    return out
+
+
+POST_HOC = gt.POST_HOC_CHOICES
+
+
+def read_run(results: str | Path) -> dict:
+    """metrics.json and predict_metrics.json of a results folder, where they exist."""
+    out = {}
+    for key, rel in (("train_metrics", "model/metrics.json"), ("predict_metrics", "predict/predict_metrics.json")):
+        p = Path(results) / rel
+        if p.is_file():
+            out[key] = json.loads(p.read_text())
+    return out
+
+
+def generalisation(ds, out_md: Path, out_json: Path | None, model_dir: str | Path) -> dict:
+    t0 = time.perf_counter()
+    print("\n== issue 13.4/13.5 on this dataset (default train settings, no choice made here) ==")
+    split = np.asarray(ds["split"].values).astype(str)
+    res = {"dataset": {"n_cases": int(ds.sizes["case"]),
+                       **{s: int((split == s).sum()) for s in gd.SPLITS}},
+           "train_settings": default_train(), "post_hoc_choices": POST_HOC}
+    res["ensemble"] = ensemble(ds)
+    res["bootstrap"] = {t: bootstrap(ds, res["ensemble"][t].pop("preds")) for t in GEN_TASKS}
+    res["lofo"] = lofo(ds)
+    res["data_efficiency"] = data_efficiency(ds)
+    res["seconds"] = time.perf_counter() - t0
+    if out_json:
+        Path(out_json).write_text(json.dumps(res, indent=1, default=float))
+    out_md.write_text(closure_md({**res, **read_run(model_dir)}))
+    print(f"wrote {out_md} ({res['seconds']:.0f} s)")
+    return res
+
+
+def run_tables(metrics: dict | None, pred: dict | None) -> list[str]:
+    """Markdown of a `granflow train` metrics.json (every task, model: test_interp rel. L2
+    and creeping RMSE; the goal ratios) and a `granflow predict` predict_metrics.json."""
+    L = []
+    if metrics:
+        tasks = {metrics["task"]["direction"]: metrics,
+                 **{t: v for t, v in metrics.get("tasks", {}).items() if "metrics" in v}}
+        L += ["## Every model, every task (test_interp, `granflow train`)", "",
+              "| task | inputs | " + " | ".join(MODELS + ("mean",)) + " |", "|---|---|" + "---|" * (len(MODELS) + 1)]
+        for t, m in tasks.items():
+            ti = m["metrics"]["test_interp"]["log10_I"]
+            L.append(f"| {t} | {', '.join(m['task']['inputs'])} | " + " | ".join(
+                f"{f3(ti[k]['rel_l2'])} / {f3(ti[k]['rmse_creeping'])}" if k in ti else "-"
+                for k in MODELS + ("mean",)) + " |")
+        n = metrics["metrics"]["test_interp"]["log10_I"]["fno"]["n_points_creeping"]
+        L += ["", f"Cells: rel. L2 / creeping RMSE (decades, {n} creeping points).", "",
+              "Goal ratios (FNO over the named model; goals of issue 13):", ""]
+        for t, m in tasks.items():
+            g = m["goal"]["log10_I"]
+            line = (f"- {t}: / mu_I (b) rel. L2 {f3(g['rel_l2_ratio'])} (state goal 0.5), creeping "
+                    f"{f3(g['rmse_creeping_ratio'])}")
+            if "ngf" in g:
+                line += (f"; / {g['ngf']} rel. L2 {f3(g['rel_l2_ratio_ngf'])} (goal 1), creeping "
+                         f"{f3(g['rmse_creeping_ratio_ngf'])} (goal 0.5); / mlp rel. L2 "
+                         f"{f3(g['rel_l2_ratio_mlp'])} (goal 0.7)")
+            pf = ", ".join(f"{fl} {f3(v['ratio'])} ({v['best_baseline']})" for fl, v in g.get("per_flow", {}).items())
+            L.append(line + f"; per flow / best baseline (goal 1.1): {pf}; met: {g['met']}")
+        L += ["", "Fits: " + "; ".join(
+            f"{k}: " + ", ".join(f"{q} {v[q]:.4g}" for q in ("mu_s", "b", "mu_2", "I_0", "floor", "A") if q in v)
+            for k, v in metrics["baselines"].items()), ""]
+    if pred:
+        L += ["## Forward use (`granflow predict`, test_interp and test_extrap cases)", "",
+              "| case | U (m/s) | " + " | ".join(f"vx err {k}" for k in MODELS) + " | decay length DEM (d) | "
+              + " | ".join(f"lambda {k}" for k in MODELS) + " |", "|---|---|" + "---|" * (2 * len(MODELS) + 1)]
+        for c, m in pred["cases"].items():
+            L.append(f"| {c} | {m['U']:.3f} | " + " | ".join(f3(m["vx_err_max"].get(k)) for k in MODELS)
+                     + f" | {f3(m['decay_length_d']['dem'])} | "
+                     + " | ".join(f3(m["decay_length_d"].get(k)) for k in MODELS) + " |")
+        L += ["", "vx err: max over the profile of |vx - vx_DEM| / U (goal on gravity_shear: 0.1); "
+              "lambda: creep decay length in diameters (goal: within 25 % of the DEM's).", ""]
+        for k, v in pred["summary"].items():
+            L.append(f"- {k}: median vx err {f3(v['vx_err_max_median'])}, worst gravity_shear "
+                     f"{f3(v['vx_err_max_gravity_shear_worst'])}, median |decay length error| "
+                     f"{f3(v['decay_length_abs_rel_err_median'])} ({v['n_cases_with_decay_length']} cases)")
+        L.append("")
+    return L
+
+
+def closure_md(res: dict) -> str:
+    L = ["# Closure: baselines, tasks, forward use, generalisation (issue 13)", "",
+         "Written by `benchmarks/closure_study.py --generalisation` on the dataset it was given "
+         f"({res['dataset']['n_cases']} cases: " + ", ".join(f"{s} {res['dataset'][s]}" for s in gd.SPLITS)
+         + "), with the default train settings of config/config.yaml "
+         f"(`{json.dumps(res['train_settings'])}`); nothing here chooses a setting. Every number is "
+         "log10 I: rel. L2 (mean over cases) and creeping RMSE (decades, DEM I < 1e-3). "
+         f"Run time {res['seconds']:.0f} s.", ""]
+    L += run_tables(res.get("train_metrics"), res.get("predict_metrics"))
+    L += ["## Ensemble of FNOs (test_interp)", "",
+          "| task | seeds | per-seed rel. L2 | ensemble-mean rel. L2 | mean-of-ensemble creeping | mean sigma (dec.) "
+          "| DEM points inside +-2 sigma | creeping points inside |", "|---|---|---|---|---|---|---|---|"]
+    for t, e in res["ensemble"].items():
+        L.append(f"| {t} | {e['n_seeds']} | {' '.join(f3(v) for v in e['per_seed_rel_l2'])} | "
+                 f"{f3(e['ensemble_mean']['rel_l2'])} | {f3(e['ensemble_mean']['rmse_creeping'])} | "
+                 f"{e['mean_sigma']:.3f} | {e['coverage_2sigma']:.3f} | {f3(e['coverage_2sigma_creeping'])} |")
+    L += ["", "## Bootstrap 95 % intervals over test_interp cases (FNO = ensemble mean)", "",
+          "| task | model | rel. L2 | creeping RMSE |", "|---|---|---|---|"]
+    for t, b in res["bootstrap"].items():
+        for k in MODELS:
+            if k in b:
+                L.append(f"| {t} | {k} | {f3(b[k]['rel_l2'][0])}-{f3(b[k]['rel_l2'][1])} | "
+                         f"{f3(b[k]['rmse_creeping'][0])}-{f3(b[k]['rmse_creeping'][1])} |")
+    L += ["", "FNO ratio intervals (rel. L2; creeping):", ""]
+    for t, b in res["bootstrap"].items():
+        for k in MODELS[1:]:
+            if f"rel_l2_ratio_to_{k}" in b["fno"]:
+                a, c = b["fno"][f"rel_l2_ratio_to_{k}"], b["fno"][f"rmse_creeping_ratio_to_{k}"]
+                L.append(f"- {t}, FNO / {k}: {f3(a[0])}-{f3(a[1])}; {f3(c[0])}-{f3(c[1])}")
+    L += ["", "## Leave one flow out (train: the training cases of three flows; test: every flowing case "
+          "of the fourth; with couette out, law (a) and NGF's mu_s, b are calibrated on the chutes)", "",
+          "| task | held-out flow | n test | " + " | ".join(MODELS) + " |", "|---|---|---|" + "---|" * len(MODELS)]
+    for t, per in res["lofo"].items():
+        for fl, r in per.items():
+            L.append(f"| {t} | {fl} | {r['n_test']} | " + " | ".join(
+                f"{f3(r['metrics'][k]['rel_l2'])} / {f3(r['metrics'][k]['rmse_creeping'])}"
+                if k in r["metrics"] else "-" for k in MODELS) + " |")
+    L += ["", "Cells: rel. L2 / creeping RMSE.", "",
+          f"## Data efficiency (test_interp; {N_SUBSETS} nested random subsets per size, each with a couette case)",
+          "", "| task | n train | " + " | ".join(MODELS) + " |", "|---|---|" + "---|" * len(MODELS)]
+    for t, per in res["data_efficiency"].items():
+        for n, runs in per.items():
+            L.append(f"| {t} | {n} | " + " | ".join(
+                f3(float(np.mean([r[k]["rel_l2"] for r in runs]))) if all(k in r for r in runs) else "-"
+                for k in MODELS) + " |")
+    L += ["", "Cells: mean rel. L2 over the subsets.", "", "## Choices made after looking at test numbers", ""]
+    L += [f"- {c}" for c in res["post_hoc_choices"]]
+    return "\n".join(L) + "\n"
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--extra", default=None, help="folder of an extra sweep (DIR/results/runs)")
@@ -188,10 +446,24 @@ def main(argv=None) -> int:
     ap.add_argument("--report", action="store_true",
                     help="train the final choice (--final, else best CV) and report test_interp")
     ap.add_argument("--json", default=None, help="write the rows and final metrics here")
+    ap.add_argument("--generalisation", action="store_true",
+                    help="issue 13.4/13.5: ensemble, bootstrap, leave-one-flow-out, data efficiency -> --md")
+    ap.add_argument("--md", default=str(ROOT / "docs/closure.md"), help="markdown of --generalisation")
+    ap.add_argument("--model-dir", default=str(ROOT / "results"),
+                    help="results folder whose model/metrics.json and predict/predict_metrics.json go into --md")
+    ap.add_argument("--from-json", default=None, help="rewrite --md from a --json of an earlier run")
     a = ap.parse_args(argv)
+    if a.from_json:
+        res = json.loads(Path(a.from_json).read_text())
+        res.update(read_run(a.model_dir))
+        Path(a.md).write_text(closure_md(res))
+        return 0
     ds = load(a.extra, a.dataset)
     split = np.asarray(ds["split"].values).astype(str)
     print(f"dataset: {ds.sizes['case']} cases; " + ", ".join(f"{s} {int((split == s).sum())}" for s in gd.SPLITS))
+    if a.generalisation:
+        generalisation(ds, Path(a.md), a.json, a.model_dir)
+        return 0
     mu_I_study(ds)
     names = SESSION2 if a.configs == ["session2"] else a.configs
     rows = [] if a.skip_cv else cv_study(ds, names)

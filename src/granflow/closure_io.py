@@ -1,0 +1,49 @@
+"""Saving and loading a trained closure: model.pt, metrics.json, predictions.nc, history.json."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import torch
+import xarray as xr
+
+from granflow.fno import FNO1d
+
+
+def save_model(model, metrics, normalisers, path: str | Path, mlp=None) -> None:
+    """model.pt: FNO weights and architecture, task, normalisers, train config, the
+    pointwise MLP's weights, every baseline's fit and the dataset conventions (n_xi,
+    wall_layer_d, ...) that `granflow predict` needs to rebuild inputs from profiles.nc."""
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    torch.save({"state_dict": model.state_dict(), "model_config": model.config,
+                "inputs": metrics["task"]["inputs"], "outputs": metrics["task"]["outputs"],
+                "task": metrics["task"]["direction"], "normalisers": normalisers,
+                "train_config": metrics["config"], "baselines": metrics.get("baselines", {}),
+                "phi_I_fit": metrics.get("phi_I_fit"), "dataset": metrics.get("dataset", {}),
+                "mlp_state_dict": None if mlp is None else mlp.state_dict(),
+                "mlp_hidden": list(metrics["config"]["mlp_hidden"])}, path)
+
+
+def save(model, metrics, history, outdir: str | Path, ds: xr.Dataset | None = None) -> None:
+    outdir = Path(outdir)
+    outdir.mkdir(parents=True, exist_ok=True)
+    save_model(model, metrics, history["normalisers"], outdir / "model.pt", history.get("mlp_model"))
+    with open(outdir / "metrics.json", "w") as fh:
+        json.dump(metrics, fh, indent=2, default=float)
+    history["predictions"].to_netcdf(outdir / "predictions.nc")
+    with open(outdir / "history.json", "w") as fh:
+        json.dump({k: history[k] for k in ("fno", "mlp")}, fh)
+    if ds is not None:
+        from granflow.closure_plots import plot_all
+        plot_all(ds, metrics, history, outdir)
+
+
+def load_model(path: str | Path) -> tuple[FNO1d, dict]:
+    ck = torch.load(path, weights_only=False)
+    model = FNO1d(**ck["model_config"])
+    model.load_state_dict(ck["state_dict"])
+    model.eval()
+    return model, ck
+
+
