@@ -262,3 +262,21 @@ def test_unresolved_targets_are_left_out_of_the_loss(synthetic_dataset):
     # the resolved creeping metric counts only the resolved points
     z = m1["metrics"]["train"]["log10_I"]["fno"]
     assert z["n_points_creeping_resolved"] <= z["n_points_creeping"]
+
+
+def test_baselines_on_the_dataset(synthetic_dataset):
+    ds, _ = synthetic_dataset
+    split, flows = ds["split"].values.astype(str), ds["flow"].values.astype(str)
+    cfg = gt.resolve_config({})
+    preds, fits = gt.fit_baselines(ds, cfg, split == "train")
+    assert set(preds) == {"mu_I_couette", "mu_I", "ngf_bc", "ngf_v"}
+    # NGF-bc is given the DEM's I at both ends: it returns them there
+    y = gt.field(ds, "log10_I")
+    for j in (0, -1):
+        ok = np.isfinite(y[:, j])
+        np.testing.assert_allclose(preds["ngf_bc"][ok, 0, j], y[ok, j], atol=1e-9)
+    # NGF's mu_s and b are those of law (a)
+    assert fits["ngf_bc"]["mu_s"] == fits["mu_I_couette"]["mu_s"] and fits["ngf_v"]["b"] == fits["mu_I_couette"]["b"]
+    # without a couette training case, law (a) and NGF are skipped (said so), (b) still runs
+    preds, fits = gt.fit_baselines(ds, cfg, (split == "train") & (flows != "couette"))
+    assert "skipped" in fits["mu_I_couette"] and set(preds) == {"mu_I"}

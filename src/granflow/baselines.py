@@ -28,7 +28,6 @@ from scipy.optimize import curve_fit, minimize, minimize_scalar
 from torch import nn
 
 from granflow import rheology as rh
-from granflow.errors import InputError
 from granflow.rheology import JOP_2006, mu_of_I  # noqa: F401  (re-exported)
 
 def fit_mu_I(mu, I, *, I_min: float = 0.0, p0=tuple(JOP_2006.values())) -> dict:
@@ -188,17 +187,20 @@ def fit_local_laws(mu, I, y, flows, tr, *, tr_b=None, fit_min_I: float,
     flows = np.asarray(flows).astype(str)
     ceil = float(np.nanmax(y[tr]))
     sel = tr & np.isin(flows, list(calib_flows))
-    if not sel.any():
-        raise InputError(f"baseline mu_I_couette: no training case of flow {list(calib_flows)} "
-                         "to calibrate the local law on (dataset split 'train')")
-    lin = fit_linear_law(mu[sel], I[sel], I_min=fit_min_I)
-    lin["floor"] = fit_floor(law_log10_I(mu[tr], "linear", lin, -np.inf, ceil), y[tr])
     tr_b = tr if tr_b is None else tr_b
     start = fit_mu_I(mu[tr_b], I[tr_b], I_min=fit_min_I)
     jop = fit_jop_log10(mu[tr_b], y[tr_b], start=start, ceil=ceil)
-    return {"mu_I_couette": {"law": "linear", **lin, "ceil": ceil, "calibration_flows": list(calib_flows),
-                             "fit_min_I": fit_min_I},
-            "mu_I": {"law": "jop", **jop, "ceil": ceil, "start_fit_in_mu": start}}
+    out = {"mu_I": {"law": "jop", **jop, "ceil": ceil, "start_fit_in_mu": start}}
+    ok = np.isfinite(mu[sel]) & np.isfinite(I[sel]) & (I[sel] > fit_min_I)
+    if ok.sum() < 3:  # (a) cannot be calibrated: said in metrics.json, no prediction
+        out["mu_I_couette"] = {"skipped": f"fewer than 3 points with I > {fit_min_I} in training cases "
+                                          f"of flow {list(calib_flows)}"}
+        return out
+    lin = fit_linear_law(mu[sel], I[sel], I_min=fit_min_I)
+    lin["floor"] = fit_floor(law_log10_I(mu[tr], "linear", lin, -np.inf, ceil), y[tr])
+    out["mu_I_couette"] = {"law": "linear", **lin, "ceil": ceil, "calibration_flows": list(calib_flows),
+                           "fit_min_I": fit_min_I}
+    return out
 
 
 def local_law_predict(mu, I_true, output: str, fit: dict, phi_fit: dict | None = None):

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import copy
 import math
+import sys
 import time
 
 import numpy as np
@@ -118,9 +119,13 @@ def fit_baselines(ds: xr.Dataset, cfg: dict, tr: np.ndarray) -> tuple[dict, dict
     phi_fit = bl.fit_phi_I(field(ds, "phi")[tr], I_true[tr])
     fits["phi_I"] = phi_fit
     preds = {name: np.stack([bl.local_law_predict(mu, I_true, o, fits[name], phi_fit)
-                             for o in cfg["outputs"]], axis=1) for name in bl.LOCAL_LAWS}
+                             for o in cfg["outputs"]], axis=1)
+             for name in bl.LOCAL_LAWS if "skipped" not in fits[name]}
     need = ("z_xi", "p", "vx", "d_ref", "param_rho_p", "flow")
-    if cfg["ngf"] and cfg["outputs"] == ["log10_I"] and all(v in ds for v in need):
+    if "skipped" in fits["mu_I_couette"]:
+        print(f"WARNING: baselines mu_I_couette, ngf_bc, ngf_v skipped: {fits['mu_I_couette']['skipped']}",
+              file=sys.stderr)
+    elif cfg["ngf"] and cfg["outputs"] == ["log10_I"] and all(v in ds for v in need):
         I_floor = float(ds.attrs.get("I_floor", 1e-6))
         a = fits["mu_I_couette"]
         cases = ngf.profile_inputs(ds)

@@ -110,7 +110,7 @@ def predict_log10_I(ds: xr.Dataset, ck: dict) -> dict:
     mu, I = field(ds, "mu"), field(ds, "I")
     fits = ck.get("baselines") or {}
     for name in bl.LOCAL_LAWS:
-        if name in fits:
+        if name in fits and "skipped" not in fits[name]:
             out[name] = bl.local_law_predict(mu, I, "log10_I", fits[name])
     cases = ngf.profile_inputs(ds)
     for name, closure in (("ngf_bc", "bc"), ("ngf_v", "velocity")):
