@@ -391,7 +391,9 @@ def closure_md(res: dict) -> str:
          + "), with the default train settings of config/config.yaml "
          f"(`{json.dumps(res['train_settings'])}`); nothing here chooses a setting. Every number is "
          "log10 I: rel. L2 (mean over cases) and creeping RMSE (decades, DEM I < 1e-3). "
-         f"Run time {res['seconds']:.0f} s.", ""]
+         f"Run time {res['seconds']:.0f} s. The first two tables are read from the results folder's "
+         "model/metrics.json (`granflow train`, rule train) and predict/predict_metrics.json "
+         "(`granflow predict`, rule predict).", ""]
     L += run_tables(res.get("train_metrics"), res.get("predict_metrics"))
     L += ["## Ensemble of FNOs (test_interp)", "",
           "| task | seeds | per-seed rel. L2 | ensemble-mean rel. L2 | mean-of-ensemble creeping | mean sigma (dec.) "
