@@ -341,7 +341,7 @@ def run_tables(metrics: dict | None, pred: dict | None) -> list[str]:
     and creeping RMSE; the goal ratios) and a `granflow predict` predict_metrics.json."""
     L = []
     if metrics:
-        tasks = {metrics["task"]["direction"]: metrics,
+        tasks = {{"inverse": "state"}.get(metrics["task"]["direction"], metrics["task"]["direction"]): metrics,
                  **{t: v for t, v in metrics.get("tasks", {}).items() if "metrics" in v}}
         L += ["## Every model, every task (test_interp, `granflow train`)", "",
               "| task | inputs | " + " | ".join(MODELS + ("mean",)) + " |", "|---|---|" + "---|" * (len(MODELS) + 1)]
