@@ -39,4 +39,4 @@ rule all:
         f"{RESULTS}/reports/physics_checks.csv",
         f"{RESULTS}/index.html",  # the page to open first (rule index, granflow.page)
         # a convergence config studies cost against error; the closure trains on real sweeps
-        CONVERGENCE_TARGETS if config.get("convergence") else f"{RESULTS}/model/metrics.json",
+        CONVERGENCE_TARGETS if config.get("convergence") else CLOSURE_TARGETS,

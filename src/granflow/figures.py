@@ -22,7 +22,9 @@ from pathlib import Path
 import numpy as np
 
 PHASE_COLOURS = {"prepare": "0.85", "steady": "#fde9c9", "sample": "#d4ecd4"}
-MODEL_LABELS = {"fno": "FNO", "mu_I": "local mu(I)", "mlp": "pointwise MLP", "mean": "mean profile"}
+MODEL_LABELS = {"fno": "FNO", "mlp": "pointwise MLP", "mu_I": "local mu(I), fit on train (b)",
+                "mu_I_couette": "local law, couette-calibrated (a)", "ngf_bc": "NGF, DEM boundary I",
+                "ngf_v": "NGF, velocity-closed", "mean": "mean profile"}
 
 
 def _figure(w, h, nrows=1, ncols=1, **kw):
