@@ -1,0 +1,139 @@
+"""Writing the parquet files of the data contract (particles.parquet, contacts.parquet):
+their schemas, the atomic writer (temp file beside the target, renamed on success; row
+groups encoded on a background thread) and the ``granflow`` key-value metadata.
+
+The schemas and the metadata keys are documented in docs/interfaces.md.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from concurrent.futures import Future, ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+FLOAT_COLUMNS = (
+    "x", "y", "z", "vx", "vy", "vz", "omegax", "omegay", "omegaz",
+    "diameter", "mass", "fx", "fy", "fz", "sxx", "syy", "szz", "sxy", "sxz", "syz",
+)
+PARTICLE_SCHEMA = pa.schema(
+    [("step", pa.int64()), ("time", pa.float64()), ("id", pa.int64()), ("type", pa.int32())]
+    + [(c, pa.float64()) for c in FLOAT_COLUMNS]
+    + [("frozen", pa.bool_())]
+)
+CONTACT_SCHEMA = pa.schema(
+    [("step", pa.int64()), ("i", pa.int64()), ("j", pa.int64())]
+    + [(c, pa.float64()) for c in ("fx", "fy", "fz", "dx", "dy", "dz")]
+)
+
+ROWS_PER_GROUP = 1 << 17  # ~128k rows (~25 MB of arrow data) per parquet row group
+
+
+_ARROW_TYPES = {np.dtype(np.int64): pa.int64(), np.dtype(np.int32): pa.int32(),
+                np.dtype(np.float64): pa.float64()}
+
+
+def to_arrow(a: np.ndarray) -> pa.Array:
+    """numpy -> arrow (zero-copy for numbers) without ``pa.array``, whose first call in a
+    process imports pandas (0.5-1 s, longer than parsing 100 MB)."""
+    a = np.ascontiguousarray(a)
+    if a.dtype == np.bool_:
+        return pa.Array.from_buffers(pa.bool_(), a.size,
+                                     [None, pa.py_buffer(np.packbits(a, bitorder="little"))])
+    return pa.Array.from_buffers(_ARROW_TYPES[a.dtype], a.size, [None, pa.py_buffer(a)])
+
+
+_NUMPY_TYPES = {t: d for d, t in _ARROW_TYPES.items()}
+
+
+def to_numpy(col: pa.ChunkedArray) -> np.ndarray:
+    """``col.to_numpy()`` (read-only) without its pandas import, for numbers without nulls."""
+    dtype = _NUMPY_TYPES.get(col.type)
+    if dtype is None or col.null_count:
+        return col.to_numpy()
+    parts = [np.frombuffer(ch.buffers()[1], dtype, count=len(ch),
+                           offset=ch.offset * dtype.itemsize) for ch in col.chunks]
+    if len(parts) == 1:
+        return parts[0]
+    return np.concatenate(parts) if parts else np.empty(0, dtype)
+
+
+
+class AtomicParquet:
+    """ParquetWriter on a temp file in the target folder; renamed to out_path on success."""
+
+    def __init__(self, out_path, schema, rows_per_group: int = ROWS_PER_GROUP):
+        self.out = Path(out_path)
+        self.rows_per_group = rows_per_group
+        self.out.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=self.out.name + ".", suffix=".tmp", dir=self.out.parent)
+        os.close(fd)
+        self.tmp = Path(tmp)
+        self.writer = pq.ParquetWriter(self.tmp, schema, compression="snappy",
+                                       use_dictionary=["type", "step", "frozen", "i", "j"],
+                                       write_statistics=["step"], store_schema=False)
+        self.pending: list[pa.Table] = []
+        self.rows = 0
+        # row groups are encoded and written on a background thread (pyarrow releases the
+        # GIL), overlapping the parsing of the next frames; at most one write in flight
+        self.pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="granflow-write")
+        self.inflight: Future | None = None
+
+    def write(self, table: pa.Table):
+        self.pending.append(table)
+        self.rows += table.num_rows
+        if self.rows >= self.rows_per_group:
+            self.flush()
+
+    def flush(self):
+        if self.pending:
+            tab = pa.concat_tables(self.pending)  # zero-copy: chunked columns
+            self._wait()
+            self.inflight = self.pool.submit(self.writer.write_table, tab,
+                                             row_group_size=max(tab.num_rows, 1))
+            self.pending, self.rows = [], 0
+
+    def _wait(self):
+        if self.inflight is not None:
+            fut, self.inflight = self.inflight, None
+            fut.result()
+
+    def commit(self, meta: dict):
+        self.flush()
+        self._wait()
+        self.pool.shutdown()
+        self.writer.add_key_value_metadata({"granflow": json.dumps(meta)})
+        self.writer.close()
+        os.replace(self.tmp, self.out)
+
+    def abort(self):
+        try:
+            self._wait()
+        except Exception:  # noqa: BLE001 - the original error is the one to report
+            pass
+        self.pool.shutdown()
+        try:
+            self.writer.close()
+        except Exception:  # noqa: BLE001 - best effort on the failure path
+            pass
+        self.tmp.unlink(missing_ok=True)
+
+
+def base_meta(first, metadata: dict | None) -> dict:
+    """The metadata every granflow parquet carries, from the first frame (a dump.Frame)."""
+    meta = {
+        "box": first.box,
+        "periodic": [f == "pp" for f in first.boundary],
+        "boundary": first.boundary,
+        "gravity": None,
+        "units": "si",
+        "rho_p": None,
+        "lammps_version": None,
+    }
+    meta.update(metadata or {})
+    return meta
