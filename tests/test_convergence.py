@@ -57,7 +57,7 @@ def profile(z_mm=None, *, vx_scale=1.0, phi_shift=0.0, mu_scale=1.0, I=None, mu=
 def test_bulk_is_the_material_extent_less_two_diameters():
     ds = profile()
     z_mm = ds["z"].values * 1e3
-    mask = cv.bulk_mask(ds, wall_d=2.0)
+    mask = cv.trimmed_bulk_mask(ds, wall_d=2.0)
     np.testing.assert_allclose(z_mm[mask], np.arange(3.0, 9.001, 0.5), rtol=1e-12)
 
 
@@ -245,7 +245,7 @@ def _tiny_config() -> tuple[dict, dict]:
 
 def test_plan_resolves_members_refined_runs_and_cg_jobs():
     cfg, conv = _tiny_config()
-    p = cv.plan(conv, sweep.expand(cfg), "res")
+    p = cv.plan(conv, sweep.expand(cfg), cv.Files.under("res"))
     scene = p["scenes"]["couette"]
     assert [r["case"] for r in scene["replicates"]] == [f"c_ref/seed~{s}" for s in (1, 2, 3)]
     spc = scene["choices"]["steps_per_collision"]
@@ -262,15 +262,45 @@ def test_plan_resolves_members_refined_runs_and_cg_jobs():
     assert "res/benchmarks/convergence_cg/couette/cg_width~2.tsv" in inputs["benchmarks"]
 
 
+def test_plan_reads_every_file_where_the_caller_says():
+    # the plan owns no path: with other patterns every file it names follows them
+    cfg, conv = _tiny_config()
+    files = cv.Files(profiles="P/{case}.nc", cg_profiles="G/{scene}/{width}.nc",
+                     cg_benchmark="GB/{scene}/{width}.tsv",
+                     benchmarks={"simulate": "S/{case}.tsv", "parse": "Q/{case}.tsv"})
+    p = cv.plan(conv, sweep.expand(cfg), files)
+    inputs = cv.plan_inputs(p)
+    n_runs = 3 + 2 + 1  # replicates, the spc variants, the lateral variant
+    assert sorted(inputs["profiles"]) == sorted(
+        [f"P/c_ref/seed~{s}.nc" for s in (1, 2, 3)] + ["P/c_spc/steps_per_collision~10_seed~1.nc",
+         "P/c_spc/steps_per_collision~50_seed~1.nc", "P/c_lat/seed~1.nc", "G/couette/0.5.nc", "G/couette/2.nc"])
+    assert len([b for b in inputs["benchmarks"] if b.startswith(("S/", "Q/"))]) == 2 * n_runs
+    assert sorted(b for b in inputs["benchmarks"] if b.startswith("GB/")) == ["GB/couette/0.5.tsv",
+                                                                               "GB/couette/2.tsv"]
+    assert all(b.startswith(("S/", "Q/", "GB/")) for b in inputs["benchmarks"])
+    assert [j["profiles"] for j in p["cg_jobs"]] == ["G/couette/0.5.nc", "G/couette/2.nc"]
+
+
+def test_interp_finite_skips_gaps_and_never_extrapolates():
+    from granflow.profilemath import interp_finite
+
+    z = np.array([0.0, 1.0, np.nan, 3.0, 4.0])
+    f = np.array([np.nan, 2.0, 5.0, 6.0, 8.0])        # f = 2 z on its finite points
+    out = interp_finite([0.5, 1.0, 2.5, 3.5, 4.5], z, f)
+    np.testing.assert_allclose(out[1:4], [2.0, 5.0, 7.0], rtol=1e-12)
+    assert np.isnan(out[0]) and np.isnan(out[4])       # outside the span of finite points
+    assert np.isnan(interp_finite([1.0], [0.0, 1.0], [np.nan, 1.0])).all()
+
+
 def test_plan_refuses_a_study_that_changes_two_things():
     cfg, conv = _tiny_config()
     cfg["studies"][1]["base"] = {**cfg["studies"][1]["base"], "V": 0.4}
     with pytest.raises(cv.ConvergenceError, match=r"differs from the reference .* \['V'\]"):
-        cv.plan(conv, sweep.expand(cfg))
+        cv.plan(conv, sweep.expand(cfg), cv.Files.under("results"))
     cfg, conv = _tiny_config()
     cfg["studies"][0]["vary"] = {"V": [0.1, 0.2]}
     with pytest.raises(cv.ConvergenceError, match="one parameter point"):
-        cv.plan(conv, sweep.expand(cfg))
+        cv.plan(conv, sweep.expand(cfg), cv.Files.under("results"))
     with pytest.raises(cv.ConvergenceError, match="unknown key"):
         cv.settings_of({"tolerence": 0.1})
     # PyYAML reads 2.0e5 (no exponent sign) as a string: it is still the number meant
@@ -284,7 +314,7 @@ def test_the_shipped_convergence_config_resolves():
 
     cfg = _load_configfile(ROOT / "config" / "convergence.yaml")
     conv = cfg.pop("convergence")
-    p = cv.plan(conv, sweep.expand(cfg))
+    p = cv.plan(conv, sweep.expand(cfg), cv.Files.under("results"))
     assert set(p["scenes"]) == {"couette", "gravity_shear", "chute", "bidisperse"}
     for label, scene in p["scenes"].items():
         assert len(scene["replicates"]) == 3
@@ -305,7 +335,7 @@ def test_the_shipped_convergence_config_resolves():
 def test_reports_from_synthetic_runs(tmp_path):
     cfg, conv = _tiny_config()
     results = str(tmp_path / "results")
-    p = cv.plan(conv, sweep.expand(cfg), results)
+    p = cv.plan(conv, sweep.expand(cfg), cv.Files.under(results))
     scene = p["scenes"]["couette"]
     # known errors: replicates differ by 1-2 % in vx; spc=10 by 10 %, the reference by 1 %
     scale = {"c_ref/seed~1": 1.01, "c_ref/seed~2": 1.02, "c_ref/seed~3": 1.00,

@@ -119,6 +119,7 @@ import yaml
 
 from granflow import settings as _settings
 from granflow.atomic import atomic_path
+from granflow.profilemath import interp_finite as _interp_finite
 from granflow.stationarity import case_steady
 
 SPLITS = ("train", "val", "test_interp", "test_extrap")
@@ -165,15 +166,6 @@ def xi_grid(n_xi: int) -> np.ndarray:
     if n_xi < 4:
         raise ValueError(f"n_xi must be >= 4, got {n_xi}")
     return (np.arange(n_xi) + 0.5) / n_xi
-
-
-def _interp_finite(zq: np.ndarray, z: np.ndarray, v: np.ndarray) -> np.ndarray:
-    ok = np.isfinite(v) & np.isfinite(z)
-    if ok.sum() < 2:
-        return np.full_like(zq, np.nan)
-    out = np.interp(zq, z[ok], v[ok])
-    out[(zq < z[ok][0]) | (zq > z[ok][-1])] = np.nan
-    return out
 
 
 def _scalar(v):

@@ -3,14 +3,30 @@
 # Active only when the config has a `convergence:` block (config/convergence.yaml); the
 # LAMMPS runs are ordinary cases of the config's studies, so simulate, parse and
 # coarse_grain make them. Defines CONVERGENCE_TARGETS for `rule all` ([] otherwise).
+from types import SimpleNamespace
+
 from granflow import convergence as convergence_lib
 
 CONVERGENCE = None
 CONVERGENCE_TARGETS = []
 
+# The CG-width variants' files: declared here once, by rule convergence_cg below.
+CONVERGENCE_CG_PROFILES = f"{RESULTS}/convergence/{{scene}}/cg_width~{{width}}/profiles.nc"
+CONVERGENCE_CG_PLOT = f"{RESULTS}/convergence/{{scene}}/cg_width~{{width}}/profiles.png"
+CONVERGENCE_CG_BENCHMARK = f"{RESULTS}/benchmarks/convergence_cg/{{scene}}/cg_width~{{width}}.tsv"
+
 if config.get("convergence"):
+    # what the report reads, as the rules that write it declare it (granflow.convergence
+    # receives these patterns and owns no path)
+    CONVERGENCE_FILES = convergence_lib.Files(
+        profiles=rules.coarse_grain.output.profiles,
+        cg_profiles=CONVERGENCE_CG_PROFILES,
+        cg_benchmark=CONVERGENCE_CG_BENCHMARK,
+        benchmarks={"simulate": rules.simulate.benchmark, "parse": rules.parse.benchmark,
+                    "coarse_grain": rules.coarse_grain.benchmark},
+    )
     try:
-        CONVERGENCE = convergence_lib.plan(config["convergence"], CASES, RESULTS)
+        CONVERGENCE = convergence_lib.plan(config["convergence"], CASES, CONVERGENCE_FILES)
     except convergence_lib.ConvergenceError as exc:
         raise WorkflowError(str(exc)) from None
     CONVERGENCE_CG = {(j["scene"], j["width"]): j for j in CONVERGENCE["cg_jobs"]}
@@ -21,14 +37,9 @@ if config.get("convergence"):
     CONVERGENCE_TARGETS += list(CONVERGENCE_REPORTS["profiles"].values())
 
     def convergence_cg_inputs(wildcards):
+        # the inputs rule coarse_grain reads for the reference case (coarse_grain.smk owns them)
         case = CONVERGENCE_CG[(wildcards.scene, wildcards.width)]["case"]
-        inputs = {
-            "particles": f"{RESULTS}/runs/{case}/particles.parquet",
-            "case": f"{RESULTS}/runs/{case}/case.yaml",
-        }
-        if case in CONTACT_CASES:
-            inputs["contacts"] = f"{RESULTS}/runs/{case}/contacts.parquet"
-        return inputs
+        return cg_inputs(SimpleNamespace(case=case))
 
     def convergence_cg_settings(wildcards):
         case = CONVERGENCE_CG[(wildcards.scene, wildcards.width)]["case"]
@@ -41,8 +52,8 @@ if config.get("convergence"):
         input:
             unpack(convergence_cg_inputs),
         output:
-            profiles=f"{RESULTS}/convergence/{{scene}}/cg_width~{{width}}/profiles.nc",
-            plot=f"{RESULTS}/convergence/{{scene}}/cg_width~{{width}}/profiles.png",
+            profiles=CONVERGENCE_CG_PROFILES,
+            plot=CONVERGENCE_CG_PLOT,
         wildcard_constraints:
             scene=_alternation(sorted({j["scene"] for j in CONVERGENCE["cg_jobs"]})),
             width=r"[0-9][0-9.eE+-]*",
@@ -52,7 +63,7 @@ if config.get("convergence"):
         log:
             "logs/convergence_cg/{scene}/cg_width~{width}.log",
         benchmark:
-            f"{RESULTS}/benchmarks/convergence_cg/{{scene}}/cg_width~{{width}}.tsv"
+            CONVERGENCE_CG_BENCHMARK
         threads: 2
         resources:
             runtime=20,
