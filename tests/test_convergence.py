@@ -391,3 +391,24 @@ def test_reports_from_synthetic_runs(tmp_path):
     assert "| couette | lateral (lx_d) | 6 | 6 |" in md
     assert Path(outs["pareto"]).stat().st_size > 10_000
     assert Path(outs["profiles"]["couette"]).exists()
+
+
+def test_the_command_line_reads_what_the_workflow_declares(tmp_path):
+    # `granflow convergence` (Files.under) and the workflow (its rules' declared patterns)
+    # must name the same files: the inputs of the dry-run's convergence_report job
+    import subprocess
+    import sys
+
+    results = tmp_path / "res"
+    cmd = [str(Path(sys.executable).parent / "snakemake"), "-n", "--configfile", "config/convergence.yaml",
+           "--config", f"results={results}", "--", f"{results}/reports/speed_vs_error.csv"]
+    out = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    lines = out.stdout.splitlines()
+    k = lines.index("rule convergence_report:")
+    declared = set(lines[k + 1].split("input:", 1)[1].strip().split(", "))
+    cfg = sweep.resolve(str(ROOT / "config" / "convergence.yaml"))
+    conv = cfg.pop("convergence")
+    inputs = cv.plan_inputs(cv.plan(conv, sweep.expand(cfg), cv.Files.under(str(results))))
+    assert declared == set(inputs["profiles"]) | set(inputs["benchmarks"])
+    assert len(declared) > 300
