@@ -6,6 +6,7 @@ from __future__ import annotations
 import copy
 from typing import Any
 
+from granflow import settings as _settings
 from granflow.errors import InputError
 
 PROFILE_FIELDS = ("vx", "phi", "mu", "I")
@@ -37,19 +38,11 @@ CHOICES = {
 SIMULATION_PARAMETERS = ("steps_per_collision", "kappa", "lx_d", "ly_d", "t_steady", "t_sample",
                          "n_snapshots")
 
-DEFAULT_SETTINGS: dict[str, Any] = {
-    "tolerance": 0.05,
-    "noise_factor": 2.0,
-    "wall_d": 2.0,
-    "phi_frac": 0.5,
-    "metrics": ["vx", "phi", "mu", "mu_s", "mu_2", "I_0"],
-    "monotone": True,
-    "min_I_span": 3.0,
-    "max_rel_sigma": 0.5,
-    "min_points": 3,
-    "pareto_cost": "atom_steps",
-    "conventional": {"kn_mgd": 2.0e5, "steps_per_collision": 50, "g": 9.81},
-}
+# the defaults are the schema's (workflow/schemas/config.schema.yaml, `convergence:`), which
+# gives `metrics` none: its default, every field but I and every fit parameter, is here
+DEFAULT_METRICS = ["vx", "phi", "mu", "mu_s", "mu_2", "I_0"]
+DEFAULT_SETTINGS: dict[str, Any] = {**_settings.defaults("convergence"), "metrics": DEFAULT_METRICS}
+DEFAULT_SETTINGS["conventional"] = {k: float(v) for k, v in DEFAULT_SETTINGS["conventional"].items()}
 
 
 class ConvergenceError(InputError):
