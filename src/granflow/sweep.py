@@ -34,6 +34,7 @@ import yaml
 from granflow import settings
 from granflow.errors import InputError
 from granflow.settings import ConfigError
+from granflow.rheology import JOP_2006
 
 FLOWS = ("couette", "gravity_shear", "chute", "bidisperse_shear")
 PLATE_FLOWS = ("couette", "gravity_shear", "bidisperse_shear")
@@ -192,7 +193,7 @@ def geometry(flow: str, p: dict[str, Any]) -> dict[str, Any]:
     }
 
 
-JOP_MU_S, JOP_MU_2, JOP_I_0 = 0.3819, 0.6435, 0.279  # Jop, Forterre & Pouliquen 2006
+JOP_MU_S, JOP_MU_2, JOP_I_0 = (JOP_2006[k] for k in ("mu_s", "mu_2", "I_0"))  # granflow.rheology
 
 
 def bagnold_guess(p: dict[str, Any]) -> dict[str, float]:

@@ -4,7 +4,20 @@ Task (config): ``inputs`` and ``outputs`` name fields of dataset.nc along (case,
 any data variable, ``xi`` (the coordinate as a channel), ``log10_<var>`` (log10 of a
 positive variable), or a per-case variable (``H_d``, ``param_theta``...) broadcast along
 xi. Default (``direction: inverse``): mu, p_star, phi, xi -> log10_I; ``direction:
-forward``: log10_I, phi, xi -> mu. Explicit ``inputs``/``outputs`` override the direction.
+forward``: log10_I, phi, xi -> mu; ``state`` (= inverse), ``stress`` and ``stress_v``
+(issue 13.2, granflow.closure_config.TASKS). Explicit ``inputs``/``outputs`` override the
+direction. `granflow train` trains the configured task, then ``extra_tasks`` (default
+stress, stress_v) with the same settings: metrics.json ``tasks.<task>``, model_<task>.pt.
+
+Baselines (fitted on the training cases only, scored like the FNO): ``mu_I_couette``
+(linear law on couette + log10 floor), ``mu_I`` (Jop law + floor fitted in log10 I),
+``ngf_bc`` and ``ngf_v`` (nonlocal fluidity, granflow.ngf), ``mlp`` (pointwise), ``mean``.
+metrics.json ``information`` says what each model is given.
+
+Modules: closure_config (keys, defaults, tasks), closure_data (fields, normalisers),
+closure_fit (fitting the operator and the baselines), closure_metrics (metrics, goals),
+closure_cv (cross-validation), closure_plots, closure_io (model.pt and the files); this
+module trains and evaluates one task (``train``) and is the command (``main``).
 
 Normalisers: per channel mean and std over the training split only (NaN ignored). NaN
 inputs become 0 after normalising; NaN targets are masked out of the loss and metrics.
@@ -33,9 +46,7 @@ torch.set_num_threads(num_threads); the batch order comes from a seeded generato
 from __future__ import annotations
 
 import argparse
-import copy
 import json
-import math
 import sys
 import time
 from pathlib import Path
@@ -45,397 +56,18 @@ import torch
 import xarray as xr
 
 from granflow import baselines as bl
-from granflow.atomic import atomic_path, write_text
-from granflow import settings as _settings
-from granflow.fno import FNO1d, count_parameters
-
-CREEP_I = 1e-3
-RESOLVED_SNR = 2.0  # a creeping point counts as resolved when I >= RESOLVED_SNR * I_sem
-
-# every key, its type, range and default: the config schema (workflow/schemas/
-# config.schema.yaml, their one owner; granflow.settings reads it)
-DEFAULT_CONFIG = _settings.defaults("train")
-
-TASKS = {
-    "inverse": (["mu", "p_star", "phi", "xi"], ["log10_I"]),
-    "forward": (["log10_I", "phi", "xi"], ["mu"]),
-}
-
-
-def resolve_config(cfg: dict | None) -> dict:
-    cfg = dict(cfg or {})
-    cfg = cfg.get("train", cfg)
-    unknown = set(cfg) - set(DEFAULT_CONFIG)
-    if unknown:
-        raise ValueError(f"unknown train config key(s) {sorted(unknown)}; known: {sorted(DEFAULT_CONFIG)}")
-    out = {**DEFAULT_CONFIG, **cfg}
-    if out["direction"] not in TASKS:
-        raise ValueError(f"train.direction must be one of {sorted(TASKS)}, got {out['direction']!r}")
-    ins, outs = TASKS[out["direction"]]
-    out["inputs"] = list(out["inputs"] or ins)
-    out["outputs"] = list(out["outputs"] or outs)
-    if out["scheduler"] not in ("cosine", "step", "none"):
-        raise ValueError(f"train.scheduler must be cosine, step or none, got {out['scheduler']!r}")
-    cv = out["cv_folds"]
-    if not (cv == "loco" or (isinstance(cv, int) and (cv == 0 or cv >= 2))):
-        raise ValueError(f"train.cv_folds must be 0, an integer >= 2 or 'loco', got {cv!r}")
-    bad = set(out["cv_grid"] or {}) - (set(DEFAULT_CONFIG) - {"cv_folds", "cv_grid", "cv_metric"})
-    if bad:
-        raise ValueError(f"train.cv_grid names unknown or forbidden key(s) {sorted(bad)}")
-    if out["cv_metric"] not in ("rel_l2", "goal"):
-        raise ValueError(f"train.cv_metric must be rel_l2 or goal, got {out['cv_metric']!r}")
-    return out
-
-
-# ----------------------------------------------------------------------------- data
-def field(ds: xr.Dataset, name: str) -> np.ndarray:
-    """A (case, xi) float array for a field name (see module docstring)."""
-    nc, nx = ds.sizes["case"], ds.sizes["xi"]
-    if name == "xi":
-        return np.broadcast_to(ds["xi"].values, (nc, nx)).astype(float).copy()
-    if name in ds:
-        v = ds[name]
-        if v.dims == ("case", "xi"):
-            return np.asarray(v.values, float)
-        if v.dims == ("case",):
-            return np.repeat(np.asarray(v.values, float)[:, None], nx, axis=1)
-    if name.startswith("log10_") and name[6:] in ds:
-        x = field(ds, name[6:])
-        with np.errstate(invalid="ignore", divide="ignore"):
-            return np.where(x > 0, np.log10(np.where(x > 0, x, 1.0)), np.nan)
-    raise ValueError(f"field {name!r} is not in the dataset (variables: {sorted(ds.data_vars)})")
-
-
-def stack(ds: xr.Dataset, names: list[str]) -> np.ndarray:
-    return np.stack([field(ds, n) for n in names], axis=1)  # (case, C, xi)
-
-
-class Normaliser:
-    """Per-channel affine map fitted on the training split: (x - mean) / std."""
-
-    def __init__(self, mean: np.ndarray, std: np.ndarray):
-        self.mean, self.std = np.asarray(mean, float), np.asarray(std, float)
-
-    @classmethod
-    def fit(cls, x: np.ndarray) -> "Normaliser":
-        mean = np.nanmean(x, axis=(0, 2))
-        std = np.nanstd(x, axis=(0, 2))
-        std = np.where(np.isfinite(std) & (std > 1e-12), std, 1.0)
-        return cls(np.nan_to_num(mean), std)
-
-    def encode(self, x):
-        return (x - self.mean[None, :, None]) / self.std[None, :, None]
-
-    def decode(self, x):
-        return x * self.std[None, :, None] + self.mean[None, :, None]
-
-    def state(self):
-        return {"mean": self.mean.tolist(), "std": self.std.tolist()}
-
-
-def masked_rel_l2(pred: torch.Tensor, y: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-    """Mean over (case, channel) of ||m (pred - y)|| / ||m y||."""
-    num = torch.sqrt(torch.sum(mask * (pred - y) ** 2, dim=-1))
-    den = torch.sqrt(torch.sum(mask * y ** 2, dim=-1)).clamp_min(1e-12)
-    valid = mask.sum(dim=-1) > 0
-    return (num / den)[valid].mean()
-
-
-def set_determinism(seed: int, num_threads: int) -> None:
-    torch.manual_seed(seed)
-    np.random.seed(seed)
-    torch.use_deterministic_algorithms(True)
-    torch.set_num_threads(max(1, int(num_threads)))
-
-
-# ----------------------------------------------------------------------------- fitting
-def fit_operator(model: torch.nn.Module, x: np.ndarray, y: np.ndarray, m: np.ndarray,
-                 y_norm: Normaliser, cfg: dict, *, epochs: int, val: tuple | None = None):
-    """Adam + schedule on the masked relative L2. Returns (model, history)."""
-    xt = torch.tensor(x, dtype=torch.float32)
-    yt = torch.tensor(np.nan_to_num(y), dtype=torch.float32)
-    mt = torch.tensor(m, dtype=torch.float32)
-    ym = torch.tensor(y_norm.mean, dtype=torch.float32)[None, :, None]
-    ys = torch.tensor(y_norm.std, dtype=torch.float32)[None, :, None]
-    opt = torch.optim.Adam(model.parameters(), lr=cfg["lr"], weight_decay=cfg["weight_decay"])
-    if cfg["scheduler"] == "cosine":
-        sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(epochs, 1))
-    elif cfg["scheduler"] == "step":
-        sched = torch.optim.lr_scheduler.StepLR(opt, step_size=cfg["step_size"] or max(epochs // 4, 1),
-                                                gamma=cfg["gamma"])
-    else:
-        sched = None
-    gen = torch.Generator().manual_seed(int(cfg["seed"]))
-    n = xt.shape[0]
-    bs = min(int(cfg["batch_size"]), n)
-    if val is not None:
-        xv = torch.tensor(val[0], dtype=torch.float32)
-        yv = torch.tensor(np.nan_to_num(val[1]), dtype=torch.float32)
-        mv = torch.tensor(val[2], dtype=torch.float32)
-    hist = {"epoch": [], "train_loss": [], "val_loss": [], "lr": []}
-    best, best_state = math.inf, None
-    for ep in range(epochs):
-        model.train()
-        perm = torch.randperm(n, generator=gen)
-        tot = 0.0
-        for s in range(0, n, bs):
-            b = perm[s:s + bs]
-            opt.zero_grad()
-            loss = masked_rel_l2(model(xt[b]) * ys + ym, yt[b], mt[b])
-            loss.backward()
-            opt.step()
-            tot += float(loss.detach()) * len(b)
-        hist["epoch"].append(ep)
-        hist["train_loss"].append(tot / n)
-        hist["lr"].append(opt.param_groups[0]["lr"])
-        if sched is not None:
-            sched.step()
-        vl = math.nan
-        if val is not None:
-            model.eval()
-            with torch.no_grad():
-                vl = float(masked_rel_l2(model(xv) * ys + ym, yv, mv))
-            if cfg["select_best"] and vl < best:
-                best, best_state = vl, copy.deepcopy(model.state_dict())
-        hist["val_loss"].append(vl)
-    if best_state is not None:
-        model.load_state_dict(best_state)
-    model.eval()
-    return model, hist
-
-
-def predict(model, x_norm: np.ndarray, y_norm: Normaliser) -> np.ndarray:
-    with torch.no_grad():
-        out = model(torch.tensor(x_norm, dtype=torch.float32)).double().numpy()
-    return y_norm.decode(out)
-
-
-def resolved(ds: xr.Dataset, outputs: list[str], min_snr: float) -> np.ndarray:
-    """(case, C, xi) mask: True where the DEM resolves the output's variable v (v of
-    ``log10_v``), |v| >= min_snr * v_sem. All True when min_snr <= 0 or v has no ``_sem``."""
-    nc, nx = ds.sizes["case"], ds.sizes["xi"]
-    out = np.ones((nc, len(outputs), nx), bool)
-    if min_snr <= 0:
-        return out
-    for j, o in enumerate(outputs):
-        base = o[6:] if o.startswith("log10_") else o
-        if base in ds and f"{base}_sem" in ds:
-            v, sem = field(ds, base), field(ds, f"{base}_sem")
-            with np.errstate(invalid="ignore"):
-                out[:, j] = ~(np.abs(v) < min_snr * sem)
-    return out
-
-
-def prepare_inputs(ds, cfg, x_norm: Normaliser):
-    x = stack(ds, cfg["inputs"])
-    return np.nan_to_num(x_norm.encode(x)).astype(np.float32)
-
-
-# ----------------------------------------------------------------------------- metrics
-def zone_metrics(pred: np.ndarray, true: np.ndarray, I_true: np.ndarray,
-                 I_sem: np.ndarray | None = None) -> dict:
-    """rel_l2, rmse, rmse_creeping, rmse_flowing for (case, xi) arrays (NaN masked); with
-    ``I_sem`` also rmse_creeping_resolved (creeping points with I >= RESOLVED_SNR I_sem)."""
-    ok = np.isfinite(pred) & np.isfinite(true)
-    out = {"n_cases": int(pred.shape[0])}
-    if not ok.any():
-        return {**out, "rel_l2": None, "rmse": None, "rmse_creeping": None, "rmse_flowing": None,
-                "n_points_creeping": 0, "n_points_flowing": 0}
-    e = np.where(ok, pred - true, 0.0)
-    t = np.where(ok, true, 0.0)
-    per = np.sqrt((e ** 2).sum(1)) / np.maximum(np.sqrt((t ** 2).sum(1)), 1e-12)
-    out["rel_l2"] = float(np.mean(per[ok.any(1)]))
-    out["rmse"] = float(np.sqrt(np.mean((pred - true)[ok] ** 2)))
-    zones = [("creeping", I_true < CREEP_I), ("flowing", I_true >= CREEP_I)]
-    if I_sem is not None:
-        with np.errstate(invalid="ignore"):
-            zones.append(("creeping_resolved", (I_true < CREEP_I) & (I_true >= RESOLVED_SNR * I_sem)))
-    for zone, sel in zones:
-        z = ok & sel & np.isfinite(I_true)
-        out[f"n_points_{zone}"] = int(z.sum())
-        out[f"rmse_{zone}"] = float(np.sqrt(np.mean((pred - true)[z] ** 2))) if z.any() else None
-    return out
-
-
-def split_metrics(preds: dict, true: np.ndarray, I_true: np.ndarray, split: np.ndarray,
-                  outputs: list[str], I_sem: np.ndarray | None = None) -> dict:
-    """{split: {output: {model: zone_metrics}}} for every split present."""
-    res = {}
-    for s in ("train", "val", "test_interp", "test_extrap"):
-        sel = split == s
-        if not sel.any():
-            continue
-        sem = None if I_sem is None else I_sem[sel]
-        res[s] = {o: {name: zone_metrics(p[sel, j], true[sel, j], I_true[sel], sem)
-                      for name, p in preds.items()} for j, o in enumerate(outputs)}
-    return res
-
-
-def baseline_mu_I(ds, outputs, direction, fit, phi_fit, I_floor, I_ceil) -> np.ndarray:
-    """Local mu(I) (+ linear phi(I)) prediction of each output, (case, C, xi)."""
-    if direction == "inverse":
-        I_pred = bl.I_of_mu(field(ds, "mu"), fit["mu_s"], fit["mu_2"], fit["I_0"],
-                            I_floor=I_floor, I_ceil=I_ceil)
-    else:
-        I_pred = np.maximum(field(ds, "I"), I_floor)
-    maps = {
-        "log10_I": lambda: np.log10(I_pred),
-        "I": lambda: I_pred,
-        "mu": lambda: bl.mu_of_I(I_pred, fit["mu_s"], fit["mu_2"], fit["I_0"]),
-        "phi": lambda: bl.phi_of_I(I_pred, phi_fit["phi_0"], phi_fit["b"]),
-    }
-    nan = np.full(I_pred.shape, np.nan)
-    return np.stack([maps.get(o, lambda: nan)() for o in outputs], axis=1)
-
-
-# ----------------------------------------------------------------------------- train
-def fit_mu_I_baseline(ds, cfg, tr: np.ndarray) -> tuple[dict, dict, float, float]:
-    """Fit local mu(I) and phi(I) on the training cases ``tr`` (bool over case).
-
-    mu(I) uses points with I > mu_I_fit_min_I of the cases whose flow is in mu_I_fit_flows
-    (all training cases when None). Returns (mu_I fit, phi fit, I_floor, I_ceil); the clip
-    range comes from every training case.
-    """
-    I_true = field(ds, "I")
-    sel = tr.copy()
-    if cfg["mu_I_fit_flows"]:
-        flows = np.asarray(ds["flow"].values).astype(str)
-        sel &= np.isin(flows, list(cfg["mu_I_fit_flows"]))
-        if not sel.any():
-            raise ValueError(f"train.mu_I_fit_flows={cfg['mu_I_fit_flows']} selects no training case")
-    fit = bl.fit_mu_I(field(ds, "mu")[sel], I_true[sel], I_min=cfg["mu_I_fit_min_I"])
-    I_tr = I_true[tr]
-    phi_fit = bl.fit_phi_I(field(ds, "phi")[tr], I_tr)
-    pos = I_tr[np.isfinite(I_tr) & (I_tr > 0)]
-    I_floor = float(max(pos.min(), float(ds.attrs.get("I_floor", 0.0)))) if pos.size else 1e-6
-    I_ceil = float(pos.max()) if pos.size else 1.0
-    return fit, phi_fit, I_floor, I_ceil
-
-
-def fit_predict(ds: xr.Dataset, cfg: dict, tr: np.ndarray, *, va: np.ndarray | None = None,
-                with_mlp: bool = True) -> dict:
-    """Fit normalisers, FNO (+ MLP) and the local mu(I) baseline on the cases ``tr``;
-    predict every case. ``cfg`` must be resolved. Returns a dict of models, predictions
-    (case, C, xi), fits, histories and the FNO training time."""
-    set_determinism(cfg["seed"], cfg["num_threads"])
-    x_raw, y = stack(ds, cfg["inputs"]), stack(ds, cfg["outputs"])
-    keep = np.isfinite(y) & resolved(ds, cfg["outputs"], cfg["loss_min_snr"])
-    x_norm, y_norm = Normaliser.fit(x_raw[tr]), Normaliser.fit(np.where(keep, y, np.nan)[tr])
-    x = np.nan_to_num(x_norm.encode(x_raw)).astype(np.float32)
-    m = keep.astype(np.float32)
-    cin, cout = len(cfg["inputs"]), len(cfg["outputs"])
-    val = (x[va], y[va], m[va]) if va is not None and va.any() else None
-
-    torch.manual_seed(cfg["seed"])
-    model = FNO1d(cin, cout, modes=cfg["modes"], width=cfg["width"], n_layers=cfg["n_layers"],
-                  padding=cfg["padding"])
-    t0 = time.perf_counter()
-    model, hist = fit_operator(model, x[tr], y[tr], m[tr], y_norm, cfg, epochs=cfg["epochs"], val=val)
-    train_seconds = time.perf_counter() - t0
-    out = {"x": x, "y": y, "x_norm": x_norm, "y_norm": y_norm, "model": model, "hist": hist,
-           "train_seconds": train_seconds, "preds": {"fno": predict(model, x, y_norm)}}
-    if with_mlp:
-        torch.manual_seed(cfg["seed"])
-        mlp = bl.PointwiseMLP(cin, cout, tuple(cfg["mlp_hidden"]))
-        mlp, hist_mlp = fit_operator(mlp, x[tr], y[tr], m[tr], y_norm, cfg,
-                                     epochs=cfg["mlp_epochs"] or cfg["epochs"], val=val)
-        out.update(mlp=mlp, hist_mlp=hist_mlp)
-        out["preds"]["mlp"] = predict(mlp, x, y_norm)
-    fit, phi_fit, I_floor, I_ceil = fit_mu_I_baseline(ds, cfg, tr)
-    out["preds"]["mu_I"] = baseline_mu_I(ds, cfg["outputs"], cfg["direction"], fit, phi_fit,
-                                         I_floor, I_ceil)
-    out["preds"]["mean"] = np.broadcast_to(bl.mean_profile(y[tr]), y.shape).copy()
-    out.update(mu_I_fit=fit, phi_I_fit=phi_fit, I_floor=I_floor, I_ceil=I_ceil)
-    return out
-
-
-def cv_folds(ds: xr.Dataset, tr: np.ndarray, folds) -> list[np.ndarray]:
-    """Held-out case indices per fold, over the training cases only.
-
-    ``folds == "loco"``: one training case per fold. An integer k: the training cases,
-    sorted by (study, case), are dealt round-robin into k folds, so each fold mixes studies.
-    """
-    idx = np.flatnonzero(tr)
-    if folds == "loco":
-        return [np.array([i]) for i in idx]
-    k = int(folds)
-    if k < 2 or k > idx.size:
-        raise ValueError(f"cv_folds={k} needs 2 <= k <= {idx.size} (the number of training cases)")
-    study = np.asarray(ds["study"].values).astype(str) if "study" in ds else np.array([""] * tr.size)
-    order = sorted(idx, key=lambda i: (study[i], i))
-    return [np.array(sorted(order[f::k])) for f in range(k)]
-
-
-def cross_validate(ds: xr.Dataset, cfg: dict | None = None, *, folds=None,
-                   with_mlp: bool = False) -> dict:
-    """Cross-validate FNO and local mu(I) over the training split (test splits untouched).
-
-    Each fold refits everything (normalisers, FNO, mu(I)) on the other training cases and
-    predicts the held-out ones. Returns pooled held-out metrics per model (zone_metrics on
-    the first output: rel_l2 = mean over held-out cases, rmse_creeping pooled over points),
-    the CV ratios FNO / mu(I), the score (cv_metric) and the mean FNO training time.
-    """
-    cfg = resolve_config(cfg)
-    folds = folds if folds is not None else (cfg["cv_folds"] or "loco")
-    split = np.asarray(ds["split"].values).astype(str)
-    tr = split == "train"
-    held = {}
-    secs = []
-    for hold in cv_folds(ds, tr, folds):
-        sub = tr.copy()
-        sub[hold] = False
-        res = fit_predict(ds, cfg, sub, with_mlp=with_mlp)
-        secs.append(res["train_seconds"])
-        for name, p in res["preds"].items():
-            held.setdefault(name, {})
-            for i in hold:
-                held[name][int(i)] = p[i]
-    y = stack(ds, cfg["outputs"])
-    I_true = field(ds, "I")
-    cases = sorted(held["fno"])
-    out = {"folds": folds, "n_folds": len(secs), "cases": cases, "train_seconds_mean": float(np.mean(secs)),
-           "models": {}}
-    for name in held:
-        p = np.stack([held[name][i] for i in cases])
-        out["models"][name] = zone_metrics(p[:, 0], y[cases, 0], I_true[cases])
-    names = np.asarray(ds["case_name"].values).astype(str) if "case_name" in ds else np.array(cases).astype(str)
-    out["per_case_rel_l2"] = {
-        name: {str(names[i]): zone_metrics(np.stack([held[name][i]])[:, 0], y[[i], 0], I_true[[i]])["rel_l2"]
-               for i in cases} for name in held}
-    f, b = out["models"]["fno"], out["models"]["mu_I"]
-    r = lambda a, c: (a / c) if (a is not None and c) else None  # noqa: E731
-    out["rel_l2_ratio"] = r(f["rel_l2"], b["rel_l2"])
-    out["rmse_creeping_ratio"] = r(f["rmse_creeping"], b["rmse_creeping"])
-    if cfg["cv_metric"] == "goal" and out["rel_l2_ratio"] is not None:
-        out["score"] = max(out["rel_l2_ratio"] / 0.5, (out["rmse_creeping_ratio"] or 0.0) / 0.3)
-    else:
-        out["score"] = f["rel_l2"]
-    return out
-
-
-def grid_points(grid: dict) -> list[dict]:
-    """Every combination of a {key: [values]} grid, in declared order."""
-    import itertools
-    keys = list(grid or {})
-    return [dict(zip(keys, vals)) for vals in itertools.product(*(grid[k] for k in keys))]
-
-
-def select_by_cv(ds: xr.Dataset, cfg: dict) -> tuple[dict, list[dict]]:
-    """Return (cfg with the best cv_grid point applied, table of every point's CV result)."""
-    table = []
-    for point in grid_points(cfg["cv_grid"]):
-        c = {**cfg, **point, "cv_grid": {}}
-        t0 = time.perf_counter()
-        res = cross_validate(ds, c)
-        table.append({"point": point, "score": res["score"], "cv_seconds": time.perf_counter() - t0,
-                      "fno_rel_l2": res["models"]["fno"]["rel_l2"],
-                      "fno_rmse_creeping": res["models"]["fno"]["rmse_creeping"],
-                      "mu_I_rel_l2": res["models"]["mu_I"]["rel_l2"],
-                      "mu_I_rmse_creeping": res["models"]["mu_I"]["rmse_creeping"],
-                      "rel_l2_ratio": res["rel_l2_ratio"], "rmse_creeping_ratio": res["rmse_creeping_ratio"],
-                      "train_seconds_mean": res["train_seconds_mean"]})
-    best = min(table, key=lambda r: r["score"])
-    return {**cfg, **best["point"]}, table
+# the closure's modules; their names are re-exported here (granflow.train is the entry point)
+from granflow.closure_config import (DEFAULT_CONFIG, INFORMATION, POST_HOC_CHOICES, TASKS,  # noqa: F401
+                                     resolve_config)
+from granflow.closure_cv import cross_validate, cv_folds, grid_points, select_by_cv  # noqa: F401
+from granflow.closure_data import Normaliser, field, prepare_inputs, resolved, stack  # noqa: F401
+from granflow.closure_fit import (fit_baselines, fit_operator, fit_predict, masked_rel_l2,  # noqa: F401
+                                  predict, set_determinism)
+from granflow.closure_io import load_model, save, save_model  # noqa: F401
+from granflow.closure_metrics import (CREEP_I, RESOLVED_SNR, goal_summary, split_metrics,  # noqa: F401
+                                      zone_metrics)
+from granflow.closure_plots import plot_all  # noqa: F401
+from granflow.fno import count_parameters
 
 
 def train(dataset: xr.Dataset, cfg: dict | None = None, *, fine_dataset: xr.Dataset | None = None):
@@ -462,7 +94,7 @@ def train(dataset: xr.Dataset, cfg: dict | None = None, *, fine_dataset: xr.Data
     res = fit_predict(ds, cfg, tr, va=va)
     model, mlp, hist, hist_mlp = res["model"], res["mlp"], res["hist"], res["hist_mlp"]
     x, y, x_norm, y_norm = res["x"], res["y"], res["x_norm"], res["y_norm"]
-    fit, phi_fit, I_floor, I_ceil = res["mu_I_fit"], res["phi_I_fit"], res["I_floor"], res["I_ceil"]
+    fits = res["fits"]
     train_seconds = res["train_seconds"]
     val = va.any()
     I_true = field(ds, "I")
@@ -474,9 +106,12 @@ def train(dataset: xr.Dataset, cfg: dict | None = None, *, fine_dataset: xr.Data
             model(xt)
         infer = (time.perf_counter() - t1) / cfg["inference_repeats"] / x.shape[0]
 
-    preds = {k: res["preds"][k] for k in ("fno", "mu_I", "mlp", "mean")}
+    preds = dict(res["preds"])
     I_sem = field(ds, "I_sem") if "I_sem" in ds else None
     per_split = split_metrics(preds, y, I_true, split, cfg["outputs"], I_sem)
+    flows = np.asarray(ds["flow"].values).astype(str) if "flow" in ds else np.array(["?"] * split.size)
+    per_flow = {fl: split_metrics(preds, y, I_true, np.where(flows == fl, split, ""), cfg["outputs"], I_sem)
+                for fl in sorted(set(flows))}
 
     n_params = count_parameters(model)
     metrics = {
@@ -484,16 +119,22 @@ def train(dataset: xr.Dataset, cfg: dict | None = None, *, fine_dataset: xr.Data
                  "creeping_zone": f"I < {CREEP_I:g}"},
         "splits": {s: int((split == s).sum()) for s in ("train", "val", "test_interp", "test_extrap")},
         "metrics": per_split,
-        "mu_I_fit": {**fit, "fit_min_I": cfg["mu_I_fit_min_I"], "fit_flows": cfg["mu_I_fit_flows"],
-                     "I_floor": I_floor, "I_ceil": I_ceil},
+        "metrics_per_flow": per_flow,
+        "information": {"fno": f"inputs {cfg['inputs']}", "mlp": f"inputs {cfg['inputs']}, pointwise",
+                        **{k: v for k, v in INFORMATION.items() if k in preds}},
+        "baselines": {k: v for k, v in fits.items() if k != "phi_I"},
+        "mu_I_fit": {**fits["mu_I"], "fit_flows": cfg["mu_I_fit_flows"]},
         "mu_I_jop_2006": dict(bl.JOP_2006),
-        "phi_I_fit": phi_fit,
+        "phi_I_fit": fits["phi_I"],
         "fno": {"n_params": n_params, "train_seconds": train_seconds,
                 "inference_seconds_per_profile": infer, "epochs": cfg["epochs"],
                 "final_train_loss": hist["train_loss"][-1],
                 "best_val_loss": (float(np.nanmin(hist["val_loss"])) if val else None)},
         "mlp": {"n_params": count_parameters(mlp)},
         "config": cfg,
+        "post_hoc_choices": POST_HOC_CHOICES,
+        "dataset": {k: ds.attrs[k] for k in ("n_xi", "wall_layer_d", "extent_phi_fraction", "I_floor",
+                                             "arrested_I") if k in ds.attrs},
     }
     if cv_table is not None:
         metrics["cv"] = {"folds": cfg["cv_folds"], "metric": cfg["cv_metric"], "seconds": cv_seconds,
@@ -505,7 +146,7 @@ def train(dataset: xr.Dataset, cfg: dict | None = None, *, fine_dataset: xr.Data
             "median": float(np.nanmedian(sp)),
             "per_case": {str(n): float(s) for n, s in zip(ds["case_name"].values, sp)},
         }
-    metrics["goal"] = goal_summary(per_split, cfg["outputs"])
+    metrics["goal"] = goal_summary(per_split, cfg["outputs"], cfg["direction"], per_flow)
 
     if fine_dataset is not None:
         fx = prepare_inputs(fine_dataset, cfg, x_norm)
@@ -527,121 +168,9 @@ def train(dataset: xr.Dataset, cfg: dict | None = None, *, fine_dataset: xr.Data
     for v in ("split", "flow", "case_name"):
         if v in ds:
             pred_ds[v] = ("case", np.asarray(ds[v].values).astype(str).astype(object))
-    history = {"fno": hist, "mlp": hist_mlp, "predictions": pred_ds,
+    history = {"fno": hist, "mlp": hist_mlp, "predictions": pred_ds, "mlp_model": mlp,
                "normalisers": {"inputs": x_norm.state(), "outputs": y_norm.state()}}
     return model, metrics, history
-
-
-def goal_summary(per_split: dict, outputs: list[str]) -> dict:
-    """FNO / local mu(I) error ratios on test_interp (goal: <= 0.5 overall, <= 0.3 creeping)."""
-    if "test_interp" not in per_split:
-        return {"test_interp": None, "note": "no test_interp cases"}
-    out = {}
-    for o in outputs:
-        f, b = per_split["test_interp"][o]["fno"], per_split["test_interp"][o]["mu_I"]
-        r = lambda a, c: (a / c) if (a is not None and c) else None  # noqa: E731
-        ro, rc = r(f["rel_l2"], b["rel_l2"]), r(f["rmse_creeping"], b["rmse_creeping"])
-        out[o] = {"rel_l2_ratio": ro, "rmse_creeping_ratio": rc,
-                  "met": bool(ro is not None and ro <= 0.5 and (rc is None or rc <= 0.3))}
-        if "rmse_creeping_resolved" in f:  # reported beside the goal, not part of it
-            out[o]["rmse_creeping_resolved_ratio"] = r(f["rmse_creeping_resolved"],
-                                                       b["rmse_creeping_resolved"])
-    return out
-
-
-# ----------------------------------------------------------------------------- output
-def plot_all(ds, metrics, history, outdir: Path) -> list[Path]:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    paths = []
-    fit, jop = metrics["mu_I_fit"], metrics["mu_I_jop_2006"]
-    fig, ax = plt.subplots(figsize=(6, 4.5))
-    I, mu = field(ds, "I"), field(ds, "mu")
-    flows = np.asarray(ds["flow"].values).astype(str) if "flow" in ds else np.array(["?"] * I.shape[0])
-    split = np.asarray(ds["split"].values).astype(str)
-    for fl in sorted(set(flows)):
-        s = flows == fl
-        ax.scatter(I[s].ravel(), mu[s].ravel(), s=6, alpha=0.6, label=fl)
-    Ig = np.logspace(-6, 0, 200)
-    ax.plot(Ig, bl.mu_of_I(Ig, fit["mu_s"], fit["mu_2"], fit["I_0"]), "k-",
-            label=f"fit: mu_s={fit['mu_s']:.3f}, mu_2={fit['mu_2']:.3f}, I_0={fit['I_0']:.3f}")
-    ax.plot(Ig, bl.mu_of_I(Ig, **jop), "k--", label="Jop et al. 2006")
-    ax.axvline(CREEP_I, color="0.6", lw=0.8, ls=":")
-    ax.set(xscale="log", xlabel="I", ylabel="mu", title="mu(I), every case")
-    ax.legend(fontsize=7)
-    fig.tight_layout()
-    paths.append(outdir / "mu_I.png")
-    with atomic_path(paths[-1]) as tmp:
-        fig.savefig(tmp, dpi=120)
-    plt.close(fig)
-
-    pred = history["predictions"]
-    test = np.flatnonzero(np.isin(split, ["test_interp", "test_extrap"]))
-    if test.size == 0:
-        test = np.arange(min(4, len(split)))
-    test = test[:8]
-    outputs = metrics["task"]["outputs"]
-    fig, axes = plt.subplots(len(outputs), len(test), figsize=(2.6 * len(test), 3 * len(outputs)),
-                             squeeze=False)
-    names = np.asarray(ds["case_name"].values).astype(str) if "case_name" in ds else test.astype(str)
-    for j, o in enumerate(outputs):
-        for k, c in enumerate(test):
-            a = axes[j, k]
-            xi = pred["xi"].values
-            a.plot(pred[f"{o}_true"].values[c], xi, "k-", lw=2, label="DEM")
-            for name, st in (("fno", "C0-"), ("mu_I", "C3--"), ("mlp", "C2:"), ("mean", "0.6")):
-                a.plot(pred[f"{o}_{name}"].values[c], xi, st, label=name)
-            a.set(xlabel=o, title=f"{names[c]}\n({split[c]})")
-            a.title.set_fontsize(7)
-            if k == 0:
-                a.set_ylabel("xi")
-    axes[0, 0].legend(fontsize=7)
-    fig.tight_layout()
-    paths.append(outdir / "predictions.png")
-    with atomic_path(paths[-1]) as tmp:
-        fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-
-    fig, ax = plt.subplots(figsize=(6, 4))
-    for key, h, st in (("FNO", history["fno"], "C0"), ("MLP", history["mlp"], "C2")):
-        ax.plot(h["epoch"], h["train_loss"], color=st, label=f"{key} train")
-        if np.isfinite(h["val_loss"]).any():
-            ax.plot(h["epoch"], h["val_loss"], color=st, ls="--", label=f"{key} val")
-    ax.set(yscale="log", xlabel="epoch", ylabel="relative L2", title="training")
-    ax.legend()
-    fig.tight_layout()
-    paths.append(outdir / "training.png")
-    with atomic_path(paths[-1]) as tmp:
-        fig.savefig(tmp, dpi=120)
-    plt.close(fig)
-    return paths
-
-
-def save(model, metrics, history, outdir: str | Path, ds: xr.Dataset | None = None) -> None:
-    outdir = Path(outdir)
-    outdir.mkdir(parents=True, exist_ok=True)
-    # each file under a temporary name, then renamed: a killed run leaves none half-written
-    with atomic_path(outdir / "model.pt") as tmp:
-        torch.save({"state_dict": model.state_dict(), "model_config": model.config,
-                    "inputs": metrics["task"]["inputs"], "outputs": metrics["task"]["outputs"],
-                    "normalisers": history["normalisers"], "train_config": metrics["config"]},
-                   tmp)
-    write_text(outdir / "metrics.json", json.dumps(metrics, indent=2, default=float))
-    with atomic_path(outdir / "predictions.nc") as tmp:
-        history["predictions"].to_netcdf(tmp)
-    write_text(outdir / "history.json", json.dumps({k: history[k] for k in ("fno", "mlp")}))
-    if ds is not None:
-        plot_all(ds, metrics, history, outdir)
-
-
-def load_model(path: str | Path) -> tuple[FNO1d, dict]:
-    ck = torch.load(path, weights_only=False)
-    model = FNO1d(**ck["model_config"])
-    model.load_state_dict(ck["state_dict"])
-    model.eval()
-    return model, ck
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -668,6 +197,15 @@ def main(argv: list[str] | None = None) -> int:
     except (OSError, ValueError, KeyError) as exc:  # bad input: exit 2, one line
         return report("granflow train", exc)
     model, metrics, history = train(ds, cfg, fine_dataset=fine)
+    extra = resolve_config(cfg)["extra_tasks"] if resolve_config(cfg)["direction"] in ("inverse", "state") else []
+    metrics["tasks"] = {metrics["task"]["direction"]: {"see": "top level"}}
+    for task in extra:
+        m_t, met_t, hist_t = train(ds, {**(cfg.get("train", cfg)), "direction": task, "inputs": None,
+                                   "outputs": None})
+        metrics["tasks"][task] = {k: met_t[k] for k in ("task", "metrics", "metrics_per_flow", "goal",
+                                                        "information", "baselines", "fno")}
+        save_model(m_t, met_t, hist_t["normalisers"], Path(a.output) / f"model_{task}.pt",
+                   hist_t["mlp_model"])
     save(model, metrics, history, a.output, ds)
     g = metrics["goal"]
     print(f"granflow train: {metrics['fno']['n_params']} params, "
