@@ -7,29 +7,58 @@ from pathlib import Path
 PACKAGE = Path(__file__).resolve().parents[1] / "src" / "granflow"
 
 
+def _name(path: Path) -> str:
+    """Dotted module name below granflow: "simulate", "convergence" (its __init__),
+    "convergence.plan"."""
+    parts = list(path.relative_to(PACKAGE).with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts = parts[:-1]
+    return ".".join(parts)
+
+
 def _graph() -> dict[str, set[str]]:
-    """Module -> granflow modules it imports anywhere (top level or inside functions)."""
-    modules = {p.stem for p in PACKAGE.glob("*.py")}
+    """Module -> granflow modules it imports anywhere (top level or inside functions).
+
+    An import of granflow.a.b counts as an edge to a.b when that is a module, else to a;
+    a package's own __init__ importing its submodules is the usual edge, and a submodule
+    importing a sibling is an edge to that sibling (not to the package)."""
+    paths = [p for p in PACKAGE.rglob("*.py") if "__pycache__" not in p.parts]
+    modules = {_name(p) for p in paths} - {""}
+
+    def target(dotted: str) -> str | None:
+        parts = [x for x in dotted.split(".") if x]
+        while parts:
+            name = ".".join(parts)
+            if name in modules:
+                return name
+            parts.pop()
+        return None
+
     graph: dict[str, set[str]] = {}
-    for path in PACKAGE.glob("*.py"):
+    for path in paths:
+        me = _name(path)
+        if not me:
+            continue  # granflow/__init__.py
+        package = me if path.name == "__init__.py" else me.rpartition(".")[0]
         deps: set[str] = set()
         for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
             if isinstance(node, ast.Import):
                 for alias in node.names:
-                    parts = alias.name.split(".")
-                    if parts[0] == "granflow" and len(parts) > 1:
-                        deps.add(parts[1])
+                    if alias.name.startswith("granflow."):
+                        deps.add(target(alias.name[len("granflow."):]))
             elif isinstance(node, ast.ImportFrom):
-                if node.level == 1 or (node.level == 0 and node.module
-                                       and node.module.split(".")[0] == "granflow"):
-                    base = (node.module or "").split(".")
-                    if node.level == 0:
-                        base = base[1:]
-                    if base and base[0]:
-                        deps.add(base[0])
-                    else:  # from . import a, b
-                        deps.update(a.name for a in node.names)
-        graph[path.stem] = {d for d in deps if d in modules and d != path.stem}
+                if node.level == 0:
+                    if not (node.module or "").split(".")[0] == "granflow":
+                        continue
+                    base = node.module[len("granflow"):].lstrip(".")
+                else:
+                    up = package.split(".") if package else []
+                    up = up[:len(up) - (node.level - 1)] if node.level > 1 else up
+                    base = ".".join(up + ([node.module] if node.module else []))
+                for alias in node.names:  # from X import name: a submodule, or a name of X
+                    full = f"{base}.{alias.name}" if base else alias.name
+                    deps.add(full if full in modules else target(base))
+        graph[me] = {d for d in deps if d and d != me}
     return graph
 
 
@@ -65,6 +94,7 @@ def test_graph_is_read():
     # known edges, so that an empty graph (a broken walker) cannot pass
     assert "lammps" in graph["simulate"] and "lammps" in graph["integration"]
     assert "render" in graph["integration"] and "errors" in graph["lammps"]
+    assert "convergence.settings" in graph["convergence.plan"]  # a subpackage's siblings
 
 
 def test_cycle_finder_finds_a_cycle():

@@ -94,7 +94,7 @@ def plot_thermo(thermo, run: dict | None, path: str | Path, case: str = "") -> P
 def plot_parity(pred, path: str | Path, output: str | None = None) -> Path:
     """Predicted against DEM `output` per model (default log10_I if predicted, else the first
     output); for log10_I the creeping zone (I < CREEP_I) is shaded."""
-    from granflow.train import CREEP_I  # the closure metrics' creeping zone
+    from granflow.closure_metrics import CREEP_I  # the closure metrics' creeping zone
 
     outs = [v[:-5] for v in pred.data_vars if v.endswith("_true")]
     if output is None:
