@@ -118,6 +118,7 @@ import xarray as xr
 import yaml
 
 from .atomic import atomic_path
+from .ensemble import replace_members
 from .stationarity import case_steady
 
 SPLITS = ("train", "val", "test_interp", "test_extrap")
@@ -475,41 +476,6 @@ def load_config(path: str | None) -> dict:
     return cfg
 
 
-def with_ensembles(profiles: list[str], case_paths: list[str], ensembles: list[str],
-                   benchmarks: list[str] | None = None):
-    """Replace the member seeds of each ensemble (its case.yaml `members`) by the ensemble.
-
-    Returns (profiles, case.yaml paths, benchmarks); an ensemble's benchmark entry is the
-    list of its members' (dem_wall_s sums them)."""
-    if len(profiles) != len(case_paths):
-        raise ValueError(f"{len(profiles)} profiles but {len(case_paths)} case.yaml files")
-    names = [str(load_case_yaml(c)["case"]) for c in case_paths]
-    bench = dict(zip(names, benchmarks)) if benchmarks else None
-    replaced: set[str] = set()
-    out_p, out_c, out_b = [], [], []
-    for ens in ensembles or []:
-        # profiles{grid}.nc -> case{grid}.yaml (granflow.ensemble writes both)
-        cpath = Path(ens).parent / Path(ens).name.replace("profiles", "case", 1).replace(".nc", ".yaml")
-        if not cpath.exists():
-            raise ValueError(f"{ens}: no case.yaml beside the ensemble profile")
-        members = [str(m) for m in (load_case_yaml(cpath).get("members") or [])]
-        missing = [m for m in members if m not in names]
-        if missing:
-            raise ValueError(f"{cpath}: member(s) {missing} are not among the given cases")
-        replaced.update(members)
-        out_p.append(str(ens))
-        out_c.append(str(cpath))
-        if bench is not None:
-            out_b.append([bench[m] for m in members])
-    for p, c, n in zip(profiles, case_paths, names):
-        if n not in replaced:
-            out_p.append(p)
-            out_c.append(c)
-            if bench is not None:
-                out_b.append(bench[n])
-    return out_p, out_c, (out_b if bench is not None else None)
-
-
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="granflow dataset", description=__doc__.split("\n")[0])
     ap.add_argument("profiles", nargs="+", help="profiles.nc files")
@@ -527,7 +493,7 @@ def main(argv: list[str] | None = None) -> int:
     cfg = load_config(a.config)
     if a.n_xi:
         cfg["n_xi"] = a.n_xi
-    profiles, case_paths, benchmarks = with_ensembles(a.profiles, a.cases, a.ensembles,
+    profiles, case_paths, benchmarks = replace_members(a.profiles, a.cases, a.ensembles,
                                                       a.benchmarks or None)
     ds = build_dataset(profiles, case_paths, n_xi=cfg["n_xi"], wall_layer_d=cfg["wall_layer_d"],
                        split_rules=cfg["split"], seed=cfg["seed"],

@@ -184,6 +184,41 @@ def build(profile_paths: list[str], *, point: str) -> tuple[xr.Dataset, dict, li
     return ds, doc, warnings
 
 
+def replace_members(profiles: list[str], case_paths: list[str], ensembles: list[str],
+                   benchmarks: list[str] | None = None):
+    """Replace the member seeds of each ensemble (its case.yaml `members`) by the ensemble.
+
+    Returns (profiles, case.yaml paths, benchmarks); an ensemble's benchmark entry is the
+    list of its members' (dem_wall_s sums them)."""
+    if len(profiles) != len(case_paths):
+        raise InputError(f"{len(profiles)} profiles but {len(case_paths)} case.yaml files")
+    names = [str((yaml.safe_load(Path(c).read_text()) or {}).get("case", c)) for c in case_paths]
+    bench = dict(zip(names, benchmarks)) if benchmarks else None
+    replaced: set[str] = set()
+    out_p, out_c, out_b = [], [], []
+    for ens in ensembles or []:
+        # profiles{grid}.nc -> case{grid}.yaml (granflow.ensemble writes both)
+        cpath = Path(ens).parent / Path(ens).name.replace("profiles", "case", 1).replace(".nc", ".yaml")
+        if not cpath.exists():
+            raise InputError(f"{ens}: no {cpath.name} beside the ensemble profile")
+        members = [str(m) for m in ((yaml.safe_load(cpath.read_text()) or {}).get("members") or [])]
+        missing = [m for m in members if m not in names]
+        if missing:
+            raise InputError(f"{cpath}: member(s) {missing} are not among the given cases")
+        replaced.update(members)
+        out_p.append(str(ens))
+        out_c.append(str(cpath))
+        if bench is not None:
+            out_b.append([bench[m] for m in members])
+    for p, c, n in zip(profiles, case_paths, names):
+        if n not in replaced:
+            out_p.append(p)
+            out_c.append(c)
+            if bench is not None:
+                out_b.append(bench[n])
+    return out_p, out_c, (out_b if bench is not None else None)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="granflow ensemble", description=__doc__.split("\n")[0])
     ap.add_argument("profiles", nargs="+", help="profiles.nc of every seed of the point "
