@@ -569,3 +569,91 @@ def test_contact_sums_beta_z_components_are_total_force_sums():
     G = (twin.cdf2("gaussian", U + dz / 2, w, c) - twin.cdf2("gaussian", U - dz / 2, w, c)) / dz
     want = G @ F  # (nz, 3): x, y, z force components
     assert relmax(sig[:, [4, 5, 2]], want) < 1e-12
+
+
+# ---------------------------------------------------------------- streaming (issue 14)
+
+
+@pytest.fixture(scope="module")
+def real_run(tmp_path_factory):
+    """The 252-sphere LAMMPS bed of tests/test_parse.py, parsed, then rewritten with row
+    groups of 100 particle rows (frames of 252 rows straddle groups) and 40 contact rows."""
+    import shutil
+    import subprocess
+
+    import pyarrow.parquet as pq
+
+    from granflow.parse import parse_contacts, parse_particles
+    from test_parse import LMP_INPUT
+
+    if shutil.which("lmp") is None:
+        pytest.fail("lmp not found: `make test` installs Debian's lammps package")
+    d = tmp_path_factory.mktemp("stream")
+    (d / "in.test").write_text(LMP_INPUT)
+    subprocess.run(["lmp", "-in", "in.test", "-log", "log.test", "-screen", "none"], cwd=d, check=True, timeout=60)
+    parse_particles(d / "p.dump", d / "p.parquet", metadata={"gravity": [0, 0, -9.81], "rho_p": 2500.0})
+    parse_contacts(d / "c.dump", d / "c.parquet", particles_path=d / "p.parquet")
+    for name, rows in (("p", 100), ("c", 40)):
+        tab = pq.read_table(d / f"{name}.parquet")
+        pq.write_table(tab, d / f"{name}_small_groups.parquet", row_group_size=rows)
+    return d
+
+
+def _assert_same_profiles(a, b, rtol=1e-12):
+    assert set(a.data_vars) == set(b.data_vars)
+    np.testing.assert_allclose(a["z"].values, b["z"].values, rtol=0, atol=1e-12 * np.abs(b["z"].values).max())
+    for v in a.data_vars:
+        x, y = a[v].values, b[v].values
+        np.testing.assert_array_equal(np.isnan(x), np.isnan(y), err_msg=v)
+        # round-off is relative to the field's scale: a SEM's to its field's (the blocks cancel),
+        # a stress component's to the largest component's (small xy sums cancel)
+        name = v.removesuffix("_sem")
+        base = np.stack([b[c].values for c in b.data_vars if c.startswith("sigma_") and not c.endswith("_sem")]) \
+            if name.startswith("sigma_") else b[name].values
+        scale = np.nanmax(np.abs(base)) if np.isfinite(base).any() else 1.0
+        np.testing.assert_allclose(x, y, rtol=0, atol=rtol * max(scale, 1e-300), equal_nan=True, err_msg=v)
+    for k, v in b.attrs.items():
+        if isinstance(v, float):
+            assert a.attrs[k] == pytest.approx(v, rel=1e-12, abs=1e-15, nan_ok=True), k
+        else:
+            assert a.attrs[k] == v, k
+
+
+@pytest.mark.parametrize("stress,weighting,window", [("virial", "point", False), ("contact", "point", True),
+                                                      ("virial", "volume", True)])
+def test_streaming_equals_in_memory_twin_on_a_real_run(real_run, stress, weighting, window):
+    import pyarrow.parquet as pq
+    from profiles_inmemory_twin import coarse_grain_in_memory
+
+    meta = json.loads(pq.read_schema(real_run / "p.parquet").metadata[b"granflow"])
+    P = pq.read_table(real_run / "p.parquet").to_pandas()
+    C = pq.read_table(real_run / "c.parquet").to_pandas()
+    assert P.step.nunique() == 7 and len(P) == 7 * 252 and len(C) > 0
+    times = np.unique(P.time)
+    kw = dict(kernel="gaussian", width_d=1.0, stress=stress, weighting=weighting, n_blocks=3,
+              t_start=times[1] if window else None, t_end=times[5] if window else None)
+    ref = coarse_grain_in_memory(P, meta, C if stress == "contact" else None, **kw)
+    contacts = real_run / "c_small_groups.parquet" if stress == "contact" else None
+    for chunk_rows in (300, 10**6):  # 2 frames a chunk (frames carried across row groups) / all at once
+        got = profiles.coarse_grain(real_run / "p_small_groups.parquet", None, contacts, chunk_rows=chunk_rows, **kw)
+        _assert_same_profiles(got, ref)
+    assert got.attrs["n_snapshots"] == (5 if window else 7)
+    # an unsorted table (rows shuffled) takes the sorting fallback and gives the same profiles
+    shuffled = P.sample(frac=1.0, random_state=1)
+    got = profiles.coarse_grain(shuffled, meta, C.sample(frac=1.0, random_state=2) if stress == "contact" else None,
+                                chunk_rows=300, **kw)
+    _assert_same_profiles(got, ref)
+
+
+def test_streaming_reads_sorted_dumps_without_sorting(real_run, monkeypatch):
+    """A `sort id` dump goes through the stream as it is: no fallback, no per-chunk sort."""
+    from granflow import snapshots
+
+    def no_sort(self):
+        raise AssertionError("sorted particles.parquet was re-sorted")
+
+    monkeypatch.setattr(snapshots.ParticleSource, "sorted_in_memory", no_sort)
+    monkeypatch.setattr(snapshots.np, "lexsort", lambda *a, **k: no_sort(None))
+    ds = profiles.coarse_grain(real_run / "p_small_groups.parquet", chunk_rows=300)
+    assert ds.attrs["n_snapshots"] == 7
+    assert ds.attrs["mass_error"] < 1e-12

@@ -53,7 +53,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from granflow import cg
+from granflow import cg, snapshots
+from granflow.errors import InputError
 
 __all__ = ["coarse_grain", "read_particles", "read_contacts", "derive", "write_profiles", "plot_profiles", "main"]
 
@@ -86,28 +87,29 @@ VARIABLES = {  # name: (units, long_name)
 # ------------------------------------------------------------------------------ input
 
 
-def read_particles(path: str | Path) -> tuple[pd.DataFrame, dict]:
-    """Read particles.parquet; returns (table, metadata dict from the `granflow` key)."""
+def read_particles(path: str | Path, columns: list[str] | None = None) -> tuple[pd.DataFrame, dict]:
+    """Read particles.parquet whole (`columns` only, if given); returns (table, `granflow` metadata).
+
+    `coarse_grain` streams the file itself when given its path; this is for small files.
+    """
     import pyarrow.parquet as pq
 
-    table = pq.read_table(path)
-    raw = (table.schema.metadata or {}).get(b"granflow")
-    if raw is None:
-        raise ValueError(f"{path}: parquet metadata key 'granflow' (box, periodic, gravity, rho_p) is missing; "
-                         "write the file with `granflow parse`")
-    return table.to_pandas(), json.loads(raw)
+    meta = snapshots.read_meta(path)
+    return pq.read_table(path, columns=columns).to_pandas(), meta
 
 
-def read_contacts(path: str | Path) -> pd.DataFrame:
+def read_contacts(path: str | Path, columns: list[str] | None = None) -> pd.DataFrame:
     import pyarrow.parquet as pq
 
-    return pq.read_table(path).to_pandas()
+    return pq.read_table(path, columns=columns).to_pandas()
 
 
-def _check_columns(df: pd.DataFrame, needed: list[str], what: str) -> None:
-    missing = [c for c in needed if c not in df.columns]
+def _check_columns(table, needed: list[str], what: str) -> None:
+    """table: a DataFrame or its column names."""
+    have = set(getattr(table, "columns", table))
+    missing = [c for c in needed if c not in have]
     if missing:
-        raise ValueError(f"{what}: missing columns {missing}; expected the DESIGN.md data contract")
+        raise InputError(f"{what}: missing columns {missing}; expected the DESIGN.md data contract")
 
 
 # ------------------------------------------------------------------------- derivation
@@ -167,9 +169,9 @@ def _momentum_residual(lin, z, gravity, zlo, zhi, reach, d, sigma):
 
 
 def coarse_grain(
-    particles: pd.DataFrame,
-    meta: dict,
-    contacts: pd.DataFrame | None = None,
+    particles,
+    meta: dict | None = None,
+    contacts=None,
     *,
     kernel: str = "gaussian",
     width_d: float = 1.0,
@@ -181,92 +183,100 @@ def coarse_grain(
     t_start: float | None = None,
     t_end: float | None = None,
     attrs: dict | None = None,
+    chunk_rows: int = snapshots.CHUNK_ROWS,
 ):
     """Coarse-grain particle (and contact) snapshots into a time-averaged xarray.Dataset.
 
-    particles: particles.parquet table; meta: its `granflow` metadata (box, gravity, rho_p);
-    contacts: contacts.parquet table (required for stress='contact'); width_d: kernel
-    width in mean flowing diameters; dz_d: grid spacing in diameters (default per
-    kernel, see granflow.cg.make_kernel); cutoff: gaussian cutoff in widths (default 3);
-    t_start/t_end: steady window (inclusive, s); attrs: extra attributes (case params).
-    Returns the profiles.nc Dataset (DESIGN.md data contract).
+    particles: particles.parquet (a path: streamed row group by row group, memory
+    independent of the number of snapshots) or its table (DataFrame); meta: its `granflow`
+    metadata (box, gravity, rho_p; read from the file when None); contacts:
+    contacts.parquet (path) or its table (required for stress='contact'); width_d: kernel
+    width in mean flowing diameters; dz_d: grid spacing in diameters (default per kernel,
+    see granflow.cg.make_kernel); cutoff: gaussian cutoff in widths (default 3);
+    t_start/t_end: steady window (inclusive, s); attrs: extra attributes (case params);
+    chunk_rows: particle rows per streamed chunk (whole snapshots, at least one per numba
+    thread). Returns the profiles.nc Dataset (DESIGN.md data contract).
     """
+    import numba
     import xarray as xr
 
     if stress not in ("virial", "contact"):
-        raise ValueError(f"stress method must be 'virial' or 'contact', got {stress!r}")
+        raise InputError(f"stress method must be 'virial' or 'contact', got {stress!r}")
     if weighting not in ("point", "volume"):
-        raise ValueError(f"weighting must be 'point' or 'volume', got {weighting!r}")
+        raise InputError(f"weighting must be 'point' or 'volume', got {weighting!r}")
     if stress == "contact" and contacts is None:
-        raise ValueError("stress='contact' needs contacts.parquet (--contacts); or use --stress virial")
-    _check_columns(particles, PARTICLE_COLUMNS + (VIRIAL_COLUMNS if stress == "virial" else []), "particles")
-    if contacts is not None and stress == "contact":
-        _check_columns(contacts, CONTACT_COLUMNS, "contacts")
+        raise InputError("stress='contact' needs contacts.parquet (--contacts); or use --stress virial")
+    src = snapshots.ParticleSource(particles)
+    if meta is None:
+        meta = snapshots.read_meta(particles)
+    _check_columns(src.columns, PARTICLE_COLUMNS + (VIRIAL_COLUMNS if stress == "virial" else []), src.what)
+    csrc = None
+    if stress == "contact":
+        csrc = snapshots.ContactSource(contacts)
+        _check_columns(csrc.columns, CONTACT_COLUMNS, csrc.what)
 
-    df = particles
-    if t_start is not None:
-        df = df[df["time"] >= t_start]
-    if t_end is not None:
-        df = df[df["time"] <= t_end]
-    if len(df) == 0:
-        raise ValueError(f"no particle snapshots in the window t_start={t_start}, t_end={t_end}")
-    df = df.sort_values(["step", "id"], kind="stable")
-    steps, first = np.unique(df["step"].to_numpy(), return_index=True)
+    min_snap = max(1, numba.get_num_threads())  # prange runs over the snapshots of a chunk
+    try:
+        scan = _scan(src, t_start, t_end, chunk_rows, min_snap)
+    except snapshots.Unsorted:
+        src = src.sorted_in_memory()
+        scan = _scan(src, t_start, t_end, chunk_rows, min_snap)
+    steps, times = scan["steps"], scan["times"]
     nsnap = len(steps)
-    offsets = np.append(first, len(df)).astype(np.int64)
-    times = df["time"].to_numpy()[first]
 
     box = np.asarray(meta["box"], dtype=float)
     area = float((box[0, 1] - box[0, 0]) * (box[1, 1] - box[1, 0]))
     gravity = np.asarray(meta.get("gravity", [0.0, 0.0, 0.0]), dtype=float)
     rho_p = float(meta["rho_p"])
-
-    frozen = df["frozen"].to_numpy().astype(bool)
-    flowing = ~frozen
-    if not flowing.any():
-        raise ValueError("every particle is frozen: nothing to coarse-grain")
-    z = df["z"].to_numpy(dtype=float)
-    diam = df["diameter"].to_numpy(dtype=float)
-    mass = df["mass"].to_numpy(dtype=float)
-    vel = df[["vx", "vy", "vz"]].to_numpy(dtype=float)
-    d_ref = float(diam[flowing].mean())
+    d_ref = scan["d_ref"]
 
     width = width_d * d_ref
     kern, dz = cg.make_kernel(kernel, width, cutoff=cutoff, dz=None if dz_d is None else dz_d * d_ref)
-    radius = 0.5 * diam
-    extra = float(radius.max()) if weighting == "volume" else 0.0
-    grid = cg.make_grid(float(z.min()), float(z.max()), kern, dz, extra=extra)
+    extra = scan["r_max"] if weighting == "volume" else 0.0
+    grid = cg.make_grid(scan["z_min"], scan["z_max"], kern, dz, extra=extra)
     kp = kern.params(dz)
     zg = grid.z
-
-    # per-particle linear quantities (frozen rows carry zeros except their stress/atom)
-    fl = flowing.astype(float)
-    m = mass * fl
-    vx, vy, vz = vel.T
-    cols = [m, np.pi * diam**3 / 6.0 * fl, m * vx, m * vy, m * vz, m * vx * vx, m * vy * vy, m * vz * vz,
-            m * vx * vy, m * vx * vz, m * vy * vz, m * diam]
-    if stress == "virial":
-        cols += [df[c].to_numpy(dtype=float) for c in VIRIAL_COLUMNS]
-    vals = np.ascontiguousarray(np.column_stack(cols))
     if weighting == "volume":
         qn, qw = cg.volume_quadrature()
     else:
         qn, qw = np.zeros(1), np.ones(1)
     sphere_exact = weighting == "volume" and kernel == "heaviside"
-    sums = cg.particle_sums(grid.z0, grid.dz, grid.nz, kern.kind, kp, offsets, z, radius, vals, qn, qw, sphere_exact)
+
+    # the sums, chunk by chunk: (n_snap, nz, 18) linear fields, m_tot per snapshot
+    sums = np.empty((nsnap, grid.nz, len(LINEAR)))
+    m_tot = np.empty(nsnap)
+    names = [c for c in _CG_COLUMNS if c != "step"] + (VIRIAL_COLUMNS if stress == "virial" else [])
+    window = steps if scan["windowed"] else None
+    s0 = 0
+    for ch in src.chunks(names, steps=window, chunk_rows=chunk_rows, min_snapshots=min_snap):
+        col = ch.cols
+        n = len(ch.steps)
+        fl = (~col["frozen"].astype(bool)).astype(float)
+        diam = col["diameter"].astype(float, copy=False)
+        m = col["mass"] * fl
+        vx, vy, vz = col["vx"], col["vy"], col["vz"]
+        cols = [m, np.pi * diam**3 / 6.0 * fl, m * vx, m * vy, m * vz, m * vx * vx, m * vy * vy, m * vz * vz,
+                m * vx * vy, m * vx * vz, m * vy * vz, m * diam]
+        if stress == "virial":
+            cols += [col[c] for c in VIRIAL_COLUMNS]
+        vals = np.ascontiguousarray(np.column_stack(cols))
+        z = col["z"]
+        part = cg.particle_sums(grid.z0, grid.dz, grid.nz, kern.kind, kp, ch.offsets, z, 0.5 * diam, vals, qn, qw,
+                                sphere_exact)
+        nf = part.shape[2]
+        sums[s0:s0 + n, :, :nf] = part
+        if stress == "contact":
+            sums[s0:s0 + n, :, nf:] = _contact_stress(csrc, ch, grid, kern, kp, scan["d_all"])
+        counts = np.diff(ch.offsets)
+        # flowing mass per snapshot (bincount, not reduceat: an empty snapshot sums to 0)
+        m_tot[s0:s0 + n] = np.bincount(np.repeat(np.arange(n), counts), weights=m, minlength=n)
+        s0 += n
+    if s0 != nsnap:
+        raise InputError(f"{src.what}: {s0} snapshots on the second read, {nsnap} on the first (file changed?)")
     sums /= area
-    if stress == "virial":
-        sc = sums[:, :, 12:18]
-    else:
-        sc = _contact_stress(contacts, df, steps, offsets, grid, kern, kp) / area
-    lin_snap = {name: sums[:, :, i] for i, name in enumerate(LINEAR[:12])}
-    for i, c in enumerate(cg.STRESS_COMPONENTS):
-        lin_snap[f"sc_{c}"] = sc[:, :, i]
+    lin_snap = {name: sums[:, :, i] for i, name in enumerate(LINEAR)}
 
     # checks per snapshot
-    # flowing mass per snapshot (bincount, not reduceat: an empty snapshot sums to 0)
-    counts = np.diff(offsets)
-    m_tot = np.bincount(np.repeat(np.arange(len(counts)), counts), weights=m, minlength=len(counts))
     has_mass = m_tot > 0
     cg_mass = lin_snap["rho"].sum(axis=1) * area * dz
     mass_error = (float(np.mean(np.abs(cg_mass[has_mass] - m_tot[has_mass]) / m_tot[has_mass]))
@@ -284,9 +294,7 @@ def coarse_grain(
     else:
         sem = {k: np.full_like(v, np.nan) for k, v in fields.items()}
 
-    zlo = float(np.mean([z[a:b][flowing[a:b]].min() for a, b in zip(offsets[:-1], offsets[1:]) if flowing[a:b].any()]))
-    zhi = float(np.mean([z[a:b][flowing[a:b]].max() for a, b in zip(offsets[:-1], offsets[1:]) if flowing[a:b].any()]))
-    mom = _momentum_residual(lin, zg, gravity, zlo, zhi, kern.reach, d_ref, fields)
+    mom = _momentum_residual(lin, zg, gravity, scan["z_lo"], scan["z_hi"], kern.reach, d_ref, fields)
 
     ds = xr.Dataset(coords={"z": ("z", zg, {"units": "m", "long_name": "height (window centre)"})})
     for name, (units, long_name) in VARIABLES.items():
@@ -307,34 +315,97 @@ def coarse_grain(
     return ds
 
 
-def _contact_stress(contacts, df, steps, offsets, grid, kern, kp):
-    """Raw contact-stress sums (n_snap, nz, 6) for the snapshots `steps` (df sorted by step, id)."""
-    c = contacts[contacts["step"].isin(steps)]
-    rows = pd.DataFrame({"step": df["step"].to_numpy(), "id": df["id"].to_numpy(), "row": np.arange(len(df))})
-    c = c.merge(rows.rename(columns={"id": "i", "row": "ri"}), on=["step", "i"], how="left", sort=False)
-    c = c.merge(rows.rename(columns={"id": "j", "row": "rj"}), on=["step", "j"], how="left", sort=False)
-    for col, end in (("ri", "i"), ("rj", "j")):
-        if c[col].isna().any():
-            bad = c[c[col].isna()].iloc[0]
-            raise ValueError(f"contacts: particle {end}={int(bad[end])} at step {int(bad['step'])} is not in "
+# columns of particles.parquet the coarse-graining reads (+ the six virial ones for stress='virial')
+_CG_COLUMNS = ["step", "z", "vx", "vy", "vz", "diameter", "mass", "frozen"]
+_SCAN_COLUMNS = ["time", "z", "diameter", "frozen"]
+
+
+def _scan(src, t_start, t_end, chunk_rows, min_snap) -> dict:
+    """First pass (4 columns): the snapshots in the window and what the grid needs.
+
+    steps, times; z_min/z_max (all centres), r_max; d_ref (mean flowing diameter), d_all
+    (mean diameter); z_lo/z_hi (lowest/highest flowing centre, averaged over the snapshots
+    that have flowing particles); windowed (whether some snapshots are left out).
+    """
+    steps, times, zlo, zhi = [], [], [], []
+    z_min, z_max, r_max = math.inf, -math.inf, 0.0
+    d_fl = d_all = 0.0
+    n_fl = n_all = 0
+    windowed = False
+    for ch in src.chunks(_SCAN_COLUMNS, chunk_rows=chunk_rows, min_snapshots=min_snap):
+        c, off = ch.cols, ch.offsets
+        t = c["time"][off[:-1]]
+        inside = np.ones(len(t), dtype=bool)
+        if t_start is not None:
+            inside &= t >= t_start
+        if t_end is not None:
+            inside &= t <= t_end
+        if not inside.all():
+            windowed = True
+            if not inside.any():
+                continue
+            rows = np.repeat(inside, np.diff(off))
+            c = {k: v[rows] for k, v in c.items()}
+            counts = np.diff(off)[inside]
+            off = np.append(0, np.cumsum(counts)).astype(np.int64)
+        steps.append(ch.steps[inside])
+        times.append(t[inside])
+        z, diam = c["z"], c["diameter"]
+        flowing = ~c["frozen"].astype(bool)
+        z_min, z_max = min(z_min, float(z.min())), max(z_max, float(z.max()))
+        r_max = max(r_max, 0.5 * float(diam.max()))
+        d_fl += float(diam[flowing].sum())
+        n_fl += int(flowing.sum())
+        d_all += float(diam.sum())
+        n_all += len(diam)
+        has = np.add.reduceat(flowing.astype(np.int64), off[:-1]) > 0
+        zf_lo = np.minimum.reduceat(np.where(flowing, z, np.inf), off[:-1])
+        zf_hi = np.maximum.reduceat(np.where(flowing, z, -np.inf), off[:-1])
+        zlo.append(zf_lo[has])
+        zhi.append(zf_hi[has])
+    if not steps:
+        raise InputError(f"{src.what}: no particle snapshots in the window t_start={t_start}, t_end={t_end}")
+    if n_fl == 0:
+        raise InputError(f"{src.what}: every particle is frozen: nothing to coarse-grain")
+    return dict(steps=np.concatenate(steps), times=np.concatenate(times), z_min=z_min, z_max=z_max, r_max=r_max,
+                d_ref=d_fl / n_fl, d_all=d_all / n_all, z_lo=float(np.mean(np.concatenate(zlo))),
+                z_hi=float(np.mean(np.concatenate(zhi))), windowed=windowed)
+
+
+def _contact_stress(csrc, ch, grid, kern, kp, d_mean):
+    """Raw contact-stress sums (n_snap, nz, 6) for the snapshots of chunk `ch` (sorted by step, id)."""
+    c = csrc.for_steps(ch.steps, CONTACT_COLUMNS)
+    st, ids, off = ch.cols["step"], ch.cols["id"], ch.offsets
+    nsnap = len(ch.steps)
+    # row of (step, id): keys snapshot * K + id increase along the chunk (sorted by step, id)
+    K = int(max(ids.max(), c["i"].max() if c["i"].size else 0, c["j"].max() if c["j"].size else 0)) + 1
+    pkey = np.repeat(np.arange(nsnap, dtype=np.int64), np.diff(off)) * K + ids
+    csnap = np.searchsorted(ch.steps, c["step"])
+    rows = {}
+    for end in ("i", "j"):
+        key = csnap * K + c[end]
+        r = np.minimum(np.searchsorted(pkey, key), len(pkey) - 1)
+        bad = pkey[r] != key
+        if bad.any():
+            q = int(np.flatnonzero(bad)[0])
+            raise InputError(f"contacts: particle {end}={int(c[end][q])} at step {int(c['step'][q])} is not in "
                              "particles.parquet (dump contacts and particles at the same steps)")
-    c = c.sort_values("step", kind="stable")
-    cs = c["step"].to_numpy()
-    coff = np.searchsorted(cs, np.append(steps, steps[-1] + 1)).astype(np.int64)
-    force = np.ascontiguousarray(c[["fx", "fy", "fz"]].to_numpy(dtype=float))
-    branch = np.ascontiguousarray(c[["dx", "dy", "dz"]].to_numpy(dtype=float))
-    ci = c["ri"].to_numpy(dtype=np.int64)
-    cj = c["rj"].to_numpy(dtype=np.int64)
-    zp = np.ascontiguousarray(df["z"].to_numpy(dtype=float))
+        rows[end] = r.astype(np.int64)
+    cs = c["step"]
+    coff = np.searchsorted(cs, np.append(ch.steps, ch.steps[-1] + 1)).astype(np.int64)
+    force = np.ascontiguousarray(np.column_stack([c["fx"], c["fy"], c["fz"]]).astype(float))
+    branch = np.ascontiguousarray(np.column_stack([c["dx"], c["dy"], c["dz"]]).astype(float))
+    ci, cj = rows["i"], rows["j"]
+    zp = np.ascontiguousarray(ch.cols["z"], dtype=float)
     # r_z comes from the heights; a contact whose dz disagrees is a data error, not round-off
     mismatch = np.abs(zp[ci] - zp[cj] - branch[:, 2])
-    tol = 1e-3 * float(df["diameter"].mean())
+    tol = 1e-3 * d_mean
     if mismatch.size and mismatch.max() > tol:
         q = int(mismatch.argmax())
-        raise ValueError(f"contacts: step {int(cs[q])} pair i={int(c['i'].iloc[q])} j={int(c['j'].iloc[q])}: dz="
+        raise InputError(f"contacts: step {int(cs[q])} pair i={int(c['i'][q])} j={int(c['j'][q])}: dz="
                          f"{branch[q, 2]:.6g} m but z_i - z_j = {zp[ci[q]] - zp[cj[q]]:.6g} m; dz must be r_i - r_j "
                          "(z is not periodic)")
-    return cg.contact_sums(grid.z0, grid.dz, grid.nz, kern.kind, kp, offsets, zp, coff, ci, cj, force, branch)
+    return cg.contact_sums(grid.z0, grid.dz, grid.nz, kern.kind, kp, off, zp, coff, ci, cj, force, branch)
 
 
 def _flatten(d: dict, prefix: str = ""):
@@ -416,8 +487,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--plot", help="profiles.png to draw")
     args = ap.parse_args(argv)
     try:
-        particles, meta = read_particles(args.particles)
-        contacts = read_contacts(args.contacts) if args.contacts else None
+        particles, contacts = args.particles, args.contacts  # streamed from the files
+        meta = snapshots.read_meta(particles)
         attrs = {}
         if args.case:
             import yaml

@@ -1,0 +1,223 @@
+"""Particle and contact snapshots read a few frames at a time (the coarse-graining's input).
+
+`ParticleSource` wraps particles.parquet (or an in-memory table) and yields `Chunk`s: a
+run of *whole* snapshots, sorted by (step, id), holding only the columns asked for. A
+parquet file is read row group by row group; a frame that straddles two row groups (the
+parser closes a group after ~128k rows, not on a frame boundary) is carried over to the
+next chunk, so memory holds about `chunk_rows` rows (and at least `min_snapshots` frames)
+whatever the number of snapshots.
+
+Sorting: `dump_modify sort id` writes each frame sorted by id and the parser keeps the
+frames in step order, so nothing is re-sorted. Each chunk is checked (one `np.diff` on
+step and id): ids out of order inside a frame are sorted within that chunk; steps out of
+order across the file (a hand-made table, concatenated files) raise `Unsorted`, and
+`ParticleSource.sorted_in_memory` is the fallback, which holds the whole table.
+
+`ContactSource` gives the contacts of a set of steps (contacts.parquet row groups chosen
+by their step statistics), in file order within a step.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterator
+
+import numpy as np
+
+from granflow.errors import InputError
+
+__all__ = ["CHUNK_ROWS", "Chunk", "ParticleSource", "ContactSource", "Unsorted", "read_meta"]
+
+CHUNK_ROWS = 1 << 18  # ~262k particle rows per chunk: ~40 MB of columns, the per-row work dominates
+
+
+class Unsorted(Exception):
+    """The table's steps are not in order: stream it only after sorting (in memory)."""
+
+
+@dataclass
+class Chunk:
+    """Whole snapshots: steps (n,), offsets (n+1,) row ranges, cols name -> (rows,) array."""
+
+    steps: np.ndarray
+    offsets: np.ndarray
+    cols: dict
+
+    @property
+    def rows(self) -> int:
+        return int(self.offsets[-1])
+
+
+def read_meta(path: str | Path) -> dict:
+    """The `granflow` metadata (box, periodic, gravity, rho_p, ...) of a parquet file."""
+    import pyarrow.parquet as pq
+
+    raw = (pq.read_schema(path).metadata or {}).get(b"granflow")
+    if raw is None:
+        raise InputError(f"{path}: parquet metadata key 'granflow' (box, periodic, gravity, rho_p) is missing; "
+                         "write the file with `granflow parse`")
+    return json.loads(raw)
+
+
+def _concat(parts: list[dict]) -> dict:
+    if len(parts) == 1:
+        return parts[0]
+    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+
+
+def _take(cols: dict, sl) -> dict:
+    return {k: v[sl] for k, v in cols.items()}
+
+
+class ParticleSource:
+    """particles.parquet (path) or a table (pandas DataFrame) as a stream of snapshot chunks."""
+
+    def __init__(self, data, what: str = "particles"):
+        self.what = what
+        self._pf = None
+        self._df = None
+        if isinstance(data, (str, Path)):
+            import pyarrow.parquet as pq
+
+            self.what = str(data)
+            self._pf = pq.ParquetFile(data)
+            self.columns = list(self._pf.schema_arrow.names)
+        else:
+            self._df = data
+            self.columns = list(data.columns)
+
+    def sorted_in_memory(self) -> "ParticleSource":
+        """The fallback for a table whose steps are out of order: all of it, sorted by (step, id)."""
+        df = self._pf.read().to_pandas() if self._pf is not None else self._df
+        src = ParticleSource(df.sort_values(["step", "id"], kind="stable"), self.what)
+        return src
+
+    def _groups(self, columns: list[str], chunk_rows: int) -> Iterator[dict]:
+        if self._pf is not None:
+            for g in range(self._pf.num_row_groups):
+                tab = self._pf.read_row_group(g, columns=columns)
+                yield {c: tab.column(c).to_numpy() for c in columns}
+        else:
+            n = len(self._df)
+            for a in range(0, max(n, 1), chunk_rows):
+                part = self._df.iloc[a:a + chunk_rows]
+                yield {c: part[c].to_numpy() for c in columns}
+
+    def chunks(self, columns: list[str], *, steps: np.ndarray | None = None, chunk_rows: int = CHUNK_ROWS,
+               min_snapshots: int = 1) -> Iterator[Chunk]:
+        """Chunks of whole snapshots with `columns` (+ step, id), only those in `steps` if given.
+
+        Raises Unsorted when a step comes after a larger one.
+        """
+        cols = list(dict.fromkeys(["step", "id", *columns]))
+        keep = None if steps is None else np.asarray(steps, dtype=np.int64)
+        buf: list[dict] = []
+        nbuf = 0
+        last = None  # last step of the previous chunk
+
+        def emit(c: dict) -> Chunk:
+            nonlocal last
+            st = c["step"]
+            new = np.flatnonzero(np.diff(st)) + 1
+            if new.size and np.any(st[new] < st[new - 1]):
+                raise Unsorted(f"{self.what}: steps out of order")
+            if last is not None and st[0] <= last:
+                raise Unsorted(f"{self.what}: step {int(st[0])} after step {int(last)}")
+            ids = c["id"]
+            did = np.diff(ids)
+            bad = did <= 0
+            bad[new - 1] = False  # a new snapshot starts: ids restart
+            if bad.any():  # ids out of order inside a frame (not a `sort id` dump): sort this chunk only
+                order = np.lexsort((ids, st))
+                c = _take(c, order)
+                st = c["step"]
+                if np.any(np.diff(c["id"])[np.diff(st) == 0] == 0):
+                    k = int(np.flatnonzero((np.diff(c["id"]) == 0) & (np.diff(st) == 0))[0])
+                    raise InputError(f"{self.what}: atom id {int(c['id'][k])} appears twice at step {int(st[k])}")
+            offsets = np.append(np.insert(new, 0, 0), len(st)).astype(np.int64)
+            last = st[-1]
+            return Chunk(steps=st[offsets[:-1]].copy(), offsets=offsets, cols=c)
+
+        for part in self._groups(cols, chunk_rows):
+            if keep is not None:
+                part = _take(part, np.isin(part["step"], keep))
+            n = len(part["step"])
+            if n == 0:
+                continue
+            buf.append(part)
+            nbuf += n
+            if nbuf < chunk_rows:
+                continue
+            c = _concat(buf)
+            st = c["step"]
+            # the last step may go on in the next row group: carry it over
+            cut = int(np.searchsorted(st, st[-1], side="left")) if np.all(np.diff(st) >= 0) else len(st)
+            nsnap = np.count_nonzero(np.diff(st[:cut])) + 1 if cut else 0
+            if cut == 0 or nsnap < min_snapshots:
+                buf, nbuf = [c], len(st)
+                continue
+            yield emit(_take(c, slice(0, cut)))
+            rest = _take(c, slice(cut, None))
+            buf, nbuf = [rest], len(rest["step"])
+        if nbuf:
+            yield emit(_concat(buf))
+
+
+class ContactSource:
+    """contacts.parquet (path) or a contact table (DataFrame): the contacts of given steps."""
+
+    def __init__(self, data):
+        self._pf = None
+        if isinstance(data, (str, Path)):
+            import pyarrow.parquet as pq
+
+            self.what = str(data)
+            self._pf = pq.ParquetFile(data)
+            self.columns = list(self._pf.schema_arrow.names)
+            self._ranges = []
+            for g in range(self._pf.num_row_groups):
+                st = self._pf.metadata.row_group(g).column(self.columns.index("step")).statistics
+                if st is not None and st.has_min_max:
+                    self._ranges.append((st.min, st.max))
+                else:
+                    s = self._pf.read_row_group(g, columns=["step"]).column(0).to_numpy()
+                    self._ranges.append((s.min(), s.max()) if s.size else (1, 0))
+            self._cache: dict[int, dict] = {}
+        else:
+            self.what = "contacts"
+            self.columns = list(data.columns)
+            order = np.argsort(data["step"].to_numpy(), kind="stable")
+            self._cols = None
+            self._df = data
+            self._order = order
+            self._sorted_steps = data["step"].to_numpy()[order]
+
+    def for_steps(self, steps: np.ndarray, columns: list[str]) -> dict:
+        """Contacts at `steps` (sorted), as name -> array, sorted by step (stable)."""
+        cols = list(dict.fromkeys(["step", *columns]))
+        lo, hi = int(steps[0]), int(steps[-1])
+        if self._pf is not None:
+            groups = [g for g, (a, b) in enumerate(self._ranges) if a <= hi and b >= lo]
+            parts = []
+            for g in groups:
+                if g not in self._cache:
+                    tab = self._pf.read_row_group(g, columns=cols)
+                    self._cache[g] = {c: tab.column(c).to_numpy() for c in cols}
+                parts.append(self._cache[g])
+            for g in list(self._cache):  # later chunks need only groups from the last one on
+                if groups and g < groups[-1]:
+                    del self._cache[g]
+            if not parts:
+                return {c: np.zeros(0, dtype=np.int64 if c in ("step", "i", "j") else float) for c in cols}
+            c = _concat(parts)
+        else:
+            a, b = np.searchsorted(self._sorted_steps, [lo, hi + 1])
+            idx = self._order[a:b]
+            c = {k: self._df[k].to_numpy()[idx] for k in cols}
+        c = _take(c, np.isin(c["step"], steps))
+        st = c["step"]
+        if st.size and np.any(np.diff(st) < 0):
+            c = _take(c, np.argsort(st, kind="stable"))
+        return c
