@@ -10,7 +10,11 @@ per second, for
     a temp file in the same process, timed interleaved); for the contact method also
     with the in-tree pairwise reference contact_sums(pairwise=True) and contact_sums
     alone, and
-  * end to end: granflow.profiles.coarse_grain (pandas grouping, averaging, blocks),
+  * end to end: the synthetic set written as particles.parquet / contacts.parquet (row
+    groups of ~128k rows, like `granflow parse`), then granflow.profiles.coarse_grain on
+    the paths (streamed: reading, sums, averaging, blocks) and write_profiles (NetCDF),
+    beside the pre-streaming in-memory twin (tests/profiles_inmemory_twin.py) on the
+    pandas tables read from the same files,
 and the numpy twin (tests/cg_numpy_twin.py) on a few snapshots, scaled.
 Prints figures, no pass/fail. Run: NUMBA_NUM_THREADS=2 .venv/bin/python benchmarks/bench_cg.py
 """
@@ -31,6 +35,24 @@ import pandas as pd  # noqa: E402
 
 import cg_numpy_twin as twin  # noqa: E402
 from granflow import cg, profiles  # noqa: E402
+from profiles_inmemory_twin import coarse_grain_in_memory  # noqa: E402
+
+
+def write_parquet(P, C, meta, folder):
+    """The synthetic tables as particles.parquet / contacts.parquet (granflow metadata, 128k-row groups)."""
+    import json
+
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    paths = []
+    for name, df in (("particles", P), ("contacts", C)):
+        tab = pa.Table.from_pandas(df, preserve_index=False)
+        tab = tab.replace_schema_metadata({"granflow": json.dumps(meta)})
+        path = Path(folder) / f"{name}.parquet"
+        pq.write_table(tab, path, row_group_size=1 << 17, compression="snappy")
+        paths.append(path)
+    return paths
 
 
 def synthetic(n=10_000, nsnap=100, d=1e-3, seed=0):
@@ -134,7 +156,11 @@ def loadavg():
 
 
 def main():
+    import tempfile
+
     P, C, meta, d = synthetic()
+    tmp = tempfile.mkdtemp(prefix="bench_cg_")
+    ppath, cpath = write_parquet(P, C, meta, tmp)
     nps = len(P)
     print(f"numba threads: {numba.get_num_threads()}; {nps:.3g} particle-snapshots, {len(C):.3g} contact-snapshots, "
           f"{P.step.nunique()} snapshots")
@@ -189,7 +215,21 @@ def main():
 
         tw = interleaved({"twin": run_twin}, repeats=1)["twin"]
         t_tw, t_tw_cpu = (t * (nps / soff[-1]) for t in tw)
-        t_e2e = median_time(lambda: profiles.coarse_grain(P, meta, C, kernel="gaussian", width_d=1.0, stress=stress))
+        nc = Path(tmp) / f"{stress}.nc"
+
+        def e2e():
+            ds = profiles.coarse_grain(ppath, None, cpath if stress == "contact" else None, kernel="gaussian",
+                                       width_d=1.0, stress=stress)
+            profiles.write_profiles(ds, nc)
+
+        def e2e_in_memory():
+            Pm, mm = profiles.read_particles(ppath)
+            Cm = profiles.read_contacts(cpath) if stress == "contact" else None
+            ds = coarse_grain_in_memory(Pm, mm, Cm, kernel="gaussian", width_d=1.0, stress=stress)
+            profiles.write_profiles(ds, nc)
+
+        e2e()
+        e2e_res = interleaved({"streamed": e2e, "in memory (before)": e2e_in_memory}, repeats=3)
         print(f"{stress}: load average {la0} before, {la1} after the numba timings (median of 5, interleaved)")
         for name, (t_nb, t_cpu) in res.items():
             line = (f"  {name:40s} {nps / t_nb:9.3g} /s wall, {nps / t_cpu:9.3g} /CPU-s "
@@ -211,7 +251,12 @@ def main():
             ref = cg.contact_sums(grid.z0, dz, grid.nz, kern.kind, kp, off, z, coff, ci, cj, f, r, pairwise=True)
             print(f"  per-particle vs pairwise contact_sums: max |diff| / max |pairwise| = "
                   f"{np.abs(got - ref).max() / np.abs(ref).max():.2e}")
-        print(f"  end-to-end coarse_grain {nps / t_e2e:9.3g} /s ({t_e2e:.2f} s)")
+        t_k, t_kc = res["kernels"]
+        for name, (t_e, t_ec) in e2e_res.items():
+            print(f"  end to end, parquet -> NetCDF, {name:18s} {nps / t_e:9.3g} /s wall ({t_e:.2f} s), "
+                  f"{nps / t_ec:9.3g} /CPU-s (x{nth} = {nth * nps / t_ec:9.3g} /s uncontended); "
+                  f"kernels / end to end: wall {t_e / t_k:5.2f}x, CPU {t_ec / t_kc:5.2f}x")
+        print(f"  load average after the end-to-end timings: {loadavg()}")
     print(f"load average at the end: {loadavg()}")
 
 

@@ -902,3 +902,52 @@ def contact_sums(z0, dz, nz, kind, kp, p_offsets, zp, c_offsets, ci, cj, force, 
                          np.asarray(ci, np.int64), np.asarray(cj, np.int64),
                          np.ascontiguousarray(force, dtype=np.float64), np.ascontiguousarray(branch, dtype=np.float64),
                          tab, j0)
+
+
+N_PARTICLE_FIELDS = 12  # rho phi jx jy jz kxx kyy kzz kxy kxz kyz md (before A), + 6 stress/atom
+
+
+@njit(cache=True, parallel=True)
+def _particle_fields(mass, frozen, diameter, vx, vy, vz, s0, s1, s2, s3, s4, s5, out):
+    n = mass.shape[0]
+    vir = out.shape[1] > 12
+    for p in prange(n):
+        fl = 0.0 if frozen[p] else 1.0
+        m = mass[p] * fl
+        d = diameter[p]
+        a, b, c = vx[p], vy[p], vz[p]
+        row = out[p]
+        row[0] = m
+        row[1] = math.pi * (d * d * d) / 6.0 * fl
+        row[2] = m * a
+        row[3] = m * b
+        row[4] = m * c
+        row[5] = m * a * a
+        row[6] = m * b * b
+        row[7] = m * c * c
+        row[8] = m * a * b
+        row[9] = m * a * c
+        row[10] = m * b * c
+        row[11] = m * d
+        if vir:
+            row[12] = s0[p]
+            row[13] = s1[p]
+            row[14] = s2[p]
+            row[15] = s3[p]
+            row[16] = s4[p]
+            row[17] = s5[p]
+
+
+def particle_fields(mass, frozen, diameter, vx, vy, vz, virial=None) -> np.ndarray:
+    """Per-particle quantities a_i,f summed by `particle_sums`: (n, 12) or (n, 18) with stress/atom.
+
+    m, V = pi d^3/6, m v (3), m v v (xx yy zz xy xz yz), m d, all zero for frozen particles,
+    then the six stress/atom columns (`virial`: six (n,) arrays xx yy zz xy xz yz, frozen
+    included) as given.
+    """
+    n = len(mass)
+    f8 = lambda a: np.asarray(a, dtype=np.float64)  # noqa: E731
+    vir = [f8(v) for v in virial] if virial is not None else [np.zeros(0)] * 6
+    out = np.empty((n, N_PARTICLE_FIELDS + (6 if virial is not None else 0)))
+    _particle_fields(f8(mass), np.asarray(frozen, dtype=np.bool_), f8(diameter), f8(vx), f8(vy), f8(vz), *vir, out)
+    return out

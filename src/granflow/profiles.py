@@ -251,15 +251,11 @@ def coarse_grain(
     for ch in src.chunks(names, steps=window, chunk_rows=chunk_rows, min_snapshots=min_snap):
         col = ch.cols
         n = len(ch.steps)
-        fl = (~col["frozen"].astype(bool)).astype(float)
+        frozen = col["frozen"].astype(bool, copy=False)
         diam = col["diameter"].astype(float, copy=False)
-        m = col["mass"] * fl
-        vx, vy, vz = col["vx"], col["vy"], col["vz"]
-        cols = [m, np.pi * diam**3 / 6.0 * fl, m * vx, m * vy, m * vz, m * vx * vx, m * vy * vy, m * vz * vz,
-                m * vx * vy, m * vx * vz, m * vy * vz, m * diam]
-        if stress == "virial":
-            cols += [col[c] for c in VIRIAL_COLUMNS]
-        vals = np.ascontiguousarray(np.column_stack(cols))
+        virial = [col[c] for c in VIRIAL_COLUMNS] if stress == "virial" else None
+        vals = cg.particle_fields(col["mass"], frozen, diam, col["vx"], col["vy"], col["vz"], virial)
+        m = vals[:, 0]
         z = col["z"]
         part = cg.particle_sums(grid.z0, grid.dz, grid.nz, kern.kind, kp, ch.offsets, z, 0.5 * diam, vals, qn, qw,
                                 sphere_exact)
@@ -296,10 +292,11 @@ def coarse_grain(
 
     mom = _momentum_residual(lin, zg, gravity, scan["z_lo"], scan["z_hi"], kern.reach, d_ref, fields)
 
-    ds = xr.Dataset(coords={"z": ("z", zg, {"units": "m", "long_name": "height (window centre)"})})
+    data = {}
     for name, (units, long_name) in VARIABLES.items():
-        ds[name] = ("z", fields[name], {"units": units, "long_name": long_name})
-        ds[f"{name}_sem"] = ("z", sem[name], {"units": units, "long_name": f"standard error of {name} ({nb} blocks)"})
+        data[name] = ("z", fields[name], {"units": units, "long_name": long_name})
+        data[f"{name}_sem"] = ("z", sem[name], {"units": units, "long_name": f"standard error of {name} ({nb} blocks)"})
+    ds = xr.Dataset(data, coords={"z": ("z", zg, {"units": "m", "long_name": "height (window centre)"})})
     at = dict(_flatten(attrs or {}))
     at.update(
         kernel=kernel, width=float(width), width_d=float(width_d), cutoff=float(kern.cutoff),
@@ -332,7 +329,7 @@ def _scan(src, t_start, t_end, chunk_rows, min_snap) -> dict:
     d_fl = d_all = 0.0
     n_fl = n_all = 0
     windowed = False
-    for ch in src.chunks(_SCAN_COLUMNS, chunk_rows=chunk_rows, min_snapshots=min_snap):
+    for ch in src.chunks(_SCAN_COLUMNS, chunk_rows=chunk_rows, min_snapshots=min_snap, by_id=False):
         c, off = ch.cols, ch.offsets
         t = c["time"][off[:-1]]
         inside = np.ones(len(t), dtype=bool)

@@ -106,12 +106,13 @@ class ParticleSource:
                 yield {c: part[c].to_numpy() for c in columns}
 
     def chunks(self, columns: list[str], *, steps: np.ndarray | None = None, chunk_rows: int = CHUNK_ROWS,
-               min_snapshots: int = 1) -> Iterator[Chunk]:
+               min_snapshots: int = 1, by_id: bool = True) -> Iterator[Chunk]:
         """Chunks of whole snapshots with `columns` (+ step, id), only those in `steps` if given.
 
-        Raises Unsorted when a step comes after a larger one.
+        Raises Unsorted when a step comes after a larger one. by_id=False: the rows of a
+        snapshot in file order, id not read (for order-free reductions).
         """
-        cols = list(dict.fromkeys(["step", "id", *columns]))
+        cols = list(dict.fromkeys(["step", *(["id"] if by_id else []), *columns]))
         keep = None if steps is None else np.asarray(steps, dtype=np.int64)
         buf: list[dict] = []
         nbuf = 0
@@ -125,12 +126,10 @@ class ParticleSource:
                 raise Unsorted(f"{self.what}: steps out of order")
             if last is not None and st[0] <= last:
                 raise Unsorted(f"{self.what}: step {int(st[0])} after step {int(last)}")
-            ids = c["id"]
-            did = np.diff(ids)
-            bad = did <= 0
+            bad = np.diff(c["id"]) <= 0 if by_id else np.zeros(len(st) - 1, dtype=bool)
             bad[new - 1] = False  # a new snapshot starts: ids restart
             if bad.any():  # ids out of order inside a frame (not a `sort id` dump): sort this chunk only
-                order = np.lexsort((ids, st))
+                order = np.lexsort((c["id"], st))
                 c = _take(c, order)
                 st = c["step"]
                 if np.any(np.diff(c["id"])[np.diff(st) == 0] == 0):
@@ -158,8 +157,9 @@ class ParticleSource:
             if cut == 0 or nsnap < min_snapshots:
                 buf, nbuf = [c], len(st)
                 continue
+            rest = {k: v[cut:].copy() for k, v in c.items()}  # a copy: the chunk can be freed
             yield emit(_take(c, slice(0, cut)))
-            rest = _take(c, slice(cut, None))
+            del c
             buf, nbuf = [rest], len(rest["step"])
         if nbuf:
             yield emit(_concat(buf))

@@ -1,0 +1,129 @@
+"""In-situ overhead: a case's own rendered LAMMPS input against the same input without monitors and dumps.
+
+For each flow a short case (the default config's contact law, kappa and t_c/dt, a small
+box, the default run's snapshot and thermo cadence: `n_snapshots` frames in the sample
+phase, about 200 thermo rows) is rendered by granflow.render. The stripped twin removes
+every dump (particles, contacts), `compute stress/atom`, the overlap and energy monitors
+(`compute pair/local dist`, the reductions, `fix halt`, the initial-overlap check) and
+reduces `thermo_style` to step/time/atoms at the same interval; everything else (the
+scene, the contact law, the phases) is the same text. Both run as `lmp -in` in their own
+folders, interleaved, `--repeats` times; the figures are medians of the process wall time
+and of the LAMMPS "Loop time" summed over the phases, and their ratios (full / stripped).
+
+Run: .venv/bin/python benchmarks/bench_insitu.py [--flows couette,gravity_shear,chute,bidisperse_shear]
+     [--repeats 3] [--stress virial] [--out DIR]
+Prints figures; no pass/fail. Goal (issue 14): full / stripped <= 1.05 over the whole run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import shutil
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "src"))
+
+from granflow import render, sweep  # noqa: E402
+from granflow.simulate import lmp_command, lmp_env  # noqa: E402
+
+SHORT = {"kappa": 2000, "steps_per_collision": 10, "lx_d": 10, "ly_d": 8, "h_d": 12, "n_snapshots": 100,
+         "t_prepare": 0.02, "t_steady": 0.02, "t_sample": 0.1}
+STUDIES = {
+    "couette": {"base": {"P": 200, "V": 0.1}},
+    "gravity_shear": {"base": {"P": 100, "V": 0.1}},
+    "chute": {"base": {"theta": 22}},
+    "bidisperse_shear": {"base": {"P": 100, "V": 0.2, "size_ratio": 1.5, "fraction_large": 0.5}},
+}
+
+# lines of the rendered input that are monitors or dumps (first word, then the second)
+_STRIP_FIRST = ("dump", "dump_modify", "if")
+_STRIP_NAMES = re.compile(r"^(compute|variable|fix)\s+(sa|contact_atoms|contact_force|dist_\w+|dmin_\w+|"
+                          r"ke_flow|overlap_\w+|ke_per_grain|vx_flow|halt_\w+)\s")
+
+
+def strip(text: str) -> str:
+    """The input without dumps, monitors and guards; thermo reduced to step, time, atoms."""
+    out = []
+    for line in text.splitlines():
+        word = line.split(None, 1)[0] if line.strip() else ""
+        if word in _STRIP_FIRST or _STRIP_NAMES.match(line):
+            continue
+        if word == "thermo_style":
+            line = "thermo_style    custom step time atoms"
+        out.append(line)
+    return "\n".join(out) + "\n"
+
+
+def case_of(flow: str, stress: str) -> sweep.Case:
+    cfg = {"defaults": dict(SHORT), "studies": [{"name": flow, "flow": flow, **STUDIES[flow]}],
+           "coarse_grain": {"stress": stress}}
+    (case,) = sweep.expand(cfg)
+    return case
+
+
+def loop_time(log: str) -> float:
+    return sum(float(m) for m in re.findall(r"^Loop time of ([0-9.eE+-]+)", log, re.M))
+
+
+def run(folder: Path, ranks: int) -> tuple[float, float]:
+    t = time.perf_counter()
+    res = subprocess.run(lmp_command(ranks), cwd=folder, env=lmp_env(), capture_output=True, text=True)
+    wall = time.perf_counter() - t
+    log = (folder / "log.lammps").read_text()
+    if res.returncode != 0 or "ERROR" in log:
+        raise RuntimeError(f"{folder}: lmp failed ({res.returncode}): {log[-500:]}")
+    return wall, loop_time(log)
+
+
+def load() -> str:
+    return "/".join(f"{x:.2f}" for x in os.getloadavg())
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--flows", default="couette,gravity_shear,chute,bidisperse_shear")
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--stress", default="virial", choices=["virial", "contact"])
+    ap.add_argument("--ranks", type=int, default=1)
+    ap.add_argument("--out", default="/tmp/granflow_bench_insitu")
+    args = ap.parse_args()
+    out = Path(args.out)
+    print(f"load {load()}; stress {args.stress}; {args.repeats} interleaved repeats; ranks {args.ranks}")
+    ratios = []
+    for flow in args.flows.split(","):
+        case = case_of(flow, args.stress)
+        text = render.render(case)
+        dirs = {}
+        for name, body in (("full", text), ("stripped", strip(text))):
+            d = out / flow / name
+            shutil.rmtree(d, ignore_errors=True)
+            d.mkdir(parents=True)
+            (d / "in.lmp").write_text(body)
+            dirs[name] = d
+        la0 = load()
+        res = {k: [] for k in dirs}
+        for _ in range(args.repeats):
+            for k, d in dirs.items():
+                res[k].append(run(d, args.ranks))
+        med = {k: (statistics.median(w for w, _ in v), statistics.median(lt for _, lt in v)) for k, v in res.items()}
+        (wf, lf), (ws, ls) = med["full"], med["stripped"]
+        dv = case.derived
+        steps = sum(dv["steps"].values())
+        dump_mb = sum(p.stat().st_size for p in dirs["full"].glob("*.dump")) / 2**20
+        print(f"{flow:17s} N={dv['n_particles']:5d} steps={steps:6d} dump every {dv['sample_every']} "
+              f"({dump_mb:.1f} MB): wall full {wf:6.2f} s, stripped {ws:6.2f} s, ratio {wf / ws:5.3f}; "
+              f"loop time full {lf:6.2f} s, stripped {ls:6.2f} s, ratio {lf / ls:5.3f}; load {la0} -> {load()}",
+              flush=True)
+        ratios.append((flow, wf / ws, lf / ls))
+    print("summary (full / stripped): " + ", ".join(f"{f} wall {a:.3f} loop {b:.3f}" for f, a, b in ratios))
+
+
+if __name__ == "__main__":
+    main()
