@@ -8,7 +8,7 @@ per second, for
   * kernels: granflow.cg.particle_sums (+ contact_sums) on all snapshots, now and
     "before" (src/granflow/cg.py at git BENCH_CG_BEFORE, default fc51550, imported from
     a temp file in the same process, timed interleaved); for the contact method also
-    with the in-tree pairwise reference contact_sums(pairwise=True) and contact_sums
+    with the pairwise reference (tests/cg_pairwise_reference.py) and contact_sums
     alone, and
   * end to end: the synthetic set written as particles.parquet / contacts.parquet (row
     groups of ~128k rows, like `granflow parse`), then granflow.profiles.coarse_grain on
@@ -34,6 +34,7 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 import cg_numpy_twin as twin  # noqa: E402
+from cg_pairwise_reference import contact_sums_pairwise  # noqa: E402
 from granflow import cg, profiles  # noqa: E402
 from profiles_inmemory_twin import coarse_grain_in_memory  # noqa: E402
 
@@ -181,7 +182,8 @@ def main():
             cg.particle_sums(grid.z0, dz, grid.nz, kern.kind, kp, off, z, rad, vals, qn, qw, False)
 
         def contacts(pairwise=False):
-            cg.contact_sums(grid.z0, dz, grid.nz, kern.kind, kp, off, z, coff, ci, cj, f, r, pairwise=pairwise)
+            fn = contact_sums_pairwise if pairwise else cg.contact_sums
+            fn(grid.z0, dz, grid.nz, kern.kind, kp, off, z, coff, ci, cj, f, r)
 
         fns = {"kernels": particles} if stress == "virial" else {
             "kernels": lambda: (particles(), contacts()),
@@ -248,7 +250,7 @@ def main():
             print(f"  particle_sums now vs before: max |diff| / max |before| = {np.abs(a - b).max() / np.abs(b).max():.2e}")
         if stress == "contact":
             got = cg.contact_sums(grid.z0, dz, grid.nz, kern.kind, kp, off, z, coff, ci, cj, f, r)
-            ref = cg.contact_sums(grid.z0, dz, grid.nz, kern.kind, kp, off, z, coff, ci, cj, f, r, pairwise=True)
+            ref = contact_sums_pairwise(grid.z0, dz, grid.nz, kern.kind, kp, off, z, coff, ci, cj, f, r)
             print(f"  per-particle vs pairwise contact_sums: max |diff| / max |pairwise| = "
                   f"{np.abs(got - ref).max() / np.abs(ref).max():.2e}")
         t_k, t_kc = res["kernels"]

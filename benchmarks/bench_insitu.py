@@ -42,20 +42,19 @@ STUDIES = {
     "bidisperse_shear": {"base": {"P": 100, "V": 0.2, "size_ratio": 1.5, "fraction_large": 0.5}},
 }
 
-# lines of the rendered input that are monitors or dumps (first word, then the second)
-_STRIP_FIRST = ("dump", "dump_modify", "if")
-_STRIP_NAMES = re.compile(r"^(compute|variable|fix)\s+(sa|contact_atoms|contact_force|dist_\w+|dmin_\w+|"
-                          r"ke_flow|overlap_\w+|ke_per_grain|vx_flow|halt_\w+)\s")
+# lines of the rendered input that are dumps, or monitors (first word, then the name)
+_DUMPS = re.compile(r"^(dump|dump_modify)\s|^compute\s+(sa|contact_atoms|contact_force)\s")
+_MONITORS = re.compile(r"^if\s|^(compute|variable|fix)\s+(dist_\w+|dmin_\w+|ke_flow|overlap_\w+|ke_per_grain|"
+                       r"vx_flow|halt_\w+)\s")
 
 
-def strip(text: str) -> str:
-    """The input without dumps, monitors and guards; thermo reduced to step, time, atoms."""
+def strip(text: str, dumps: bool = True, monitors: bool = True) -> str:
+    """The input without dumps and/or monitors and guards (thermo then step, time, atoms)."""
     out = []
     for line in text.splitlines():
-        word = line.split(None, 1)[0] if line.strip() else ""
-        if word in _STRIP_FIRST or _STRIP_NAMES.match(line):
+        if (dumps and _DUMPS.match(line)) or (monitors and _MONITORS.match(line)):
             continue
-        if word == "thermo_style":
+        if monitors and line.startswith("thermo_style"):
             line = "thermo_style    custom step time atoms"
         out.append(line)
     return "\n".join(out) + "\n"
@@ -77,7 +76,7 @@ def run(folder: Path, ranks: int) -> tuple[float, float]:
     res = subprocess.run(lmp_command(ranks), cwd=folder, env=lmp_env(), capture_output=True, text=True)
     wall = time.perf_counter() - t
     log = (folder / "log.lammps").read_text()
-    if res.returncode != 0 or "ERROR" in log:
+    if res.returncode != 0 or re.search(r"^ERROR", log, re.M):
         raise RuntimeError(f"{folder}: lmp failed ({res.returncode}): {log[-500:]}")
     return wall, loop_time(log)
 
@@ -93,6 +92,7 @@ def main():
     ap.add_argument("--stress", default="virial", choices=["virial", "contact"])
     ap.add_argument("--ranks", type=int, default=1)
     ap.add_argument("--out", default="/tmp/granflow_bench_insitu")
+    ap.add_argument("--variants", action="store_true", help="also time without dumps only / without monitors only")
     args = ap.parse_args()
     out = Path(args.out)
     print(f"load {load()}; stress {args.stress}; {args.repeats} interleaved repeats; ranks {args.ranks}")
@@ -101,8 +101,14 @@ def main():
         case = case_of(flow, args.stress)
         text = render.render(case)
         dirs = {}
-        for name, body in (("full", text), ("stripped", strip(text))):
-            d = out / flow / name
+        variants = [("full", text), ("stripped", strip(text))]
+        if args.variants:
+            old = re.sub(r"(^dump\s+particles all custom \d+ \S+ id type x y z vx vy vz) diameter",
+                         r"\1 omegax omegay omegaz diameter", text, flags=re.M)  # the 23-column dump before issue 14
+            variants += [("no dumps", strip(text, monitors=False)), ("no monitors", strip(text, dumps=False)),
+                         ("full, 23-column dump", old)]
+        for name, body in variants:
+            d = out / flow / name.replace(" ", "_")
             shutil.rmtree(d, ignore_errors=True)
             d.mkdir(parents=True)
             (d / "in.lmp").write_text(body)
@@ -121,6 +127,10 @@ def main():
               f"({dump_mb:.1f} MB): wall full {wf:6.2f} s, stripped {ws:6.2f} s, ratio {wf / ws:5.3f}; "
               f"loop time full {lf:6.2f} s, stripped {ls:6.2f} s, ratio {lf / ls:5.3f}; load {la0} -> {load()}",
               flush=True)
+        for k in med:
+            if k not in ("full", "stripped"):
+                print(f"{'':17s} {k}: wall {med[k][0]:6.2f} s (x{med[k][0] / ws:5.3f} of stripped), "
+                      f"loop {med[k][1]:6.2f} s (x{med[k][1] / ls:5.3f})")
         ratios.append((flow, wf / ws, lf / ls))
     print("summary (full / stripped): " + ", ".join(f"{f} wall {a:.3f} loop {b:.3f}" for f, a, b in ratios))
 

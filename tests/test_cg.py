@@ -10,6 +10,7 @@ import pandas as pd
 import pytest
 
 import cg_numpy_twin as twin
+from cg_pairwise_reference import contact_sums_pairwise
 from granflow import cg, profiles
 
 KERNELS = ["gaussian", "lucy", "heaviside"]
@@ -539,7 +540,7 @@ def test_contact_sums_per_particle_form_equals_pairwise_and_twin(name, dz_frac):
     res = []
     for grid in (full, cut):
         got = cg.contact_sums(grid.z0, dz, grid.nz, kern.kind, kp, poff, zp, coff, ci, cj, f, r)
-        ref = cg.contact_sums(grid.z0, dz, grid.nz, kern.kind, kp, poff, zp, coff, ci, cj, f, r, pairwise=True)
+        ref = contact_sums_pairwise(grid.z0, dz, grid.nz, kern.kind, kp, poff, zp, coff, ci, cj, f, r)
         want = twin.contact_sums(grid.z, name, w, c, kern.window, eps, coff, zp, ci, cj, f, r)
         assert relmax(got, ref) < 1e-12
         assert relmax(got, want) < 1e-12
