@@ -21,8 +21,10 @@ Stages and what is timed (wall, perf_counter; lmp on 1 rank, OMP_NUM_THREADS=1):
   lmp      "Loop time" of the prepare + steady + sample runs from log.lammps (per phase
            too), and the whole process (setup: create_atoms, neighbour lists, run 0)
   parse    granflow.parse.parse_particles(particles.dump -> particles.parquet)
-  cg       granflow.profiles.read_particles + coarse_grain (gaussian w = d, virial,
-           point weighting; numba compiled beforehand on a toy table)
+  cg       granflow.profiles.coarse_grain(particles.parquet) streamed + write_profiles
+           (gaussian w = d, virial, point weighting; numba compiled beforehand)
+parse and cg each run in a fresh child process (timed inside it, imports excluded) that
+reports its own peak RSS; lmp's peak RSS is that of its process.
 Each size is run REPEATS times (default 3 up to 1e5 particles, 1 above) and medians are
 quoted; /proc/loadavg is recorded before and after every size. The exponent b of
 cost ~ N^b is a least-squares line in log-log, over all sizes and over N >= 1e4 (the
@@ -108,6 +110,21 @@ def loop_times(log: str) -> list[tuple[float, int, int]]:
             re.findall(r"^Loop time of ([0-9.eE+-]+) on \d+ procs for (\d+) steps with (\d+) atoms", log, re.M)]
 
 
+def _child(code: str, warm: str = "") -> dict:
+    """Run `code` in a fresh python (granflow on the path); its wall time (after `warm`) and peak RSS."""
+    prog = (f"import json, os, resource, time\nos.environ.setdefault('NUMBA_NUM_THREADS', '2')\n{warm}\n"
+            "out = {}\nt0 = time.perf_counter()\n" + code + "\nout['wall'] = time.perf_counter() - t0\n"
+            "out['rss_mb'] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024\nprint(json.dumps(out))")
+    env = dict(os.environ, PYTHONPATH=str(ROOT / "src") + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    proc = subprocess.run([sys.executable, "-c", prog], capture_output=True, text=True, env=env)
+    if proc.returncode != 0:
+        raise RuntimeError(proc.stderr[-2000:])
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+tmp_warm = Path(tempfile.gettempdir()) / f"granflow_bench_scale_warm_{os.getpid()}.parquet"
+
+
 def warm_numba(tmp: Path) -> None:
     """Compile the coarse-graining kernels once (cache=True: a no-op when cached)."""
     import pandas as pd
@@ -120,6 +137,11 @@ def warm_numba(tmp: Path) -> None:
     meta = {"box": [[0, 0.01], [0, 0.01], [0, 0.012]], "periodic": [True, True, False],
             "gravity": [0, 0, 0], "rho_p": 2500.0}
     profiles.coarse_grain(df, meta, kernel="gaussian", width_d=1.0, stress="virial", n_blocks=1)
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    tab = pa.Table.from_pandas(df, preserve_index=False).replace_schema_metadata({"granflow": json.dumps(meta)})
+    pq.write_table(tab, tmp_warm)
 
 
 def one_size(n_target: float, folder: Path, args) -> dict:
@@ -140,9 +162,14 @@ def one_size(n_target: float, folder: Path, args) -> dict:
         for f in ("particles.dump", "particles.parquet", "log.lammps"):
             (folder / f).unlink(missing_ok=True)
         t0 = time.perf_counter()
-        proc = subprocess.run(["lmp", "-in", "in.lmp", "-log", "log.lammps", "-screen", "none"], cwd=folder,
-                              env=dict(os.environ, OMP_NUM_THREADS="1"), capture_output=True, text=True)
-        wall = time.perf_counter() - t0
+        with open(folder / "lmp.stderr", "w+") as err:
+            p = subprocess.Popen(["lmp", "-in", "in.lmp", "-log", "log.lammps", "-screen", "none"], cwd=folder,
+                                 env=dict(os.environ, OMP_NUM_THREADS="1"), stdout=subprocess.DEVNULL, stderr=err)
+            _, status, usage = os.wait4(p.pid, 0)  # this lmp's own peak RSS
+            wall = time.perf_counter() - t0
+            err.seek(0)
+            proc = subprocess.CompletedProcess(p.args, os.waitstatus_to_exitcode(status), "", err.read())
+        rec["lmp_maxrss_mb"] = max(rec.get("lmp_maxrss_mb", 0.0), usage.ru_maxrss / 1024)
         log = (folder / "log.lammps").read_text()
         if proc.returncode != 0 or "GRANFLOW-DONE" not in log:
             raise RuntimeError(f"lmp failed at N={n}:\n" + "\n".join(log.splitlines()[-15:]) + proc.stderr)
@@ -152,24 +179,23 @@ def one_size(n_target: float, folder: Path, args) -> dict:
         rec["lmp_wall"].append(wall)
         rec["lmp_loop"].append(sum(phases))
         rec["lmp_phase"].append(phases)
-        t0 = time.perf_counter()
-        summ = parse.parse_particles(folder / "particles.dump", folder / "particles.parquet", metadata=meta,
-                                     frozen_types=dv["frozen_types"], dt=dv["dt"])
-        rec["parse"].append(time.perf_counter() - t0)
-        rec["frames"], rec["rows"] = summ["n_frames"], summ["n_rows"]
-        rec["dump_bytes"] = summ["bytes"]
-        t0 = time.perf_counter()
-        df, m = profiles.read_particles(folder / "particles.parquet")
-        t1 = time.perf_counter()
-        ds = profiles.coarse_grain(df, m, kernel="gaussian", width_d=1.0, stress="virial", weighting="point",
-                                   n_blocks=min(2, summ["n_frames"]))
-        t2 = time.perf_counter()
-        del df, ds
-        rec["cg_read"].append(t1 - t0)
-        rec["cg"].append(t2 - t0)
-        # peak resident memory so far (sizes grow, so this is this size's peak): lmp, and this process
-        rec["lmp_maxrss_mb"] = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
-        rec["py_maxrss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+        pr = _child("from granflow import parse\n"
+                    f"summ = parse.parse_particles({str(folder / 'particles.dump')!r}, "
+                    f"{str(folder / 'particles.parquet')!r}, metadata={meta!r}, "
+                    f"frozen_types={list(dv['frozen_types'])!r}, dt={dv['dt']!r})\n"
+                    "out.update(frames=summ['n_frames'], rows=summ['n_rows'], bytes=summ['bytes'])")
+        rec["parse"].append(pr["wall"])
+        rec["parse_rss_mb"] = pr["rss_mb"]
+        rec["frames"], rec["rows"], rec["dump_bytes"] = pr["frames"], pr["rows"], pr["bytes"]
+        cr = _child("from granflow import profiles\n"
+                    f"ds = profiles.coarse_grain({str(folder / 'particles.parquet')!r}, kernel='gaussian', "
+                    f"width_d=1.0, stress='virial', weighting='point', n_blocks={min(2, pr['frames'])})\n"
+                    f"profiles.write_profiles(ds, {str(folder / 'profiles.nc')!r})",
+                    warm=f"from granflow import profiles; profiles.coarse_grain({str(tmp_warm)!r}, n_blocks=1)")
+        rec["cg"].append(cr["wall"])
+        rec["cg_read"].append(float("nan"))
+        rec["cg_rss_mb"] = cr["rss_mb"]
+        rec["py_maxrss_mb"] = max(rec["parse_rss_mb"], rec["cg_rss_mb"])
     rec["load_after"] = load3()
     med = statistics.median
     rec["median"] = {
@@ -251,25 +277,33 @@ def main(argv=None) -> int:
         m = rec["median"]
         print(f"# N={rec['n']:>8d}: lmp loop {m['lmp_loop']:.3g} s (wall {m['lmp_wall']:.3g} s), parse "
               f"{m['parse']:.3g} s, cg {m['cg']:.3g} s; {rec['frames']} frames, dump {rec['dump_bytes'] / 1e6:.0f} MB;"
-              f" peak RSS lmp {rec['lmp_maxrss_mb']:.0f} MB, python {rec['py_maxrss_mb']:.0f} MB;"
+              f" peak RSS lmp {rec['lmp_maxrss_mb']:.0f} MB, parse {rec['parse_rss_mb']:.0f} MB, "
+              f"cg {rec['cg_rss_mb']:.0f} MB;"
               f" load {rec['load_before']} -> {rec['load_after']}", flush=True)
     ns = [r["n"] for r in recs]
     cols = [("lmp_loop", "lmp loop s"), ("lmp_setup", "lmp setup s"), ("s_per_atom_step", "s/atom-step"),
             ("parse", "parse s"), ("cg", "cg s")]
+    rss = [("lmp_maxrss_mb", "lmp RSS"), ("parse_rss_mb", "parse RSS"), ("cg_rss_mb", "cg RSS")]
     print()
     print(f"steps per size: {2 * args.settle + args.sample} ({args.settle} prepare + {args.settle} steady + "
           f"{args.sample} sample), {args.frames + 1} dump frames; medians of the repeats")
-    print("| N | repeats | " + " | ".join(c[1] for c in cols) + " | load (1-min) |")
-    print("|---" * (len(cols) + 3) + "|")
+    print("| N | repeats | " + " | ".join(c[1] for c in cols) + " | peak RSS lmp / parse / cg, MB | load (1-min) |")
+    print("|---" * (len(cols) + 4) + "|")
     for r in recs:
         m = r["median"]
         print(f"| {r['n']} | {r['repeats']} | " + " | ".join(f"{m[k]:.3g}" for k, _ in cols)
+              + f" | {r['lmp_maxrss_mb']:.0f} / {r['parse_rss_mb']:.0f} / {r['cg_rss_mb']:.0f}"
               + f" | {r['load_before'][0]:.2f} -> {r['load_after'][0]:.2f} |")
     exps = {}
     for k, label in cols:
         ts = [r["median"][k] for r in recs]
         big = [(n, t) for n, t in zip(ns, ts) if n >= 1e4]
         exps[k] = {"all": fit(ns, ts), "n_ge_1e4": fit(*zip(*big)) if len(big) >= 2 else float("nan")}
+    for k, label in rss:
+        vs = [r[k] for r in recs]
+        big = [(n, v) for n, v in zip(ns, vs) if n >= 1e4]
+        exps[k] = {"all": fit(ns, vs), "n_ge_1e4": fit(*zip(*big)) if len(big) >= 2 else float("nan")}
+    print("peak RSS exponents (N >= 1e4): " + ", ".join(f"{lab} {exps[k]['n_ge_1e4']:.2f}" for k, lab in rss))
     print("| b (all sizes) | | " + " | ".join(f"{exps[k]['all']:.2f}" for k, _ in cols) + " | |")
     print("| b (N >= 1e4) | | " + " | ".join(f"{exps[k]['n_ge_1e4']:.2f}" for k, _ in cols) + " | |")
     phase = [[f"{x:.3g}" for x in r["median"]["lmp_phase"]] for r in recs]
