@@ -7,8 +7,10 @@ every dump (particles, contacts), `compute stress/atom`, the overlap and energy 
 (`compute pair/local dist`, the reductions, `fix halt`, the initial-overlap check) and
 reduces `thermo_style` to step/time/atoms at the same interval; everything else (the
 scene, the contact law, the phases) is the same text. Both run as `lmp -in` in their own
-folders, interleaved, `--repeats` times; the figures are medians of the process wall time
-and of the LAMMPS "Loop time" summed over the phases, and their ratios (full / stripped).
+folders, interleaved, `--repeats` times; the figures are medians of the lmp process's CPU
+time (user + sys, from rusage: the least load-sensitive figure on a shared machine), its
+wall time and the LAMMPS "Loop time" summed over the phases, and their ratios (full /
+stripped).
 
 Run: .venv/bin/python benchmarks/bench_insitu.py [--flows couette,gravity_shear,chute,bidisperse_shear]
      [--repeats 3] [--stress virial] [--out DIR]
@@ -20,6 +22,7 @@ from __future__ import annotations
 import argparse
 import os
 import re
+import resource
 import shutil
 import statistics
 import subprocess
@@ -71,14 +74,18 @@ def loop_time(log: str) -> float:
     return sum(float(m) for m in re.findall(r"^Loop time of ([0-9.eE+-]+)", log, re.M))
 
 
-def run(folder: Path, ranks: int) -> tuple[float, float]:
+def run(folder: Path, ranks: int) -> tuple[float, float, float]:
+    """(wall s, Loop time s, CPU s of lmp and its children: user + sys, rusage)."""
     t = time.perf_counter()
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     res = subprocess.run(lmp_command(ranks), cwd=folder, env=lmp_env(), capture_output=True, text=True)
     wall = time.perf_counter() - t
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     log = (folder / "log.lammps").read_text()
     if res.returncode != 0 or re.search(r"^ERROR", log, re.M):
         raise RuntimeError(f"{folder}: lmp failed ({res.returncode}): {log[-500:]}")
-    return wall, loop_time(log)
+    return wall, loop_time(log), cpu
 
 
 def load() -> str:
@@ -118,21 +125,21 @@ def main():
         for _ in range(args.repeats):
             for k, d in dirs.items():
                 res[k].append(run(d, args.ranks))
-        med = {k: (statistics.median(w for w, _ in v), statistics.median(lt for _, lt in v)) for k, v in res.items()}
-        (wf, lf), (ws, ls) = med["full"], med["stripped"]
+        med = {k: tuple(statistics.median(x[i] for x in v) for i in range(3)) for k, v in res.items()}
+        (wf, lf, cf), (ws, ls, cs) = med["full"], med["stripped"]
         dv = case.derived
         steps = sum(dv["steps"].values())
         dump_mb = sum(p.stat().st_size for p in dirs["full"].glob("*.dump")) / 2**20
         print(f"{flow:17s} N={dv['n_particles']:5d} steps={steps:6d} dump every {dv['sample_every']} "
-              f"({dump_mb:.1f} MB): wall full {wf:6.2f} s, stripped {ws:6.2f} s, ratio {wf / ws:5.3f}; "
-              f"loop time full {lf:6.2f} s, stripped {ls:6.2f} s, ratio {lf / ls:5.3f}; load {la0} -> {load()}",
-              flush=True)
+              f"({dump_mb:.1f} MB): full / stripped: CPU {cf:6.2f} / {cs:6.2f} s = {cf / cs:5.3f}; "
+              f"wall {wf:6.2f} / {ws:6.2f} s = {wf / ws:5.3f}; loop time {lf:6.2f} / {ls:6.2f} s = {lf / ls:5.3f}; "
+              f"load {la0} -> {load()}", flush=True)
         for k in med:
             if k not in ("full", "stripped"):
-                print(f"{'':17s} {k}: wall {med[k][0]:6.2f} s (x{med[k][0] / ws:5.3f} of stripped), "
-                      f"loop {med[k][1]:6.2f} s (x{med[k][1] / ls:5.3f})")
-        ratios.append((flow, wf / ws, lf / ls))
-    print("summary (full / stripped): " + ", ".join(f"{f} wall {a:.3f} loop {b:.3f}" for f, a, b in ratios))
+                print(f"{'':17s} {k}: CPU {med[k][2]:6.2f} s (x{med[k][2] / cs:5.3f} of stripped), "
+                      f"wall x{med[k][0] / ws:5.3f}, loop x{med[k][1] / ls:5.3f}", flush=True)
+        ratios.append((flow, cf / cs, wf / ws))
+    print("summary (full / stripped): " + ", ".join(f"{f} CPU {a:.3f} wall {b:.3f}" for f, a, b in ratios))
 
 
 if __name__ == "__main__":

@@ -30,7 +30,7 @@ from granflow.errors import InputError
 
 __all__ = ["CHUNK_ROWS", "Chunk", "ParticleSource", "ContactSource", "Unsorted", "read_meta"]
 
-CHUNK_ROWS = 1 << 18  # ~262k particle rows per chunk: ~40 MB of columns, the per-row work dominates
+CHUNK_ROWS = 1 << 17  # ~131k particle rows per chunk (a parse row group): ~20 MB of columns
 
 
 class Unsorted(Exception):
