@@ -1,6 +1,6 @@
-# A big case through the chain (issue 14): plane Couette shear of ~1.2e5 grains (a 50 x 50 d
-# box, 40 d deep) on 1 and 2 MPI ranks, beside the same protocol in the default 10 x 8 d box.
-# Short: ~2,750 steps (0.035 s; the bed is compacted and sheared, not steady), 5 snapshots.
+# A big case through the chain (issue 14): plane Couette shear of 1.04e5 grains (a 50 x 50 d
+# box, 35 d deep) on 1 and 2 MPI ranks, beside the same protocol in the default 10 x 8 d box.
+# Short: 1,260 steps (0.016 s: the bed compacts and starts to shear, not steady), 5 snapshots.
 # It measures cost, memory and rank scaling, and checks that the big box's profiles agree
 # with the small box's within noise (docs/scaling.md). Run only the cases' profiles:
 #
@@ -19,10 +19,10 @@ defaults:
   steps_per_collision: 10
   lx_d: 50
   ly_d: 50
-  h_d: 40
-  t_prepare: 0.015
-  t_steady: 0.01
-  t_sample: 0.01
+  h_d: 35
+  t_prepare: 0.008
+  t_steady: 0.004
+  t_sample: 0.004
   n_snapshots: 5
 
 studies:

@@ -31,6 +31,13 @@ mu, I and gamma_dot are NaN; mu and I are NaN where p <= 0. SEM: the snapshots a
 into `n_blocks` contiguous blocks, every derived field is computed per block from the
 block-averaged linear fields, SEM = std(blocks, ddof=1)/sqrt(n_blocks).
 
+Streaming: given particles.parquet (and contacts.parquet) paths, `coarse_grain` reads them
+row group by row group (`granflow.snapshots`): a first pass over step, time, z, diameter,
+frozen fixes the window, the grid and d_ref; the second reads only the columns the stress
+method needs and sums each chunk of whole snapshots; memory holds a chunk and the
+(n_snapshots, nz, 18) per-snapshot sums, not the particle table. A DataFrame goes the
+same way (sorted by (step, id) first only if it is not).
+
 Checks:
   mass_error = mean over snapshots of |sum_k rho_k A dz - M_flowing| / M_flowing.
   momentum_residual: R_a(z) = d(sigma^c_az - k_az)/dz + rho g_a (a = x, y, z), the steady
