@@ -23,8 +23,8 @@ Stages and what is timed (wall, perf_counter; lmp on 1 rank, OMP_NUM_THREADS=1):
   parse    granflow.parse.parse_particles(particles.dump -> particles.parquet)
   cg       granflow.profiles.coarse_grain(particles.parquet) streamed + write_profiles
            (gaussian w = d, virial, point weighting; numba compiled beforehand)
-parse and cg each run in a fresh child process (timed inside it, imports excluded) that
-reports its own peak RSS; lmp's peak RSS is that of its process.
+parse and cg each run in a fresh child process (timed inside it, imports excluded); the
+peak RSS of lmp and of each child is its own VmHWM (/proc, polled every 50 ms).
 Each size is run REPEATS times (default 3 up to 1e5 particles, 1 above) and medians are
 quoted; /proc/loadavg is recorded before and after every size. The exponent b of
 cost ~ N^b is a least-squares line in log-log, over all sizes and over N >= 1e4 (the
@@ -116,10 +116,36 @@ def _child(code: str, warm: str = "") -> dict:
             "out = {}\nt0 = time.perf_counter()\n" + code + "\nout['wall'] = time.perf_counter() - t0\n"
             "out['rss_mb'] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024\nprint(json.dumps(out))")
     env = dict(os.environ, PYTHONPATH=str(ROOT / "src") + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    proc = subprocess.run([sys.executable, "-c", prog], capture_output=True, text=True, env=env)
+    proc, peak = run_peak([sys.executable, "-c", prog], env=env)
     if proc.returncode != 0:
         raise RuntimeError(proc.stderr[-2000:])
-    return json.loads(proc.stdout.strip().splitlines()[-1])
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    out["rss_mb"] = peak  # VmHWM of the child itself (ru_maxrss would include the parent's RSS at fork)
+    return out
+
+
+def run_peak(cmd, **kw):
+    """Run cmd; (CompletedProcess, peak RSS in MB: the child's VmHWM, polled every 50 ms until it exits)."""
+    import threading
+
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
+    peak = [0.0]
+
+    def poll():
+        while p.poll() is None:
+            try:
+                for line in open(f"/proc/{p.pid}/status"):
+                    if line.startswith("VmHWM:"):
+                        peak[0] = max(peak[0], int(line.split()[1]) / 1024)
+            except OSError:
+                break
+            time.sleep(0.05)
+
+    th = threading.Thread(target=poll, daemon=True)
+    th.start()
+    out, err = p.communicate()
+    th.join()
+    return subprocess.CompletedProcess(cmd, p.returncode, out, err), peak[0]
 
 
 tmp_warm = Path(tempfile.gettempdir()) / f"granflow_bench_scale_warm_{os.getpid()}.parquet"
@@ -162,14 +188,10 @@ def one_size(n_target: float, folder: Path, args) -> dict:
         for f in ("particles.dump", "particles.parquet", "log.lammps"):
             (folder / f).unlink(missing_ok=True)
         t0 = time.perf_counter()
-        with open(folder / "lmp.stderr", "w+") as err:
-            p = subprocess.Popen(["lmp", "-in", "in.lmp", "-log", "log.lammps", "-screen", "none"], cwd=folder,
-                                 env=dict(os.environ, OMP_NUM_THREADS="1"), stdout=subprocess.DEVNULL, stderr=err)
-            _, status, usage = os.wait4(p.pid, 0)  # this lmp's own peak RSS
-            wall = time.perf_counter() - t0
-            err.seek(0)
-            proc = subprocess.CompletedProcess(p.args, os.waitstatus_to_exitcode(status), "", err.read())
-        rec["lmp_maxrss_mb"] = max(rec.get("lmp_maxrss_mb", 0.0), usage.ru_maxrss / 1024)
+        proc, peak = run_peak(["lmp", "-in", "in.lmp", "-log", "log.lammps", "-screen", "none"], cwd=folder,
+                              env=dict(os.environ, OMP_NUM_THREADS="1"))
+        wall = time.perf_counter() - t0
+        rec["lmp_maxrss_mb"] = max(rec.get("lmp_maxrss_mb", 0.0), peak)
         log = (folder / "log.lammps").read_text()
         if proc.returncode != 0 or "GRANFLOW-DONE" not in log:
             raise RuntimeError(f"lmp failed at N={n}:\n" + "\n".join(log.splitlines()[-15:]) + proc.stderr)
