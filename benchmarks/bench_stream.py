@@ -5,7 +5,10 @@ V = 0.1 from `make run`), tiled side by side in x to the wanted number of grains
 widened with it) and repeated as snapshots with jitter (z by 1e-3 d, velocities by 1 %),
 written as particles.parquet (row groups of ~128k rows, as `granflow parse` writes them)
 and, for parse, as a `dump custom` text file. Each measurement runs in a fresh child
-process and reports its own peak RSS (ru_maxrss), wall and CPU time:
+process and reports its own peak RSS (ru_maxrss, printed with its value after the imports:
+on Linux a spawned child's ru_maxrss starts at its parent's high-water mark, so a peak is
+the child's own when it exceeds that after-imports figure, as every one here does), wall
+and CPU time:
 
   * cg: `profiles.coarse_grain(path)` (gaussian w = d, virial, point) + write_profiles,
     numba compiled (and cached) before the clock starts;
