@@ -280,3 +280,47 @@ def test_baselines_on_the_dataset(synthetic_dataset):
     # without a couette training case, law (a) and NGF are skipped (said so), (b) still runs
     preds, fits = gt.fit_baselines(ds, cfg, (split == "train") & (flows != "couette"))
     assert "skipped" in fits["mu_I_couette"] and set(preds) == {"mu_I"}
+
+
+def test_hybrid_with_zero_residual_is_ngf_bc(synthetic_dataset):
+    """The NGF channel of `stress_ngf` is ngf_bc's own solution (A fitted on train), and a
+    hybrid whose residual net is zero (its initial state) predicts exactly that solution."""
+    from granflow import closure_hybrid as ch
+    ds, _ = synthetic_dataset
+    split = ds["split"].values.astype(str)
+    cfg = gt.resolve_config({**SMALL, "direction": "stress_ngf", "extra_tasks": []})
+    res = gt.fit_predict(ds, cfg, split == "train")
+    ngf = res["preds"]["ngf_bc"][:, 0]
+    plain, _ = gt.fit_baselines(ds, gt.resolve_config({**SMALL, "direction": "stress"}), split == "train")
+    np.testing.assert_array_equal(ngf, plain["ngf_bc"][:, 0])  # same fit, same train-only A
+    k = cfg["inputs"].index("ngf_bc_log10_I")
+    np.testing.assert_allclose(res["x_norm"].decode(res["x"])[:, k], np.nan_to_num(ngf, nan=res["x_norm"].mean[k]),
+                               atol=1e-5)
+    for net in (FNO1d(len(cfg["inputs"]), 1, modes=4, width=8, n_layers=2),
+                bl.PointwiseMLP(len(cfg["inputs"]), 1, (8,))):
+        zero = ch.wrap(net, cfg["inputs"], res["x_norm"], res["y_norm"])
+        p = gt.predict(zero, res["x"], res["y_norm"])[:, 0]
+        ok = np.isfinite(ngf)
+        assert ok.sum() > 100
+        np.testing.assert_allclose(p[ok], ngf[ok], atol=2e-5)  # float32 rounding only
+
+
+def test_hybrid_fit_lowers_training_loss_below_ngf(synthetic_dataset):
+    """A real small fit of the hybrid FNO starts at NGF's training loss and ends below it."""
+    ds, _ = synthetic_dataset
+    split = ds["split"].values.astype(str)
+    tr = split == "train"
+    cfg = gt.resolve_config({**SMALL, "direction": "stress_ngf", "epochs": 60, "batch_size": 64,
+                             "extra_tasks": []})
+    res = gt.fit_predict(ds, cfg, tr, with_mlp=False)
+    y = gt.field(ds, "log10_I")[tr]
+    m = torch.tensor(np.isfinite(y), dtype=torch.float32)
+    yt = torch.tensor(np.nan_to_num(y))
+
+    def loss(p):
+        return float(gt.masked_rel_l2(torch.tensor(np.nan_to_num(p[tr, 0])), yt, m))
+
+    l_ngf, l_fno = loss(res["preds"]["ngf_bc"]), loss(res["preds"]["fno"])
+    # one full batch per epoch: the first epoch's loss is the zero-residual model's, NGF's own
+    assert res["hist"]["train_loss"][0] == pytest.approx(l_ngf, rel=1e-4)
+    assert l_fno < 0.9 * l_ngf, (l_fno, l_ngf)

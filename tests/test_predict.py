@@ -96,3 +96,19 @@ def test_predict_bad_input_is_one_line(trained, tmp_path, capsys):
     assert rc == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "nope.pt" in err[0]
+
+
+def test_hybrid_model_predicts_as_trained(trained, tmp_path):
+    """A `stress_ngf` model.pt rebuilds its NGF channel from the stored ngf_bc fit: the FNO
+    and MLP of `granflow predict` equal the predictions made at training time."""
+    tmp, ds, profs = trained
+    model, metrics, history = gt.train(ds, {**SMALL, "direction": "stress_ngf", "extra_tasks": []})
+    gt.save(model, metrics, history, tmp_path / "model")
+    ck = gp.load(tmp_path / "model" / "model.pt")
+    out = gp.predict_log10_I(ds, ck)
+    for name in ("fno", "mlp"):
+        want = history["predictions"][f"log10_I_{name}"].values
+        ok = np.isfinite(want)
+        np.testing.assert_allclose(out[name][ok], want[ok], atol=1e-5)
+    assert gp.main([str(tmp_path / "model" / "model.pt"), str(tmp / "dataset.nc"), "-o", str(tmp_path / "p"),
+                    "--splits", "test_interp"]) == 0

@@ -1,7 +1,8 @@
 """The closure's settings: train config keys and defaults, tasks, what each model is told.
 
 Tasks (``direction``): ``inverse`` = ``state`` (mu, p_star, phi, xi -> log10_I), ``forward``
-(log10_I, phi, xi -> mu), ``stress`` and ``stress_v`` (issue 13.2; see TASKS). Input names
+(log10_I, phi, xi -> mu), ``stress`` and ``stress_v`` (issue 13.2; see TASKS), and the
+hybrids ``stress_ngf``, ``stress_v_ngf`` (granflow.closure_hybrid). Input names
 are fields of dataset.nc (granflow.closure_data.field). ``resolve_config`` merges a user
 config over DEFAULT_CONFIG and refuses unknown keys and values.
 """
@@ -25,6 +26,11 @@ TASKS = {
     "state": (["mu", "p_star", "phi", "xi"], ["log10_I"]),
     "stress": (["mu", "p_star", "z_d", "H_d", "bc_log10_I_lo", "bc_log10_I_hi"], ["log10_I"]),
     "stress_v": (["mu", "p_star", "z_d", "H_d", "log10_dv_star"], ["log10_I"]),
+    # hybrid (granflow.closure_hybrid): the same information plus the NGF solution with it
+    # (A fitted on the training cases), the nets learn the residual log10 I - log10 I_ngf
+    "stress_ngf": (["mu", "p_star", "z_d", "H_d", "bc_log10_I_lo", "bc_log10_I_hi", "ngf_bc_log10_I"],
+                   ["log10_I"]),
+    "stress_v_ngf": (["mu", "p_star", "z_d", "H_d", "log10_dv_star", "ngf_v_log10_I"], ["log10_I"]),
 }
 # which boundary information each model gets (metrics.json "information")
 INFORMATION = {

@@ -20,6 +20,7 @@ import torch
 import xarray as xr
 
 from granflow import baselines as bl
+from granflow import closure_hybrid as ch
 from granflow.closure_data import Normaliser, field, resolved, stack
 from granflow.fno import FNO1d
 
@@ -142,8 +143,17 @@ def fit_predict(ds: xr.Dataset, cfg: dict, tr: np.ndarray, *, va: np.ndarray | N
                 with_mlp: bool = True) -> dict:
     """Fit normalisers, FNO (+ MLP) and the local mu(I) baseline on the cases ``tr``;
     predict every case. ``cfg`` must be resolved. Returns a dict of models, predictions
-    (case, C, xi), fits, histories and the FNO training time."""
+    (case, C, xi), fits, histories and the FNO training time. A hybrid task (an NGF input
+    channel, granflow.closure_hybrid) fits the baselines first and wraps both nets as
+    residuals of NGF."""
     set_determinism(cfg["seed"], cfg["num_threads"])
+    hyb = ch.ngf_channel(cfg["inputs"])
+    if hyb is not None:  # hybrid task: NGF fitted on ``tr`` first, its solution an input channel
+        bpreds, fits = fit_baselines(ds, cfg, tr)
+        if hyb not in bpreds:
+            raise ValueError(f"input {ch.CHANNEL[hyb]!r} needs the {hyb} baseline (train.ngf, "
+                             f"couette training cases, log10_I output)")
+        ds = ch.with_ngf_channel(ds, hyb, bpreds[hyb][:, 0])
     x_raw, y = stack(ds, cfg["inputs"]), stack(ds, cfg["outputs"])
     keep = np.isfinite(y) & resolved(ds, cfg["outputs"], cfg["loss_min_snr"])
     x_norm, y_norm = Normaliser.fit(x_raw[tr]), Normaliser.fit(np.where(keep, y, np.nan)[tr])
@@ -155,6 +165,7 @@ def fit_predict(ds: xr.Dataset, cfg: dict, tr: np.ndarray, *, va: np.ndarray | N
     torch.manual_seed(cfg["seed"])
     model = FNO1d(cin, cout, modes=cfg["modes"], width=cfg["width"], n_layers=cfg["n_layers"],
                   padding=cfg["padding"])
+    model = ch.wrap(model, cfg["inputs"], x_norm, y_norm)
     t0 = time.perf_counter()
     model, hist = fit_operator(model, x[tr], y[tr], m[tr], y_norm, cfg, epochs=cfg["epochs"], val=val)
     train_seconds = time.perf_counter() - t0
@@ -162,12 +173,13 @@ def fit_predict(ds: xr.Dataset, cfg: dict, tr: np.ndarray, *, va: np.ndarray | N
            "train_seconds": train_seconds, "preds": {"fno": predict(model, x, y_norm)}}
     if with_mlp:
         torch.manual_seed(cfg["seed"])
-        mlp = bl.PointwiseMLP(cin, cout, tuple(cfg["mlp_hidden"]))
+        mlp = ch.wrap(bl.PointwiseMLP(cin, cout, tuple(cfg["mlp_hidden"])), cfg["inputs"], x_norm, y_norm)
         mlp, hist_mlp = fit_operator(mlp, x[tr], y[tr], m[tr], y_norm, cfg,
                                      epochs=cfg["mlp_epochs"] or cfg["epochs"], val=val)
         out.update(mlp=mlp, hist_mlp=hist_mlp)
         out["preds"]["mlp"] = predict(mlp, x, y_norm)
-    bpreds, fits = fit_baselines(ds, cfg, tr)
+    if hyb is None:
+        bpreds, fits = fit_baselines(ds, cfg, tr)
     out["preds"].update(bpreds)
     out["preds"]["mean"] = np.broadcast_to(bl.mean_profile(y[tr]), y.shape).copy()
     out["fits"] = fits

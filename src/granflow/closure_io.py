@@ -10,6 +10,7 @@ import xarray as xr
 
 from granflow import cf
 from granflow.atomic import atomic_path, write_text
+from granflow.closure_hybrid import build_fno
 from granflow.fno import FNO1d
 
 
@@ -24,6 +25,7 @@ def save_model(model, metrics, normalisers, path: str | Path, mlp=None) -> None:
                 "train_config": metrics["config"], "baselines": metrics.get("baselines", {}),
                 "phi_I_fit": metrics.get("phi_I_fit"), "dataset": metrics.get("dataset", {}),
                 "mlp_state_dict": None if mlp is None else mlp.state_dict(),
+                "mlp_residual_channel": getattr(mlp, "channel", None),
                 "mlp_hidden": list(metrics["config"]["mlp_hidden"])}, tmp)
 
 
@@ -44,7 +46,7 @@ def save(model, metrics, history, outdir: str | Path, ds: xr.Dataset | None = No
 
 def load_model(path: str | Path) -> tuple[FNO1d, dict]:
     ck = torch.load(path, weights_only=False)
-    model = FNO1d(**ck["model_config"])
+    model = build_fno(ck["model_config"])
     model.load_state_dict(ck["state_dict"])
     model.eval()
     return model, ck

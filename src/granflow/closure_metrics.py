@@ -57,7 +57,7 @@ def _ratio(a, c):
     return (a / c) if (a is not None and c) else None
 
 
-NGF_OF_TASK = {"stress": "ngf_bc", "stress_v": "ngf_v"}
+NGF_OF_TASK = {"stress": "ngf_bc", "stress_v": "ngf_v", "stress_ngf": "ngf_bc", "stress_v_ngf": "ngf_v"}
 BASELINES = ("mu_I_couette", "mu_I", "ngf_bc", "ngf_v", "mlp")
 
 

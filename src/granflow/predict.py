@@ -34,6 +34,7 @@ import torch
 import xarray as xr
 
 from granflow import baselines as bl
+from granflow import closure_hybrid as ch
 from granflow import ngf
 from granflow.atomic import atomic_path, write_text
 from granflow.errors import InputError
@@ -45,7 +46,6 @@ ALL_SPLITS = {"test_extrap": "none", "test_interp_fraction": 0.0, "val_fraction"
 
 def load(model_path: str | Path) -> dict:
     """The checkpoint of `granflow train` with its FNO (and MLP) rebuilt."""
-    from granflow.fno import FNO1d
     path = Path(model_path)
     if not path.is_file():
         raise InputError(f"model {path}: no such file")
@@ -55,12 +55,14 @@ def load(model_path: str | Path) -> dict:
             raise InputError(f"model {path}: not a granflow model.pt (no {key!r})")
     if ck["outputs"] != ["log10_I"]:
         raise InputError(f"model {path}: predicts {ck['outputs']}, `granflow predict` needs log10_I")
-    fno = FNO1d(**ck["model_config"])
+    fno = ch.build_fno(ck["model_config"])
     fno.load_state_dict(ck["state_dict"])
     fno.eval()
     ck["fno"] = fno
     if ck.get("mlp_state_dict") is not None:
         mlp = bl.PointwiseMLP(len(ck["inputs"]), 1, tuple(ck["mlp_hidden"]))
+        if ck.get("mlp_residual_channel") is not None:
+            mlp = ch.ResidualOnChannel(mlp, ck["mlp_residual_channel"], zero_init=False)
         mlp.load_state_dict(ck["mlp_state_dict"])
         mlp.eval()
         ck["mlp"] = mlp
@@ -101,12 +103,7 @@ def predict_log10_I(ds: xr.Dataset, ck: dict) -> dict:
     from granflow.train import Normaliser, field, prepare_inputs
     x_norm = Normaliser(**ck["normalisers"]["inputs"])
     y_norm = Normaliser(**ck["normalisers"]["outputs"])
-    x = prepare_inputs(ds, {"inputs": ck["inputs"]}, x_norm)
     out = {}
-    for name in ("fno", "mlp"):
-        if name in ck:
-            with torch.no_grad():
-                out[name] = y_norm.decode(ck[name](torch.tensor(x)).double().numpy())[:, 0]
     mu, I = field(ds, "mu"), field(ds, "I")
     fits = ck.get("baselines") or {}
     for name in bl.LOCAL_LAWS:
@@ -118,6 +115,16 @@ def predict_log10_I(ds: xr.Dataset, ck: dict) -> dict:
             f = fits[name]
             Ip = ngf.predict_cases(cases, mu_s=f["mu_s"], b=f["b"], A=f["A"], closure=closure)
             out[name] = ngf.log10_clipped(Ip, f["I_floor"])
+    hyb = ch.ngf_channel(ck["inputs"])
+    if hyb is not None:  # a hybrid model: the stored NGF fit's solution is an input channel
+        if hyb not in out:
+            raise InputError(f"model: inputs {ck['inputs']} need the {hyb} fit, which model.pt lacks")
+        ds = ch.with_ngf_channel(ds, hyb, out[hyb])
+    x = prepare_inputs(ds, {"inputs": ck["inputs"]}, x_norm)
+    for name in ("fno", "mlp"):
+        if name in ck:
+            with torch.no_grad():
+                out[name] = y_norm.decode(ck[name](torch.tensor(x)).double().numpy())[:, 0]
     return out
 
 
