@@ -331,9 +331,18 @@ def generalisation(ds, out_md: Path, out_json: Path | None, model_dir: str | Pat
     res["seconds"] = time.perf_counter() - t0
     if out_json:
         Path(out_json).write_text(json.dumps(res, indent=1, default=float))
-    out_md.write_text(closure_md({**res, **read_run(model_dir)}))
+    write_md(out_md, closure_md({**res, **read_run(model_dir)}))
     print(f"wrote {out_md} ({res['seconds']:.0f} s)")
     return res
+
+
+def write_md(md: Path, text: str) -> None:
+    """Write ``md``, keeping the section of benchmarks/closure_hybrid.py (its markers) where it was."""
+    from closure_hybrid import write_md as keep_hybrid, HYBRID_BEGIN, HYBRID_END
+    old = Path(md).read_text() if Path(md).is_file() else ""
+    Path(md).write_text(text)
+    if HYBRID_BEGIN in old and HYBRID_END in old:
+        keep_hybrid(Path(md), HYBRID_BEGIN + old.split(HYBRID_BEGIN, 1)[1].split(HYBRID_END, 1)[0] + HYBRID_END + "\n")
 
 
 def run_tables(metrics: dict | None, pred: dict | None) -> list[str]:
@@ -458,7 +467,7 @@ def main(argv=None) -> int:
     if a.from_json:
         res = json.loads(Path(a.from_json).read_text())
         res.update(read_run(a.model_dir))
-        Path(a.md).write_text(closure_md(res))
+        write_md(Path(a.md), closure_md(res))
         return 0
     ds = load(a.extra, a.dataset)
     split = np.asarray(ds["split"].values).astype(str)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import shutil
 
 import numpy as np
 import pytest
@@ -110,5 +111,17 @@ def test_hybrid_model_predicts_as_trained(trained, tmp_path):
         want = history["predictions"][f"log10_I_{name}"].values
         ok = np.isfinite(want)
         np.testing.assert_allclose(out[name][ok], want[ok], atol=1e-5)
-    assert gp.main([str(tmp_path / "model" / "model.pt"), str(tmp / "dataset.nc"), "-o", str(tmp_path / "p"),
+    # beside a state model.pt, `granflow predict` adds the hybrid's FNO and MLP as fno_stress_ngf, ...
+    both = tmp_path / "both"
+    both.mkdir()
+    shutil.copy(tmp / "model" / "model.pt", both / "model.pt")
+    shutil.copy(tmp_path / "model" / "model.pt", both / "model_stress_ngf.pt")
+    assert gp.main([str(both / "model.pt"), str(tmp / "dataset.nc"), "-o", str(tmp_path / "p"),
                     "--splits", "test_interp"]) == 0
+    res = json.loads((tmp_path / "p" / "predict_metrics.json").read_text())
+    assert {"fno", "fno_stress_ngf", "mlp_stress_ngf", "ngf_bc"} <= set(res["summary"])
+    name = next(iter(res["cases"]))
+    c = int(np.flatnonzero(ds["case_name"].values.astype(str) == name)[0])
+    o = xr.load_dataset(tmp_path / "p" / (name.replace("/", "__") + ".nc"))
+    ok = np.isfinite(out["fno"][c])
+    np.testing.assert_allclose(o["I_fno_stress_ngf"].values[ok], 10.0 ** out["fno"][c][ok], rtol=1e-9)

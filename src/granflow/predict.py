@@ -5,7 +5,9 @@ PROFILES are profiles.nc files (each with its case.yaml beside it; they are resa
 the model's xi grid with the model's dataset conventions) or one dataset.nc (then
 ``--splits`` picks the cases, e.g. the test splits). For every profile and every model
 (the FNO, the pointwise MLP and each baseline fit stored in model.pt: mu_I_couette, mu_I,
-ngf_bc, ngf_v) it writes DIR/<case>.nc beside the DEM's own fields:
+ngf_bc, ngf_v; and, where granflow train left a hybrid model_stress_ngf.pt or
+model_stress_v_ngf.pt beside MODEL, its FNO and MLP as ``fno_<task>``, ``mlp_<task>``,
+granflow.closure_hybrid) it writes DIR/<case>.nc beside the DEM's own fields:
 
     I_<model>(xi)          predicted inertial number (10 ** predicted log10 I)
     gamma_dot_<model>(xi)  I sqrt(p / rho_p) / d  (the DEM's p, d = d_ref)
@@ -240,7 +242,7 @@ def plot(outs: list[xr.Dataset], models: list[str], path: Path) -> None:
     n = len(outs)
     fig, axes = plt.subplots(1, n, figsize=(2.6 * n, 3.6), squeeze=False)
     styles = {"fno": "C0-", "mlp": "C2:", "mu_I": "C3--", "mu_I_couette": "C4--", "ngf_bc": "C1-.",
-              "ngf_v": "C5-."}
+              "ngf_v": "C5-.", "fno_stress_ngf": "C6-", "fno_stress_v_ngf": "C7-"}
     for a, o in zip(axes[0], outs):
         zd = (o["z"].values - o["z"].values[0]) / o.attrs["d_ref"]
         a.plot(o["vx_dem"].values / o.attrs["U"], zd, "k-", lw=2.5, label="DEM")
@@ -263,6 +265,12 @@ def run(model_path, profiles: list[str], outdir, splits: list[str] | None = None
         if v not in ds:
             raise InputError(f"profiles {profiles[0]}...: no variable {v!r} (need a granflow dataset)")
     preds = predict_log10_I(ds, ck)
+    for task in ch.HYBRID_TASKS:  # hybrid closures trained beside MODEL (granflow train extra_tasks)
+        sib = Path(model_path).parent / f"model_{task}.pt"
+        if sib.is_file() and sib.resolve() != Path(model_path).resolve():
+            for name, L in predict_log10_I(ds, load(sib)).items():
+                if name in ("fno", "mlp"):
+                    preds[f"{name}_{task}"] = L
     outs, metrics = profile_results(ds, preds)
     outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)

@@ -110,7 +110,7 @@ properties:
       mu_I_fit_flows: {type: [array, "null"], items: {enum: [couette, gravity_shear, chute, bidisperse_shear]}, default: null}
       mu_I_calib_flows: {type: array, items: {enum: [couette, gravity_shear, chute, bidisperse_shear]}, default: [couette], description: "baseline (a): the local law calibrated on training cases of these flows (homogeneous shear)"}
       ngf: {type: boolean, default: true, description: "nonlocal granular fluidity baselines (log10_I outputs only)"}
-      extra_tasks: {type: array, items: {enum: [stress, stress_v, stress_ngf, stress_v_ngf]}, default: [stress, stress_v], description: "tasks trained after the main one by granflow train (model_<task>.pt)"}
+      extra_tasks: {type: array, items: {enum: [stress, stress_v, stress_ngf, stress_v_ngf]}, default: [stress, stress_v, stress_ngf], description: "tasks trained after the main one by granflow train (model_<task>.pt)"}
       loss_min_snr: {type: number, minimum: 0, default: 0.0}
       cv_folds: {oneOf: [{type: integer, enum: [0]}, {type: integer, minimum: 2}, {const: loco}], default: 0}
       cv_grid: {type: object, additionalProperties: {type: array, minItems: 1}, default: {}}
