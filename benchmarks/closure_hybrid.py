@@ -1,7 +1,7 @@
 """Hybrid closure study (issue 13): an operator that corrects NGF, measured honestly.
 
     .venv/bin/python benchmarks/closure_hybrid.py --json /tmp/hybrid.json   # CV, final, LOFO
-    .venv/bin/python benchmarks/closure_hybrid.py --from-json /tmp/hybrid.json  # rewrite the md
+    .venv/bin/python benchmarks/closure_hybrid.py --from-json docs/closure_hybrid.json  # rewrite the md (the shipped run: --post-hoc)
 
 Tasks ``stress_ngf`` / ``stress_v_ngf`` (granflow.closure_hybrid): the inputs of ``stress`` /
 ``stress_v`` plus NGF's own solution (ngf_bc / ngf_v, A fitted on the training cases only);
@@ -48,6 +48,16 @@ GRID = [
     ("w16 m8 L2 ep150", {"width": 16, "modes": 8, "epochs": 150}),
     ("w8 m6 L2 ep150 snr0", {"epochs": 150, "loss_min_snr": 0.0}),
 ]
+# declared AFTER the test numbers of the GRID's choice were seen (listed as post hoc wherever
+# reported; --post-hoc): fewer inputs for the residual (local state + NGF: it cannot tell cases
+# apart by H/d or the end values), a smaller step, a middle weight decay; chosen by CV as before
+GRID_POST_HOC = [
+    ("mu,p*,ngf ep500 (post hoc)", {"inputs": ["mu", "p_star", "ngf_bc_log10_I"]}),
+    ("mu,p*,ngf ep150 (post hoc)", {"inputs": ["mu", "p_star", "ngf_bc_log10_I"], "epochs": 150}),
+    ("mu,p*,z_d,H_d,ngf ep500 (post hoc)", {"inputs": ["mu", "p_star", "z_d", "H_d", "ngf_bc_log10_I"]}),
+    ("w8 m6 L2 ep500 lr1e-3 (post hoc)", {"lr": 1e-3}),
+    ("w8 m6 L2 ep500 wd1e-2 (post hoc)", {"weight_decay": 1e-2}),
+]
 TESTS = ("test_interp", "test_extrap")
 MODELS = ("fno", "mlp", "mlp_plain", "fno_plain", "ngf_bc", "ngf_v", "mu_I")
 
@@ -56,10 +66,10 @@ def cfg_of(task: str, over: dict) -> dict:
     return gt.resolve_config({**cs.default_train(), "direction": task, "extra_tasks": [], **over})
 
 
-def cv(ds, task: str) -> list[dict]:
+def cv(ds, task: str, grid=GRID) -> list[dict]:
     ngf = HYBRID_TASKS[task][1]
     rows = []
-    for name, over in GRID:
+    for name, over in grid:
         t0 = time.perf_counter()
         r = gt.cross_validate(ds, cfg_of(task, over), folds="loco")
         m = r["models"]
@@ -213,7 +223,11 @@ def hybrid_md(res: dict) -> str:
         L.append("")
     L += ["Looked at before the grid was declared: one fit of `stress_ngf` at config.yaml's settings "
           "(test_interp hybrid FNO 0.068 against ngf_bc 0.028), while checking the code; it chose nothing "
-          "but the decision to search shorter training and more weight decay.", "", HYBRID_END]
+          "but the decision to search shorter training and more weight decay."]
+    if res.get("first_run"):
+        L += ["", "Rows marked (post hoc) were declared after the test numbers of the first run's choice "
+              f"were seen ({res['first_run']}); the choice among all rows is still by CV only."]
+    L += ["", HYBRID_END]
     return "\n".join(L) + "\n"
 
 
@@ -235,6 +249,8 @@ def main(argv=None) -> int:
     ap.add_argument("--tasks", nargs="*", default=list(HYBRID_TASKS))
     ap.add_argument("--no-lofo", action="store_true")
     ap.add_argument("--resume", action="store_true", help="reuse the CV tables of an earlier --json")
+    ap.add_argument("--post-hoc", action="store_true",
+                    help="stress_ngf: also the GRID_POST_HOC points (declared after test numbers were seen)")
     ap.add_argument("--json", default=None, help="write every number here (after each stage)")
     ap.add_argument("--md", default=str(ROOT / "docs/closure.md"))
     ap.add_argument("--from-json", default=None, help="rewrite the md section from a --json")
@@ -244,7 +260,11 @@ def main(argv=None) -> int:
         return 0
     ds = cs.load(None, a.dataset)
     t0 = time.perf_counter()
-    res = {"dataset": str(a.dataset), "grid": GRID, "tasks": {}, "seconds": 0.0}
+    res = {"dataset": str(a.dataset), "grid": GRID + (GRID_POST_HOC if a.post_hoc else []), "tasks": {},
+           "seconds": 0.0}
+    if a.post_hoc:
+        res["first_run"] = ("stress_ngf chose w8 m6 L2 ep500 by CV; test_interp 0.068 / 0.209 against "
+                            "ngf_bc 0.028 / 0.140")
     done = json.loads(Path(a.json).read_text())["tasks"] if a.resume and a.json and Path(a.json).is_file() else {}
 
     def dump():
@@ -254,6 +274,8 @@ def main(argv=None) -> int:
 
     for task in a.tasks:
         rows = done[task]["cv"] if task in done and "cv" in done[task] else cv(ds, task)  # --resume
+        if a.post_hoc and task == "stress_ngf":
+            rows = [r for r in rows if "(post hoc)" not in r["name"]] + cv(ds, task, GRID_POST_HOC)
         best = min(rows, key=lambda r: r["fno_rel_l2"])
         t = res["tasks"][task] = {"cv": rows, "chosen": best["name"],
                                   "helps_by_cv": bool(best["fno_rel_l2"] < best["ngf_rel_l2"])}
@@ -263,7 +285,7 @@ def main(argv=None) -> int:
         dump()
     for task in a.tasks if not a.no_lofo else []:
         t = res["tasks"][task]
-        t["lofo"] = lofo(ds, task, dict(GRID)[t["chosen"]])
+        t["lofo"] = lofo(ds, task, dict(GRID + GRID_POST_HOC)[t["chosen"]])
         dump()
     dump()
     write_md(Path(a.md), hybrid_md(res))
