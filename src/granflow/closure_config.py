@@ -77,4 +77,7 @@ POST_HOC_CHOICES = [
     "0.098 -> 0.140)",
     "issue 13: NGF's boundary conditions (the DEM's fluidity at both ends) were chosen in the issue's quick "
     "check after comparing zero-flux ends on test_interp (0.32 against 0.039); kept here as given",
+    "hybrid (stress_ngf): one fit at the default settings was seen on test_interp before the CV grid of "
+    "benchmarks/closure_hybrid.py was declared, and its post-hoc rows after the first choice's test numbers; "
+    "the CV choice (the default settings) did not change",
 ]
