@@ -5,7 +5,9 @@ PROFILES are profiles.nc files (each with its case.yaml beside it; they are resa
 the model's xi grid with the model's dataset conventions) or one dataset.nc (then
 ``--splits`` picks the cases, e.g. the test splits). For every profile and every model
 (the FNO, the pointwise MLP and each baseline fit stored in model.pt: mu_I_couette, mu_I,
-ngf_bc, ngf_v) it writes DIR/<case>.nc beside the DEM's own fields:
+ngf_bc, ngf_v; and, where granflow train left a hybrid model_stress_ngf.pt or
+model_stress_v_ngf.pt beside MODEL, its FNO and MLP as ``fno_<task>``, ``mlp_<task>``,
+granflow.closure_hybrid) it writes DIR/<case>.nc beside the DEM's own fields:
 
     I_<model>(xi)          predicted inertial number (10 ** predicted log10 I)
     gamma_dot_<model>(xi)  I sqrt(p / rho_p) / d  (the DEM's p, d = d_ref)
@@ -34,6 +36,7 @@ import torch
 import xarray as xr
 
 from granflow import baselines as bl
+from granflow import closure_hybrid as ch
 from granflow import ngf
 from granflow.atomic import atomic_path, write_text
 from granflow.errors import InputError
@@ -45,7 +48,6 @@ ALL_SPLITS = {"test_extrap": "none", "test_interp_fraction": 0.0, "val_fraction"
 
 def load(model_path: str | Path) -> dict:
     """The checkpoint of `granflow train` with its FNO (and MLP) rebuilt."""
-    from granflow.fno import FNO1d
     path = Path(model_path)
     if not path.is_file():
         raise InputError(f"model {path}: no such file")
@@ -55,12 +57,14 @@ def load(model_path: str | Path) -> dict:
             raise InputError(f"model {path}: not a granflow model.pt (no {key!r})")
     if ck["outputs"] != ["log10_I"]:
         raise InputError(f"model {path}: predicts {ck['outputs']}, `granflow predict` needs log10_I")
-    fno = FNO1d(**ck["model_config"])
+    fno = ch.build_fno(ck["model_config"])
     fno.load_state_dict(ck["state_dict"])
     fno.eval()
     ck["fno"] = fno
     if ck.get("mlp_state_dict") is not None:
         mlp = bl.PointwiseMLP(len(ck["inputs"]), 1, tuple(ck["mlp_hidden"]))
+        if ck.get("mlp_residual_channel") is not None:
+            mlp = ch.ResidualOnChannel(mlp, ck["mlp_residual_channel"], zero_init=False)
         mlp.load_state_dict(ck["mlp_state_dict"])
         mlp.eval()
         ck["mlp"] = mlp
@@ -101,12 +105,7 @@ def predict_log10_I(ds: xr.Dataset, ck: dict) -> dict:
     from granflow.train import Normaliser, field, prepare_inputs
     x_norm = Normaliser(**ck["normalisers"]["inputs"])
     y_norm = Normaliser(**ck["normalisers"]["outputs"])
-    x = prepare_inputs(ds, {"inputs": ck["inputs"]}, x_norm)
     out = {}
-    for name in ("fno", "mlp"):
-        if name in ck:
-            with torch.no_grad():
-                out[name] = y_norm.decode(ck[name](torch.tensor(x)).double().numpy())[:, 0]
     mu, I = field(ds, "mu"), field(ds, "I")
     fits = ck.get("baselines") or {}
     for name in bl.LOCAL_LAWS:
@@ -118,6 +117,16 @@ def predict_log10_I(ds: xr.Dataset, ck: dict) -> dict:
             f = fits[name]
             Ip = ngf.predict_cases(cases, mu_s=f["mu_s"], b=f["b"], A=f["A"], closure=closure)
             out[name] = ngf.log10_clipped(Ip, f["I_floor"])
+    hyb = ch.ngf_channel(ck["inputs"])
+    if hyb is not None:  # a hybrid model: the stored NGF fit's solution is an input channel
+        if hyb not in out:
+            raise InputError(f"model: inputs {ck['inputs']} need the {hyb} fit, which model.pt lacks")
+        ds = ch.with_ngf_channel(ds, hyb, out[hyb])
+    x = prepare_inputs(ds, {"inputs": ck["inputs"]}, x_norm)
+    for name in ("fno", "mlp"):
+        if name in ck:
+            with torch.no_grad():
+                out[name] = y_norm.decode(ck[name](torch.tensor(x)).double().numpy())[:, 0]
     return out
 
 
@@ -233,7 +242,7 @@ def plot(outs: list[xr.Dataset], models: list[str], path: Path) -> None:
     n = len(outs)
     fig, axes = plt.subplots(1, n, figsize=(2.6 * n, 3.6), squeeze=False)
     styles = {"fno": "C0-", "mlp": "C2:", "mu_I": "C3--", "mu_I_couette": "C4--", "ngf_bc": "C1-.",
-              "ngf_v": "C5-."}
+              "ngf_v": "C5-.", "fno_stress_ngf": "C6-", "fno_stress_v_ngf": "C7-"}
     for a, o in zip(axes[0], outs):
         zd = (o["z"].values - o["z"].values[0]) / o.attrs["d_ref"]
         a.plot(o["vx_dem"].values / o.attrs["U"], zd, "k-", lw=2.5, label="DEM")
@@ -256,6 +265,12 @@ def run(model_path, profiles: list[str], outdir, splits: list[str] | None = None
         if v not in ds:
             raise InputError(f"profiles {profiles[0]}...: no variable {v!r} (need a granflow dataset)")
     preds = predict_log10_I(ds, ck)
+    for task in ch.HYBRID_TASKS:  # hybrid closures trained beside MODEL (granflow train extra_tasks)
+        sib = Path(model_path).parent / f"model_{task}.pt"
+        if sib.is_file() and sib.resolve() != Path(model_path).resolve():
+            for name, L in predict_log10_I(ds, load(sib)).items():
+                if name in ("fno", "mlp"):
+                    preds[f"{name}_{task}"] = L
     outs, metrics = profile_results(ds, preds)
     outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
