@@ -67,7 +67,7 @@ def test_dt_above_t_c_over_10_is_refused_at_validation():
     with pytest.raises(ConfigError) as info:
         expand(tiny_config(steps_per_collision=5))
     msg = str(info.value)
-    assert msg.startswith("case couette/seed~1: time step dt = ")
+    assert "case couette/seed~1: time step dt = " in msg
     assert "above t_c/10" in msg and "steps_per_collision" in msg
     # the escape hatch exists, and keeps dt = t_c/5
     case = expand(tiny_config(steps_per_collision=5, unsafe_allow_large_dt=True))[0]

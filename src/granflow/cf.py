@@ -71,7 +71,11 @@ GEOMETRY = {
 TIME_UNITS = "s since 1970-01-01 00:00:00"
 TIME_CALENDAR = "proleptic_gregorian"
 MODELS = {"true": "DEM (coarse-grained LAMMPS profile)", "fno": "Fourier neural operator",
-          "mu_I": "local mu(I) rheology fit", "mlp": "pointwise MLP", "mean": "mean training profile"}
+          "mu_I": "local mu(I) law and below-yield floor fitted on train in log10 I",
+          "mu_I_couette": "local law calibrated on couette, below-yield floor fitted on train",
+          "ngf_bc": "nonlocal granular fluidity, DEM boundary fluidity",
+          "ngf_v": "nonlocal granular fluidity, closed by the velocity",
+          "mlp": "pointwise MLP", "mean": "mean training profile"}
 
 
 def _version() -> str:
@@ -202,10 +206,11 @@ def predictions(ds, outputs):
     ds["xi"].attrs.update(long_name="normalised depth (z - z_lo)/(z_hi - z_lo), cell centres", units="1")
     for o in outputs:
         units, long_name = table.get(o, ("1", o))
-        for model, what in MODELS.items():
-            name = f"{o}_{model}"
-            if name in ds:
-                ds[name].attrs.update(units=units, long_name=f"{long_name}: {what}")
+        prefix = f"{o}_"
+        for name in [v for v in ds.data_vars if str(v).startswith(prefix)]:
+            model = str(name)[len(prefix):]
+            what = MODELS.get(model, f"model {model}")
+            ds[name].attrs.update(units=units, long_name=f"{long_name}: {what}")
     for name, ln in (("split", "train | val | test_interp | test_extrap | excluded"),
                      ("flow", "flow kind"), ("case_name", "case name (study/parameters)")):
         if name in ds:
