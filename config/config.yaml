@@ -16,7 +16,8 @@ defaults:
 studies:
   - name: couette           # plane shear, no gravity: uniform stress, linear-ish velocity
     flow: couette
-    base: {P: 200, h_d: 14, t_prepare: 0.04, t_steady: 0.5, t_sample: 0.25}  # 0.25 s: V = 0.4 not steady
+    base: {P: 200, h_d: 14, t_prepare: 0.04, t_steady: 0.5, t_sample: 0.25,  # 0.25 s: V = 0.4 not steady
+           t_steady_max: 1.0}  # steady phase extended by t_sample until the steady test passes
     vary: {V: [0.05, 0.1, 0.2, 0.4]}
   - name: gravity_shear     # plate shear on a heavy bed: shear band, creep below
     flow: gravity_shear     # the only flow with a deep creeping zone: densest sweep, and a 1 s
