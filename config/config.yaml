@@ -16,8 +16,10 @@ defaults:
 studies:
   - name: couette           # plane shear, no gravity: uniform stress, linear-ish velocity
     flow: couette
-    base: {P: 200, h_d: 14, t_prepare: 0.04, t_steady: 0.5, t_sample: 0.25,  # 0.25 s: V = 0.4 not steady
-           t_steady_max: 1.0}  # steady phase extended by t_sample until the steady test passes
+    # t_steady 0.25 s: V = 0.4 not steady; t_steady_max: the steady phase grows by t_sample
+    # until the steady test passes (granflow.stationarity); t_sample 0.5 s: a 0.25 s window
+    # held 2.5-3.8 effective samples (tau_int 0.06-0.11 s), too few for the test to tell
+    base: {P: 200, h_d: 14, t_prepare: 0.04, t_steady: 0.5, t_sample: 0.5, t_steady_max: 1.0}
     vary: {V: [0.05, 0.1, 0.2, 0.4]}
   - name: gravity_shear     # plate shear on a heavy bed: shear band, creep below
     flow: gravity_shear     # the only flow with a deep creeping zone: densest sweep, and a 1 s

@@ -63,6 +63,7 @@ from granflow.closure_cv import cross_validate, cv_folds, grid_points, select_by
 from granflow.closure_data import Normaliser, field, prepare_inputs, resolved, stack  # noqa: F401
 from granflow.closure_fit import (fit_baselines, fit_operator, fit_predict, masked_rel_l2,  # noqa: F401
                                   predict, set_determinism)
+from granflow.closure_hybrid import ngf_channel
 from granflow.closure_io import load_model, save, save_model  # noqa: F401
 from granflow.closure_metrics import (CREEP_I, RESOLVED_SNR, goal_summary, split_metrics,  # noqa: F401
                                       zone_metrics)
@@ -200,6 +201,13 @@ def main(argv: list[str] | None = None) -> int:
     extra = resolve_config(cfg)["extra_tasks"] if resolve_config(cfg)["direction"] in ("inverse", "state") else []
     metrics["tasks"] = {metrics["task"]["direction"]: {"see": "top level"}}
     for task in extra:
+        needs = ngf_channel(TASKS[task][0])  # a hybrid task needs its NGF baseline fitted
+        if needs is not None and needs not in metrics.get("baselines", {}):
+            why = (f"its input needs the {needs} baseline, which was not fitted (no couette "
+                   "training case with flowing points)")
+            print(f"WARNING: train: task {task} skipped: {why}", file=sys.stderr)
+            metrics["tasks"][task] = {"skipped": why}
+            continue
         m_t, met_t, hist_t = train(ds, {**(cfg.get("train", cfg)), "direction": task, "inputs": None,
                                    "outputs": None})
         metrics["tasks"][task] = {k: met_t[k] for k in ("task", "metrics", "metrics_per_flow", "goal",
