@@ -40,3 +40,27 @@ def lmp_available():
     if shutil.which("lmp") is None:
         pytest.fail("lmp not found: `make test` installs Debian's lammps package")
     return True
+
+
+def snakemake(workdir: Path, configfile: Path, *extra: str, check: bool = True):
+    """Run the workflow in `workdir`; on failure (with check) the tail of its output."""
+    import subprocess
+    cmd = [str(VENV_BIN / "snakemake"), "--snakefile", str(ROOT / "Snakefile"),
+           "--directory", str(workdir), "--configfile", str(configfile), "--cores", "2", *extra]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if check and proc.returncode != 0:
+        raise AssertionError(f"snakemake failed:\n{proc.stdout[-4000:]}\n{proc.stderr[-6000:]}")
+    return proc
+
+
+SMOKE = ROOT / "config" / "smoke.yaml"
+
+
+@pytest.fixture(scope="session")
+def smoke_run(tmp_path_factory, lmp_available) -> Path:
+    """The work folder of ONE real smoke-sweep run (config/smoke.yaml), shared by every test
+    that reads a finished run (test_workflow, test_cf, test_page, test_contract): the
+    outputs are under `<work>/results`. Tests must not change them (copy first)."""
+    workdir = tmp_path_factory.mktemp("smoke")
+    snakemake(workdir, SMOKE)
+    return workdir

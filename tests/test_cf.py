@@ -1,4 +1,4 @@
-"""CF-1.11 on profiles.nc, dataset.nc and predictions.nc of a real small run (granflow.cf).
+"""CF-1.11 on profiles.nc, dataset.nc and predictions.nc of the shared real smoke run (granflow.cf).
 
 The IOOS compliance checker's cf:1.11 suite (PyPI compliance-checker) must report no
 error on any of the three, and no warning but one: it asks the bounds of a *scalar*
@@ -17,7 +17,6 @@ import pandas as pd
 import pytest
 import xarray as xr
 
-from outputs_run import small_run
 
 pytestmark = [pytest.mark.workflow,
               pytest.mark.filterwarnings("ignore:The ioos_sos checker is deprecated:DeprecationWarning")]
@@ -26,8 +25,9 @@ SCALAR_BOUNDS_WARNING = "Boundary variable time_bnds specified by time should ha
 
 
 @pytest.fixture(scope="module")
-def results(tmp_path_factory, lmp_available):
-    return small_run(tmp_path_factory)
+def results(smoke_run):
+    """results/ of the shared smoke run (conftest.smoke_run)."""
+    return smoke_run / "results"
 
 
 def cf_failures(path, tmp_path) -> dict[str, list[str]]:

@@ -1,6 +1,6 @@
 """results/index.html in a real headless browser (Debian's chromium; tests/browser/install.sh).
 
-The page of a real small run must load, show every figure it links (decoded, non-zero
+The page of the shared real smoke run must load, show every figure it links (decoded, non-zero
 natural size: the page's own script counts them on <body>), log nothing to the console,
 and leave a screenshot. A control page with a missing figure and a script error shows
 that the same reading catches both.
@@ -16,7 +16,6 @@ from pathlib import Path
 import pytest
 
 from granflow import page
-from outputs_run import small_run
 
 pytestmark = pytest.mark.workflow
 
@@ -52,8 +51,9 @@ def png_size(path: Path) -> tuple[int, int]:
 
 
 @pytest.fixture(scope="module")
-def results(tmp_path_factory, lmp_available):
-    return small_run(tmp_path_factory)
+def results(smoke_run):
+    """results/ of the shared smoke run (conftest.smoke_run)."""
+    return smoke_run / "results"
 
 
 def test_index_shows_every_figure(results, tmp_path):

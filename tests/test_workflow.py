@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import json
-import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -10,26 +9,15 @@ import pytest
 import xarray as xr
 import yaml
 
-from conftest import ROOT, tiny_config
+from conftest import ROOT, snakemake, tiny_config
 
 pytestmark = pytest.mark.workflow
 
 
-def snakemake(workdir: Path, configfile: Path, *extra: str, check: bool = True):
-    cmd = [str(ROOT / ".venv" / "bin" / "snakemake"), "--snakefile", str(ROOT / "Snakefile"),
-           "--directory", str(workdir), "--configfile", str(configfile), "--cores", "2",
-           *extra]
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    if check and proc.returncode != 0:
-        raise AssertionError(f"snakemake failed:\n{proc.stdout[-4000:]}\n{proc.stderr[-6000:]}")
-    return proc
-
-
 @pytest.fixture(scope="module")
-def smoke(tmp_path_factory, lmp_available):
-    workdir = tmp_path_factory.mktemp("smoke")
-    snakemake(workdir, ROOT / "config" / "smoke.yaml")
-    return workdir
+def smoke(smoke_run):
+    """The shared session run of config/smoke.yaml (conftest.smoke_run)."""
+    return smoke_run
 
 
 def test_smoke_outputs_follow_the_contract(smoke):
