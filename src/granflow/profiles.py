@@ -480,7 +480,8 @@ def plot_profiles(ds, path: str | Path, *, mu_s: float | None = None) -> None:
 
     vx and I also get a log-axis panel beside the linear one (the creeping zone decays
     over decades). The mu panel draws mu_s, dashed: `mu_s` if given (a couette
-    calibration), else Jop et al. (2006)'s 0.38; for a chute also tan(theta), dotted.
+    calibration), else the profile's own fit of mu = mu_s + b I on its points with
+    I > 1e-3; Jop et al. (2006)'s 0.38 for reference; for a chute also tan(theta), dotted.
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
@@ -517,13 +518,20 @@ def plot_profiles(ds, path: str | Path, *, mu_s: float | None = None) -> None:
             ax.fill_betweenx(z, lo, hi, color="C0", alpha=0.3, lw=0, label="± SEM")
         ax.grid(alpha=0.3)
         if name == "mu":
+            from granflow.baselines import JOP_2006, fit_linear_law
+
             if mu_s is not None:
                 ax.axvline(mu_s, color="k", ls="--", lw=1, label=f"mu_s = {mu_s:.3g} (couette calibration)")
-            else:
-                from granflow.baselines import JOP_2006
-
-                ax.axvline(JOP_2006["mu_s"], color="k", ls="--", lw=1,
-                           label=f"mu_s = {JOP_2006['mu_s']:.2f} (Jop et al. 2006)")
+            else:  # fitted on this profile: mu = mu_s + b I on its flowing points (I > 1e-3)
+                try:
+                    own = fit_linear_law(ds["mu"].values, ds["I"].values, I_min=1e-3)["mu_s"]
+                except ValueError:  # fewer than 3 flowing points
+                    own = None
+                if own is not None and 0.0 < own < 1.0:
+                    ax.axvline(own, color="k", ls="--", lw=1,
+                               label=f"mu_s = {own:.3g} (fit mu_s + b I, I > 1e-3)")
+            ax.axvline(JOP_2006["mu_s"], color="0.5", ls="-.", lw=1,
+                       label=f"mu_s = {JOP_2006['mu_s']:.2f} (Jop et al. 2006)")
             theta = a.get("parameters_theta")
             if str(a.get("flow", "")) == "chute" and theta is not None:
                 tan = math.tan(math.radians(float(theta)))
