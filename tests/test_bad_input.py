@@ -613,9 +613,11 @@ def test_simulate_killed_mid_run_leaves_no_run_record(tmp_path, lmp_available):
                             start_new_session=True)
     try:
         deadline = time.monotonic() + 120
+        # the flow run logs to checkpoint/log.<k>.lammps (log.lammps is assembled at the
+        # end): wait until lmp prints thermo rows of the flow there
         while proc.poll() is None and time.monotonic() < deadline:
-            log = folder / "log.lammps"
-            if log.exists() and "run" in log.read_text():
+            logs = list(folder.glob("checkpoint/log.*.lammps"))
+            if any("Step" in p.read_text(errors="replace") for p in logs):
                 break
             time.sleep(0.02)
         assert proc.poll() is None, "simulate ended before it could be killed"
