@@ -306,9 +306,10 @@ def test_time_limit_then_retry_resumes(slurm, tmp_path):
     from granflow.render import restart_every
     from granflow.sweep import expand, write_case_yaml
 
-    # about 3.5 min of lmp alone on this machine (4e6 atom-steps/s), well past the time
-    # limit's 60-90 s; a restart file every ~4 s of it
-    cfg = tiny_config(t_prepare=0.02, t_steady=7.5, t_sample=4.5, n_snapshots=10,
+    # about 2.5 min of lmp alone on a quiet machine (74 s for t_steady 7.5 s, which a quiet
+    # CI machine finished inside the time limit's 60-90 s), several minutes under load;
+    # a restart file every few seconds of it
+    cfg = tiny_config(t_prepare=0.02, t_steady=15.0, t_sample=4.5, n_snapshots=10,
                       restart_every_s=0.08)
     case = [c for c in expand(cfg) if c.study == "couette"][0]
     write_case_yaml(case, tmp_path / "case" / "case.yaml")

@@ -415,7 +415,7 @@ def simulate_case(case, workdir: str | Path, *, outputs: list[str], lmp: str | N
                                  else float("nan")),
             "capped": last.get("verdict") == "unsteady",
             "chunks": control["chunks"]}
-    shutil.rmtree(ck, ignore_errors=True)
+    # checkpoint/ stays until run.yaml is written (main): a kill before that resumes
     return summary, thermo
 
 
@@ -476,6 +476,8 @@ def main(argv: list[str]) -> int:
     with atomic_path(workdir / "thermo.parquet") as tmp:
         thermo.to_parquet(tmp, index=False)
     write_text(workdir / "run.yaml", yaml.safe_dump(summary, sort_keys=False))
+    # only now is the run recorded: a kill before this line resumes from checkpoint/
+    shutil.rmtree(workdir / CHECKPOINT_DIR, ignore_errors=True)
     worst = max(check["pairs"].values(), key=lambda f: f["energy_error"])
     resumed = [s["start_step"] for s in summary["segments"] if s["restart"]]
     print(f"{case.name}: {summary['steps']} steps in {summary['wall_s']:.1f} s, "
