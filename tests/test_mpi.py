@@ -135,8 +135,10 @@ def test_killed_run_resumes_from_its_last_restart(tmp_path, uninterrupted, phase
     first, second = run["segments"]
     resumed = second["start_step"]
     assert first["start_step"] == 0 and second["restart"] == f"restart.{resumed}"
-    assert start < resumed <= killed_at and resumed % every == 0
-    assert killed_at - resumed <= every
+    assert start < resumed and resumed % every == 0
+    # killed_at is the last thermo row the log shows; lmp may have written a restart file a
+    # few steps past it before the kill landed (a fast machine): within one interval
+    assert abs(killed_at - resumed) <= every
     assert run["steps"] == ends["sample"] == ref_run["steps"]
     assert run["steps"] < run["steps_computed"] <= run["steps"] + every
     print(f"killed at step {killed_at} ({phase}), resumed at {resumed}, interval {every}, "
@@ -210,7 +212,8 @@ def test_killed_steady_control_resumes_with_its_decisions(tmp_path, lmp_availabl
     run = yaml.safe_load((folder / "run.yaml").read_text())
     assert [s["start_step"] for s in run["segments"]][:3] == [
         0, phase_ends(case)["steady"], phase_ends(case, chunk)["steady"]]
-    assert any(s["restart"] and start < s["start_step"] <= killed_at for s in run["segments"])
+    assert any(s["restart"] and start < s["start_step"] <= killed_at + restart_every(case)
+               for s in run["segments"])  # the log's last row may lag the restart file
     ctl, ref = run["steady_control"], ref_run["steady_control"]
     # decisions taken before the kill are kept as taken (the same rows as uninterrupted);
     # later ones are judged on the resumed run (statistically, not bitwise, the same)
