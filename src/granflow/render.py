@@ -24,7 +24,7 @@ from typing import Any
 
 import jinja2
 
-from .sweep import Case
+from .sweep import Case, chute_base_sites
 
 MAX_OVERLAP_D = 0.05
 INITIAL_OVERLAP_D = 0.01
@@ -84,7 +84,7 @@ def context(case: Case, *, particle_dump: str = "particles.dump",
     p = case.parameters
     dv = case.derived
     g = dv["geometry"]
-    d_max = p["d"] * (p["size_ratio"] if case.flow == "bidisperse_shear" else 1.0)
+    d_max = g["d_max"]
     height = g["z_fill_last"] - g["z_base"]
     v_scale = max(p.get("V", 0.0), math.sqrt(p.get("g", 0.0) * height),
                   math.sqrt(dv["p_ref"] / p["rho_p"]))
@@ -98,6 +98,8 @@ def context(case: Case, *, particle_dump: str = "particles.dump",
         "p": p,
         "dv": dv,
         "g": g,
+        "base_sites": (chute_base_sites(g["lx"], g["ly"], p, g["z_base"])
+                       if case.flow == "chute" else ()),
         "d_max": d_max,
         "thermo_every": thermo_every,
         "ke_limit": KE_BLOWUP_FACTOR * 0.5 * m_max * v_scale**2,

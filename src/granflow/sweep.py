@@ -31,7 +31,7 @@ from typing import Any
 
 import yaml
 
-from granflow import settings
+from granflow import basepack, settings
 from granflow.errors import InputError
 from granflow.settings import ConfigError
 from granflow.rheology import JOP_2006
@@ -117,9 +117,13 @@ def _fmt(value: Any) -> str:
 
 
 def masses(flow: str, p: dict[str, Any]) -> dict[str, float]:
-    """Grain masses (kg): small (and base/plate, same diameter), large if bidisperse."""
+    """Grain masses (kg): small (and base/plate, same diameter), large if bidisperse,
+    lightest if polydisperse (diameter d (1 - polydispersity))."""
     m_small = p["rho_p"] * math.pi * p["d"] ** 3 / 6.0
     out = {"small": m_small}
+    w = p.get("polydispersity") or 0.0
+    if w:
+        out["lightest"] = m_small * (1.0 - w) ** 3
     if flow == "bidisperse_shear":
         out["large"] = m_small * p["size_ratio"] ** 3
     return out
@@ -154,10 +158,14 @@ def geometry(flow: str, p: dict[str, Any]) -> dict[str, Any]:
     count divides the periodic lengths exactly, jittered by less than (a - d_max)/2 in
     each direction, so no two grains overlap, across the periodic boundary included.
     The base (and the plate) is one square layer of grains of diameter d, spacing
-    >= d, jittered in z by +-roughness*d.
+    >= d, jittered in z by +-roughness*d; the chute's base is amorphous instead, a
+    saturated random sequential adsorption layer in the same z range
+    (granflow.basepack: a square lattice orders the monodisperse bed into layers that
+    slide and accelerate).
     """
     d = p["d"]
-    d_max = d * p.get("size_ratio", 1.0) if flow == "bidisperse_shear" else d
+    w = p.get("polydispersity") or 0.0
+    d_max = d * p.get("size_ratio", 1.0) if flow == "bidisperse_shear" else d * (1.0 + w)
     a = 1.1 * d_max
     nx = max(2, round(p["lx_d"] * d / a))
     ny = max(2, round(p["ly_d"] * d / a))
@@ -168,7 +176,7 @@ def geometry(flow: str, p: dict[str, Any]) -> dict[str, Any]:
         f = p["fraction_large"]
         v_mean = v_small * ((1 - f) + f * p["size_ratio"] ** 3)
     else:
-        v_mean = v_small
+        v_mean = v_small * (1.0 + w * w)  # <(1 + w u)^3> for u uniform in [-1, 1]
     n_target = PHI_0 * lx * ly * p["h_d"] * d / v_mean
     nz = max(2, math.ceil(n_target / (nx * ny)))
     rough = p["roughness"] * d
@@ -178,8 +186,13 @@ def geometry(flow: str, p: dict[str, Any]) -> dict[str, Any]:
     z_top_centre = z1 + (nz - 1) * a
     z_plate = z_top_centre + 0.5 * d_max + gap + rough + 0.5 * d
     lz = (z_plate if flow in PLATE_FLOWS else z_top_centre) + 2.0 * d + 2 * rough
+    n_base = nbx * nby
+    if flow == "chute":
+        n_base = len(chute_base_sites(lx, ly, p, z_base))
     return {
         "lattice_spacing": a,
+        "d_max": d_max,
+        "d_pair_min": d * (1.0 - w),  # closest two grains of the overlap monitor's group touch
         "jitter": 0.45 * (a - d_max),
         "nx": nx, "ny": ny, "nz": nz,
         "lx": lx, "ly": ly, "lz": lz,
@@ -188,9 +201,15 @@ def geometry(flow: str, p: dict[str, Any]) -> dict[str, Any]:
         "z_base": z_base, "z_fill_first": z1, "z_fill_last": z_top_centre,
         "z_plate": z_plate,
         "n_flow": nx * ny * nz,
-        "n_base": nbx * nby,
+        "n_base": n_base,
         "n_plate": nbx * nby if flow in PLATE_FLOWS else 0,
     }
+
+
+def chute_base_sites(lx: float, ly: float, p: dict[str, Any],
+                     z_base: float) -> tuple[tuple[float, float, float], ...]:
+    """Centres of the chute's amorphous base (granflow.basepack, seeded by the case)."""
+    return basepack.rsa_layer(lx, ly, p["d"], z_base, p["roughness"], 1000 + int(p["seed"]))
 
 
 JOP_MU_S, JOP_MU_2, JOP_I_0 = (JOP_2006[k] for k in ("mu_s", "mu_2", "I_0"))  # granflow.rheology
@@ -219,11 +238,15 @@ def derive(flow: str, p: dict[str, Any], where: str = "") -> dict[str, Any]:
     p_ref = reference_pressure(flow, p)
     kn = p["kn"] if p.get("kn") else p["kappa"] * p_ref * p["d"]
     kappa = kn / (p_ref * p["d"])
-    m_light = m["small"]
-    m_eff = m_light * m_light / (m_light + m_light)
-    gamma_n = gamma_n_for_restitution(kn, m_eff, p["restitution"])
+    # restitution is that of two grains of diameter d; with polydispersity the time step
+    # resolves the lightest pair (diameter d (1 - polydispersity)), whose e is a little lower
+    gamma_n = gamma_n_for_restitution(kn, m["small"] / 2.0, p["restitution"])
+    m_light = m.get("lightest", m["small"])
+    m_eff = m_light / 2.0
     t_c = collision_time(kn, m_eff, gamma_n)
     e_pairs = {"small-small": p["restitution"]}
+    if "lightest" in m:
+        e_pairs["lightest"] = math.exp(-gamma_n * t_c / 2.0)
     if "large" in m:
         for name, (mi, mj) in {"small-large": (m["small"], m["large"]),
                                "large-large": (m["large"], m["large"])}.items():

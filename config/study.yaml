@@ -1,0 +1,58 @@
+# granflow study sweep (issue 12): the closure's training set. 53 parameter points x 3 seeds
+# = 159 cases; each point's seeds are pooled into one ensemble profile (rule ensemble), which
+# the dataset uses. Sizes and windows are the default sweep's (docs/convergence.md), with the
+# steady control (t_steady_max) on every flow. Run:
+#   snakemake --cores 2 --configfile config/study.yaml          (2 cores: see docs/study.md)
+#   snakemake --profile profiles/slurm --configfile config/study.yaml
+# Results go to results/study (run folders are not committed; docs/study.md and
+# docs/closure_study/ hold the dataset summary, metrics and figures).
+results: results/study
+
+defaults:
+  kappa: 2000
+  steps_per_collision: 10
+  restitution: 0.9
+  mu: 0.5
+  lx_d: 10
+  ly_d: 8
+  n_snapshots: 100
+
+studies:
+  - name: couette           # homogeneous shear: I from 0.006 to 0.14 (V x P)
+    flow: couette
+    base: {h_d: 14, t_prepare: 0.04, t_steady: 0.5, t_sample: 0.5, t_steady_max: 1.0}
+    vary: {V: [0.05, 0.1, 0.2, 0.4], P: [100, 200, 400]}
+    seeds: [1, 2, 3]
+  - name: gravity_shear     # the deep creeping zone: the densest grid; P sets the ratio of
+    flow: gravity_shear     # the bed's weight to the plate load (rho g h / P = 0.7 - 5.3)
+    base: {h_d: 18, t_prepare: 0.06, t_steady: 0.25, t_sample: 1.0, n_snapshots: 400, t_steady_max: 0.75}
+    vary: {V: [0.05, 0.1, 0.15, 0.2, 0.3, 0.4], P: [50, 100, 200, 400]}
+    seeds: [1, 2, 3]
+  - name: chute             # polydisperse (d +- 20 %) on an amorphous base: a monodisperse bed
+    flow: chute             # orders into layers and accelerates (docs/study.md); two depths
+    base: {polydispersity: 0.2, t_prepare: 0.05, t_steady: 1.5, t_steady_max: 3.0, t_sample: 1.0}
+    vary: {h_d: [14, 20], theta: [21.5, 22.5, 23.5, 24.5]}
+    seeds: [1, 2, 3]
+  - name: bidisperse        # gravity shear of a mixture: size ratio x number fraction of large
+    flow: bidisperse_shear
+    base: {P: 100, V: 0.2, h_d: 14, lx_d: 14, ly_d: 12, kappa: 10000, t_prepare: 0.06,
+           t_steady: 0.5, t_sample: 0.25}
+    vary: {size_ratio: [1.25, 1.5, 2.0], fraction_large: [0.25, 0.5, 0.75]}
+    seeds: [1, 2, 3]
+
+coarse_grain: {kernel: gaussian, width_d: 1.0, stress: virial, weighting: point, n_blocks: 5}
+
+dataset:
+  n_xi: 32
+  wall_layer_d: 2.0
+  seed: 0
+  arrested_I: 1.0e-4
+  split: {val_fraction: 0.15}   # held out by parameter point (seeds pooled), never by seed
+
+train:                          # the default sweep's settings, chosen by CV there (not here)
+  width: 8
+  modes: 6
+  n_layers: 2
+  loss_min_snr: 1.0
+  num_threads: 1
+resolution_study: false
