@@ -31,7 +31,7 @@ studies:
   - name: chute             # polydisperse (d +- 20 %) on an amorphous base: a monodisperse bed
     flow: chute             # orders into layers and accelerates (docs/study.md); two depths
     base: {polydispersity: 0.2, t_prepare: 0.05, t_steady: 1.5, t_steady_max: 3.0, t_sample: 1.0}
-    vary: {h_d: [14, 20], theta: [21.5, 22.5, 23.5, 24.5]}
+    vary: {h_d: [14, 20], theta: [22, 23, 24, 25]}  # 21.5 at h_d 14: one seed arrested, one creeping up (first try)
     seeds: [1, 2, 3]
   - name: bidisperse        # gravity shear of a mixture: size ratio x number fraction of large
     flow: bidisperse_shear

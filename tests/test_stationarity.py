@@ -69,8 +69,28 @@ def test_short_windows_keep_their_false_alarm_rate():
     t = np.arange(65.0)
     res = [st.drift_test(t, ar1(0.5, 65, rng)) for _ in range(400)]
     passed = np.mean([r["passed"] for r in res])
-    assert passed >= 0.89  # Sokal's window alone: ~0.83
+    assert passed >= 0.91  # Sokal's window alone: ~0.83; a fixed 2 SEM: ~0.92
     assert np.median([r["statistical_inefficiency"] for r in res]) == pytest.approx(3, rel=0.35)
+
+
+def test_critical_value_is_a_bonferroni_student_t():
+    from scipy.stats import t as student_t
+    assert st.critical_sigmas(10.0, 2) == pytest.approx(student_t.ppf(1 - 0.0125, 8))
+    assert st.critical_sigmas(1e6, 2) == pytest.approx(2.2414, abs=1e-3)  # normal limit
+    assert st.critical_sigmas(1e6, 1) == pytest.approx(1.9600, abs=1e-3)
+
+
+def test_a_case_verdict_keeps_five_percent_false_alarms():
+    """Two stationary series tested together (ke_flow, vx_flow: 65 rows, tau 3): the verdict
+    says steady in ~95 % of replicas; a fixed 2 SEM per series said so in ~85 %."""
+    rng = np.random.default_rng(21)
+    verdicts, fixed = [], []
+    for _ in range(400):
+        ke, vx = 1.0 + 0.05 * ar1(0.5, 65, rng), 0.1 + 0.005 * ar1(0.5, 65, rng)
+        verdicts.append(st.assess_phase(thermo(ke, vx), "chute")["verdict"] == "steady")
+        fixed.append(st.assess_phase(thermo(ke, vx), "chute", n_sigma=2.0)["verdict"] == "steady")
+    assert np.mean(verdicts) >= 0.90  # nominal 0.95; sampling sd 0.011
+    assert np.mean(fixed) < np.mean(verdicts) - 0.03
 
 
 def test_known_linear_drift_is_found():

@@ -24,8 +24,16 @@ the change of the series over the window. Its standard error comes from the resi
 SEM(drift) = (t_last - t_first) sqrt(g_r s_r^2 / sum (t - t_mean)^2), with s_r^2 the
 residual variance and g_r the statistical inefficiency of the residuals (detrended, so that
 a trend does not masquerade as a long correlation and widen its own error bar). The
-series passes when |drift| <= n_sigma SEM(drift) (n_sigma = 2). The mean's SEM is
-std(x) sqrt(g_r / N).
+series passes when |drift| <= c SEM(drift). The critical value c holds the false-alarm
+rate of the whole verdict at ALPHA = 5 %: a Student t quantile for the n_eff - 2 degrees
+of freedom the error bar is estimated from, Bonferroni over the m tested series,
+
+    c = t_{1 - ALPHA / (2 m)}(max(n_eff - 2, 1))     (m = 2, n_eff = 10: 2.75; n_eff -> inf: 2.24)
+
+A fixed 2 SEM (session 3) fails a stationary AR(1) window of 65 rows 7 % of the time per
+series, 13 % per case with two series; measured on the study sweep, 1 in 5 plate-flow
+seeds were flagged at 2.0-3.0 SEM while their replicas passed. `n_sigma` overrides c.
+The mean's SEM is std(x) sqrt(g_r / N).
 
 Verdict of a window (`assess_phase`)
 ------------------------------------
@@ -41,7 +49,7 @@ their ke and velocity are steady). Verdicts:
                arrest_ratio (1e-3) of `ke_ref` (default: the largest ke_flow of the
                window's first tenth), or |mean vx_flow| there is below arrest_ratio_v
                (1e-2) of `v_ref` (when given: the plate speed V, or sqrt(g d) on a chute)
-    unsteady   a tested series drifts by more than n_sigma SEM over the window, or the
+    unsteady   a tested series drifts by more than c SEM over the window, or the
                window has fewer than `min_samples` (20) rows or fewer than `min_n_eff`
                (4) effective samples (too short to tell)
     steady     otherwise
@@ -61,7 +69,7 @@ import pandas as pd
 from .errors import InputError
 
 SOKAL_C = 5.0
-N_SIGMA = 2.0
+ALPHA = 0.05  # false-alarm rate of a case's verdict (all tested series together)
 ARREST_RATIO = 1e-3
 ARREST_RATIO_V = 1e-2
 MIN_SAMPLES = 20
@@ -142,10 +150,20 @@ def effective_samples(x: np.ndarray) -> float:
     return len(np.asarray(x)) / statistical_inefficiency(x)
 
 
-def drift_test(t: np.ndarray, x: np.ndarray, n_sigma: float = N_SIGMA,
-               g: float | None = None) -> dict:
+def critical_sigmas(n_eff: float, n_tests: int = 1, alpha: float = ALPHA) -> float:
+    """c of the drift test: t_{1 - alpha/(2 n_tests)}(max(n_eff - 2, 1)) (module doc)."""
+    from scipy.stats import t as student_t
+
+    return float(student_t.ppf(1.0 - alpha / (2.0 * max(int(n_tests), 1)),
+                               max(float(n_eff) - 2.0, 1.0)))
+
+
+def drift_test(t: np.ndarray, x: np.ndarray, n_sigma: float | None = None,
+               g: float | None = None, n_tests: int = 1, alpha: float = ALPHA) -> dict:
     """Linear drift of x(t) over the window and its SEM from the residuals' tau_int
-    (`g`: a statistical inefficiency known from elsewhere, instead of the residuals')."""
+    (`g`: a statistical inefficiency known from elsewhere, instead of the residuals').
+    Passes when |drift| <= c SEM(drift): c = `n_sigma`, or critical_sigmas(n_eff,
+    n_tests, alpha) when it is None."""
     t = np.asarray(t, dtype=float)
     x = np.asarray(x, dtype=float)
     n = len(x)
@@ -164,13 +182,14 @@ def drift_test(t: np.ndarray, x: np.ndarray, n_sigma: float = N_SIGMA,
     sem_drift = span * math.sqrt(g * s2 / sxx)
     mean = float(x.mean())
     sem_mean = float(np.std(x, ddof=1) * math.sqrt(g / n))
-    passed = bool(abs(drift) <= n_sigma * sem_drift) if sem_drift > 0 else bool(drift == 0)
+    c = critical_sigmas(n / g, n_tests, alpha) if n_sigma is None else float(n_sigma)
+    passed = bool(abs(drift) <= c * sem_drift) if sem_drift > 0 else bool(drift == 0)
     return {"mean": mean, "sem": sem_mean, "drift": float(drift), "drift_sem": float(sem_drift),
             "drift_sigmas": float(abs(drift) / sem_drift) if sem_drift > 0 else
             (0.0 if drift == 0 else float("inf")),
             "relative_drift": float(drift / mean) if mean else float("nan"),
             "statistical_inefficiency": float(g), "n_eff": float(n / g), "n": int(n),
-            "passed": passed}
+            "critical_sigmas": c, "passed": passed}
 
 
 MONITORED = ("z_plate",)
@@ -194,7 +213,7 @@ def tested_series(thermo: pd.DataFrame, flow: str) -> list[str]:
 
 
 def assess_phase(thermo: pd.DataFrame, flow: str, *, v_ref: float | None = None,
-                 ke_ref: float | None = None, n_sigma: float = N_SIGMA,
+                 ke_ref: float | None = None, n_sigma: float | None = None,
                  arrest_ratio: float = ARREST_RATIO, arrest_ratio_v: float = ARREST_RATIO_V,
                  min_samples: int = MIN_SAMPLES, min_n_eff: float = MIN_N_EFF,
                  g: dict[str, float] | None = None) -> dict:
@@ -224,9 +243,11 @@ def assess_phase(thermo: pd.DataFrame, flow: str, *, v_ref: float | None = None,
     ke_end = float(np.mean(ke[-tenth:]))
     vx_end = float(np.mean(vx[-tenth:]))
     out.update(ke_start=ke_start, ke_end=ke_end, vx_end=vx_end)
-    for name in tested_series(th, flow):
+    names = tested_series(th, flow)
+    n_tests = sum(name not in MONITORED for name in names)
+    for name in names:
         out["series"][name] = drift_test(t, th[name].to_numpy(dtype=float), n_sigma,
-                                         None if g is None else g.get(name))
+                                         None if g is None else g.get(name), n_tests=n_tests)
         out["series"][name]["tested"] = name not in MONITORED
     tested = [k for k, s in out["series"].items() if s["tested"]]
     if tested:
@@ -245,7 +266,8 @@ def assess_phase(thermo: pd.DataFrame, flow: str, *, v_ref: float | None = None,
     if failed:
         out["reason"] = "; ".join(
             f"{k} drifts {s['drift']:+.3g} ({s['relative_drift']:+.2g} of its mean, "
-            f"{s['drift_sigmas']:.1f} SEM) over {out['window_s']:.3g} s" for k, s in
+            f"{s['drift_sigmas']:.1f} SEM > {s['critical_sigmas']:.2g}) over "
+            f"{out['window_s']:.3g} s" for k, s in
             ((k, out["series"][k]) for k in failed))
         return out
     if out["series"] and out["n_eff"] < min_n_eff:
@@ -253,8 +275,9 @@ def assess_phase(thermo: pd.DataFrame, flow: str, *, v_ref: float | None = None,
                          f"({out['tau_series']}: g = {out['statistical_inefficiency']:.3g} of "
                          f"{n} rows; need {min_n_eff:g}): too short to tell")
         return out
-    out.update(verdict="steady", reason="no drift beyond "
-               f"{n_sigma:g} SEM in {', '.join(tested) or 'any series'}")
+    crit = ", ".join(f"{k} {out['series'][k]['critical_sigmas']:.2g}" for k in tested)
+    out.update(verdict="steady", reason=f"no drift beyond its critical SEM multiple ({crit})"
+               if tested else "no drift in any series")
     return out
 
 
@@ -313,17 +336,18 @@ def steady_record(thermo: pd.DataFrame, case: dict, *, sample_phase: str = "samp
     v_ref = velocity_scale(case)
     res = assess_phase(sample, flow, v_ref=v_ref, ke_ref=ke_ref)
     rec = {"verdict": res["verdict"], "reason": res["reason"],
-           "test": f"drift within {N_SIGMA:g} SEM (from tau_int) of ke_flow and vx_flow over "
-                   "the sampling window; arrested below "
+           "test": "drift of ke_flow and vx_flow over the sampling window within c SEM (from "
+                   f"tau_int; c: Student t, {ALPHA:g} false alarms per case, Bonferroni over "
+                   "the series); arrested below "
                    f"{ARREST_RATIO:g} ke_ref or {ARREST_RATIO_V:g} v_ref",
            "statistical_inefficiency": res["statistical_inefficiency"], "n_eff": res["n_eff"],
            "tau_int_s": res["tau_int_s"], "n_samples": res["n_samples"],
            "window_s": res["window_s"], "ke_ref": ke_ref,
            "v_ref": float("nan") if v_ref is None else v_ref,
            "time_to_steady_s": float("nan"), "t_steady_s": float("nan"),
-           "series": {k: {f: _plain(s[f]) for f in ("mean", "sem", "drift", "drift_sem",
-                                                    "relative_drift", "statistical_inefficiency",
-                                                    "tested", "passed")}
+           "series": {k: {f: _plain(s[f]) for f in (
+               "mean", "sem", "drift", "drift_sem", "relative_drift", "statistical_inefficiency",
+               "critical_sigmas", "tested", "passed")}
                       for k, s in res["series"].items()}}
     if res["verdict"] == "steady" and not after.empty:
         t = after["time"].to_numpy(dtype=float)
