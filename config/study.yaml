@@ -49,10 +49,13 @@ dataset:
   arrested_I: 1.0e-4
   split: {val_fraction: 0.15}   # held out by parameter point (seeds pooled), never by seed
 
-train:                          # the default sweep's settings, chosen by CV there (not here)
-  width: 8
-  modes: 6
+train:                          # width and modes chosen per task by 5-fold CV over the training
+  width: 8                      # points only (granflow.closure_cv; test splits never seen);
+  modes: 6                      # the rest as the default sweep's (CV there, session 2)
   n_layers: 2
   loss_min_snr: 1.0
   num_threads: 1
+  cv_folds: 5
+  cv_grid: {width: [8, 16], modes: [6, 12]}
+  cv_metric: rel_l2
 resolution_study: false
