@@ -30,6 +30,7 @@ import numpy as np
 import xarray as xr
 
 from granflow import dataset as gd
+from granflow.caserecord import Case
 from granflow import train as gt
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -90,7 +91,7 @@ def load(extra: str | None, path: str | None = None) -> xr.Dataset:
     names = {str(n): str(s) for n, s in zip(ds["case_name"].values, ds["split"].values)}
     assign = dict(names)
     for r in new:
-        assign[str(gd.load_case_yaml(r / "case.yaml")["case"])] = "train"
+        assign[Case.from_yaml(r / "case.yaml").name] = "train"
     allr = runs + new
     return gd.build_dataset([str(r / "profiles.nc") for r in allr], [str(r / "case.yaml") for r in allr],
                             n_xi=int(ds.attrs["n_xi"]), wall_layer_d=float(ds.attrs["wall_layer_d"]),

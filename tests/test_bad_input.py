@@ -363,7 +363,7 @@ def _case_yaml(tmp_path, n_snapshots, stress="virial", steps=None) -> Path:
     if steps is not None:
         derived.update(steps=steps, sample_every=50)
     case.write_text(yaml.safe_dump({
-        "case": "t/x", "flow": "gravity_shear",
+        "case": "t/x", "study": "t", "flow": "gravity_shear", "seed": 1,
         "parameters": {"rho_p": 2500.0, "n_snapshots": n_snapshots},
         "derived": derived, "coarse_grain": {"stress": stress}}))
     return case

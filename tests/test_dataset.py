@@ -106,8 +106,9 @@ def write_sweep(tmp: Path, cases=None, **kw) -> tuple[list[str], list[str]]:
         ds.attrs["case"] = name
         ds.to_netcdf(folder / "profiles.nc")
         with open(folder / "case.yaml", "w") as fh:
-            yaml.safe_dump({"case": name, "study": c["study"], "flow": c["flow"], "parameters": par,
-                            "derived": {"kappa": KN / (c["P"] * D), "gravity": [0, 0, -G]}}, fh)
+            yaml.safe_dump({"case": name, "study": c["study"], "flow": c["flow"], "seed": c["seed"],
+                            "parameters": par, "derived": {"kn": KN, "kappa": KN / (c["P"] * D),
+                                                           "gravity": [0, 0, -G]}}, fh)
         (folder / "bench.tsv").write_text("s\th:m:s\tmax_rss\n12.5\t0:00:12\t100\n")
         profs.append(str(folder / "profiles.nc"))
         yamls.append(str(folder / "case.yaml"))

@@ -102,16 +102,19 @@ def test_dataset_uses_the_ensembles(seeds3):
 def test_replace_members_names_a_missing_member(tmp_path):
     for name in ("a/V~1_seed~1", "a/V~1_seed~2"):
         (tmp_path / name).mkdir(parents=True)
-        (tmp_path / name / "case.yaml").write_text(yaml.safe_dump({"case": name}))
+        (tmp_path / name / "case.yaml").write_text(yaml.safe_dump(
+            {"case": name, "study": "a", "flow": "couette", "seed": int(name[-1]),
+             "parameters": {}, "derived": {}}))
     ens = tmp_path / "ensembles" / "a" / "V~1"
     ens.mkdir(parents=True)
-    (ens / "case.yaml").write_text(yaml.safe_dump({"case": "a/V~1",
+    point = {"case": "a/V~1", "study": "a", "flow": "couette", "parameters": {}, "derived": {}}
+    (ens / "case.yaml").write_text(yaml.safe_dump({**point,
                                                    "members": ["a/V~1_seed~1", "a/V~1_seed~3"]}))
     cases = [str(tmp_path / n / "case.yaml") for n in ("a/V~1_seed~1", "a/V~1_seed~2")]
     profs = [c.replace("case.yaml", "profiles.nc") for c in cases]
     with pytest.raises(InputError, match=r"member\(s\) \['a/V~1_seed~3'\] are not among"):
         ensemble.replace_members(profs, cases, [str(ens / "profiles.nc")])
-    (ens / "case.yaml").write_text(yaml.safe_dump({"case": "a/V~1",
+    (ens / "case.yaml").write_text(yaml.safe_dump({**point,
                                                    "members": ["a/V~1_seed~1", "a/V~1_seed~2"]}))
     p, c, b = ensemble.replace_members(profs, cases, [str(ens / "profiles.nc")], ["w1", "w2"])
     assert p == [str(ens / "profiles.nc")] and c == [str(ens / "case.yaml")] and b == [["w1", "w2"]]

@@ -431,10 +431,13 @@ def test_contacts_missing_step_or_id(tmp_path):
 
 def test_cli_with_case_yaml(run_dir, tmp_path, capsys):
     case = tmp_path / "case.yaml"
-    case.write_text("case: test/x\nflow: gravity_shear\nparameters: {rho_p: 2500.0}\n"
-                    "derived:\n  dt: 1.0e-6\n  gravity: [0.0, 0.0, -9.81]\n"
-                    "  frozen_types: [3]\n  lammps_version: \"29 Sep 2021 - Update 2\"\n")
+    case.write_text("case: test/x\nstudy: test\nflow: gravity_shear\nseed: 1\n"
+                    "parameters: {rho_p: 2500.0}\n"
+                    "derived:\n  dt: 1.0e-6\n  gravity: [0.0, 0.0, -9.81]\n  frozen_types: [3]\n")
+    run = tmp_path / "run.yaml"  # granflow simulate records the version of the lmp that ran
+    run.write_text("case: test/x\nlammps_version: 29 Sep 2021 - Update 2\n")
     rc = main([str(run_dir / "p2.dump"), "-o", str(tmp_path / "p.parquet"), "--case", str(case),
+               "--run", str(run),
                "--contacts", str(run_dir / "c.dump"), "--contacts-out",
                str(tmp_path / "c.parquet")])
     assert rc == 0

@@ -181,7 +181,8 @@ def test_steady_record_time_to_steady():
 def test_case_steady_prefers_run_yaml(tmp_path):
     import yaml
 
-    case = {"case": "couette/V~0.1_seed~1", "flow": "couette", "parameters": {"V": 0.1}}
+    case = {"case": "couette/V~0.1_seed~1", "study": "couette", "flow": "couette", "seed": 1,
+            "parameters": {"V": 0.1}, "derived": {}}
     (tmp_path / "case.yaml").write_text(yaml.safe_dump(case))
     assert st.case_steady(tmp_path) is None  # nothing run yet
     relaxing_thermo().to_parquet(tmp_path / "thermo.parquet")

@@ -146,7 +146,7 @@ def profiles(ds):
             _field(ds[name], units, long_name, mean_over_time=True)
             _link_sem(ds, name, f"{nb} contiguous blocks of the sampling window")
     case = str(a.get("case", "")).strip()
-    lammps = str(a.get("derived_lammps_version", "")).strip()
+    lammps = str(a.get("lammps_version", "")).strip()  # the lmp that ran (run.yaml)
     _globals(ds, title=" ".join(["granflow steady depth profiles", case]).strip(),
              source=(f"LAMMPS{' ' + lammps if lammps else ''} DEM (gran/hooke/history), coarse-grained by "
                      f"granflow {_version()} ({a.get('kernel')} kernel, {a.get('stress_method')} stress)"),

@@ -29,9 +29,9 @@ from pathlib import Path
 
 import numpy as np
 import xarray as xr
-import yaml
 
 from granflow.atomic import atomic_path
+from granflow.caserecord import Case
 from granflow.stationarity import case_steady
 
 
@@ -90,13 +90,13 @@ def bagnold(ds: xr.Dataset, mask: np.ndarray, d: float) -> dict:
 
 
 def check_case(profile_path: str | Path, case_yaml: str | Path, margin_d: float = 3.5) -> dict:
-    case = yaml.safe_load(Path(case_yaml).read_text())
-    p, flow = case["parameters"], case["flow"]
+    case = Case.from_yaml(case_yaml)
+    p, flow = case.parameters, case.flow
     d = p["d"]
     with xr.open_dataset(profile_path) as ds:
         ds = ds.load()
     mask = bulk_mask(ds, d, margin_d)
-    out = {"case": case["case"], "flow": flow, "n_bulk": int(mask.sum()),
+    out = {"case": case.name, "flow": flow, "n_bulk": int(mask.sum()),
            "mass_error": float(ds.attrs.get("mass_error", np.nan)),
            "momentum_residual": float(ds.attrs.get("momentum_residual", np.nan)),
            "stress_method": ds.attrs.get("stress_method", "")}

@@ -120,7 +120,9 @@ import yaml
 from granflow import cf
 from granflow import settings as _settings
 from granflow.atomic import atomic_path
+from granflow.caserecord import Case
 from granflow.ensemble import replace_members
+from granflow.errors import InputError
 from granflow.profilemath import interp_finite as _interp_finite
 from granflow.stationarity import case_steady
 
@@ -176,18 +178,6 @@ def _scalar(v):
     if isinstance(v, (int, float, np.integer, np.floating)):
         return float(v)
     return None
-
-
-def load_case_yaml(path: str | Path) -> dict:
-    with open(path) as fh:
-        doc = yaml.safe_load(fh)
-    for key in ("case", "flow"):
-        if key not in doc:
-            raise ValueError(f"{path}: case.yaml has no {key!r} (see docs/interfaces.md)")
-    doc.setdefault("study", doc["flow"])
-    doc.setdefault("parameters", {})
-    doc.setdefault("derived", {})
-    return doc
 
 
 def read_benchmark_seconds(path: str | Path) -> float:
@@ -337,21 +327,20 @@ def build_dataset(profile_paths: list[str], case_yaml_paths: list[str], *, n_xi:
     xi = xi_grid(int(n_xi))
     cases, fields, geom, steady, windows = [], [], [], [], []
     for ppath, cpath in zip(profile_paths, case_yaml_paths):
-        case = load_case_yaml(cpath)
+        case = Case.from_yaml(cpath)
         with xr.open_dataset(ppath) as prof:
             prof = prof.load()
-        if "case" in prof.attrs and str(prof.attrs["case"]) != str(case["case"]):
-            raise ValueError(f"{ppath} is case {prof.attrs['case']!r} but {cpath} is {case['case']!r}")
+        if "case" in prof.attrs and str(prof.attrs["case"]) != case.name:
+            raise ValueError(f"{ppath} is case {prof.attrs['case']!r} but {cpath} is {case.name!r}")
         try:
             res = resample_profile(prof, xi, wall_layer_d=wall_layer_d,
                                    extent_phi_fraction=extent_phi_fraction,
-                                   d_param=_scalar(case["parameters"].get("d")))
+                                   d_param=_scalar(case.parameters.get("d")))
         except ValueError as err:
             raise ValueError(f"{ppath}: {err}") from None
-        kn = _scalar(case["parameters"].get("kn") or (case.get("derived") or {}).get("kn")
-                     or prof.attrs.get("kn"))
+        kn = _scalar(case.derived.get("kn"))  # the kn of the run (sweep.derive)
         if kn is None:
-            raise ValueError(f"{cpath}: neither parameters.kn nor derived.kn is set; "
+            raise InputError(f"{cpath}: case.yaml has no number derived.kn; "
                              "it is needed for p_star = p d / kn")
         f = res["fields"]
         f["p_star"] = f["p"] * res["d"] / kn
@@ -359,7 +348,7 @@ def build_dataset(profile_paths: list[str], case_yaml_paths: list[str], *, n_xi:
             f["log10_p_star"] = np.log10(np.where(f["p_star"] > 0, f["p_star"], np.nan))
             f["log10_I"] = np.where(np.isfinite(f["I"]), np.log10(np.maximum(f["I"], I_floor)), np.nan)
             f["p_rel"] = f["p"] / np.nanmax(f["p"])
-            rho_p = _scalar(case["parameters"].get("rho_p"))
+            rho_p = _scalar(case.parameters.get("rho_p"))
             f["T_star"] = f["T"] * rho_p / f["p"] if rho_p else np.full_like(f["p"], np.nan)
         cases.append(case)
         windows.append((float(prof.attrs.get("t_start", np.nan)), float(prof.attrs.get("t_end", np.nan))))
@@ -370,28 +359,29 @@ def build_dataset(profile_paths: list[str], case_yaml_paths: list[str], *, n_xi:
     ds = xr.Dataset(coords={"case": np.arange(len(cases)), "xi": xi})
     for name in fields[0]:
         ds[name] = (("case", "xi"), np.stack([f[name] for f in fields]))
-    ds["case_name"] = ("case", np.array([str(c["case"]) for c in cases], dtype=object))
-    ds["flow"] = ("case", np.array([str(c["flow"]) for c in cases], dtype=object))
-    ds["study"] = ("case", np.array([str(c["study"]) for c in cases], dtype=object))
+    ds["case_name"] = ("case", np.array([c.name for c in cases], dtype=object))
+    ds["flow"] = ("case", np.array([c.flow for c in cases], dtype=object))
+    ds["study"] = ("case", np.array([c.study for c in cases], dtype=object))
     for key in ("z_bot", "z_top", "z_lo", "z_hi", "d"):
         ds[key if key != "d" else "d_ref"] = ("case", np.array([g[key] for g in geom]), {"units": "m"})
     ds["H_d"] = ("case", (ds["z_hi"] - ds["z_lo"]).values / ds["d_ref"].values,
                  {"units": "1", "long_name": "cut flowing-layer thickness in diameters"})
     for section, prefix in (("parameters", "param_"), ("derived", "derived_")):
-        keys = sorted({k for c in cases for k, v in c[section].items() if _scalar(v) is not None})
+        tables = [getattr(c, section) for c in cases]
+        keys = sorted({k for t in tables for k, v in t.items() if _scalar(v) is not None})
         for k in keys:
             ds[prefix + k] = ("case", np.array(
-                [(_scalar(c[section].get(k)) if _scalar(c[section].get(k)) is not None else np.nan)
-                 for c in cases], float))
+                [(_scalar(t.get(k)) if _scalar(t.get(k)) is not None else np.nan)
+                 for t in tables], float))
     if benchmark_paths:
         ds["dem_wall_s"] = ("case", np.array([sum(read_benchmark_seconds(x) for x in b)
                                               if isinstance(b, (list, tuple)) else
                                               read_benchmark_seconds(b) for b in benchmark_paths]),
                             {"units": "s", "long_name": "DEM (simulate rule) wall time"})
-    split_cases = [{"case": str(c["case"]), "study": str(c["study"]),
-                    "parameters": {k: v for k, v in c["parameters"].items() if _scalar(v) is not None}}
+    split_cases = [{"case": c.name, "study": c.study,
+                    "parameters": {k: v for k, v in c.parameters.items() if _scalar(v) is not None}}
                    for c in cases]
-    ds["n_seeds"] = ("case", np.array([int(c.get("n_seeds", 1)) for c in cases], np.int32),
+    ds["n_seeds"] = ("case", np.array([int(c.extra.get("n_seeds", 1)) for c in cases], np.int32),
                      {"long_name": "seeds pooled in the profile (granflow.ensemble; 1: one run)"})
     with np.errstate(invalid="ignore"):
         max_I = np.array([np.nanmax(f["I"]) if np.isfinite(f["I"]).any() else np.nan

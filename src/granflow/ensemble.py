@@ -31,6 +31,7 @@ that of the first member, so the dataset excludes the point with its reason).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import re
 import sys
@@ -38,9 +39,9 @@ from pathlib import Path
 
 import numpy as np
 import xarray as xr
-import yaml
 
-from .atomic import atomic_path, write_text
+from .atomic import atomic_path
+from .caserecord import Case
 from .errors import InputError
 from .stationarity import case_steady
 
@@ -143,45 +144,46 @@ def pool(profiles: list[xr.Dataset], *, point: str, members: list[str],
 def build(profile_paths: list[str], *, point: str) -> tuple[xr.Dataset, dict, list[str]]:
     """Read the members (profiles.nc with case.yaml beside), choose the steady ones, pool.
 
-    Returns (ensemble profiles, ensemble case.yaml dict, WARNING lines)."""
+    Returns (ensemble profiles, ensemble case record, WARNING lines)."""
     cases, verdicts = [], []
     for path in profile_paths:
         folder = Path(path).parent
         if not (folder / "case.yaml").exists():
             raise InputError(f"ensemble {point}: no case.yaml beside {path}")
-        case = yaml.safe_load((folder / "case.yaml").read_text()) or {}
-        if point_of(case.get("case", "")) != point:
-            raise InputError(f"ensemble {point}: {path} is case {case.get('case')!r}, "
+        case = Case.from_yaml(folder / "case.yaml")
+        if point_of(case.name) != point:
+            raise InputError(f"ensemble {point}: {path} is case {case.name!r}, "
                              "not a seed of this point")
         cases.append(case)
         verdicts.append(case_steady(folder, case) or {"verdict": "unknown", "reason": "no thermo"})
     keep = [i for i, v in enumerate(verdicts) if v.get("verdict") in POOLED]
-    warnings = [f"WARNING: ensemble {point}: seed {seed_of(cases[i]['case'])} left out: "
+    warnings = [f"WARNING: ensemble {point}: seed {seed_of(cases[i].name)} left out: "
                 f"{verdicts[i]['verdict']} ({verdicts[i].get('reason', '')})"
                 for i in range(len(cases)) if i not in keep]
-    left_out = {cases[i]["case"]: f"{verdicts[i]['verdict']}: {verdicts[i].get('reason', '')}"
+    left_out = {cases[i].name: f"{verdicts[i]['verdict']}: {verdicts[i].get('reason', '')}"
                 for i in range(len(cases)) if i not in keep}
     use = keep or list(range(len(cases)))  # no steady seed: pool all, verdict says why
     profs = []
     for i in use:
         with xr.open_dataset(profile_paths[i]) as p:
             profs.append(p.load())
-    members = [cases[i]["case"] for i in use]
+    members = [cases[i].name for i in use]
     ds = pool(profs, point=point, members=members, left_out=left_out)
-    doc = json.loads(json.dumps(cases[use[0]], default=str))
-    doc["case"] = point
-    doc.get("parameters", {}).pop("seed", None)
-    doc.pop("seed", None)
-    doc.update(n_seeds=len(use), seeds=[seed_of(m) for m in members], members=members)
     if keep:
-        doc["steady"] = {"verdict": "steady", "reason": f"{len(keep)} steady seed(s) pooled"}
+        steady = {"verdict": "steady", "reason": f"{len(keep)} steady seed(s) pooled"}
     else:
         first = verdicts[0]
-        doc["steady"] = {"verdict": first.get("verdict", "unsteady"),
-                         "reason": f"no steady seed; seed {seed_of(cases[0]['case'])}: "
-                                   f"{first.get('reason', '')}"}
-    doc["steady"].update(n_eff=float(ds.attrs["n_eff"]), tau_int_s=float(ds.attrs["tau_int_s"]))
-    return ds, doc, warnings
+        steady = {"verdict": first.get("verdict", "unsteady"),
+                  "reason": f"no steady seed; seed {seed_of(cases[0].name)}: "
+                            f"{first.get('reason', '')}"}
+    steady.update(n_eff=float(ds.attrs["n_eff"]), tau_int_s=float(ds.attrs["tau_int_s"]))
+    # the first member's record, as the point: no seed, and the pooled seeds
+    rec = dataclasses.replace(
+        cases[use[0]], name=point, seed=None,
+        parameters={k: v for k, v in cases[use[0]].parameters.items() if k != "seed"},
+        extra={"n_seeds": len(use), "seeds": [seed_of(m) for m in members],
+               "members": members, "steady": steady})
+    return ds, rec, warnings
 
 
 def replace_members(profiles: list[str], case_paths: list[str], ensembles: list[str],
@@ -192,7 +194,7 @@ def replace_members(profiles: list[str], case_paths: list[str], ensembles: list[
     list of its members' (dem_wall_s sums them)."""
     if len(profiles) != len(case_paths):
         raise InputError(f"{len(profiles)} profiles but {len(case_paths)} case.yaml files")
-    names = [str((yaml.safe_load(Path(c).read_text()) or {}).get("case", c)) for c in case_paths]
+    names = [Case.from_yaml(c).name for c in case_paths]
     bench = dict(zip(names, benchmarks)) if benchmarks else None
     replaced: set[str] = set()
     out_p, out_c, out_b = [], [], []
@@ -201,7 +203,7 @@ def replace_members(profiles: list[str], case_paths: list[str], ensembles: list[
         cpath = Path(ens).parent / Path(ens).name.replace("profiles", "case", 1).replace(".nc", ".yaml")
         if not cpath.exists():
             raise InputError(f"{ens}: no {cpath.name} beside the ensemble profile")
-        members = [str(m) for m in ((yaml.safe_load(cpath.read_text()) or {}).get("members") or [])]
+        members = [str(m) for m in (Case.from_yaml(cpath).extra.get("members") or [])]
         missing = [m for m in members if m not in names]
         if missing:
             raise InputError(f"{cpath}: member(s) {missing} are not among the given cases")
@@ -230,15 +232,15 @@ def main(argv: list[str] | None = None) -> int:
     first = Path(a.profiles[0]).parent / "case.yaml"
     if not first.exists():
         raise InputError(f"ensemble: no case.yaml beside {a.profiles[0]}")
-    point = a.point or point_of((yaml.safe_load(first.read_text()) or {}).get("case", ""))
-    ds, doc, warnings = build(a.profiles, point=point)
+    point = a.point or point_of(Case.from_yaml(first).name)
+    ds, rec, warnings = build(a.profiles, point=point)
     for line in warnings:
         print(line, file=sys.stderr)
     with atomic_path(a.output) as tmp:
         ds.to_netcdf(tmp)
-    write_text(a.case_out or Path(a.output).parent / "case.yaml", yaml.safe_dump(doc, sort_keys=False))
-    print(f"granflow ensemble: {point}: {doc['n_seeds']} seeds pooled -> {a.output}; "
-          f"steady: {doc['steady']['verdict']}")
+    rec.to_yaml(a.case_out or Path(a.output).parent / "case.yaml")
+    print(f"granflow ensemble: {point}: {rec.extra['n_seeds']} seeds pooled -> {a.output}; "
+          f"steady: {rec.extra['steady']['verdict']}")
     return 0
 
 

@@ -168,6 +168,16 @@ def failure_cause(log_text: str, returncode: int, halts: dict[str, str] | None =
     return None
 
 
+_VERSION_RE = re.compile(r"^LAMMPS \((.+)\)\s*$", re.M)
+
+
+def version(log_text: str) -> str | None:
+    """The version the log's lmp printed first, `LAMMPS (29 Sep 2021 - Update 2)` ->
+    "29 Sep 2021 - Update 2"; None when the log has no such header line."""
+    m = _VERSION_RE.search(log_text)
+    return m.group(1).strip() if m else None
+
+
 def log_tail(log_text: str, n: int = 25) -> str:
     return "\n".join(log_text.strip().splitlines()[-n:])
 

@@ -32,7 +32,10 @@ Conventions
 
 Metadata: the parquet key-value key ``granflow`` holds JSON with ``box`` (first frame),
 ``boxes`` (per frame, only when the box changes), ``periodic``, ``boundary``, ``n_frames``,
-``units``, ``gravity``, ``rho_p``, ``lammps_version`` and whatever ``metadata`` adds.
+``units``, ``gravity``, ``rho_p``, ``lammps_version`` and whatever ``metadata`` adds. On the
+command line, ``--case`` (the record, granflow.caserecord) gives ``case``, ``flow``, ``dt``,
+``gravity`` and ``rho_p``; ``--run`` (run.yaml) gives ``lammps_version``, the version of the
+lmp that ran as its log header printed it (null without a run.yaml that records it).
 
 Speed: several frames' number blocks are joined into one ``read_csv`` call (``BATCH``
 bytes) on a parse thread while this thread splits the next frames; output goes through
@@ -58,6 +61,7 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 
+from granflow.caserecord import Case
 from granflow.contacts import parse_contacts
 from granflow.dump import (CHUNK, DumpFormatError, Frame, Peekable, Then, batchable, iter_frames,
                            log, read_block, read_joined, truncated_last, where_frame)
@@ -331,39 +335,45 @@ def parse_particles(dump_path, out_path, *, metadata: dict | None = None, frozen
 # ---------------------------------------------------------------------------------------
 # command line
 
-def _case_metadata(case_path) -> tuple[dict, float | None, list[int], dict]:
+def _case_metadata(case_path, run_path=None) -> tuple[dict, Case]:
+    """The parquet metadata a case repeats (from its record, granflow.caserecord) and the
+    record; `lammps_version` from run.yaml (granflow simulate: the lmp that ran), null
+    without one or when the run.yaml predates the key."""
+    case = Case.from_yaml(case_path)
+    meta = {
+        "gravity": case.derived.get("gravity"),
+        "rho_p": case.parameters.get("rho_p"),
+        "lammps_version": lammps_version_of(run_path) if run_path else None,
+        "case": case.name,
+        "flow": case.flow,
+        "dt": case.derived.get("dt"),
+    }
+    return meta, case
+
+
+def lammps_version_of(run_path) -> str | None:
+    """run.yaml's `lammps_version` (None when it has none)."""
     import yaml
 
     try:
-        with open(case_path) as fh:
-            case = yaml.safe_load(fh) or {}
+        doc = yaml.safe_load(Path(run_path).read_text())
     except OSError as exc:
-        raise InputError(f"--case {case_path}: cannot read it ({exc.strerror})") from None
+        raise InputError(f"--run {run_path}: cannot read it ({exc.strerror})") from None
     except yaml.YAMLError as exc:
-        raise InputError(f"--case {case_path}: not valid YAML ({exc})") from None
-    if not isinstance(case, dict):
-        raise InputError(f"--case {case_path}: not a case.yaml (a mapping)")
-    derived = case.get("derived", {}) or {}
-    params = case.get("parameters", {}) or {}
-    meta = {
-        "gravity": derived.get("gravity"),
-        "rho_p": params.get("rho_p"),
-        "lammps_version": derived.get("lammps_version"),
-        "case": case.get("case"),
-        "flow": case.get("flow"),
-        "dt": derived.get("dt"),
-    }
-    return meta, derived.get("dt"), list(derived.get("frozen_types") or []), case
+        raise InputError(f"--run {run_path}: not valid YAML ({exc})") from None
+    if not isinstance(doc, dict):
+        raise InputError(f"--run {run_path}: not a run.yaml (a mapping)")
+    v = doc.get("lammps_version")
+    return None if v is None else str(v)
 
 
-def expected_frames_of(case: dict) -> tuple[int | None, str]:
+def expected_frames_of(case: Case) -> tuple[int | None, str]:
     """Frames a case's particle dump holds: n_snapshots, plus one when the sampling run
     starts on a multiple of sample_every (LAMMPS then also dumps its first step)."""
-    n = (case.get("parameters") or {}).get("n_snapshots")
+    n = case.parameters.get("n_snapshots")
     if n is None:
         return None, ""
-    derived = case.get("derived") or {}
-    steps, every = derived.get("steps") or {}, derived.get("sample_every")
+    steps, every = case.derived.get("steps") or {}, case.derived.get("sample_every")
     if every and "prepare" in steps and "steady" in steps:
         start = int(steps["prepare"]) + int(steps["steady"])
         if start % int(every) == 0:
@@ -383,6 +393,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--case", help="case.yaml: gravity, rho_p, dt, frozen_types; its frames "
                                    "are counted against n_snapshots, and its stress method's "
                                    "columns are required")
+    ap.add_argument("--run", help="run.yaml of the run (granflow simulate): its "
+                                  "lammps_version goes into the metadata")
     ap.add_argument("--frozen-types", help="comma-separated atom types that are frozen "
                                            "(used when the dump has no i_frozen column)")
     ap.add_argument("--dt", type=float, help="time step (s), when the dump has no ITEM: TIME")
@@ -396,9 +408,12 @@ def main(argv: list[str] | None = None) -> int:
         ap.error("--contacts needs --contacts-out")
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     try:
-        meta, dt, frozen, case = {}, None, [], {}
+        meta, dt, frozen, case = {}, None, [], None
         if args.case:
-            meta, dt, frozen, case = _case_metadata(args.case)
+            meta, case = _case_metadata(args.case, args.run)
+            dt, frozen = case.derived.get("dt"), list(case.derived.get("frozen_types") or [])
+        elif args.run:
+            meta["lammps_version"] = lammps_version_of(args.run)
         if args.dt is not None:
             dt = args.dt
         if args.frozen_types:
@@ -407,7 +422,7 @@ def main(argv: list[str] | None = None) -> int:
             except ValueError:
                 raise InputError(f"--frozen-types {args.frozen_types!r}: expected integers "
                                  "like 3,4") from None
-        stress = args.stress or (case.get("coarse_grain") or {}).get("stress")
+        stress = args.stress or (case.coarse_grain.get("stress") if case else None)
         required = _STRESS if stress == "virial" else ()
         expected, why = expected_frames_of(case) if case else (None, "")
         s = parse_particles(args.dump, args.out, metadata=meta, frozen_types=frozen, dt=dt,

@@ -591,11 +591,12 @@ def main(argv: list[str] | None = None) -> int:
                              "(missing_columns): the virial stress method needs them; "
                              "dump compute stress/atom, or use --stress contact")
         attrs = {}
-        if args.case:
-            import yaml
+        if args.case:  # the record's facts become attributes (parameters_*, derived_*, ...)
+            from granflow.caserecord import Case
 
-            with open(args.case) as fh:
-                attrs = yaml.safe_load(fh) or {}
+            attrs = Case.from_yaml(args.case).to_yaml_dict()
+        if meta.get("lammps_version"):  # the lmp that ran (run.yaml, via the parquet)
+            attrs["lammps_version"] = str(meta["lammps_version"])
         ds = coarse_grain(particles, meta, contacts, kernel=args.kernel, width_d=args.width_d, stress=args.stress,
                           weighting=args.weighting, n_blocks=args.n_blocks, dz_d=args.dz_d, t_start=args.t_start,
                           t_end=args.t_end, attrs=attrs)

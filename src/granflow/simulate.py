@@ -189,6 +189,7 @@ def _summary(case_name: str, thermo: pd.DataFrame, log_text: str, ranks: int,
         "atom_steps": steps * n_particles,
         "atom_steps_per_s": steps_run * n_particles / wall if wall > 0 else float("nan"),
         "command": " ".join(cmd),
+        "lammps_version": lammps.version(log_text),  # of the lmp that ran (its log header)
     }
     summary.update(steadiness(thermo))
     return summary
@@ -433,7 +434,7 @@ def main(argv: list[str]) -> int:
     import argparse
 
     from .integration import check_time_step
-    from .sweep import Case
+    from .caserecord import Case
 
     ap = argparse.ArgumentParser(prog="granflow simulate", description=__doc__.split("\n")[0])
     ap.add_argument("case_yaml")
@@ -441,17 +442,9 @@ def main(argv: list[str]) -> int:
                     help=f"the lmp binary (default: ${lammps.LMP_VAR}, else lmp on PATH)")
     args = ap.parse_args(argv)
     try:
-        info = yaml.safe_load(Path(args.case_yaml).read_text())
-        if not isinstance(info, dict):
-            raise InputError(f"{args.case_yaml}: not a case.yaml (a mapping)")
-        missing = [k for k in ("case", "study", "flow", "seed", "parameters") if k not in info]
-        if missing:
-            raise InputError(f"{args.case_yaml}: lacks key(s) {', '.join(missing)}")
-        case = Case(info["case"], info["study"], info["flow"], info["seed"], info["parameters"],
-                    info.get("varied", {}), info.get("coarse_grain", {}))
-    except (OSError, yaml.YAMLError, InputError) as exc:
-        return report("granflow simulate", exc if not isinstance(exc, yaml.YAMLError)
-                      else InputError(f"{args.case_yaml}: not valid YAML ({exc})"))
+        case = Case.from_yaml(args.case_yaml)
+    except InputError as exc:
+        return report("granflow simulate", exc)
     workdir = Path(args.case_yaml).parent
     write_text(workdir / "in.lmp", render(case))
     outputs = outputs_of(case)

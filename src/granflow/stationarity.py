@@ -343,15 +343,18 @@ def steady_record(thermo: pd.DataFrame, case: dict, *, sample_phase: str = "samp
     return {k: _plain(v) for k, v in rec.items()}
 
 
-def case_steady(case_dir: str | Path, case: dict | None = None) -> dict | None:
+def case_steady(case_dir: str | Path, case=None) -> dict | None:
     """The `steady:` record of a case folder: run.yaml's block when the run wrote one,
     else computed from its thermo.parquet (runs made before the block existed), else the
-    `steady` block of case.yaml (an ensemble, granflow.ensemble); None when there is none."""
+    `steady` block of case.yaml (an ensemble, granflow.ensemble); None when there is none.
+    case: the folder's record (granflow.caserecord.Case), read from its case.yaml if None."""
     import yaml
+
+    from granflow.caserecord import Case
 
     folder = Path(case_dir)
     if case is None:
-        case = yaml.safe_load((folder / "case.yaml").read_text()) or {}
+        case = Case.from_yaml(folder / "case.yaml")
     run_yaml = folder / "run.yaml"
     if run_yaml.exists():
         doc = yaml.safe_load(run_yaml.read_text()) or {}
@@ -359,13 +362,14 @@ def case_steady(case_dir: str | Path, case: dict | None = None) -> dict | None:
             return doc["steady"]
     thermo = folder / "thermo.parquet"
     if not thermo.exists():  # an ensemble's case.yaml carries its own block
-        block = case.get("steady")
+        block = case.extra.get("steady")
         return block if isinstance(block, dict) and "verdict" in block else None
     try:
         table = pd.read_parquet(thermo)
     except Exception as exc:  # pyarrow raises its own types for a damaged file
         raise InputError(f"{thermo}: cannot read thermo table: {exc}") from None
-    return steady_record(table, case)
+    return steady_record(table, {"case": case.name, "flow": case.flow,
+                                 "parameters": case.parameters})
 
 
 # ----------------------------------------------------------------------------- SEM blocks

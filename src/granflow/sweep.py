@@ -25,13 +25,12 @@ from __future__ import annotations
 
 import itertools
 import math
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import yaml
 
-from granflow import basepack, settings
+from granflow import basepack, caserecord, settings
 from granflow.errors import InputError
 from granflow.settings import ConfigError
 from granflow.rheology import JOP_2006
@@ -66,33 +65,9 @@ def validate_schema(config: dict) -> None:
     settings.validate(config)
 
 
-@dataclass(frozen=True)
-class Case:
-    """One parameter point of a study: its name and resolved parameters."""
-
-    name: str
-    study: str
-    flow: str
-    seed: int
-    parameters: dict[str, Any]
-    varied: dict[str, Any]
-    coarse_grain: dict[str, Any] = field(default_factory=dict)
-
-    @property
-    def derived(self) -> dict[str, Any]:
-        return derive(self.flow, self.parameters, where=f"case {self.name}")
-
-    def to_yaml_dict(self) -> dict[str, Any]:
-        return {
-            "case": self.name,
-            "study": self.study,
-            "flow": self.flow,
-            "seed": self.seed,
-            "varied": dict(self.varied),
-            "parameters": dict(self.parameters),
-            "derived": self.derived,
-            "coarse_grain": dict(self.coarse_grain),
-        }
+# the case record (its derived block computed once, by `derive`, in `expand`) and its
+# case.yaml: granflow.caserecord
+Case = caserecord.Case
 
 
 def applicable_parameters(flow: str) -> set[str]:
@@ -366,9 +341,8 @@ def expand(config: dict) -> list[Case]:
                 names.add(name)
                 settings.check_parameters(params, where, lambda k: origin.get(k, k))
                 cg = settings.merge(cg_top, study.get("coarse_grain") or {})
-                case = Case(name, study["name"], study["flow"], seed, params, values, cg)
-                try:
-                    dv = case.derived  # raises ConfigError on unsafe settings, before any job
+                try:  # raises ConfigError on unsafe settings, before any job
+                    dv = derive(study["flow"], params, where=f"case {name}")
                 except ConfigError as exc:
                     raise ConfigError(f"config studies[{index}] (study {study['name']!r}) {exc}") \
                         from None
@@ -392,7 +366,9 @@ def expand(config: dict) -> list[Case]:
                         f"{max_atom_steps:.3g} ({dv['n_particles']} grains x "
                         f"{sum(dv['steps'].values())} steps); raise max_atom_steps in the "
                         "config to run it")
-                cases.append(case)
+                cases.append(Case(name=name, study=study["name"], flow=study["flow"], seed=seed,
+                                  parameters=params, varied=values, coarse_grain=cg,
+                                  derived=dv))
     return cases
 
 
@@ -423,9 +399,8 @@ def resolve(path: str | Path, *, default_config: bool = True) -> dict:
 
 
 def write_case_yaml(case: Case, path: str | Path) -> None:
-    from granflow.atomic import write_text
-
-    write_text(path, yaml.safe_dump(case.to_yaml_dict(), sort_keys=False))
+    """case.yaml of `case` (= case.to_yaml(path))."""
+    case.to_yaml(path)
 
 
 def main(argv: list[str]) -> int:

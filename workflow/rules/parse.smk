@@ -7,6 +7,7 @@ rule parse:
     input:
         dump=f"{RESULTS}/runs/{{case}}/particles.dump",
         case=f"{RESULTS}/runs/{{case}}/case.yaml",
+        run=f"{RESULTS}/runs/{{case}}/run.yaml",
     output:
         particles=f"{RESULTS}/runs/{{case}}/particles.parquet",
     wildcard_constraints:
@@ -27,6 +28,7 @@ use rule parse as parse_contacts with:
         dump=f"{RESULTS}/runs/{{case}}/particles.dump",
         contacts=f"{RESULTS}/runs/{{case}}/contacts.dump",
         case=f"{RESULTS}/runs/{{case}}/case.yaml",
+        run=f"{RESULTS}/runs/{{case}}/run.yaml",
     output:
         particles=f"{RESULTS}/runs/{{case}}/particles.parquet",
         contacts=f"{RESULTS}/runs/{{case}}/contacts.parquet",

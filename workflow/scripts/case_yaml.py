@@ -1,10 +1,9 @@
-"""Write case.yaml: the fully resolved parameters and derived quantities of one case."""
+"""Write case.yaml: the fully resolved parameters and derived quantities of one case
+(granflow.caserecord: the record the rule's params carry, written atomically)."""
 from pathlib import Path
 
-import yaml
+from granflow.caserecord import Case
 
 out = Path(snakemake.output[0])
-tmp = out.with_suffix(".yaml.tmp")
-tmp.write_text(yaml.safe_dump(snakemake.params.record, sort_keys=False))
-tmp.replace(out)
+Case.from_dict(snakemake.params.record, f"rule case_yaml ({snakemake.wildcards.case})").to_yaml(out)
 Path(snakemake.log[0]).write_text(f"wrote {out}\n")

@@ -2,7 +2,8 @@
 from granflow import parse
 from granflow.cli import run_logged
 
-argv = [snakemake.input.dump, "-o", snakemake.output.particles, "--case", snakemake.input.case]
+argv = [snakemake.input.dump, "-o", snakemake.output.particles, "--case", snakemake.input.case,
+        "--run", snakemake.input.run]
 if "contacts" in snakemake.output.keys():
     argv += ["--contacts", snakemake.input.contacts, "--contacts-out", snakemake.output.contacts]
 run_logged(parse.main, argv, snakemake.log[0])

@@ -1,0 +1,110 @@
+"""The case record: one case's resolved parameters and derived quantities, and case.yaml.
+
+`Case` is what every stage knows about a case. `granflow.sweep.expand` makes it from a
+config (its `derived` block computed there, once, by `sweep.derive`); `to_yaml` writes
+case.yaml and `from_yaml` reads it back, equal. Every reader of case.yaml (simulate,
+parse, coarse-grain, dataset, checks, ensemble, stationarity) goes through `from_yaml`,
+which refuses a missing or unreadable file, invalid YAML, a document that is not a
+mapping or one that lacks a required key with one InputError naming the file (and the
+key). The derived block is read as written, never recomputed: the file is the one
+source of the facts that parquet metadata and NetCDF attributes repeat.
+
+case.yaml (docs/interfaces.md): `case` (the name), `study`, `flow`, `seed`, `varied`,
+`parameters`, `derived`, `coarse_grain`, in that order; an ensemble's record
+(granflow.ensemble) has no `seed` and adds `n_seeds`, `seeds`, `members` and `steady`,
+kept in `extra` in the order written.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from granflow.atomic import write_text
+from granflow.errors import InputError
+
+REQUIRED = ("case", "study", "flow", "seed", "parameters", "derived")
+MAPPINGS = ("parameters", "derived", "varied", "coarse_grain")
+# the keys of the record itself; any other key of a case.yaml is kept in `extra`
+KEYS = ("case", "study", "flow", "seed", "varied", "parameters", "derived", "coarse_grain")
+
+
+@dataclass(frozen=True)
+class Case:
+    """One parameter point of a study: its name, resolved parameters (SI) and the derived
+    quantities of `granflow.sweep.derive` (stored, not recomputed)."""
+
+    name: str
+    study: str
+    flow: str
+    seed: int | None  # None: an ensemble of seeds (granflow.ensemble)
+    parameters: dict[str, Any]
+    varied: dict[str, Any]
+    coarse_grain: dict[str, Any]
+    derived: dict[str, Any]
+    extra: dict[str, Any] = field(default_factory=dict)  # an ensemble's n_seeds, seeds, ...
+
+    def to_yaml_dict(self) -> dict[str, Any]:
+        doc: dict[str, Any] = {"case": self.name, "study": self.study, "flow": self.flow}
+        if self.seed is not None:
+            doc["seed"] = self.seed
+        doc.update(varied=dict(self.varied), parameters=dict(self.parameters),
+                   derived=dict(self.derived), coarse_grain=dict(self.coarse_grain))
+        doc.update(self.extra)
+        return doc
+
+    def to_yaml(self, path: str | Path) -> None:
+        """Write case.yaml atomically (granflow.atomic)."""
+        write_text(path, yaml.safe_dump(self.to_yaml_dict(), sort_keys=False))
+
+    @classmethod
+    def from_dict(cls, doc: Any, where: str) -> "Case":
+        """The record of a case.yaml document; `where` names its source in errors."""
+        if not isinstance(doc, dict):
+            raise InputError(f"{where}: not a case.yaml (a mapping with the keys "
+                             f"{', '.join(REQUIRED)})")
+        # an ensemble's record (it has members) pools seeds: it has no seed of its own
+        required = [k for k in REQUIRED if not (k == "seed" and "members" in doc)]
+        missing = [k for k in required if k not in doc]
+        if missing:
+            raise InputError(f"{where}: case.yaml lacks key(s) {', '.join(missing)} "
+                             "(see docs/interfaces.md)")
+        for key in MAPPINGS:
+            if doc.get(key) is not None and not isinstance(doc[key], dict):
+                raise InputError(f"{where}: case.yaml key {key!r} must be a mapping, "
+                                 f"not {type(doc[key]).__name__}")
+        for key in ("case", "study", "flow"):
+            if not isinstance(doc[key], str) or not doc[key]:
+                raise InputError(f"{where}: case.yaml key {key!r} must be a non-empty "
+                                 f"string, not {doc[key]!r}")
+        seed = doc.get("seed")
+        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)):
+            raise InputError(f"{where}: case.yaml key 'seed' must be an integer, not {seed!r}")
+        return cls(name=doc["case"], study=doc["study"], flow=doc["flow"], seed=seed,
+                   parameters=dict(doc["parameters"] or {}), varied=dict(doc.get("varied") or {}),
+                   coarse_grain=dict(doc.get("coarse_grain") or {}),
+                   derived=dict(doc["derived"] or {}),
+                   extra={k: v for k, v in doc.items() if k not in KEYS})
+
+    @classmethod
+    def from_yaml(cls, path: str | Path) -> "Case":
+        """Read case.yaml; InputError (naming the file) when it is missing, unreadable,
+        not valid YAML, not a mapping, or lacks a required key."""
+        try:
+            text = Path(path).read_text()
+        except FileNotFoundError:
+            raise InputError(f"{path}: no such file (a case.yaml)") from None
+        except (OSError, UnicodeDecodeError) as exc:
+            why = getattr(exc, "strerror", None) or str(exc)
+            raise InputError(f"{path}: cannot read the case.yaml ({why})") from None
+        try:
+            doc = yaml.safe_load(text)
+        except yaml.YAMLError as exc:
+            mark = getattr(exc, "problem_mark", None)
+            at = f" line {mark.line + 1} column {mark.column + 1}:" if mark else ""
+            raise InputError(f"{path}:{at} not valid YAML "
+                             f"({getattr(exc, 'problem', None) or exc})") from None
+        return cls.from_dict(doc, str(path))
