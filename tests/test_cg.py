@@ -446,7 +446,8 @@ def test_profiles_netcdf_roundtrip_plot_and_cli(tmp_path):
     pq.write_table(t.replace_schema_metadata({b"granflow": json.dumps(M).encode()}), ppath)
     pq.write_table(pa.Table.from_pandas(pd.concat([C, C.assign(step=10)]), preserve_index=False), cpath)
     case = tmp_path / "case.yaml"
-    case.write_text(yaml.safe_dump({"case": "couette/V~1", "study": "couette", "flow": "couette", "seed": 1, "parameters": {"d": 1.0, "mu": 0.5},
+    case.write_text(yaml.safe_dump({"case": "couette/V~1", "study": "couette", "flow": "couette", "seed": 1,
+                                    "parameters": {"d": 1.0, "mu": 0.5},
                                     "derived": {"gravity": [0, 0, 0], "frozen_types": [3, 4], "note": None}}))
     out, png = tmp_path / "profiles.nc", tmp_path / "profiles.png"
     rc = profiles.main([str(ppath), "-o", str(out), "--contacts", str(cpath), "--case", str(case), "--kernel", "lucy",
