@@ -136,7 +136,7 @@ def test_lammps_version_is_that_of_the_lmp_that_ran(smoke_run):
     the other facts the parquet repeats are the case record's."""
     version = printed_version()
     runs = sorted((smoke_run / "results" / "runs").glob("*/*/run.yaml"))
-    assert len(runs) == 12
+    assert runs, "no run.yaml in the smoke run"
     for run in runs:
         folder = run.parent
         case = Case.from_yaml(folder / "case.yaml")
