@@ -1,8 +1,8 @@
-# granflow study sweep (issue 12): the closure's training set. 53 parameter points x 3 seeds
-# = 159 cases; each point's seeds are pooled into one ensemble profile (rule ensemble), which
+# granflow study sweep (issue 12): the closure's training set. 51 parameter points x 3 seeds
+# = 153 cases; each point's seeds are pooled into one ensemble profile (rule ensemble), which
 # the dataset uses. Sizes and windows are the default sweep's (docs/convergence.md), with the
 # steady control (t_steady_max) on every flow. Run:
-#   snakemake --cores 2 --configfile config/study.yaml          (2 cores: see docs/study.md)
+#   snakemake --cores 2 --keep-going --configfile config/study.yaml   (2 cores: docs/study.md)
 #   snakemake --profile profiles/slurm --configfile config/study.yaml
 # Results go to results/study (run folders are not committed; docs/study.md and
 # docs/closure_study/ hold the dataset summary, metrics and figures).
@@ -18,15 +18,16 @@ defaults:
   n_snapshots: 100
 
 studies:
-  - name: couette           # homogeneous shear: I from 0.006 to 0.14 (V x P)
+  - name: couette           # homogeneous shear: I from 0.005 to 0.14 (V x P)
     flow: couette
     base: {h_d: 14, t_prepare: 0.04, t_steady: 0.5, t_sample: 0.5, t_steady_max: 1.0}
-    vary: {V: [0.05, 0.1, 0.2, 0.4], P: [100, 200, 400]}
+    vary: {V: [0.05, 0.1, 0.2, 0.4], P: [100, 200, 400, 800]}
     seeds: [1, 2, 3]
-  - name: gravity_shear     # the deep creeping zone: the densest grid; P sets the ratio of
-    flow: gravity_shear     # the bed's weight to the plate load (rho g h / P = 0.7 - 5.3)
+  - name: gravity_shear     # the deep creeping zone: the densest grid; P sets the ratio of the
+    flow: gravity_shear     # bed's weight to the plate load (rho g h / P = 0.7 - 2.6). P = 50 at
+    # kappa 2000 (kn = 100 N/m) stops on the overlap guard while the bed settles (5.06 % d)
     base: {h_d: 18, t_prepare: 0.06, t_steady: 0.25, t_sample: 1.0, n_snapshots: 400, t_steady_max: 0.75}
-    vary: {V: [0.05, 0.1, 0.15, 0.2, 0.3, 0.4], P: [50, 100, 200, 400]}
+    vary: {V: [0.05, 0.1, 0.15, 0.2, 0.3, 0.4], P: [100, 200, 400]}
     seeds: [1, 2, 3]
   - name: chute             # polydisperse (d +- 20 %) on an amorphous base: a monodisperse bed
     flow: chute             # orders into layers and accelerates (docs/study.md); two depths
