@@ -29,11 +29,13 @@ studies:
     # breathing mode (d sigma_zz/dz off rho g by up to 8.7 %, as 20 in 0.25 s did)
     base: {P: 100, h_d: 18, t_prepare: 0.06, t_steady: 0.25, t_sample: 1.0, n_snapshots: 400}
     vary: {V: [0.05, 0.1, 0.15, 0.2, 0.3, 0.4]}
-  - name: chute             # free-surface flow down a rough incline
-    flow: chute
-    base: {h_d: 14, t_prepare: 0.05, t_steady: 1.6, t_sample: 0.3}
-    vary: {theta: [21.5, 21.75, 22.0]}  # flowing range of this thin, soft bed: 20.5 and 20.75
-                                        # stop (max I < 1e-5), 21.0 in one of two runs; 22.5+ accelerates
+  - name: chute             # free-surface flow down a rough, amorphous incline (granflow.basepack)
+    flow: chute             # grains d +- 20 %: a monodisperse bed orders into layers and
+    # accelerates at every angle (session 4, docs/study.md); steady at 23-25 degrees in the study
+    # (22: drifts); the steady phase grows until the test passes, to at most 2.5 s
+    base: {h_d: 14, polydispersity: 0.2, t_prepare: 0.05, t_steady: 1.5, t_steady_max: 2.5,
+           t_sample: 1.0}
+    vary: {theta: [23.0, 24.0, 25.0]}
   - name: bidisperse        # gravity shear of a 1.5:1 mixture; stiffer: heavy grains settle hard
     flow: bidisperse_shear
     base: {P: 100, V: 0.2, size_ratio: 1.5, h_d: 14, lx_d: 14, ly_d: 12, kappa: 10000,
