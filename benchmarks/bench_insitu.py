@@ -1,19 +1,32 @@
 """In-situ overhead: a case's own rendered LAMMPS input against the same input without monitors and dumps.
 
-For each flow a short case (the default config's contact law, kappa and t_c/dt, a small
-box, the default run's snapshot and thermo cadence: `n_snapshots` frames in the sample
-phase, about 200 thermo rows) is rendered by granflow.render. The stripped twin removes
-every dump (particles, contacts), `compute stress/atom`, the overlap and energy monitors
-(`compute pair/local dist`, the reductions, `fix halt`, the initial-overlap check) and
-reduces `thermo_style` to step/time/atoms at the same interval; everything else (the
-scene, the contact law, the phases) is the same text. Both run as `lmp -in` in their own
-folders, interleaved, `--repeats` times; the figures are medians of the lmp process's CPU
-time (user + sys, from rusage: the least load-sensitive figure on a shared machine), its
-wall time and the LAMMPS "Loop time" summed over the phases, and their ratios (full /
-stripped).
+For each flow a case is rendered by granflow.render, at one of two cadences:
+
+* `--cadence short` (the issue-14 benchmark): the default config's contact law, kappa and
+  t_c/dt in a 10 x 8 x 12 d box, 0.02 + 0.02 + 0.1 s with 100 snapshots: a dump every
+  55-78 steps and thermo every 39-54 steps, 2.5-3.5x denser than a default run;
+* `--cadence default`: the flow's case of config/config.yaml itself (its box, kappa,
+  phases; couette and gravity_shear V = 0.1, chute theta 22, bidisperse fraction_large
+  0.5), every phase cut to `--fraction` of its length (default 0.1) with the snapshots and
+  thermo rows cut in proportion, so the dump interval (a snapshot every ~196 steps for
+  couette), the thermo interval and the share of each phase are a default run's; the
+  steady control (t_steady_max) is off (a plain lmp run cannot judge).
+
+The stripped twin removes every dump (particles, contacts, trajectory), `compute
+stress/atom`, the overlap and energy monitors (`compute pair/local dist`, the reductions,
+`fix ave/time`, `fix print`, `fix halt`, the initial-overlap check) and reduces
+`thermo_style` to step/time/atoms at the same interval; everything else (the scene, the
+contact law, the phases, restart files) is the same text. `--baseline REV` (default
+main) also renders the case with the templates of git revision REV (the same context):
+the code before a change, timed in the same process. Every input runs as `lmp -in` in its
+own folder, interleaved, `--repeats` times; the figures are medians of the lmp process's
+CPU time (user + sys, from rusage: the least load-sensitive figure on a shared machine),
+its wall time and the LAMMPS "Loop time" summed over the phases, and their ratios to the
+stripped input.
 
 Run: .venv/bin/python benchmarks/bench_insitu.py [--flows couette,gravity_shear,chute,bidisperse_shear]
-     [--repeats 3] [--stress virial] [--out DIR]
+     [--cadence short|default] [--fraction 0.1] [--repeats 3] [--baseline main|none]
+     [--variants] [--stress virial] [--out DIR]
 Prints figures; no pass/fail. Goal (issue 14): full / stripped <= 1.05 over the whole run.
 """
 
@@ -27,14 +40,16 @@ import shutil
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
-from granflow import render, sweep  # noqa: E402
-from granflow.simulate import lmp_command, lmp_env  # noqa: E402
+import jinja2  # noqa: E402
+
+from granflow import lammps, render, sweep  # noqa: E402
 
 SHORT = {"kappa": 2000, "steps_per_collision": 10, "lx_d": 10, "ly_d": 8, "h_d": 12, "n_snapshots": 100,
          "t_prepare": 0.02, "t_steady": 0.02, "t_sample": 0.1}
@@ -44,6 +59,10 @@ STUDIES = {
     "chute": {"base": {"theta": 22}},
     "bidisperse_shear": {"base": {"P": 100, "V": 0.2, "size_ratio": 1.5, "fraction_large": 0.5}},
 }
+# --cadence default: the varied value of each flow's study in config/config.yaml
+DEFAULT_POINT = {"couette": {"V": 0.1}, "gravity_shear": {"V": 0.1}, "chute": {"theta": 22.0},
+                 "bidisperse_shear": {"fraction_large": 0.5}}
+TIMES = ("t_prepare", "t_steady", "t_sample")
 
 # lines of the rendered input that are dumps, or monitors (first word, then the name)
 _DUMPS = re.compile(r"^(dump|dump_modify)\s|^compute\s+(sa|contact_atoms|contact_force)\s")
@@ -63,11 +82,47 @@ def strip(text: str, dumps: bool = True, monitors: bool = True) -> str:
     return "\n".join(out) + "\n"
 
 
-def case_of(flow: str, stress: str) -> sweep.Case:
+def short_case(flow: str, stress: str) -> sweep.Case:
     cfg = {"defaults": dict(SHORT), "studies": [{"name": flow, "flow": flow, **STUDIES[flow]}],
            "coarse_grain": {"stress": stress}}
     (case,) = sweep.expand(cfg)
     return case
+
+
+def default_case(flow: str, stress: str, fraction: float) -> sweep.Case:
+    """The flow's case of config/config.yaml with every phase (and its snapshots) cut to `fraction`."""
+    cfg = sweep.load(ROOT / "config" / "config.yaml")
+    (study,) = [s for s in cfg["studies"] if s["flow"] == flow]
+    defaults = dict(cfg.get("defaults") or {})
+    base = {**defaults, **study.get("base", {}), **DEFAULT_POINT[flow]}
+    for key in TIMES:
+        base[key] = base[key] * fraction
+    base["n_snapshots"] = max(2, round(base["n_snapshots"] * fraction))
+    base.pop("t_steady_max", None)
+    one = {"name": study["name"], "flow": flow, "base": base}
+    (case,) = sweep.expand({"defaults": {}, "studies": [one], "coarse_grain": {"stress": stress}})
+    return case
+
+
+def render_at(case: sweep.Case, templates: Path | None) -> str:
+    """The case's input from `templates` (a folder of templates/*.lmp.j2), else the tree's."""
+    if templates is None:
+        return render.render(case)
+    env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(templates)), undefined=jinja2.StrictUndefined,
+                             keep_trailing_newline=True)
+    return env.get_template(f"{case.flow}.lmp.j2").render(**render.context(case))
+
+
+def templates_of(rev: str, into: Path) -> Path:
+    """templates/ of git revision `rev`, written under `into`."""
+    names = subprocess.run(["git", "-C", str(ROOT), "ls-tree", "--name-only", f"{rev}:templates"],
+                           capture_output=True, text=True, check=True).stdout.split()
+    into.mkdir(parents=True, exist_ok=True)
+    for name in names:
+        body = subprocess.run(["git", "-C", str(ROOT), "show", f"{rev}:templates/{name}"],
+                              capture_output=True, text=True, check=True).stdout
+        (into / name).write_text(body)
+    return into
 
 
 def loop_time(log: str) -> float:
@@ -78,7 +133,7 @@ def run(folder: Path, ranks: int) -> tuple[float, float, float]:
     """(wall s, Loop time s, CPU s of lmp and its children: user + sys, rusage)."""
     t = time.perf_counter()
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    res = subprocess.run(lmp_command(ranks), cwd=folder, env=lmp_env(), capture_output=True, text=True)
+    res = subprocess.run(lammps.command(ranks), cwd=folder, env=lammps.environment(), capture_output=True, text=True)
     wall = time.perf_counter() - t
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
@@ -95,27 +150,44 @@ def load() -> str:
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--flows", default="couette,gravity_shear,chute,bidisperse_shear")
+    ap.add_argument("--cadence", default="short", choices=["short", "default"])
+    ap.add_argument("--fraction", type=float, default=0.1, help="--cadence default: share of each phase run")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--stress", default="virial", choices=["virial", "contact"])
     ap.add_argument("--ranks", type=int, default=1)
+    ap.add_argument("--baseline", default="main", help="git revision whose templates are timed too ('none': not)")
     ap.add_argument("--out", default="/tmp/granflow_bench_insitu")
     ap.add_argument("--variants", action="store_true", help="also time without dumps only / without monitors only")
     args = ap.parse_args()
     out = Path(args.out)
-    print(f"load {load()}; stress {args.stress}; {args.repeats} interleaved repeats; ranks {args.ranks}")
-    ratios = []
+    base_templates = None
+    if args.baseline != "none":
+        base_templates = templates_of(args.baseline, Path(tempfile.mkdtemp(prefix="bench_insitu_")) / "templates")
+    old_lines = render.THERMO_LINES
+    print(f"load {load()}; cadence {args.cadence}"
+          + (f" (fraction {args.fraction:g} of each phase)" if args.cadence == "default" else "")
+          + f"; stress {args.stress}; {args.repeats} interleaved repeats; ranks {args.ranks}; "
+          f"baseline templates: {args.baseline}")
+    summary = []
     for flow in args.flows.split(","):
-        case = case_of(flow, args.stress)
-        text = render.render(case)
+        if args.cadence == "default":
+            case = default_case(flow, args.stress, args.fraction)
+            render.THERMO_LINES = max(1, round(old_lines * args.fraction))  # a default run's thermo interval
+        else:
+            case = short_case(flow, args.stress)
+        try:
+            text = render_at(case, None)
+            variants = [("full", text), ("stripped", strip(text))]
+            if base_templates is not None:
+                variants.append((f"full ({args.baseline})", render_at(case, base_templates)))
+            if args.variants:
+                variants += [("no dumps", strip(text, monitors=False)), ("no monitors", strip(text, dumps=False))]
+            thermo_every = render.context(case)["thermo_every"]
+        finally:
+            render.THERMO_LINES = old_lines
         dirs = {}
-        variants = [("full", text), ("stripped", strip(text))]
-        if args.variants:
-            old = re.sub(r"(^dump\s+particles all custom \d+ \S+ id type x y z vx vy vz) diameter",
-                         r"\1 omegax omegay omegaz diameter", text, flags=re.M)  # the 23-column dump before issue 14
-            variants += [("no dumps", strip(text, monitors=False)), ("no monitors", strip(text, dumps=False)),
-                         ("full, 23-column dump", old)]
         for name, body in variants:
-            d = out / flow / name.replace(" ", "_")
+            d = out / args.cadence / flow / re.sub(r"\W+", "_", name).strip("_")
             shutil.rmtree(d, ignore_errors=True)
             d.mkdir(parents=True)
             (d / "in.lmp").write_text(body)
@@ -130,16 +202,19 @@ def main():
         dv = case.derived
         steps = sum(dv["steps"].values())
         dump_mb = sum(p.stat().st_size for p in dirs["full"].glob("*.dump")) / 2**20
-        print(f"{flow:17s} N={dv['n_particles']:5d} steps={steps:6d} dump every {dv['sample_every']} "
-              f"({dump_mb:.1f} MB): full / stripped: CPU {cf:6.2f} / {cs:6.2f} s = {cf / cs:5.3f}; "
+        print(f"{flow:17s} N={dv['n_particles']:5d} steps={steps:6d} thermo every {thermo_every}, dump every "
+              f"{dv['sample_every']} ({dump_mb:.1f} MB, sample {dv['steps']['sample'] / steps:.0%} of the steps): "
+              f"full / stripped: CPU {cf:6.2f} / {cs:6.2f} s = {cf / cs:5.3f}; "
               f"wall {wf:6.2f} / {ws:6.2f} s = {wf / ws:5.3f}; loop time {lf:6.2f} / {ls:6.2f} s = {lf / ls:5.3f}; "
               f"load {la0} -> {load()}", flush=True)
         for k in med:
             if k not in ("full", "stripped"):
                 print(f"{'':17s} {k}: CPU {med[k][2]:6.2f} s (x{med[k][2] / cs:5.3f} of stripped), "
                       f"wall x{med[k][0] / ws:5.3f}, loop x{med[k][1] / ls:5.3f}", flush=True)
-        ratios.append((flow, cf / cs, wf / ws))
-    print("summary (full / stripped): " + ", ".join(f"{f} CPU {a:.3f} wall {b:.3f}" for f, a, b in ratios))
+        base = med.get(f"full ({args.baseline})")
+        summary.append(f"{flow} CPU {cf / cs:.3f}" + (f" (baseline {base[2] / cs:.3f})" if base else "")
+                       + f" wall {wf / ws:.3f}")
+    print("summary (full / stripped): " + ", ".join(summary))
 
 
 if __name__ == "__main__":

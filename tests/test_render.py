@@ -83,3 +83,25 @@ def test_template_files_follow_inheritance():
     assert names["chute"] == ["base.lmp.j2", "chute.lmp.j2"]
     assert set(names["bidisperse_shear"]) == {"base.lmp.j2", "_plate.lmp.j2",
                                               "gravity_shear.lmp.j2", "bidisperse_shear.lmp.j2"}
+
+
+def test_dump_holds_only_what_the_stress_method_reads(inputs):
+    """No forces (nothing reads them); stress/atom only for the virial method; the overlap
+    monitor on every OVERLAP_EVERY_ROWS-th thermo row, outside thermo_style."""
+    from granflow.render import OVERLAP_EVERY_ROWS
+
+    for name, text in inputs.items():
+        dump = re.search(r"^dump\s+particles all custom .*$", text, re.M).group(0)
+        assert dump.split()[6:] == ("id type x y z vx vy vz diameter mass c_sa[1] c_sa[2] c_sa[3] "
+                                    "c_sa[4] c_sa[5] c_sa[6] i_frozen").split(), name
+        assert _has(text, r"^compute\s+sa all stress/atom NULL virial"), name
+        thermo = int(re.search(r"^thermo\s+(\d+)", text, re.M).group(1))
+        every = int(re.search(r"^fix\s+overlap_rows all ave/time (\d+) 1 (\d+) ", text, re.M).group(1))
+        assert every == OVERLAP_EVERY_ROWS * thermo, name
+        assert _has(text, rf"^fix\s+halt_overlap all halt {every} v_overlap_row > 0.05 "), name
+        assert _has(text, rf"^fix\s+overlap_print all print {every} \"GRANFLOW-OVERLAP "), name
+        assert not _has(text, r"^thermo_style.*overlap"), name
+    for name, text in _inputs(stress="contact").items():
+        dump = re.search(r"^dump\s+particles all custom .*$", text, re.M).group(0)
+        assert dump.split()[6:] == "id type x y z vx vy vz diameter mass i_frozen".split(), name
+        assert not _has(text, r"^compute\s+\S+ all stress/atom"), name

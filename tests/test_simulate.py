@@ -1,6 +1,8 @@
 """One real, tiny LAMMPS run per flow, and the failures a run must report."""
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -154,6 +156,95 @@ Loop time of 1 on 1 procs for 10 steps with 10 atoms
     assert list(t["phase"]) == ["initial", "prepare", "prepare"]
     assert t["ke_flow"].tolist() == [0.0, 1.0, 2.0]
     assert t["step"].dtype == np.int64
+
+
+def test_parse_thermo_takes_overlap_from_the_monitor_rows():
+    """overlap_max_d comes from the `GRANFLOW-OVERLAP <step> <value>...` lines: NaN on the
+    rows between, the larger of two values (bidisperse), a step printed twice: the last."""
+    log = """GRANFLOW-PHASE initial
+GRANFLOW-OVERLAP 0 -1e+23 -6.7e+22
+Step Time Atoms c_ke_flow v_vx_flow
+       0 0 10 0 0
+Loop time of 1 on 1 procs for 0 steps with 10 atoms
+GRANFLOW-PHASE prepare
+GRANFLOW-OVERLAP 0 -2e+23 -1e+23
+Step Time Atoms c_ke_flow v_vx_flow
+       0 0 10 1 0
+       5 0.05 10 2 0.5
+GRANFLOW-OVERLAP 10 0.002 0.003
+      10 0.1 10 3 0.5
+Loop time of 1 on 1 procs for 10 steps with 10 atoms
+"""
+    t = parse_thermo(log)
+    assert list(t.columns[:5]) == ["step", "time", "atoms", "ke_flow", "overlap_max_d"]
+    np.testing.assert_array_equal(t["overlap_max_d"], [-1e23, -1e23, np.nan, 0.003])
+    assert list(t["phase"]) == ["initial", "prepare", "prepare", "prepare"]
+    assert simulate.check_thermo(t, 10) is None
+    t.loc[3, "overlap_max_d"] = 0.07
+    assert simulate.check_thermo(t, 10) == "maximum overlap 0.07 d above 0.05 d at step 10"
+    t["overlap_max_d"] = np.nan  # no evaluated row: nothing to judge (the halt ran in lmp)
+    assert simulate.check_thermo(t, 10) is None
+
+
+def test_overlap_monitor_rows_equal_the_every_row_monitor(tmp_path, lmp_available):
+    """The coarse monitor's values are the overlap LAMMPS computes on those steps: the same
+    input with the overlaps also as thermo columns (evaluated on every row, the monitor
+    before issue 14) gives the same numbers on the monitor's steps (two lists: bidisperse)."""
+    from granflow.render import context
+
+    case = [c for c in expand(tiny_config()) if c.study == "bidisperse"][0]
+    every = context(case)["overlap_every"]
+    text = render(case).replace("thermo_style    custom step time atoms c_ke_flow v_vx_flow",
+                                "thermo_style    custom step time atoms c_ke_flow v_vx_flow "
+                                "v_overlap_max v_overlap_large", 1)
+    folder = tmp_path / "both"
+    folder.mkdir()
+    (folder / "in.lmp").write_text(text)
+    _, thermo = run_case(folder, case_name=case.name, ranks=1,
+                         n_particles=case.derived["n_particles"], outputs=["particles.dump"])
+    log = (folder / "log.lammps").read_text()
+    rows = simulate.overlap_rows(log)
+    every_row = parse_thermo("\n".join(ln for ln in log.splitlines()
+                                         if not ln.startswith("GRANFLOW-OVERLAP")))
+    assert sorted(rows) == list(range(0, int(thermo["step"].max()) + 1, every))
+    assert len(rows) >= 10
+    at = every_row.drop_duplicates("step", keep="last").set_index("step")["overlap_max_d"]
+    steps = [s for s in rows if rows[s] > 0]  # in contact (no pair: -1e23, a sentinel)
+    assert len(steps) >= 8
+    np.testing.assert_allclose([rows[s] for s in steps], at[steps].to_numpy(), rtol=1e-8, atol=0)
+
+
+def test_thermo_overlap_only_on_monitor_rows(tiny_runs):
+    """thermo.parquet of a real run: overlap_max_d on the monitor's steps, NaN between."""
+    from granflow.render import OVERLAP_EVERY_ROWS, context
+
+    for study, (case, folder, thermo) in tiny_runs.items():
+        ctx = context(case)
+        assert ctx["overlap_every"] == OVERLAP_EVERY_ROWS * ctx["thermo_every"]
+        on = (thermo["step"] % ctx["overlap_every"] == 0).to_numpy()
+        ov = thermo["overlap_max_d"].to_numpy()
+        assert on.sum() >= 10 and np.isfinite(ov[on]).all(), study
+        assert np.isnan(ov[~on]).all(), study
+
+
+def test_overlap_guard_halts_on_a_monitor_row(tmp_path, lmp_available):
+    """The guard still stops the run with the overlap cause, on a step of the monitor."""
+    from granflow.render import context
+
+    case = [c for c in expand(tiny_config()) if c.study == "couette"][0]
+    every = context(case)["overlap_every"]
+    text = render(case)
+    assert "v_overlap_row > 0.05 " in text
+    folder = tmp_path / "halt"
+    folder.mkdir()
+    (folder / "in.lmp").write_text(text.replace("v_overlap_row > 0.05 ", "v_overlap_row > 1e-6 ", 1))
+    with pytest.raises(SimulationError) as info:
+        run_case(folder, case_name=case.name, ranks=1, n_particles=case.derived["n_particles"],
+                 outputs=["particles.dump"])
+    first = str(info.value).splitlines()[0]
+    assert first.startswith(f"case {case.name}: overlap above 0.05 d"), first
+    step = int(re.search(r"halt_overlap met on step (\d+)", str(info.value)).group(1))
+    assert step > 0 and step % every == 0
 
 
 def _gz_frames(path):

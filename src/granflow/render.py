@@ -7,8 +7,11 @@ chute, no contact dump unless the stress method uses contacts.
 
 Run-time guards rendered into every input (LAMMPS stops with an ERROR line):
   - `thermo_modify lost error`: lost atoms;
-  - `fix halt ... v_overlap_max > MAX_OVERLAP_D`: the largest overlap of same-size pairs
-    (exact, from `compute pair/local dist`) above 5 % of their diameter;
+  - `fix halt ... v_overlap_row > MAX_OVERLAP_D`: the largest overlap of same-size pairs
+    (exact, from `compute pair/local dist`) above 5 % of their diameter, evaluated every
+    OVERLAP_EVERY_ROWS thermo rows (`overlap_every` steps: the compute builds a neighbour
+    list of its own each time, 14-46 % of a run when it was evaluated on every row); each
+    evaluation also prints `GRANFLOW-OVERLAP <step> <value>` into log.lammps;
   - `fix halt ... v_ke_per_grain > ke_limit`: a kinetic-energy blow-up, ke_limit being
     KE_BLOWUP_FACTOR times m v_s^2/2 with v_s = max(V, sqrt(g H), sqrt(P_ref/rho_p));
   - before any motion, a packing whose largest overlap exceeds INITIAL_OVERLAP_D quits
@@ -30,6 +33,7 @@ MAX_OVERLAP_D = 0.05
 INITIAL_OVERLAP_D = 0.01
 KE_BLOWUP_FACTOR = 100.0
 THERMO_LINES = 200  # thermo rows over the whole run (about)
+OVERLAP_EVERY_ROWS = 10  # the overlap monitor (a neighbour list of its own) every this many thermo rows
 TRAJECTORY_FRAMES = 10  # frames of the kept trajectory over the sampling window (about)
 PHASE_ORDER = ("initial", "prepare", "steady", "sample")
 
@@ -71,6 +75,12 @@ def wants_contacts(case: Case) -> bool:
     return bool(case.parameters.get("contacts")) or case.coarse_grain.get("stress") == "contact"
 
 
+def wants_virial(case: Case) -> bool:
+    """Whether the particle dump carries the six stress/atom columns: the virial stress
+    method reads them (the default); the contact method reads contacts.dump instead."""
+    return case.coarse_grain.get("stress", "virial") != "contact"
+
+
 def context(case: Case, *, particle_dump: str = "particles.dump",
             contact_dump: str = "contacts.dump", trajectory_dump: str = "trajectory.dump.gz",
             restart_file: str = "restart.*", resume: dict[str, Any] | None = None,
@@ -91,6 +101,7 @@ def context(case: Case, *, particle_dump: str = "particles.dump",
     m_max = dv["m_large"] or dv["m_small"]
     total_steps = sum(dv["steps"].values())
     thermo_every = max(1, total_steps // THERMO_LINES)
+    overlap_every = thermo_every * OVERLAP_EVERY_ROWS
     contacts = wants_contacts(case)
     return {
         "case": case.name,
@@ -102,10 +113,12 @@ def context(case: Case, *, particle_dump: str = "particles.dump",
                        if case.flow == "chute" else ()),
         "d_max": d_max,
         "thermo_every": thermo_every,
+        "overlap_every": overlap_every,
         "ke_limit": KE_BLOWUP_FACTOR * 0.5 * m_max * v_scale**2,
         "max_overlap_d": MAX_OVERLAP_D,
         "initial_overlap_d": INITIAL_OVERLAP_D,
         "contacts": contacts,
+        "virial_columns": wants_virial(case),
         "particle_dump": particle_dump,
         "contact_dump": contact_dump,
         "trajectory_dump": trajectory_dump,

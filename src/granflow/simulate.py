@@ -37,7 +37,9 @@ of a diameter. On failure the outputs are removed, so nothing half-written looks
 complete (log.lammps is kept as `log.lammps.failed` for inspection).
 
 thermo.parquet columns: step, time (s), atoms, ke_flow (J), overlap_max_d (largest overlap
-1 - r_ij/(R_i + R_j) of same-size pairs, from pair distances: exact),
+1 - r_ij/(R_i + R_j) of same-size pairs, from pair distances: exact; evaluated every
+render.OVERLAP_EVERY_ROWS thermo rows, from the log's `GRANFLOW-OVERLAP` lines, NaN on
+the rows between),
 vx_flow (m/s, centre-of-mass velocity of the flowing grains), z_plate, vx_plate (plate
 flows), phase (initial / prepare / steady / sample, from the `GRANFLOW-PHASE` lines the
 input prints before each run).
@@ -70,7 +72,6 @@ THERMO_NAMES = {
     "v_vx_plate": "vx_plate", "v_overlap_large": "overlap_large_d",
 }
 HALTS = {  # fix halt ids of templates/base.lmp.j2 -> what their ERROR line means
-    "halt_overlap_large": f"overlap above {MAX_OVERLAP_D:g} d",
     "halt_overlap": f"overlap above {MAX_OVERLAP_D:g} d",
     "halt_energy": "unstable run (kinetic-energy guard)",
 }
@@ -81,6 +82,21 @@ KEEP_RESTARTS = 2  # newest restart files kept while lmp runs (one is whole if i
 SimulationError = LammpsError  # the one error type of a failed run (granflow.lammps)
 
 _PHASE_RE = re.compile(r"^GRANFLOW-PHASE (\w+)", re.M)
+# the overlap monitor's rows (templates/base.lmp.j2: every render.OVERLAP_EVERY_ROWS thermo rows)
+_OVERLAP_RE = re.compile(r"^GRANFLOW-OVERLAP (\d+)((?: \S+)+)\s*$", re.M)
+
+
+def overlap_rows(log_text: str) -> dict[int, float]:
+    """step -> largest overlap (d) from the log's `GRANFLOW-OVERLAP <step> <value>...` lines
+    (bidisperse: one value per size, the larger kept; a step printed twice, e.g. step 0 by
+    `run 0` and by the next run: the last)."""
+    out: dict[int, float] = {}
+    for step, values in _OVERLAP_RE.findall(log_text):
+        try:
+            out[int(step)] = max(float(v) for v in values.split())
+        except ValueError:
+            pass
+    return out
 
 
 def parse_thermo(log_text: str) -> pd.DataFrame:
@@ -120,6 +136,13 @@ def parse_thermo(log_text: str) -> pd.DataFrame:
     if "overlap_large_d" in out:  # bidisperse: the larger of the two same-size overlaps
         out["overlap_max_d"] = out[["overlap_max_d", "overlap_large_d"]].max(axis=1)
         out = out.drop(columns="overlap_large_d")
+    rows = overlap_rows(log_text)
+    if rows or "overlap_max_d" not in out:  # the monitor's own rows; NaN where not evaluated
+        monitored = out["step"].map(rows).astype("float64")
+        if "overlap_max_d" in out:
+            out["overlap_max_d"] = monitored.fillna(out["overlap_max_d"])
+        else:
+            out.insert(min(4, out.shape[1]), "overlap_max_d", monitored)
     return out
 
 
@@ -137,8 +160,8 @@ def check_thermo(thermo: pd.DataFrame, n_expected: int) -> str | None:
     ke = thermo["ke_flow"].to_numpy()
     if not np.all(np.isfinite(ke)):
         return "kinetic energy is not finite"
-    ov = thermo["overlap_max_d"].to_numpy()
-    if np.nanmax(ov) > MAX_OVERLAP_D:
+    ov = thermo["overlap_max_d"].to_numpy(dtype=float)  # NaN on rows the monitor skipped
+    if np.isfinite(ov).any() and np.nanmax(ov) > MAX_OVERLAP_D:
         row = thermo.iloc[int(np.nanargmax(ov))]
         return (f"maximum overlap {row['overlap_max_d']:.3g} d above {MAX_OVERLAP_D:g} d "
                 f"at step {int(row['step'])}")
