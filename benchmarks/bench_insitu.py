@@ -7,10 +7,11 @@ For each flow a case is rendered by granflow.render, at one of two cadences:
   55-78 steps and thermo every 39-54 steps, 2.5-3.5x denser than a default run;
 * `--cadence default`: the flow's case of config/config.yaml itself (its box, kappa,
   phases; couette and gravity_shear V = 0.1, chute theta 22, bidisperse fraction_large
-  0.5), every phase cut to `--fraction` of its length (default 0.1) with the snapshots and
-  thermo rows cut in proportion, so the dump interval (a snapshot every ~196 steps for
-  couette), the thermo interval and the share of each phase are a default run's; the
-  steady control (t_steady_max) is off (a plain lmp run cannot judge).
+  0.5), every phase cut to `--fraction` of its length (default 0.1) with the snapshots,
+  thermo rows and trajectory frames cut in proportion, so the dump interval (a snapshot
+  every 393 steps for couette at t_c/10, 139 for gravity_shear's 400 snapshots), the
+  thermo, trajectory and restart intervals and the share of each phase are a default
+  run's; the steady control (t_steady_max) is off (a plain lmp run cannot judge).
 
 The stripped twin removes every dump (particles, contacts, trajectory), `compute
 stress/atom`, the overlap and energy monitors (`compute pair/local dist`, the reductions,
@@ -22,7 +23,7 @@ the code before a change, timed in the same process. Every input runs as `lmp -i
 own folder, interleaved, `--repeats` times; the figures are medians of the lmp process's
 CPU time (user + sys, from rusage: the least load-sensitive figure on a shared machine),
 its wall time and the LAMMPS "Loop time" summed over the phases, and their ratios to the
-stripped input.
+stripped input (CPU also as the ratio of the smallest of the repeats: contention only adds).
 
 Run: .venv/bin/python benchmarks/bench_insitu.py [--flows couette,gravity_shear,chute,bidisperse_shear]
      [--cadence short|default] [--fraction 0.1] [--repeats 3] [--baseline main|none]
@@ -163,7 +164,7 @@ def main():
     base_templates = None
     if args.baseline != "none":
         base_templates = templates_of(args.baseline, Path(tempfile.mkdtemp(prefix="bench_insitu_")) / "templates")
-    old_lines = render.THERMO_LINES
+    old_lines, old_frames = render.THERMO_LINES, render.TRAJECTORY_FRAMES
     print(f"load {load()}; cadence {args.cadence}"
           + (f" (fraction {args.fraction:g} of each phase)" if args.cadence == "default" else "")
           + f"; stress {args.stress}; {args.repeats} interleaved repeats; ranks {args.ranks}; "
@@ -172,7 +173,9 @@ def main():
     for flow in args.flows.split(","):
         if args.cadence == "default":
             case = default_case(flow, args.stress, args.fraction)
-            render.THERMO_LINES = max(1, round(old_lines * args.fraction))  # a default run's thermo interval
+            # a default run's thermo and trajectory intervals
+            render.THERMO_LINES = max(1, round(old_lines * args.fraction))
+            render.TRAJECTORY_FRAMES = max(1, round(old_frames * args.fraction))
         else:
             case = short_case(flow, args.stress)
         try:
@@ -184,7 +187,7 @@ def main():
                 variants += [("no dumps", strip(text, monitors=False)), ("no monitors", strip(text, dumps=False))]
             thermo_every = render.context(case)["thermo_every"]
         finally:
-            render.THERMO_LINES = old_lines
+            render.THERMO_LINES, render.TRAJECTORY_FRAMES = old_lines, old_frames
         dirs = {}
         for name, body in variants:
             d = out / args.cadence / flow / re.sub(r"\W+", "_", name).strip("_")
@@ -198,21 +201,24 @@ def main():
             for k, d in dirs.items():
                 res[k].append(run(d, args.ranks))
         med = {k: tuple(statistics.median(x[i] for x in v) for i in range(3)) for k, v in res.items()}
+        low = {k: min(x[2] for x in v) for k, v in res.items()}  # least-loaded CPU figure
         (wf, lf, cf), (ws, ls, cs) = med["full"], med["stripped"]
         dv = case.derived
         steps = sum(dv["steps"].values())
         dump_mb = sum(p.stat().st_size for p in dirs["full"].glob("*.dump")) / 2**20
         print(f"{flow:17s} N={dv['n_particles']:5d} steps={steps:6d} thermo every {thermo_every}, dump every "
               f"{dv['sample_every']} ({dump_mb:.1f} MB, sample {dv['steps']['sample'] / steps:.0%} of the steps): "
-              f"full / stripped: CPU {cf:6.2f} / {cs:6.2f} s = {cf / cs:5.3f}; "
+              f"full / stripped: CPU {cf:6.2f} / {cs:6.2f} s = {cf / cs:5.3f} (min {low['full'] / low['stripped']:5.3f}); "
               f"wall {wf:6.2f} / {ws:6.2f} s = {wf / ws:5.3f}; loop time {lf:6.2f} / {ls:6.2f} s = {lf / ls:5.3f}; "
               f"load {la0} -> {load()}", flush=True)
         for k in med:
             if k not in ("full", "stripped"):
-                print(f"{'':17s} {k}: CPU {med[k][2]:6.2f} s (x{med[k][2] / cs:5.3f} of stripped), "
+                print(f"{'':17s} {k}: CPU {med[k][2]:6.2f} s (x{med[k][2] / cs:5.3f} of stripped, "
+                      f"min x{low[k] / low['stripped']:5.3f}), "
                       f"wall x{med[k][0] / ws:5.3f}, loop x{med[k][1] / ls:5.3f}", flush=True)
         base = med.get(f"full ({args.baseline})")
         summary.append(f"{flow} CPU {cf / cs:.3f}" + (f" (baseline {base[2] / cs:.3f})" if base else "")
+                       + f" min {low['full'] / low['stripped']:.3f}"
                        + f" wall {wf / ws:.3f}")
     print("summary (full / stripped): " + ", ".join(summary))
 

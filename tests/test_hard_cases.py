@@ -10,10 +10,12 @@ e = 0.9, mu = 0.5; LAMMPS 29Sep2021, one rank):
     10       -                                    -                      0.9008         2.8e-3
     5        yes, integration check (run time)    0.012 / 0.020          0.9148         3.9e-2
     3        yes, integration check (run time)    0.013 / 0.023          0.8273         3.1e-1
-    2        yes, overlap guard, step 354/82                                            lost atoms
-    1.5      yes, overlap guard, step 22/25
+    2        yes, overlap guard, step 360/100 (*)                                       lost atoms
+    1.5      yes, energy guard step 32 / overlap guard step 30 (*)
 
-(binary e_eff: one collision phase; max overlap and the guards: the flow run itself.)
+(binary e_eff: one collision phase; max overlap and the guards: the flow run itself.
+(*) since the overlap guard runs every 10 thermo rows (issue 14); before: overlap guard,
+steps 354/82 and 22/25.)
 Velocity Verlet on one Hookean contact is stable for omega dt < 2 (t_c/dt > pi/2); the
 packings here go unstable between t_c/3 and t_c/2. At t_c/5 nothing blows up: the run is
 *inaccurate*, not unstable, so no overlap or kinetic-energy guard of the flow run can see
