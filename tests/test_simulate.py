@@ -426,3 +426,39 @@ def test_steady_phase_grows_in_chunks_until_steady(tmp_path, lmp_available):
         again = assess_phase(window, case.flow, ke_ref=ke_ref, v_ref=v_ref)
         assert (again["verdict"], again["reason"]) == (c["verdict"], c["reason"])
     assert run["steady"]["verdict"] in ("steady", "unsteady", "arrested")
+
+
+def test_contact_method_run_needs_no_stress_atom(tmp_path, lmp_available):
+    """stress: contact renders no stress/atom and a particle dump without c_sa; the chain
+    simulate -> parse -> coarse-grain still gives the bulk sigma_zz the plate load fixes
+    (couette, no gravity: sigma_zz = -P up to the bed's inertia)."""
+    import json
+
+    import pyarrow.parquet as pq
+    import xarray as xr
+
+    from granflow import parse, profiles
+
+    cfg = tiny_config()
+    cfg["coarse_grain"] = {"stress": "contact"}
+    case = [c for c in expand(cfg) if c.study == "couette"][0]
+    folder, _ = _run(case, tmp_path)
+    text = (folder / "in.lmp").read_text()
+    assert not re.search(r"^compute\s+\S+ all stress/atom", text, re.M)
+    head = next(ln for ln in open(folder / "particles.dump") if ln.startswith("ITEM: ATOMS"))
+    assert head.split()[2:] == "id type x y z vx vy vz diameter mass i_frozen".split()
+    assert parse.main([str(folder / "particles.dump"), "-o", str(folder / "particles.parquet"),
+                       "--contacts", str(folder / "contacts.dump"),
+                       "--contacts-out", str(folder / "contacts.parquet"),
+                       "--case", str(folder / "case.yaml")]) == 0
+    meta = json.loads(pq.read_schema(folder / "particles.parquet").metadata[b"granflow"])
+    assert meta["missing_columns"] == sorted("fx fy fz omegax omegay omegaz sxx syy szz sxy sxz syz".split())
+    assert profiles.main([str(folder / "particles.parquet"), "--contacts", str(folder / "contacts.parquet"),
+                          "--case", str(folder / "case.yaml"), "--stress", "contact",
+                          "-o", str(folder / "profiles.nc")]) == 0
+    with xr.open_dataset(folder / "profiles.nc") as ds:
+        phi, szz = ds["phi"].values, ds["sigma_zz"].values
+    bulk = phi > 0.8 * np.nanmax(phi)
+    assert bulk.sum() >= 5
+    P = case.parameters["P"]
+    assert abs(np.nanmean(szz[bulk]) / -P - 1.0) < 0.1, np.nanmean(szz[bulk])
