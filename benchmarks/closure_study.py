@@ -181,15 +181,20 @@ def final_report(ds, over: dict, label: str) -> dict:
 MODELS = ("fno", "mlp", "mu_I_couette", "mu_I", "ngf_bc", "ngf_v")
 GEN_TASKS = ("state", "stress")
 N_SEEDS = 5
-TRAIN_SIZES = (4, 6, 8, 10)
+TRAIN_SIZES = (4, 8, 16, 32)  # and every training case (the largest size)
 N_SUBSETS = 2
 N_BOOT = 2000
 
 
+TRAIN_CONFIG = ROOT / "config/config.yaml"  # --train-config: whose `train:` block the fits use
+
+
 def default_train() -> dict:
+    """The `train:` settings of TRAIN_CONFIG, without its CV grid (nothing here chooses)."""
     import yaml
-    with open(ROOT / "config/config.yaml") as fh:
-        return dict(yaml.safe_load(fh).get("train") or {})
+    with open(TRAIN_CONFIG) as fh:
+        train = dict(yaml.safe_load(fh).get("train") or {})
+    return {k: v for k, v in train.items() if k not in ("cv_folds", "cv_grid", "cv_metric")}
 
 
 def metrics_on(ds, preds: dict, sel: np.ndarray) -> dict:
@@ -236,9 +241,7 @@ def data_efficiency(ds) -> dict:
             cou = [i for i in idx if flows[i] == "couette"]
             first = int(rng.choice(cou))
             order = [first] + [int(i) for i in rng.permutation([i for i in idx if i != first])]
-            for n in TRAIN_SIZES:
-                if n > idx.size:
-                    continue
+            for n in [n for n in TRAIN_SIZES if n < idx.size] + [idx.size]:
                 tr = np.zeros(split.size, bool)
                 tr[order[:n]] = True
                 m = metrics_on(ds, run_fit(ds, task, tr), test)
@@ -398,7 +401,7 @@ def closure_md(res: dict) -> str:
     L = ["# Closure: baselines, tasks, forward use, generalisation (issue 13)", "",
          "Written by `benchmarks/closure_study.py --generalisation` on the dataset it was given "
          f"({res['dataset']['n_cases']} cases: " + ", ".join(f"{s} {res['dataset'][s]}" for s in gd.SPLITS)
-         + "), with the default train settings of config/config.yaml "
+         + f"), with the train settings of {Path(TRAIN_CONFIG).name} "
          f"(`{json.dumps(res['train_settings'])}`); nothing here chooses a setting. Every number is "
          "log10 I: rel. L2 (mean over cases) and creeping RMSE (decades, DEM I < 1e-3). "
          f"Run time {res['seconds']:.0f} s. The first two tables are read from the results folder's "
@@ -464,7 +467,12 @@ def main(argv=None) -> int:
     ap.add_argument("--model-dir", default=str(ROOT / "results"),
                     help="results folder whose model/metrics.json and predict/predict_metrics.json go into --md")
     ap.add_argument("--from-json", default=None, help="rewrite --md from a --json of an earlier run")
+    ap.add_argument("--train-config", default=None,
+                    help="config whose train: block the --generalisation fits use (default config/config.yaml)")
     a = ap.parse_args(argv)
+    if a.train_config:
+        global TRAIN_CONFIG
+        TRAIN_CONFIG = Path(a.train_config)
     if a.from_json:
         res = json.loads(Path(a.from_json).read_text())
         res.update(read_run(a.model_dir))
