@@ -1,0 +1,106 @@
+"""benchmarks/study_report.py: the noise-floor estimators against ensembles of known spread,
+and its one-line refusals of a results folder it cannot read."""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import xarray as xr
+
+from granflow.ensemble import pool
+
+ROOT = Path(__file__).resolve().parents[1]
+_spec = importlib.util.spec_from_file_location("study_report", ROOT / "benchmarks" / "study_report.py")
+sr = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(sr)
+
+NZ = 40
+Z = np.linspace(0.0, 0.02, NZ)
+VX = np.linspace(0.0, 0.2, NZ)            # known profiles
+PHI = np.full(NZ, 0.58)
+I_TRUE = np.geomspace(1e-4, 1e-1, NZ)
+
+
+def member(rng, sigma_rel: float, sem_rel: float) -> xr.Dataset:
+    """One seed: the known profile plus independent Gaussian noise of sd sigma_rel * scale
+    at every z (vx: scale 0.1 m/s; phi: 0.58; I: relative), block SEM sem_rel * scale."""
+    vx = VX + sigma_rel * 0.1 * rng.standard_normal(NZ)
+    phi = PHI + sigma_rel * 0.58 * rng.standard_normal(NZ)
+    I = I_TRUE * (1.0 + sigma_rel * rng.standard_normal(NZ))
+    ds = xr.Dataset({"vx": ("z", vx), "vx_sem": ("z", np.full(NZ, sem_rel * 0.1)),
+                     "phi": ("z", phi), "phi_sem": ("z", np.full(NZ, sem_rel * 0.58)),
+                     "I": ("z", I), "I_sem": ("z", sem_rel * I_TRUE)},
+                    coords={"z": ("z", Z)})
+    return ds
+
+
+def floors(sigma_rel: float, sem_rel: float, n_points: int = 200, s: int = 3, seed: int = 0):
+    rng = np.random.default_rng(seed)
+    per_point = []
+    for k in range(n_points):
+        members = [member(rng, sigma_rel, sem_rel) for _ in range(s)]
+        ens = pool(members, point=f"synthetic/p~{k}", members=[f"synthetic/p~{k}_seed~{i}" for i in range(s)])
+        per_point.append(sr.point_floors(members, ens))
+    return per_point
+
+
+def test_single_and_pooled_floor_match_the_known_spread():
+    sigma = 0.05
+    per_point = floors(sigma, sem_rel=0.005)       # block SEM 10x below the spread
+    # absolute floors of vx: sigma_vx = 0.005 m/s; single within 10 % of it, pooled of it / sqrt(3)
+    single = np.median([p["vx"]["single"] for p in per_point])
+    pooled = np.median([p["vx"]["pooled"] for p in per_point])
+    assert single == pytest.approx(sigma * 0.1, rel=0.10)
+    assert pooled == pytest.approx(sigma * 0.1 / math.sqrt(3), rel=0.10)
+    # relative to the RMS of the profile (the mean's RMS: sqrt(mean VX^2 + sigma^2/3))
+    rms = math.sqrt(np.mean(VX**2))
+    summ = sr.summarise_floors(per_point)
+    assert summ["vx"]["n_points"] == 200
+    assert summ["vx"]["single_rel"] == pytest.approx(sigma * 0.1 / rms, rel=0.10)
+    assert summ["vx"]["pooled_rel"] == pytest.approx(sigma * 0.1 / rms / math.sqrt(3), rel=0.10)
+    assert summ["phi"]["single_rel"] == pytest.approx(sigma, rel=0.10)
+    assert summ["phi"]["pooled_rel"] == pytest.approx(sigma / math.sqrt(3), rel=0.10)
+    # log10 I: relative noise sigma is sigma / ln 10 decades (to first order)
+    assert summ["log10_I"]["single_rel"] == pytest.approx(sigma / math.log(10), rel=0.10)
+    assert summ["log10_I"]["pooled_rel"] == pytest.approx(sigma / math.log(10) / math.sqrt(3), rel=0.10)
+    # the spread is 10 block SEMs: calibration 10
+    for name in ("vx", "phi", "log10_I"):
+        assert summ[name]["calib"] == pytest.approx(10.0, rel=0.10)
+
+
+def test_calibration_is_one_for_honest_block_errors():
+    per_point = floors(0.05, sem_rel=0.05, n_points=100, seed=1)
+    summ = sr.summarise_floors(per_point)
+    for name in ("vx", "phi", "log10_I"):
+        assert summ[name]["calib"] == pytest.approx(1.0, rel=0.10)
+        # the ensemble SEM is floored by the members' own: never below sigma / sqrt(3) here
+        assert summ[name]["pooled_rel"] >= 0.95 * summ[name]["single_rel"] / math.sqrt(3)
+
+
+def test_material_mask_cuts_the_dilute_edges():
+    phi = np.array([np.nan, 0.0, 0.1, 0.3, 0.55, 0.58, 0.58, 0.57, 0.2, 0.01])
+    assert sr.material_mask(phi).tolist() == [False] * 3 + [True] * 5 + [False] * 2
+
+
+def test_short_reason():
+    r = {"reason": "ke_flow drifts +3.97e-06 (+0.52 of its mean, 7.5 SEM) over 1 s; vx_flow "
+                   "drifts +0.0216 (+0.26 of its mean, 4.9 SEM) over 1 s"}
+    assert sr.short_reason(r) == "ke_flow +52 % (7.5 SEM), vx_flow +26 % (4.9 SEM)"
+
+
+def test_missing_folder_and_bad_benchmark_are_one_line(tmp_path, capsys):
+    assert sr.main([str(tmp_path / "nope"), "--md", str(tmp_path / "a.md"),
+                    "--figures", str(tmp_path / "f")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "does not exist" in err and "nope" in err
+    (tmp_path / "r" / "runs").mkdir(parents=True)
+    assert sr.main([str(tmp_path / "r"), "--md", str(tmp_path / "a.md")]) == 2
+    assert "no case.yaml" in capsys.readouterr().err
+    bad = tmp_path / "b.tsv"
+    bad.write_text("s\th:m:s\tcpu_time\n")
+    with pytest.raises(sr.InputError, match="b.tsv: benchmark file without a data row"):
+        sr.read_tsv(bad)
