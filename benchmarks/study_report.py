@@ -34,7 +34,7 @@ import json
 import math
 import re
 import sys
-from collections import defaultdict
+from collections import Counter, defaultdict
 from pathlib import Path
 
 import numpy as np
@@ -182,9 +182,9 @@ def _med(vals) -> float:
 def steady_section(cases: list[dict]) -> tuple[list[str], dict]:
     """Markdown lines of item 1 and {study: {(h_d, theta): [verdicts]}} for the chute map."""
     lines = ["## Steady state per flow", "",
-             "| study (flow) | cases run / planned | points | steady | unsteady | arrested | "
-             "time to steady s, median [min, max] | tau_int s | g (rows) | n_eff |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "| study (flow) | cases run / planned | points (>= 2 steady seeds) | steady | "
+             "unsteady | arrested | time to steady s, median [min, max] | tau_int s | g (rows) "
+             "| n_eff |", "|---|---|---|---|---|---|---|---|---|---|"]
     reasons, maps = [], {}
     by_study = defaultdict(list)
     for c in cases:
@@ -192,12 +192,14 @@ def steady_section(cases: list[dict]) -> tuple[list[str], dict]:
     for study, cs in by_study.items():
         done = [c for c in cs if c["run"]]
         v = [c["steady"].get("verdict", "unknown") for c in done]
-        st = [c["steady"] for c in done if c["steady"].get("verdict") == "steady"]
+        st_c = [c for c in done if c["steady"].get("verdict") == "steady"]
+        st = [c["steady"] for c in st_c]
         tts = [float(s.get("time_to_steady_s", np.nan)) for s in st]
         tts = [t for t in tts if np.isfinite(t)]
         tts_s = (f"{_fmt(_med(tts))} [{_fmt(min(tts))}, {_fmt(max(tts))}]" if tts else "-")
         lines.append(
-            f"| {study} ({cs[0]['flow']}) | {len(done)} / {len(cs)} | {len({c['point'] for c in cs})} | "
+            f"| {study} ({cs[0]['flow']}) | {len(done)} / {len(cs)} | {len({c['point'] for c in cs})} "
+            f"({sum(n >= 2 for n in Counter(c['point'] for c in st_c).values())}) | "
             f"{v.count('steady')} | {v.count('unsteady')} | {v.count('arrested')} | {tts_s} | "
             f"{_fmt(_med(s.get('tau_int_s') for s in st))} | "
             f"{_fmt(_med(s.get('statistical_inefficiency') for s in st))} | "
@@ -214,7 +216,9 @@ def steady_section(cases: list[dict]) -> tuple[list[str], dict]:
             maps[study] = dict(grid)
     lines += ["", "Medians over the steady cases (tau_int, g = statistical inefficiency in thermo "
               "rows, n_eff = effective samples in the sampling window: run.yaml `steady`). "
-              "Time to steady counts from the start of phase `steady`.", ""]
+              "Time to steady: from the start of phase `steady` to the earliest start, on a grid of "
+              "half the sampling window, from which the rest of the run passes the test (0: "
+              "steady from the start of the phase, to that resolution).", ""]
     if reasons:
         lines += ["Non-steady cases (the drifting series: drift over the window relative to its "
                   "mean, in SEM):", ""] + reasons + [""]
@@ -345,7 +349,7 @@ def cost_section(results: Path, studies: list[str], wall_s: float | None) -> lis
     for path in sorted(bench.glob("**/*.tsv")) if bench.is_dir() else []:
         rel = path.relative_to(bench).parts
         rule = rel[0]
-        study = rel[1] if len(rel) > 2 and rel[1] in studies else "(all)"
+        study = rel[1] if len(rel) > 2 and rel[1] in studies else "(whole study)"
         s, cpu = read_tsv(path)
         for key in ((rule, study), (rule, "*"), ("all rules", study), ("all rules", "*")):
             t = tot[key]
@@ -354,11 +358,12 @@ def cost_section(results: Path, studies: list[str], wall_s: float | None) -> lis
             t[2] += 1
     rules = sorted({k[0] for k in tot if k[0] != "all rules"}) + ["all rules"]
     cols = [s for s in studies if any(k[1] == s for k in tot)] + \
-        (["(all)"] if any(k[1] == "(all)" for k in tot) else []) + ["*"]
+        (["(whole study)"] if any(k[1] == "(whole study)" for k in tot) else []) + ["*"]
     lines = ["## Cost", "",
              "Sums of the Snakemake benchmark files (`s` = job wall time, `cpu_time`), in "
-             "minutes: wall / CPU (jobs). `*`: every study.", "",
-             "| rule | " + " | ".join("all" if c == "*" else c for c in cols) + " |",
+             "minutes: wall / CPU (jobs); `(whole study)`: the jobs of no one study (dataset, "
+             "train, ...).", "",
+             "| rule | " + " | ".join("all studies" if c == "*" else c for c in cols) + " |",
              "|---|" + "---|" * len(cols)]
     for r in rules:
         cells = [(f"{tot[(r, c)][0] / 60:.1f} / {tot[(r, c)][1] / 60:.1f} ({tot[(r, c)][2]})"
@@ -425,18 +430,17 @@ def fig_profiles(points: list[dict], path: Path) -> None:
     for ax, study in zip(axes[0], studies):
         ps = [p for p in points if p["study"] == study]
         cmap = plt.get_cmap("viridis")
+        plate = all(float(p["ens"].attrs.get("parameters_V", np.nan)) > 0 for p in ps)
         for k, p in enumerate(ps):
             e = p["ens"]
             d = float(e.attrs.get("parameters_d", 1e-3))
-            V = e.attrs.get("parameters_V")
-            scale = float(V) if V is not None and np.isfinite(float(V)) and float(V) > 0 else 1.0
+            scale = float(e.attrs["parameters_V"]) if plate else 1.0
             m = material_mask(e["phi"].values)
             z = np.asarray(e["z"].values)[m] / d
             vx, sem = np.asarray(e["vx"].values)[m] / scale, np.asarray(e["vx_sem"].values)[m] / scale
             c = cmap(k / max(len(ps) - 1, 1))
             ax.plot(vx, z, color=c, lw=0.8)
             ax.fill_betweenx(z, vx - 2 * sem, vx + 2 * sem, color=c, alpha=0.3, lw=0)
-        plate = ps and ps[0]["ens"].attrs.get("parameters_V") is not None
         ax.set_xlabel("vx / V" if plate else "vx (m/s)")
         ax.set_title(f"{study}: {len(ps)} points", fontsize=9)
     axes[0][0].set_ylabel("z / d")
