@@ -414,84 +414,33 @@ def dataset_section(results: Path) -> list[str]:
     return lines + [""]
 
 
-# ----------------------------------------------------------------------------- figures
-def _plt():
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    return plt
-
-
-def fig_profiles(points: list[dict], path: Path) -> None:
-    plt = _plt()
-    studies = list(dict.fromkeys(p["study"] for p in points))
-    fig, axes = plt.subplots(1, max(len(studies), 1), figsize=(3.2 * max(len(studies), 1), 3.6),
-                             squeeze=False)
-    for ax, study in zip(axes[0], studies):
-        ps = [p for p in points if p["study"] == study]
-        cmap = plt.get_cmap("viridis")
-        plate = all(float(p["ens"].attrs.get("parameters_V", np.nan)) > 0 for p in ps)
-        for k, p in enumerate(ps):
-            e = p["ens"]
-            d = float(e.attrs.get("parameters_d", 1e-3))
-            scale = float(e.attrs["parameters_V"]) if plate else 1.0
-            m = material_mask(e["phi"].values)
-            z = np.asarray(e["z"].values)[m] / d
-            vx, sem = np.asarray(e["vx"].values)[m] / scale, np.asarray(e["vx_sem"].values)[m] / scale
-            c = cmap(k / max(len(ps) - 1, 1))
-            ax.plot(vx, z, color=c, lw=0.8)
-            ax.fill_betweenx(z, vx - 2 * sem, vx + 2 * sem, color=c, alpha=0.3, lw=0)
-        ax.set_xlabel("vx / V" if plate else "vx (m/s)")
-        ax.set_title(f"{study}: {len(ps)} points", fontsize=9)
-    axes[0][0].set_ylabel("z / d")
-    fig.suptitle("ensemble vx(z), +-2 SEM bands (material region)", fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-
-
-def fig_chute_map(study: str, grid: dict, path: Path) -> None:
-    plt = _plt()
-    hs, ts = sorted({k[0] for k in grid}), sorted({k[1] for k in grid})
-    frac = np.full((len(hs), len(ts)), np.nan)
-    fig, ax = plt.subplots(figsize=(4.2, 2.6))
-    for i, h in enumerate(hs):
-        for j, t in enumerate(ts):
-            done = [x for x in grid.get((h, t), []) if x is not None]
-            if done:
-                n = sum(x == "steady" for x in done)
-                frac[i, j] = n / len(done)
-                ax.text(j, i, f"{n}/{len(done)}", ha="center", va="center", fontsize=8)
-    im = ax.imshow(frac, origin="lower", cmap="RdYlGn", vmin=0, vmax=1, aspect="auto")
-    ax.set_xticks(range(len(ts)), [f"{t:g}" for t in ts])
-    ax.set_yticks(range(len(hs)), [f"{h:g}" for h in hs])
-    ax.set_xlabel("theta (deg)")
-    ax.set_ylabel("h_d")
-    ax.set_title(f"{study}: fraction of seeds steady", fontsize=9)
-    fig.colorbar(im, ax=ax)
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-
-
-def fig_floors(summary: dict, path: Path) -> None:
-    plt = _plt()
-    studies = list(summary)
-    fig, axes = plt.subplots(1, len(FLOOR_VARS), figsize=(3.3 * len(FLOOR_VARS), 3.0))
-    x = np.arange(len(studies))
-    for ax, n in zip(axes, FLOOR_VARS):
-        f = 1.0 if n == "log10_I" else 100.0
-        ax.bar(x - 0.2, [f * summary[s][n]["single_rel"] for s in studies], 0.4, label="single seed")
-        ax.bar(x + 0.2, [f * summary[s][n]["pooled_rel"] for s in studies], 0.4, label="pooled")
-        ax.set_xticks(x, studies, rotation=30, fontsize=7)
-        ax.set_title(n + (" (decades)" if n == "log10_I" else " (% of RMS)"), fontsize=9)
-    axes[0].legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-
-
 # ----------------------------------------------------------------------------- main
+PREAMBLE = [
+    "How it runs: `snakemake --cores 2 --configfile config/study.yaml` (results/study; the "
+    "run folders are not committed) or `snakemake --profile profiles/slurm --configfile "
+    "config/study.yaml`; then `PYTHONPATH=$PWD/src .venv/bin/python benchmarks/study_report.py "
+    "results/study --md docs/study.md --figures docs/study --config config/study.yaml "
+    "--wall-s <sweep wall time>` writes this page. Every point has 3 seeds; the steady ones "
+    "are pooled into ensembles/<point>/profiles.nc (granflow.ensemble), which the dataset uses.",
+    "",
+    "The chute runs polydisperse grains (d +- 20 %) on an amorphous random-sequential-"
+    "adsorption base (granflow.basepack): a monodisperse bed on the square base ordered into "
+    "sliding layers and accelerated (found when config/study.yaml was written, commit "
+    "36f04b4; not re-measured for this page).",
+    ""]
+
+
+def write_floors_csv(points: list[dict], path: Path) -> None:
+    """One row per point and variable: the per-point figures behind the floors table."""
+    from granflow.atomic import write_text
+    keys = ("single", "pooled", "calib", "scale", "single_rel", "pooled_rel", "n_z", "n_seeds")
+    rows = ["study,point,variable," + ",".join(keys)]
+    for p in points:
+        for name, r in p["floors"].items():
+            rows.append(f"{p['study']},{p['point']},{name}," + ",".join(f"{r[k]:.6g}" for k in keys))
+    write_text(path, "\n".join(rows) + "\n")
+
+
 def report(results: Path, md: Path, figures: Path, config: str | None, wall_s: float | None) -> list[str]:
     if not results.is_dir():
         raise InputError(f"results folder {results}: does not exist")
@@ -507,22 +456,26 @@ def report(results: Path, md: Path, figures: Path, config: str | None, wall_s: f
              f"Generated by `benchmarks/study_report.py {results}` from the results folder "
              f"(not committed): {done} of {len(cases)} cases have run "
              f"({sum(c['profiles'] for c in cases)} with profiles), "
-             f"{len({c['point'] for c in cases})} parameter points.", ""]
+             f"{len({c['point'] for c in cases})} parameter points.", ""] + PREAMBLE
     st_lines, maps = steady_section(cases)
     lines += st_lines
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    import study_figures as sf
     figs = []
     for study, grid in maps.items():
         p = figures / f"{study}_steady_map.png"
-        fig_chute_map(study, grid, p)
+        sf.fig_chute_map(study, grid, p)
         figs.append(p)
     points = load_points(results, cases)
     if points:
         fl_lines, summary = floors_section(points)
         lines += fl_lines
-        for name, fn, arg in (("vx_profiles.png", fig_profiles, points),
-                              ("noise_floors.png", fig_floors, summary)):
-            fn(arg, figures / name)
-            figs.append(figures / name)
+        sf.fig_profiles(points, figures / "vx_profiles.png", material_mask)
+        sf.fig_floors(summary, figures / "noise_floors.png", FLOOR_VARS)
+        figs += [figures / "vx_profiles.png", figures / "noise_floors.png"]
+        write_floors_csv(points, figures / "noise_floors.csv")
+        lines += [f"Per point: [{_relpath(figures / 'noise_floors.csv', md.parent)}]"
+                  f"({_relpath(figures / 'noise_floors.csv', md.parent)}).", ""]
     else:
         lines += ["## Noise floors", "", "No point has two steady seeds with profiles yet.", ""]
     lines += cost_section(results, studies, wall_s)
