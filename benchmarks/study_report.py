@@ -162,9 +162,11 @@ def read_cases(results: Path, config: str | None) -> list[dict]:
 def short_reason(steady: dict) -> str:
     """`ke_flow +52 % (7.5 SEM)` style summary of a verdict's reason."""
     reason = str(steady.get("reason", ""))
-    parts = re.findall(r"(\w+) drifts \S+ \(([+-][\d.e+-]+) of its mean, ([\d.]+) SEM\)", reason)
+    parts = re.findall(r"(\w+) drifts \S+ \(([+-][\d.e+-]+) of its mean, ([\d.]+) SEM"
+                       r"(?: > ([\d.e+-]+))?\)", reason)
     if parts:
-        return ", ".join(f"{k} {100 * float(r):+.0f} % ({float(n):.1f} SEM)" for k, r, n in parts)
+        return ", ".join(f"{k} {100 * float(r):+.0f} % ({float(n):.1f} SEM"
+                         + (f" > {c}" if c else "") + ")" for k, r, n, c in parts)
     if "too short to tell" in reason:
         return "too short to tell (n_eff < 4)"
     return reason[:90]
@@ -221,7 +223,7 @@ def steady_section(cases: list[dict]) -> tuple[list[str], dict]:
               "steady from the start of the phase, to that resolution).", ""]
     if reasons:
         lines += ["Non-steady cases (the drifting series: drift over the window relative to its "
-                  "mean, in SEM):", ""] + reasons + [""]
+                  "mean, in SEM; `> c`: the critical multiple it exceeded):", ""] + reasons + [""]
     for study, grid in maps.items():
         lines += chute_lines(study, grid)
     return lines, maps

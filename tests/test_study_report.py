@@ -90,6 +90,11 @@ def test_short_reason():
     r = {"reason": "ke_flow drifts +3.97e-06 (+0.52 of its mean, 7.5 SEM) over 1 s; vx_flow "
                    "drifts +0.0216 (+0.26 of its mean, 4.9 SEM) over 1 s"}
     assert sr.short_reason(r) == "ke_flow +52 % (7.5 SEM), vx_flow +26 % (4.9 SEM)"
+    r = {"reason": "vx_flow drifts -0.0101 (-0.52 of its mean, 3.1 SEM > 2.6) over 0.5 s"}
+    assert sr.short_reason(r) == "vx_flow -52 % (3.1 SEM > 2.6)"
+    assert sr.short_reason({"reason": "only 3.1 effective samples in the window (ke_flow: g = "
+                                      "21 of 65 rows; need 4): too short to tell"}) \
+        == "too short to tell (n_eff < 4)"
 
 
 def test_missing_folder_and_bad_benchmark_are_one_line(tmp_path, capsys):
