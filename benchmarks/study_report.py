@@ -313,7 +313,8 @@ def floors_section(points: list[dict]) -> tuple[list[str], dict]:
              "ensemble profile's own `<name>_sem`; calib: between-seed sd / the members' block "
              "SEM (1: honest single-run error bars). vx and phi relative to the RMS of the "
              "point's mean profile, log10 I in decades; RMS over the material region (phi > "
-             "half its bulk). Definitions: the docstring of benchmarks/study_report.py.", "",
+             "half its bulk). Definitions: the docstring of benchmarks/study_report.py. (The "
+             "convergence study's rel. L2 between two seeds is sqrt(2) x the single floor.)", "",
              f"| study | points | {hdr} |", "|---|---|" + "---|" * (3 * len(FLOOR_VARS))]
     for study, sm in summary.items():
         cells = []
