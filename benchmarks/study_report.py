@@ -217,7 +217,8 @@ def steady_section(cases: list[dict]) -> tuple[list[str], dict]:
                 grid[key].append(c["steady"].get("verdict") if c["run"] else None)
             maps[study] = dict(grid)
     lines += ["", "Medians over the steady cases (tau_int, g = statistical inefficiency in thermo "
-              "rows, n_eff = effective samples in the sampling window: run.yaml `steady`). "
+              "rows, n_eff = effective samples in the sampling window: run.yaml `steady`; a case "
+              "without run.yaml is pending or its simulate job failed). "
               "Time to steady: from the start of phase `steady` to the earliest start, on a grid of "
               "half the sampling window, from which the rest of the run passes the test (0: "
               "steady from the start of the phase, to that resolution).", ""]
@@ -252,12 +253,15 @@ def chute_lines(study: str, grid: dict) -> list[str]:
                 cls["all" if n == len(done) else "some" if n else "none"].append(t)
         passing = sorted(cls["all"] + cls["some"])
         holds = len(cls["all"]) >= 4 and max(cls["all"]) - min(cls["all"]) >= 2
-        lines.append(f"- h_d {h:g}: steady in all seeds at {cls['all'] or '-'}, in some at "
-                     f"{cls['some'] or '-'}, in none at {cls['none'] or '-'} (deg). Issue 12.4 "
+        pending = sum(x is None for t in thetas for x in grid.get((h, t), []))
+        ang = {k: ", ".join(f"{t:g}" for t in v) or "-" for k, v in cls.items()}
+        lines.append(f"- h_d {h:g}: steady in all seeds run at {ang['all']}, in some at "
+                     f"{ang['some']}, in none at {ang['none']} (deg). Issue 12.4 "
                      f"(>= 4 angles spanning >= 2 deg, all seeds steady): "
                      f"{'holds' if holds else 'does not hold'}"
                      + ("" if holds or len(passing) < 4 or max(passing) - min(passing) < 2
-                        else "; counting angles steady in some seeds it would") + ".")
+                        else "; counting angles steady in some seeds it would")
+                     + (f" ({pending} seeds not run yet)" if pending else "") + ".")
     return lines + [""]
 
 
