@@ -449,7 +449,8 @@ def write_floors_csv(points: list[dict], path: Path) -> None:
     write_text(path, "\n".join(rows) + "\n")
 
 
-def report(results: Path, md: Path, figures: Path, config: str | None, wall_s: float | None) -> list[str]:
+def report(results: Path, md: Path, figures: Path, config: str | None, wall_s: float | None,
+           note: str | None = None) -> list[str]:
     if not results.is_dir():
         raise InputError(f"results folder {results}: does not exist")
     if not (results / "runs").is_dir():
@@ -465,7 +466,8 @@ def report(results: Path, md: Path, figures: Path, config: str | None, wall_s: f
              f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())} from the results folder "
              f"(not committed): {done} of {len(cases)} cases have run "
              f"({sum(c['profiles'] for c in cases)} with profiles), "
-             f"{len({c['point'] for c in cases})} parameter points.", ""] + PREAMBLE
+             f"{len({c['point'] for c in cases})} parameter points.", ""] \
+        + ([f"Note: {note}", ""] if note else []) + PREAMBLE
     st_lines, maps = steady_section(cases)
     lines += st_lines
     sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -507,9 +509,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--figures", default="docs/study")
     ap.add_argument("--config", help="the study config (config/study.yaml): counts the cases not run yet")
     ap.add_argument("--wall-s", type=float, help="the sweep's wall time in s (measured by whoever ran it)")
+    ap.add_argument("--note", help="one paragraph printed under the title (how the folder was made)")
     a = ap.parse_args(argv)
     try:
-        out = report(Path(a.results), Path(a.md), Path(a.figures), a.config, a.wall_s)
+        out = report(Path(a.results), Path(a.md), Path(a.figures), a.config, a.wall_s, a.note)
     except (GranflowError, FileNotFoundError) as exc:
         print(f"study_report: {exc}", file=sys.stderr)
         return getattr(exc, "exit_code", 2)
