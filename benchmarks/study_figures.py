@@ -28,6 +28,10 @@ def fig_profiles(points: list[dict], path: Path, material_mask) -> None:
         ps = [p for p in points if p["study"] == study]
         cmap = plt.get_cmap("viridis")
         plate = all(float(p["ens"].attrs.get("parameters_V", np.nan)) > 0 for p in ps)
+        keys = [k for k in ps[0]["ens"].attrs if k.startswith("varied_")]
+        key = keys[0] if keys else None
+        val = [float(p["ens"].attrs.get(key, np.nan)) if key else float(i) for i, p in enumerate(ps)]
+        lo, hi = np.nanmin(val), np.nanmax(val)
         for k, p in enumerate(ps):
             e = p["ens"]
             d = float(e.attrs.get("parameters_d", 1e-3))
@@ -35,11 +39,12 @@ def fig_profiles(points: list[dict], path: Path, material_mask) -> None:
             m = material_mask(e["phi"].values)
             z = np.asarray(e["z"].values)[m] / d
             vx, sem = np.asarray(e["vx"].values)[m] / scale, np.asarray(e["vx_sem"].values)[m] / scale
-            c = cmap(k / max(len(ps) - 1, 1))
+            c = cmap((val[k] - lo) / (hi - lo) if hi > lo else 0.5)
             ax.plot(vx, z, color=c, lw=0.8)
             ax.fill_betweenx(z, vx - 2 * sem, vx + 2 * sem, color=c, alpha=0.3, lw=0)
         ax.set_xlabel("vx / V" if plate else "vx (m/s)")
-        ax.set_title(f"{study}: {len(ps)} points", fontsize=9)
+        what = f", colour {key[7:]} {lo:g}-{hi:g}" if key else ""
+        ax.set_title(f"{study}: {len(ps)} points{what}", fontsize=8)
     axes[0][0].set_ylabel("z / d")
     fig.suptitle("ensemble vx(z), +-2 SEM bands (material region)", fontsize=9)
     fig.tight_layout()
