@@ -262,7 +262,7 @@ def chute_lines(study: str, grid: dict) -> list[str]:
                      f"{'holds' if holds else 'does not hold'}"
                      + ("" if holds or len(passing) < 4 or max(passing) - min(passing) < 2
                         else "; counting angles steady in some seeds it would")
-                     + (f" ({pending} seeds not run yet)" if pending else "") + ".")
+                     + (f" ({pending} seed(s) not run yet)" if pending else "") + ".")
     return lines + [""]
 
 
