@@ -140,7 +140,7 @@ def test_killed_run_resumes_from_its_last_restart(tmp_path, uninterrupted, phase
     # few steps past it before the kill landed (a fast machine): within one interval
     assert abs(killed_at - resumed) <= every
     assert run["steps"] == ends["sample"] == ref_run["steps"]
-    assert run["steps"] < run["steps_computed"] <= run["steps"] + every
+    assert run["steps"] <= run["steps_computed"] <= run["steps"] + every  # a lower bound: see simulate
     print(f"killed at step {killed_at} ({phase}), resumed at {resumed}, interval {every}, "
           f"steps computed {run['steps_computed']} for {run['steps']}")
 
@@ -222,6 +222,6 @@ def test_killed_steady_control_resumes_with_its_decisions(tmp_path, lmp_availabl
     assert all(v == "unsteady" for v in verdicts[:-1])
     extra = (len(verdicts) - 1) * chunk
     assert run["steps"] == phase_ends(case, extra)["sample"]
-    assert run["steps"] < run["steps_computed"] <= run["steps"] + restart_every(case)
+    assert run["steps"] <= run["steps_computed"] <= run["steps"] + restart_every(case)
     print(f"controlled run killed at {killed_at}: decisions {verdicts}, uninterrupted "
           f"{[c['verdict'] for c in ref['chunks']]}")

@@ -331,7 +331,7 @@ def test_time_limit_then_retry_resumes(slurm, tmp_path):
     assert first["start_step"] == 0 and first["wall_s"] is None  # ran in the killed job
     assert second["start_step"] > 0 and second["restart"] == f"restart.{second['start_step']}"
     assert first["last_step"] - second["start_step"] <= every
-    assert run["steps"] < run["steps_computed"] <= run["steps"] + every
+    assert run["steps"] <= run["steps_computed"] <= run["steps"] + every  # a lower bound: see simulate
     text = (tmp_path / "case" / "particles.dump").read_text()
     assert text.count("ITEM: TIMESTEP") == case.parameters["n_snapshots"]
     assert not (tmp_path / "case" / "checkpoint").exists()

@@ -410,12 +410,17 @@ def simulate_case(case, workdir: str | Path, *, outputs: list[str], lmp: str | N
                    + "\n" + logs[i] for i, s in enumerate(segments))
     write_text(workdir / "log.lammps", text)
     # steps computed per segment: from its start to its last thermo row (a killed segment's
-    # steps past its last restart file are computed again by the next)
+    # steps past its last restart file are computed again by the next), or to the restart
+    # file the next segment starts from, when the kill landed after that file was written and
+    # before the next thermo row (the log then ends below the restart step)
     per = []
     for i, s in enumerate(segments):
         t = parse_thermo(logs[i])
-        per.append({"start_step": s["start"], "last_step": int(t["step"].max()) if not t.empty
-                    else s["start"], "restart": s["restart"], "wall_s": walls.get(i)})
+        last = int(t["step"].max()) if not t.empty else s["start"]
+        if i + 1 < len(segments):
+            last = max(last, int(segments[i + 1]["start"]))
+        per.append({"start_step": s["start"], "last_step": last,
+                    "restart": s["restart"], "wall_s": walls.get(i)})
     steps_run = sum(p["last_step"] - p["start_step"] for i, p in enumerate(per) if i in walls)
     summary = _summary(case.name, thermo, logs[-1], ranks, n, sum(walls.values()), steps_run, cmd)
     summary["restart_every"] = restart_every(case)
