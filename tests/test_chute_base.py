@@ -85,3 +85,11 @@ def test_polydisperse_chute_grains_and_base(tmp_path, lmp_available):
     mono = expand(tiny_config())
     t_c_mono = next(c for c in mono if c.study == "chute").derived["t_c"]
     assert dv["t_c"] == pytest.approx(t_c_mono * 0.8**1.5, rel=0.02)
+
+
+def test_polydispersity_is_refused_for_the_bidisperse_flow():
+    from granflow.settings import ConfigError
+    cfg = tiny_config(polydispersity=0.1)
+    cfg["studies"] = [s for s in cfg["studies"] if s["name"] == "bidisperse"]
+    with pytest.raises(ConfigError, match=r"bidisperse/seed~1: polydispersity = 0.1 is for monodisperse"):
+        expand(cfg)

@@ -209,6 +209,10 @@ def bagnold_guess(p: dict[str, Any]) -> dict[str, float]:
 
 def derive(flow: str, p: dict[str, Any], where: str = "") -> dict[str, Any]:
     """Derived quantities of a resolved parameter set; raises ConfigError when unsafe."""
+    if flow == "bidisperse_shear" and p.get("polydispersity"):
+        raise ConfigError(f"{where}: polydispersity = {p['polydispersity']:g} is for monodisperse "
+                          "flows; a bidisperse_shear case sets its sizes by size_ratio and "
+                          "fraction_large (polydispersity: 0)")
     m = masses(flow, p)
     p_ref = reference_pressure(flow, p)
     kn = p["kn"] if p.get("kn") else p["kappa"] * p_ref * p["d"]
