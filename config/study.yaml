@@ -2,7 +2,8 @@
 # = 153 cases; each point's seeds are pooled into one ensemble profile (rule ensemble), which
 # the dataset uses. Sizes and windows are the default sweep's (docs/convergence.md), with the
 # steady control (t_steady_max) on every flow. Run:
-#   snakemake --cores 2 --keep-going --configfile config/study.yaml   (2 cores: docs/study.md)
+#   snakemake --cores 2 --keep-going --scheduler greedy --set-threads coarse_grain=1 \
+#             --configfile config/study.yaml     (2 cores, ~2 h: docs/study.md)
 #   snakemake --profile profiles/slurm --configfile config/study.yaml
 # Results go to results/study (run folders are not committed; docs/study.md and
 # docs/closure_study/ hold the dataset summary, metrics and figures).
