@@ -28,7 +28,9 @@ def run_cli(capsys, *argv) -> tuple[int, str]:
 @pytest.fixture(scope="module")
 def cases():
     """Every flow's tiny case, and a polydisperse one (its derived e_n has a `lightest` pair)."""
-    return sweep.expand(tiny_config()) + sweep.expand(tiny_config(polydispersity=0.2))[:1]
+    poly = tiny_config(polydispersity=0.2)
+    poly["studies"] = poly["studies"][:1]  # monodisperse flows only (bidisperse refuses it)
+    return sweep.expand(tiny_config()) + sweep.expand(poly)
 
 
 def test_round_trip_equal_and_derived_stored_not_recomputed(cases, tmp_path):
