@@ -93,11 +93,12 @@ def load(extra: str | None, path: str | None = None) -> xr.Dataset:
     for r in new:
         assign[Case.from_yaml(r / "case.yaml").name] = "train"
     allr = runs + new
+    settings = {"n_xi": int(ds.attrs["n_xi"]), "wall_layer_d": float(ds.attrs["wall_layer_d"]),
+                "split": {"assign": assign}, "seed": int(ds.attrs["seed"]),
+                "extent_phi_fraction": float(ds.attrs["extent_phi_fraction"]),
+                "I_floor": float(ds.attrs["I_floor"])}
     return gd.build_dataset([str(r / "profiles.nc") for r in allr], [str(r / "case.yaml") for r in allr],
-                            n_xi=int(ds.attrs["n_xi"]), wall_layer_d=float(ds.attrs["wall_layer_d"]),
-                            split_rules={"assign": assign}, seed=int(ds.attrs["seed"]),
-                            extent_phi_fraction=float(ds.attrs["extent_phi_fraction"]),
-                            I_floor=float(ds.attrs["I_floor"]))
+                            settings)
 
 
 def mu_I_study(ds) -> None:

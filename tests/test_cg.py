@@ -108,6 +108,18 @@ def test_kernel_functions_match_numpy_twin(name):
         assert np.max(np.abs(num - twin.cdf(name, u, w, c))) < 1e-7
 
 
+def test_default_grid_spacing_and_refine():
+    # the registry's spacing (lucy w/4, gaussian and heaviside w/2), `refine` times finer:
+    # the resolution study's grid (the coarse_grain rule passes only the factor)
+    for name, per_width in [("lucy", 0.25), ("gaussian", 0.5), ("heaviside", 0.5)]:
+        assert cg.make_kernel(name, 0.8)[1] == pytest.approx(0.8 * per_width, rel=1e-15)
+        assert cg.make_kernel(name, 0.8, refine=2)[1] == pytest.approx(0.4 * per_width, rel=1e-15)
+    with pytest.raises(ValueError, match="not both"):
+        cg.make_kernel("lucy", 0.8, dz=0.1, refine=2)
+    with pytest.raises(ValueError, match="positive integer"):
+        cg.make_kernel("lucy", 0.8, refine=0)
+
+
 def test_gaussian_and_lucy_normalisation_and_std():
     # Lucy std = 0.309 c (cg.md B); Gaussian density at 0 = 1/(sqrt(2 pi) w erf(3/sqrt2))
     for name, std in [("lucy", 0.309), ("gaussian", None)]:

@@ -142,9 +142,9 @@ def synthetic_dataset(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("sweep")
     profs, yamls = write_sweep(tmp)
     bench = [p.replace("profiles.nc", "bench.tsv") for p in profs]
-    ds = gd.build_dataset(profs, yamls, n_xi=32, wall_layer_d=2.0, split_rules=RULES, seed=0,
+    ds = gd.build_dataset(profs, yamls, {"n_xi": 32, "wall_layer_d": 2.0, "split": RULES, "seed": 0},
                           benchmark_paths=bench)
-    fine = gd.build_dataset(profs, yamls, n_xi=64, wall_layer_d=2.0, split_rules=RULES, seed=0)
+    fine = gd.build_dataset(profs, yamls, {"n_xi": 64, "wall_layer_d": 2.0, "split": RULES, "seed": 0})
     return ds, fine
 
 

@@ -131,7 +131,7 @@ def test_material_extent_and_xi_grid(tmp_path):
 def test_build_dataset_wall_cut_and_fields(tmp_path):
     profs, yamls = write_sweep(tmp_path)
     bench = [str(Path(p).parent / "bench.tsv") for p in profs]
-    ds = gd.build_dataset(profs, yamls, n_xi=32, wall_layer_d=2.0, split_rules=RULES, seed=0,
+    ds = gd.build_dataset(profs, yamls, {"n_xi": 32, "wall_layer_d": 2.0, "split": RULES, "seed": 0},
                           benchmark_paths=bench)
     assert ds.sizes == {"case": 9, "xi": 32}
     # cut 2 d from each wall: z_lo = 2 d, z_hi = H - 2 d (to the accuracy of the extent)
@@ -160,7 +160,7 @@ def test_build_dataset_wall_cut_and_fields(tmp_path):
 def test_wall_layer_too_thick_is_an_error(tmp_path):
     profs, yamls = write_sweep(tmp_path, cases=sweep_cases()[-1:])
     with pytest.raises(ValueError, match="too thin"):
-        gd.build_dataset(profs, yamls, n_xi=16, wall_layer_d=9.5, split_rules=RULES, seed=0)
+        gd.build_dataset(profs, yamls, {"n_xi": 16, "wall_layer_d": 9.5, "split": RULES, "seed": 0})
 
 
 def _cases_for_split(points_per_study):
@@ -192,7 +192,7 @@ def test_split_rules_small_sweeps():
 
 def test_split_keeps_replicas_together_and_every_flow_in_train(tmp_path):
     profs, yamls = write_sweep(tmp_path)
-    ds = gd.build_dataset(profs, yamls, n_xi=16, wall_layer_d=2.0, split_rules=RULES, seed=3)
+    ds = gd.build_dataset(profs, yamls, {"n_xi": 16, "wall_layer_d": 2.0, "split": RULES, "seed": 3})
     split = ds["split"].values.astype(str)
     names = ds["case_name"].values.astype(str)
     rep = [i for i, n in enumerate(names) if "P~367.9" in n]  # P = 15 rho g d, seeds 1 and 2
@@ -230,6 +230,18 @@ def test_cli_main_writes_netcdf(tmp_path):
     with pytest.raises(ValueError, match="unknown dataset config"):
         cfg.write_text(json.dumps({"nxi": 3}))
         gd.load_config(str(cfg))
+    # the dataset rule's path: the same settings as a dict, straight to run(), no file
+    # between them: the same dataset, value for value
+    direct = tmp_path / "direct.nc"
+    settings = {"n_xi": 24, "wall_layer_d": 1.5, "split": {"val_fraction": 0.0}}
+    assert gd.run(profs, yamls, str(direct), settings, runs=runs) == 0
+    assert sorted(p.name for p in tmp_path.iterdir() if p.suffix == ".json") == ["dataset.json"]
+    same = xr.load_dataset(direct)
+    assert same.attrs.pop("history") != ""  # a time stamp: the one attribute that differs
+    xr.testing.assert_identical(same, ds.drop_attrs(deep=False).assign_attrs(
+        {k: v for k, v in ds.attrs.items() if k != "history"}))
+    assert gd.run(profs, yamls, str(tmp_path / "bad.nc"), {"nxi": 3}) == 2
+    assert not (tmp_path / "bad.nc").exists()
 
 
 def test_arrested_case_is_excluded_before_the_split(tmp_path, capsys):
@@ -258,8 +270,8 @@ def test_arrested_case_is_excluded_before_the_split(tmp_path, capsys):
                                           ds["flow"].values) if f == "couette"}
     assert cou == {0.36: "train", 0.40: "test_interp", 0.44: "train", 0.48: "excluded"}
     # arrested_I = 0 keeps every case
-    keep = gd.build_dataset(profs, yamls, n_xi=16, wall_layer_d=2.0, split_rules=RULES, seed=0,
-                            arrested_I=0.0)
+    keep = gd.build_dataset(profs, yamls, {"n_xi": 16, "wall_layer_d": 2.0, "split": RULES,
+                                            "seed": 0, "arrested_I": 0.0})
     assert "excluded" not in set(keep["split"].values.astype(str))
 
 
@@ -317,6 +329,6 @@ def test_unsteady_case_is_excluded_with_its_reason(tmp_path, capsys):
     assert ds["tau_int_s"].values[i] == pytest.approx(g[i] * 5e-3)
     ok = ds["time_to_steady_s"].values[[verdict[n] == "steady" for n in names]]
     assert np.all((ok >= 0) & (ok <= 225 * 5e-3))
-    keep = gd.build_dataset(profs, yamls, n_xi=16, wall_layer_d=2.0, split_rules=RULES, seed=0,
-                            exclude_unsteady=False)
+    keep = gd.build_dataset(profs, yamls, {"n_xi": 16, "wall_layer_d": 2.0, "split": RULES,
+                                            "seed": 0, "exclude_unsteady": False})
     assert "excluded" not in set(keep["split"].values.astype(str))

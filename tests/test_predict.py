@@ -41,7 +41,7 @@ def test_decay_length_band_width_and_kinematics_closed_forms():
 def trained(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("predict")
     profs, yamls = write_sweep(tmp / "runs")
-    ds = gd.build_dataset(profs, yamls, n_xi=32, wall_layer_d=2.0, split_rules=RULES, seed=0)
+    ds = gd.build_dataset(profs, yamls, {"n_xi": 32, "wall_layer_d": 2.0, "split": RULES, "seed": 0})
     ds.to_netcdf(tmp / "dataset.nc")
     model, metrics, history = gt.train(ds, {**SMALL, "extra_tasks": []})
     gt.save(model, metrics, history, tmp / "model")

@@ -63,22 +63,20 @@ def version() -> str:
         return "unknown"
 
 
-if __name__ == "__main__":
-    sys.exit(main())
+def run_logged(log_path: str, stage, *args, **kwargs) -> None:
+    """Call `stage(*args, **kwargs)` with its output in `log_path` (for the workflow's scripts).
 
-
-def run_logged(stage_main, argv: list[str], log_path: str) -> None:
-    """Run a stage's main(argv) with its output in `log_path` (for the workflow's scripts).
-
-    On failure the stage's message (its one-line cause and what follows it) is repeated
-    on the real stderr, so Snakemake shows it, and the job exits non-zero. Lines starting
-    with "WARNING" are repeated there too.
+    `stage` is a stage's main(argv) or one of its library entry points that return an
+    exit code (0 done, 1 a run failed, 2 bad input): the rules pass their params straight
+    to it, no files between them. On failure the stage's message (its one-line cause and
+    what follows it) is repeated on the real stderr, so Snakemake shows it, and the job
+    exits non-zero. Lines starting with "WARNING" are repeated there too.
     """
     with open(log_path, "w") as log:
         saved = sys.stdout, sys.stderr
         sys.stdout = sys.stderr = log
         try:
-            rc = int(stage_main(argv) or 0)
+            rc = int(stage(*args, **kwargs) or 0)
         finally:
             sys.stdout, sys.stderr = saved
     with open(log_path) as fh:
@@ -89,3 +87,7 @@ def run_logged(stage_main, argv: list[str], log_path: str) -> None:
     for line in text.splitlines():
         if line.startswith("WARNING"):
             print(line, file=sys.stderr)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -122,7 +122,7 @@ from granflow import settings as _settings
 from granflow.atomic import atomic_path
 from granflow.caserecord import Case
 from granflow.ensemble import replace_members
-from granflow.errors import InputError
+from granflow.errors import InputError, report
 from granflow.profilemath import interp_finite as _interp_finite
 from granflow.stationarity import case_steady
 
@@ -141,7 +141,7 @@ DEFAULT_SPLIT_RULES = DEFAULT_CONFIG["split"]
 
 
 # ----------------------------------------------------------------------------- geometry
-def material_extent(z: np.ndarray, phi: np.ndarray, fraction: float = 0.5) -> tuple[float, float]:
+def material_extent(z: np.ndarray, phi: np.ndarray, fraction: float) -> tuple[float, float]:
     """Return (z_bot, z_top): the outermost heights where phi crosses fraction * phi_bulk.
 
     phi_bulk is the 90th percentile of the finite phi values. Crossings are interpolated
@@ -306,17 +306,18 @@ def assign_splits(cases: list[dict], rules: dict, seed: int,
 
 
 # ----------------------------------------------------------------------------- build
-def build_dataset(profile_paths: list[str], case_yaml_paths: list[str], *, n_xi: int,
-                  wall_layer_d: float, split_rules: dict, seed: int,
-                  extent_phi_fraction: float = 0.5, I_floor: float = 1e-6,
-                  arrested_I: float = 1e-4,
-                  benchmark_paths: list[str] | None = None,
-                  exclude_unsteady: bool = True) -> xr.Dataset:
+def build_dataset(profile_paths: list[str], case_yaml_paths: list[str], settings: dict | None, *,
+                  benchmark_paths: list[str] | None = None) -> xr.Dataset:
     """Resample every profile onto the common xi grid; add parameters and the split.
 
-    The steady verdict of each case comes from the folder of its case.yaml
-    (granflow.stationarity.case_steady); see "Unsteady cases".
+    `settings`: the dataset section of a config (its keys over the schema's defaults, see
+    `resolve_config`). The steady verdict of each case comes from the folder of its
+    case.yaml (granflow.stationarity.case_steady); see "Unsteady cases".
     """
+    cfg = resolve_config(settings)
+    n_xi, wall_layer_d, split_rules, seed = cfg["n_xi"], cfg["wall_layer_d"], cfg["split"], cfg["seed"]
+    extent_phi_fraction, I_floor = cfg["extent_phi_fraction"], cfg["I_floor"]
+    arrested_I, exclude_unsteady = cfg["arrested_I"], bool(cfg["exclude_unsteady"])
     if len(profile_paths) != len(case_yaml_paths):
         raise ValueError(f"{len(profile_paths)} profiles but {len(case_yaml_paths)} case.yaml files; "
                          "pass them in the same order, one case.yaml per profiles.nc")
@@ -419,20 +420,64 @@ def build_dataset(profile_paths: list[str], case_yaml_paths: list[str], *, n_xi:
     return ds
 
 
-def load_config(path: str | None) -> dict:
+def resolve_config(user: dict | None, where: str = "dataset config") -> dict:
+    """The dataset settings: `user`'s keys over the schema's defaults (`split` merged key by
+    key); an unknown key is refused, naming `where`."""
     cfg = json.loads(json.dumps(DEFAULT_CONFIG))
-    if path:
-        with open(path) as fh:
-            user = (json.load(fh) if str(path).endswith(".json") else yaml.safe_load(fh)) or {}
-        user = user.get("dataset", user)
-        unknown = set(user) - set(DEFAULT_CONFIG)
-        if unknown:
-            raise ValueError(f"{path}: unknown dataset config key(s) {sorted(unknown)}; "
-                             f"known: {sorted(DEFAULT_CONFIG)}")
-        split = {**cfg["split"], **(user.pop("split", None) or {})}
-        cfg.update(user)
-        cfg["split"] = split
+    user = dict(user or {})
+    user = dict(user.get("dataset", user))
+    unknown = set(user) - set(DEFAULT_CONFIG)
+    if unknown:
+        raise InputError(f"{where}: unknown dataset config key(s) {sorted(unknown)}; "
+                         f"known: {sorted(DEFAULT_CONFIG)}")
+    split = {**cfg["split"], **(user.pop("split", None) or {})}
+    cfg.update(user)
+    cfg["split"] = split
     return cfg
+
+
+def load_config(path: str | None) -> dict:
+    """The dataset settings of a YAML or JSON file (its `dataset:` section or the whole file)."""
+    if not path:
+        return resolve_config(None)
+    with open(path) as fh:
+        user = (json.load(fh) if str(path).endswith(".json") else yaml.safe_load(fh)) or {}
+    return resolve_config(user, where=str(path))
+
+
+def run(profiles: list[str], cases: list[str], output: str, settings: dict | None, *,
+        runs: list[str] | None = None, ensembles: list[str] = (), n_xi: int | None = None) -> int:
+    """Build dataset.nc from profiles.nc files and their case.yaml (same order); the
+    entry point of `granflow dataset` and of the dataset rule, which passes its params
+    straight here. `runs`: run.yaml or benchmark files, one per case (dem_wall_s);
+    `ensembles`: ensemble profiles that replace their member seeds; `n_xi` overrides the
+    setting (the resolution study). Returns the exit code: 0 done, 2 bad input (one line).
+    """
+    try:
+        cfg = resolve_config(settings)
+        if n_xi:
+            cfg["n_xi"] = int(n_xi)
+        profiles, case_paths, benchmarks = replace_members(list(profiles), list(cases),
+                                                           list(ensembles), list(runs) if runs else None)
+        ds = build_dataset(profiles, case_paths, cfg, benchmark_paths=benchmarks)
+    except (OSError, ValueError, KeyError) as exc:  # bad input: exit 2, one line
+        return report("granflow dataset", exc)
+    for name, mi, s, stopped, verdict, reason in zip(
+            ds["case_name"].values, ds["max_I"].values, ds["split"].values, ds["arrested"].values,
+            ds["steady_verdict"].values, ds["steady_reason"].values):
+        if stopped:
+            print(f"WARNING: dataset: case {name} is arrested (max I = {mi:.2g} < arrested_I = "
+                  f"{cfg['arrested_I']:g}): split {s!r}, no steady flow to learn a closure from",
+                  file=sys.stderr)
+        elif verdict in ("unsteady", "arrested"):
+            print(f"WARNING: dataset: case {name} is {verdict} ({reason}): split {s!r}"
+                  + ("" if s == EXCLUDED else ", kept because exclude_unsteady is false"),
+                  file=sys.stderr)
+    with atomic_path(output) as tmp:
+        ds.to_netcdf(tmp, encoding=cf.encoding(ds))
+    counts = {s: int((ds["split"] == s).sum()) for s in SPLITS + (EXCLUDED,)}
+    print(f"granflow dataset: {ds.sizes['case']} cases x {ds.sizes['xi']} xi -> {output}; {counts}")
+    return 0
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -451,36 +496,10 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     try:
         cfg = load_config(a.config)
-        if a.n_xi:
-            cfg["n_xi"] = a.n_xi
-        profiles, case_paths, benchmarks = replace_members(a.profiles, a.cases, a.ensembles,
-                                                           a.benchmarks or None)
-        ds = build_dataset(profiles, case_paths, n_xi=cfg["n_xi"],
-                           wall_layer_d=cfg["wall_layer_d"], split_rules=cfg["split"],
-                           seed=cfg["seed"], extent_phi_fraction=cfg["extent_phi_fraction"],
-                           I_floor=cfg["I_floor"], arrested_I=cfg["arrested_I"],
-                           benchmark_paths=benchmarks,
-                           exclude_unsteady=bool(cfg["exclude_unsteady"]))
-    except (OSError, ValueError, KeyError) as exc:  # bad input: exit 2, one line
-        from granflow.errors import report
-
+    except (OSError, ValueError) as exc:
         return report("granflow dataset", exc)
-    for name, mi, s, stopped, verdict, reason in zip(
-            ds["case_name"].values, ds["max_I"].values, ds["split"].values, ds["arrested"].values,
-            ds["steady_verdict"].values, ds["steady_reason"].values):
-        if stopped:
-            print(f"WARNING: dataset: case {name} is arrested (max I = {mi:.2g} < arrested_I = "
-                  f"{cfg['arrested_I']:g}): split {s!r}, no steady flow to learn a closure from",
-                  file=sys.stderr)
-        elif verdict in ("unsteady", "arrested"):
-            print(f"WARNING: dataset: case {name} is {verdict} ({reason}): split {s!r}"
-                  + ("" if s == EXCLUDED else ", kept because exclude_unsteady is false"),
-                  file=sys.stderr)
-    with atomic_path(a.output) as tmp:
-        ds.to_netcdf(tmp, encoding=cf.encoding(ds))
-    counts = {s: int((ds["split"] == s).sum()) for s in SPLITS + (EXCLUDED,)}
-    print(f"granflow dataset: {ds.sizes['case']} cases x {ds.sizes['xi']} xi -> {a.output}; {counts}")
-    return 0
+    return run(a.profiles, a.cases, a.output, cfg, runs=a.benchmarks or None,
+               ensembles=a.ensembles, n_xi=a.n_xi)
 
 
 if __name__ == "__main__":

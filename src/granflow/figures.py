@@ -1,4 +1,7 @@
-"""Figures a user looks at beside profiles.png: a case's run history and the closure's parity.
+"""Figures a user looks at: a case's profiles and run history, and the closure's parity.
+
+- `plot_profiles(ds, path)`: phi, vx, p, mu and I of a profiles.nc dataset against z
+  with SEM bands (granflow coarse-grain --plot / rule coarse_grain -> runs/<case>/profiles.png).
 
 - `plot_thermo(thermo, run, path)`: kinetic energy of the flowing grains and the plate
   velocity (plate flows: `vx_plate`) or the mean flowing velocity (chute: `vx_flow`, no
@@ -16,6 +19,7 @@ Matplotlib's Agg canvas, no pyplot global state; the caller owns the paths.
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
@@ -129,6 +133,75 @@ def plot_parity(pred, path: str | Path, output: str | None = None) -> Path:
     axes[0, 0].legend(loc="upper left", fontsize="x-small")
     fig.suptitle(f"closure parity: predicted against DEM {output}, every (case, xi) point", fontsize="medium")
     return _save(fig, path)
+
+
+def plot_profiles(ds, path: str | Path, *, mu_s: float | None = None) -> None:
+    """phi, vx, p, mu and I against z with mean +- SEM bands (Agg, no global state).
+
+    vx and I also get a log-axis panel beside the linear one (the creeping zone decays
+    over decades). The mu panel draws mu_s, dashed: `mu_s` if given (a couette
+    calibration), else the profile's own fit of mu = mu_s + b I on its points with
+    I > 1e-3; Jop et al. (2006)'s 0.38 for reference; for a chute also tan(theta), dotted.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    from matplotlib.ticker import NullFormatter
+
+    panels = [("phi", False), ("vx", False), ("vx", True), ("p", False), ("mu", False), ("I", False), ("I", True)]
+    fig = Figure(figsize=(2.5 * len(panels), 4.4), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, len(panels), sharey=True)
+    z = ds["z"].values
+    a = ds.attrs
+    for ax, (name, log) in zip(axes, panels):
+        v = np.asarray(ds[name].values, float)
+        e = np.asarray(ds[f"{name}_sem"].values, float)
+        lo, hi = v - e, v + e
+        units = ds[name].attrs.get("units", "")
+        if log:
+            with np.errstate(invalid="ignore"):
+                pos = np.isfinite(v) & (v > 0)
+            if pos.any():
+                floor = 0.3 * float(np.min(v[pos]))
+                v = np.where(pos, v, np.nan)
+                lo = np.where(pos, np.maximum(lo, floor), np.nan)
+                hi = np.where(pos, hi, np.nan)
+                ax.set_xscale("log")
+                top = float(np.nanmax(hi))
+                ax.set_xlim(min(floor, top / 30.0), 1.5 * top)  # a decade at least: labelled ticks
+                ax.xaxis.set_minor_formatter(NullFormatter())
+            ax.set_xlabel(f"{name} [{units}], log ({name} > 0)")
+        else:
+            ax.set_xlabel(f"{name} [{units}]")
+        ax.plot(v, z, color="C0", lw=1.2)
+        with np.errstate(invalid="ignore"):
+            ax.fill_betweenx(z, lo, hi, color="C0", alpha=0.3, lw=0, label="± SEM")
+        ax.grid(alpha=0.3)
+        if name == "mu":
+            from granflow.baselines import JOP_2006, fit_linear_law
+
+            if mu_s is not None:
+                ax.axvline(mu_s, color="k", ls="--", lw=1, label=f"mu_s = {mu_s:.3g} (couette calibration)")
+            else:  # fitted on this profile: mu = mu_s + b I on its flowing points (I > 1e-3)
+                try:
+                    own = fit_linear_law(ds["mu"].values, ds["I"].values, I_min=1e-3)["mu_s"]
+                except ValueError:  # fewer than 3 flowing points
+                    own = None
+                if own is not None and 0.0 < own < 1.0:
+                    ax.axvline(own, color="k", ls="--", lw=1,
+                               label=f"mu_s = {own:.3g} (fit mu_s + b I, I > 1e-3)")
+            ax.axvline(JOP_2006["mu_s"], color="0.5", ls="-.", lw=1,
+                       label=f"mu_s = {JOP_2006['mu_s']:.2f} (Jop et al. 2006)")
+            theta = a.get("parameters_theta")
+            if str(a.get("flow", "")) == "chute" and theta is not None:
+                tan = math.tan(math.radians(float(theta)))
+                ax.axvline(tan, color="C3", ls=":", lw=1.5, label=f"tan(theta) = {tan:.3f}")
+            ax.legend(loc="best", fontsize="x-small")
+    axes[0].set_ylabel("z [m]")
+    axes[0].legend(loc="best", fontsize="small")
+    fig.suptitle(f"{a.get('case', '')} {a.get('kernel')} w={a.get('width', float('nan')):.3g} m, "
+                 f"{a.get('stress_method')}, {a.get('weighting')}, {a.get('n_snapshots')} snapshots", fontsize="medium")
+    _save(fig, path)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -93,11 +93,10 @@ def inputs_dataset(paths: list[str], ck: dict, splits: list[str] | None) -> xr.D
     for p, y in zip(paths, yamls):
         if not y.is_file():
             raise InputError(f"profile {p}: no case.yaml beside it ({y})")
-    conv = ck.get("dataset") or {}
-    kw = {k: conv[k] for k in ("extent_phi_fraction", "I_floor", "arrested_I") if k in conv}
+    # the model's own dataset settings (what it was trained on); every profile is a test case
+    conv = {k: v for k, v in (ck.get("dataset") or {}).items() if k in gd.DEFAULT_CONFIG}
     return gd.build_dataset([str(p) for p in paths], [str(y) for y in yamls],
-                            n_xi=int(conv.get("n_xi", 32)), wall_layer_d=float(conv.get("wall_layer_d", 2.0)),
-                            split_rules=ALL_SPLITS, seed=0, **kw)
+                            {**conv, "split": ALL_SPLITS, "seed": 0})
 
 
 def predict_log10_I(ds: xr.Dataset, ck: dict) -> dict:

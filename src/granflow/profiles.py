@@ -69,7 +69,7 @@ from granflow import settings as _settings
 from granflow.atomic import atomic_path
 from granflow.errors import InputError
 
-__all__ = ["coarse_grain", "read_particles", "read_contacts", "derive", "write_profiles", "plot_profiles", "main"]
+__all__ = ["coarse_grain", "read_particles", "read_contacts", "derive", "write_profiles", "main"]
 
 # coarse-graining defaults: the config schema's (granflow.settings, their one owner)
 _CG = _settings.defaults("coarse_grain")
@@ -208,6 +208,7 @@ def coarse_grain(
     weighting: str = _CG["weighting"],
     n_blocks: int = _CG["n_blocks"],
     dz_d: float | None = None,
+    grid_refine: int = 1,
     cutoff: float | None = None,
     t_start: float | None = None,
     t_end: float | None = None,
@@ -221,7 +222,8 @@ def coarse_grain(
     metadata (box, gravity, rho_p; read from the file when None); contacts:
     contacts.parquet (path) or its table (required for stress='contact'); width_d: kernel
     width in mean flowing diameters; dz_d: grid spacing in diameters (default per kernel,
-    see granflow.cg.make_kernel); cutoff: gaussian cutoff in widths (default 3);
+    see granflow.cg.make_kernel); grid_refine: the default spacing divided by this
+    (the resolution study: a finer grid at the same width); cutoff: gaussian cutoff in widths (default 3);
     t_start/t_end: steady window (inclusive, s); attrs: extra attributes (case params);
     chunk_rows: particle rows per streamed chunk (whole snapshots, at least one per numba
     thread). Returns the profiles.nc Dataset (DESIGN.md data contract).
@@ -268,7 +270,8 @@ def coarse_grain(
     d_ref = scan["d_ref"]
 
     width = width_d * d_ref
-    kern, dz = cg.make_kernel(kernel, width, cutoff=cutoff, dz=None if dz_d is None else dz_d * d_ref)
+    kern, dz = cg.make_kernel(kernel, width, cutoff=cutoff, dz=None if dz_d is None else dz_d * d_ref,
+                              refine=int(grid_refine))
     extra = scan["r_max"] if weighting == "volume" else 0.0
     grid = cg.make_grid(scan["z_min"], scan["z_max"], kern, dz, extra=extra)
     kp = kern.params(dz)
@@ -475,76 +478,6 @@ def write_profiles(ds, path: str | Path) -> None:
         out.to_netcdf(tmp, engine="netcdf4", encoding=cf.encoding(out))
 
 
-def plot_profiles(ds, path: str | Path, *, mu_s: float | None = None) -> None:
-    """phi, vx, p, mu and I against z with mean +- SEM bands (Agg, no global state).
-
-    vx and I also get a log-axis panel beside the linear one (the creeping zone decays
-    over decades). The mu panel draws mu_s, dashed: `mu_s` if given (a couette
-    calibration), else the profile's own fit of mu = mu_s + b I on its points with
-    I > 1e-3; Jop et al. (2006)'s 0.38 for reference; for a chute also tan(theta), dotted.
-    """
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-    from matplotlib.ticker import NullFormatter
-
-    panels = [("phi", False), ("vx", False), ("vx", True), ("p", False), ("mu", False), ("I", False), ("I", True)]
-    fig = Figure(figsize=(2.5 * len(panels), 4.4), layout="constrained")
-    FigureCanvasAgg(fig)
-    axes = fig.subplots(1, len(panels), sharey=True)
-    z = ds["z"].values
-    a = ds.attrs
-    for ax, (name, log) in zip(axes, panels):
-        v = np.asarray(ds[name].values, float)
-        e = np.asarray(ds[f"{name}_sem"].values, float)
-        lo, hi = v - e, v + e
-        units = ds[name].attrs.get("units", "")
-        if log:
-            with np.errstate(invalid="ignore"):
-                pos = np.isfinite(v) & (v > 0)
-            if pos.any():
-                floor = 0.3 * float(np.min(v[pos]))
-                v = np.where(pos, v, np.nan)
-                lo = np.where(pos, np.maximum(lo, floor), np.nan)
-                hi = np.where(pos, hi, np.nan)
-                ax.set_xscale("log")
-                top = float(np.nanmax(hi))
-                ax.set_xlim(min(floor, top / 30.0), 1.5 * top)  # a decade at least: labelled ticks
-                ax.xaxis.set_minor_formatter(NullFormatter())
-            ax.set_xlabel(f"{name} [{units}], log ({name} > 0)")
-        else:
-            ax.set_xlabel(f"{name} [{units}]")
-        ax.plot(v, z, color="C0", lw=1.2)
-        with np.errstate(invalid="ignore"):
-            ax.fill_betweenx(z, lo, hi, color="C0", alpha=0.3, lw=0, label="± SEM")
-        ax.grid(alpha=0.3)
-        if name == "mu":
-            from granflow.baselines import JOP_2006, fit_linear_law
-
-            if mu_s is not None:
-                ax.axvline(mu_s, color="k", ls="--", lw=1, label=f"mu_s = {mu_s:.3g} (couette calibration)")
-            else:  # fitted on this profile: mu = mu_s + b I on its flowing points (I > 1e-3)
-                try:
-                    own = fit_linear_law(ds["mu"].values, ds["I"].values, I_min=1e-3)["mu_s"]
-                except ValueError:  # fewer than 3 flowing points
-                    own = None
-                if own is not None and 0.0 < own < 1.0:
-                    ax.axvline(own, color="k", ls="--", lw=1,
-                               label=f"mu_s = {own:.3g} (fit mu_s + b I, I > 1e-3)")
-            ax.axvline(JOP_2006["mu_s"], color="0.5", ls="-.", lw=1,
-                       label=f"mu_s = {JOP_2006['mu_s']:.2f} (Jop et al. 2006)")
-            theta = a.get("parameters_theta")
-            if str(a.get("flow", "")) == "chute" and theta is not None:
-                tan = math.tan(math.radians(float(theta)))
-                ax.axvline(tan, color="C3", ls=":", lw=1.5, label=f"tan(theta) = {tan:.3f}")
-            ax.legend(loc="best", fontsize="x-small")
-    axes[0].set_ylabel("z [m]")
-    axes[0].legend(loc="best", fontsize="small")
-    fig.suptitle(f"{a.get('case', '')} {a.get('kernel')} w={a.get('width', float('nan')):.3g} m, "
-                 f"{a.get('stress_method')}, {a.get('weighting')}, {a.get('n_snapshots')} snapshots", fontsize="medium")
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110)
-
-
 # --------------------------------------------------------------------------------- CLI
 
 
@@ -561,6 +494,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--width-d", type=float, default=_CG["width_d"],
                     help=f"kernel width in mean diameters (default {_CG['width_d']:g})")
     ap.add_argument("--dz-d", type=float, default=None, help="grid spacing in mean diameters (default per kernel)")
+    ap.add_argument("--grid-refine", type=int, default=1,
+                    help="a grid this many times finer than the kernel's default spacing (not with --dz-d)")
     ap.add_argument("--stress", default=_CG["stress"], choices=["virial", "contact"])
     ap.add_argument("--weighting", default=_CG["weighting"], choices=["point", "volume"])
     ap.add_argument("--n-blocks", type=int, default=_CG["n_blocks"])
@@ -598,7 +533,8 @@ def main(argv: list[str] | None = None) -> int:
         if meta.get("lammps_version"):  # the lmp that ran (run.yaml, via the parquet)
             attrs["lammps_version"] = str(meta["lammps_version"])
         ds = coarse_grain(particles, meta, contacts, kernel=args.kernel, width_d=args.width_d, stress=args.stress,
-                          weighting=args.weighting, n_blocks=args.n_blocks, dz_d=args.dz_d, t_start=args.t_start,
+                          weighting=args.weighting, n_blocks=args.n_blocks, dz_d=args.dz_d,
+                          grid_refine=args.grid_refine, t_start=args.t_start,
                           t_end=args.t_end, attrs=attrs)
     except OSError as exc:
         print(f"granflow coarse-grain: {exc.filename or args.particles}: "
@@ -610,6 +546,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     write_profiles(ds, args.output)
     if args.plot:
+        from granflow.figures import plot_profiles
+
         plot_profiles(ds, args.plot)
     a = ds.attrs
     residual = a["momentum_residual"]

@@ -68,6 +68,7 @@ from granflow.closure_io import load_model, save, save_model  # noqa: F401
 from granflow.closure_metrics import (CREEP_I, RESOLVED_SNR, goal_summary, split_metrics,  # noqa: F401
                                       zone_metrics)
 from granflow.closure_plots import plot_all  # noqa: F401
+from granflow.errors import report
 from granflow.fno import count_parameters
 
 
@@ -181,8 +182,6 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--config", default=None, help="train.json|yaml (keys: %s)" % ", ".join(DEFAULT_CONFIG))
     ap.add_argument("--fine-dataset", default=None, help="same cases on a 2x finer grid")
     a = ap.parse_args(argv)
-    from granflow.errors import report
-
     try:
         cfg = {}
         if a.config:
@@ -192,9 +191,22 @@ def main(argv: list[str] | None = None) -> int:
                 else:
                     import yaml
                     cfg = yaml.safe_load(fh) or {}
+    except (OSError, ValueError) as exc:  # bad input: exit 2, one line
+        return report("granflow train", exc)
+    return run(a.dataset, a.output, cfg, fine_dataset=a.fine_dataset)
+
+
+def run(dataset: str, output: str, settings: dict | None, *, fine_dataset: str | None = None) -> int:
+    """Fit the closure of `dataset` (its train section `settings` over the schema's defaults)
+    and its extra tasks, evaluate the baselines and write model.pt, metrics.json, the
+    predictions and plots into the folder `output`; the entry point of `granflow train` and
+    of the train rule, which passes its params straight here. Returns the exit code: 0
+    done, 2 bad input (one line)."""
+    cfg = dict(settings or {})
+    try:
         resolve_config(cfg)  # bad settings: refused before the data is read
-        ds = xr.load_dataset(a.dataset)
-        fine = xr.load_dataset(a.fine_dataset) if a.fine_dataset else None
+        ds = xr.load_dataset(dataset)
+        fine = xr.load_dataset(fine_dataset) if fine_dataset else None
     except (OSError, ValueError, KeyError) as exc:  # bad input: exit 2, one line
         return report("granflow train", exc)
     model, metrics, history = train(ds, cfg, fine_dataset=fine)
@@ -212,12 +224,12 @@ def main(argv: list[str] | None = None) -> int:
                                    "outputs": None})
         metrics["tasks"][task] = {k: met_t[k] for k in ("task", "metrics", "metrics_per_flow", "goal",
                                                         "information", "baselines", "fno")}
-        save_model(m_t, met_t, hist_t["normalisers"], Path(a.output) / f"model_{task}.pt",
+        save_model(m_t, met_t, hist_t["normalisers"], Path(output) / f"model_{task}.pt",
                    hist_t["mlp_model"])
-    save(model, metrics, history, a.output, ds)
+    save(model, metrics, history, output, ds)
     g = metrics["goal"]
     print(f"granflow train: {metrics['fno']['n_params']} params, "
-          f"{metrics['fno']['train_seconds']:.1f} s; goal {json.dumps(g)} -> {a.output}")
+          f"{metrics['fno']['train_seconds']:.1f} s; goal {json.dumps(g)} -> {output}")
     return 0
 
 

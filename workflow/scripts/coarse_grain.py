@@ -10,8 +10,7 @@ argv = [snakemake.input.particles, "-o", snakemake.output.profiles,
         "--plot", snakemake.output.plot]
 refine = int(snakemake.params.grid_refine)
 if refine != 1:  # the resolution study: same kernel width, a grid `refine` times finer
-    default_dz_d = cg["width_d"] / (4.0 if cg["kernel"] == "lucy" else 2.0)
-    argv += ["--dz-d", repr(default_dz_d / refine)]
+    argv += ["--grid-refine", str(refine)]
 if "contacts" in snakemake.input.keys():
     argv += ["--contacts", snakemake.input.contacts]
-run_logged(profiles.main, argv, snakemake.log[0])
+run_logged(snakemake.log[0], profiles.main, argv)

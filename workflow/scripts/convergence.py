@@ -3,7 +3,7 @@ from granflow import convergence
 from granflow.cli import run_logged
 
 
-def _report(argv):
+def _report():
     out = snakemake.output
     convergence.write_reports(snakemake.params.plan, {
         "table": out.table,
@@ -15,4 +15,4 @@ def _report(argv):
     return 0
 
 
-run_logged(_report, [], snakemake.log[0])
+run_logged(snakemake.log[0], _report)

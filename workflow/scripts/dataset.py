@@ -1,18 +1,8 @@
-"""Aggregate profiles into the training dataset (granflow dataset)."""
-import json
-from pathlib import Path
-
+"""Aggregate profiles into the training dataset (granflow.dataset.run, the rule's params
+passed straight to it)."""
 from granflow import dataset
 from granflow.cli import run_logged
 
-settings = Path(snakemake.output[0] + ".settings.json")
-settings.write_text(json.dumps(dict(snakemake.params.settings)))
-argv = list(snakemake.input.profiles) + ["--cases", *snakemake.input.cases,
-                                         "--runs", *snakemake.input.runs,
-                                         "--ensembles", *snakemake.input.ensembles,
-                                         "-o", snakemake.output[0], "--config", str(settings),
-                                         "--n-xi", str(snakemake.params.n_xi)]
-try:
-    run_logged(dataset.main, argv, snakemake.log[0])
-finally:
-    settings.unlink(missing_ok=True)
+run_logged(snakemake.log[0], dataset.run, list(snakemake.input.profiles), list(snakemake.input.cases),
+           snakemake.output[0], dict(snakemake.params.settings), runs=list(snakemake.input.runs),
+           ensembles=list(snakemake.input.ensembles), n_xi=int(snakemake.params.n_xi))

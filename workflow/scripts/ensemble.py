@@ -2,6 +2,6 @@
 from granflow import ensemble
 from granflow.cli import run_logged
 
-run_logged(ensemble.main, list(snakemake.input.profiles)
+run_logged(snakemake.log[0], ensemble.main, list(snakemake.input.profiles)
            + ["-o", snakemake.output.profiles, "--case-out", snakemake.output.case,
-              "--point", snakemake.wildcards.point], snakemake.log[0])
+              "--point", snakemake.wildcards.point])

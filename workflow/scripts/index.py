@@ -2,5 +2,5 @@
 from granflow import page
 from granflow.cli import run_logged
 
-run_logged(page.main, [snakemake.params.results, "-o", snakemake.output[0],
-                       "--cases", *snakemake.params.cases], snakemake.log[0])
+run_logged(snakemake.log[0], page.main,
+           [snakemake.params.results, "-o", snakemake.output[0], "--cases", *snakemake.params.cases])

@@ -6,4 +6,4 @@ argv = [snakemake.input.dump, "-o", snakemake.output.particles, "--case", snakem
         "--run", snakemake.input.run]
 if "contacts" in snakemake.output.keys():
     argv += ["--contacts", snakemake.input.contacts, "--contacts-out", snakemake.output.contacts]
-run_logged(parse.main, argv, snakemake.log[0])
+run_logged(snakemake.log[0], parse.main, argv)

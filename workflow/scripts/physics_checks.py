@@ -12,7 +12,7 @@ from granflow.atomic import atomic_path
 from granflow.cli import run_logged
 
 
-def _physics_checks(argv):
+def _physics_checks():
     import pandas as pd
 
     profiles, cases = list(snakemake.input.profiles), list(snakemake.input.cases)
@@ -32,4 +32,4 @@ def _physics_checks(argv):
     return 0
 
 
-run_logged(_physics_checks, [], snakemake.log[0])
+run_logged(snakemake.log[0], _physics_checks)

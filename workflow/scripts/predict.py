@@ -4,4 +4,4 @@ from granflow.cli import run_logged
 
 argv = [snakemake.input.model, snakemake.input.dataset, "-o", snakemake.params.outdir,
         "--splits", *snakemake.params.splits]
-run_logged(predict.main, argv, snakemake.log[0])
+run_logged(snakemake.log[0], predict.main, argv)

@@ -2,4 +2,4 @@
 from granflow import simulate
 from granflow.cli import run_logged
 
-run_logged(simulate.main, [snakemake.input.case], snakemake.log[0])
+run_logged(snakemake.log[0], simulate.main, [snakemake.input.case])

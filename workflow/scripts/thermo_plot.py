@@ -2,6 +2,6 @@
 from granflow import figures
 from granflow.cli import run_logged
 
-run_logged(figures.main, [snakemake.input.thermo, "-o", snakemake.output[0],
-                          "--run", snakemake.input.run, "--case", snakemake.wildcards.case],
-           snakemake.log[0])
+run_logged(snakemake.log[0], figures.main,
+           [snakemake.input.thermo, "-o", snakemake.output[0], "--run", snakemake.input.run,
+            "--case", snakemake.wildcards.case])

@@ -1,14 +1,8 @@
-"""Train the FNO and evaluate the baselines (granflow train)."""
-import json
-from pathlib import Path
-
+"""Train the FNO and evaluate the baselines (granflow.train.run, the rule's params passed
+straight to it)."""
 from granflow import train
 from granflow.cli import run_logged
 
-settings = Path(snakemake.params.outdir) / "train_settings.json"
-settings.parent.mkdir(parents=True, exist_ok=True)
-settings.write_text(json.dumps(dict(snakemake.params.settings)))
-argv = [snakemake.input.dataset, "-o", snakemake.params.outdir, "--config", str(settings)]
-if "fine" in snakemake.input.keys():
-    argv += ["--fine-dataset", snakemake.input.fine]
-run_logged(train.main, argv, snakemake.log[0])
+fine = snakemake.input.fine if "fine" in snakemake.input.keys() else None
+run_logged(snakemake.log[0], train.run, snakemake.input.dataset, snakemake.params.outdir,
+           dict(snakemake.params.settings), fine_dataset=fine)

@@ -286,11 +286,13 @@ class Kernel:
         return kp
 
 
-def make_kernel(name: str, width: float, cutoff: float | None = None, dz: float | None = None) -> tuple[Kernel, float]:
+def make_kernel(name: str, width: float, cutoff: float | None = None, dz: float | None = None,
+                refine: int = 1) -> tuple[Kernel, float]:
     """Build a kernel of width `width` (m) and choose the grid spacing.
 
     Returns (kernel, dz). Default dz: the entry's dz_per_width times w (gaussian, heaviside:
-    w/2, bins of width w sampled every w/2; lucy: w/4, its width being its cutoff). dz
+    w/2, bins of width w sampled every w/2; lucy: w/4, its width being its cutoff), divided
+    by `refine` (a grid `refine` times finer at the same width: the resolution study). dz
     must be <= w/2; for heaviside w/dz must be an integer. `cutoff` (in widths) only
     applies to kernels whose cutoff is settable (gaussian).
     """
@@ -302,8 +304,12 @@ def make_kernel(name: str, width: float, cutoff: float | None = None, dz: float 
     if cutoff is not None and not spec.cutoff_settable:
         raise ValueError(f"cutoff applies to the gaussian kernel only (lucy: width = cutoff), got kernel {name!r}")
     cut = spec.default_cutoff if cutoff is None else float(cutoff)
+    if not (isinstance(refine, int) and refine >= 1):
+        raise ValueError(f"grid refine must be a positive integer, got {refine!r}")
     if dz is None:
-        dz = width * spec.dz_per_width
+        dz = width * spec.dz_per_width / refine
+    elif refine != 1:
+        raise ValueError("give the grid spacing dz or a refine factor of the default, not both")
     if dz > 0.5 * width * (1 + 1e-12):
         raise ValueError(f"grid spacing dz={dz:g} m exceeds w/2={0.5 * width:g} m")
     window = width if spec.window_is_width else dz
