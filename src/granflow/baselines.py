@@ -28,7 +28,7 @@ from scipy.optimize import curve_fit, minimize, minimize_scalar
 from torch import nn
 
 from granflow import rheology as rh
-from granflow.rheology import JOP_2006, mu_of_I  # noqa: F401  (re-exported)
+from granflow.rheology import JOP_2006, fit_linear_law, mu_of_I  # noqa: F401  (re-exported)
 
 def fit_mu_I(mu, I, *, I_min: float = 0.0, p0=tuple(JOP_2006.values())) -> dict:
     """Fit mu(I) to points with finite mu and I > I_min. Returns params and 1-sigma errors.
@@ -59,22 +59,6 @@ def I_of_mu(mu, mu_s: float, mu_2: float, I_0: float, *, I_floor: float, I_ceil:
     I = rh.I_of_mu(mu, mu_s, mu_2, I_0)
     I = np.where(np.isinf(I), I_ceil if np.isfinite(I_ceil) else np.nan, I)
     return np.where(np.isfinite(np.asarray(mu, float)), np.clip(I, I_floor, I_ceil), np.nan)
-
-
-def fit_linear_law(mu, I, *, I_min: float = 0.0) -> dict:
-    """Least squares in mu of mu = mu_s + b I on points with finite mu and I > I_min.
-    Returns {"mu_s", "b", "mu_s_err", "b_err", "n_points", "rms"}."""
-    mu, I = np.ravel(np.asarray(mu, float)), np.ravel(np.asarray(I, float))
-    ok = np.isfinite(mu) & np.isfinite(I) & (I > max(I_min, 0.0))
-    if ok.sum() < 3:
-        raise ValueError(f"linear mu(I) fit needs at least 3 points with I > {I_min}, got {int(ok.sum())}")
-    A = np.stack([np.ones(ok.sum()), I[ok]], axis=1)
-    coef, *_ = np.linalg.lstsq(A, mu[ok], rcond=None)
-    res = mu[ok] - A @ coef
-    cov = np.linalg.pinv(A.T @ A) * (res @ res) / max(ok.sum() - 2, 1)
-    err = np.sqrt(np.clip(np.diag(cov), 0, None))
-    return {"mu_s": float(coef[0]), "b": float(coef[1]), "mu_s_err": float(err[0]),
-            "b_err": float(err[1]), "n_points": int(ok.sum()), "rms": float(np.sqrt(np.mean(res ** 2)))}
 
 
 def law_log10_I(mu, law: str, params: dict, floor: float, ceil: float = np.inf) -> np.ndarray:

@@ -25,6 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
+from granflow.rheology import JOP_2006, fit_linear_law
+
 PHASE_COLOURS = {"prepare": "0.85", "steady": "#fde9c9", "sample": "#d4ecd4"}
 MODEL_LABELS = {"fno": "FNO", "mlp": "pointwise MLP", "mu_I": "local mu(I), fit on train (b)",
                 "mu_I_couette": "local law, couette-calibrated (a)", "ngf_bc": "NGF, DEM boundary I",
@@ -178,8 +180,6 @@ def plot_profiles(ds, path: str | Path, *, mu_s: float | None = None) -> None:
             ax.fill_betweenx(z, lo, hi, color="C0", alpha=0.3, lw=0, label="± SEM")
         ax.grid(alpha=0.3)
         if name == "mu":
-            from granflow.baselines import JOP_2006, fit_linear_law
-
             if mu_s is not None:
                 ax.axvline(mu_s, color="k", ls="--", lw=1, label=f"mu_s = {mu_s:.3g} (couette calibration)")
             else:  # fitted on this profile: mu = mu_s + b I on its flowing points (I > 1e-3)

@@ -74,3 +74,19 @@ def g_loc(mu, p, mu_s: float, b: float, d: float, rho_p: float):
     with np.errstate(divide="ignore", invalid="ignore"):
         g = np.sqrt(np.maximum(p, 0.0) / (rho_p * d * d)) * (mu - mu_s) / (b * mu)
     return np.where(mu > mu_s, g, 0.0)
+
+
+def fit_linear_law(mu, I, *, I_min: float = 0.0) -> dict:
+    """Least squares in mu of mu = mu_s + b I on points with finite mu and I > I_min.
+    Returns {"mu_s", "b", "mu_s_err", "b_err", "n_points", "rms"}."""
+    mu, I = np.ravel(np.asarray(mu, float)), np.ravel(np.asarray(I, float))
+    ok = np.isfinite(mu) & np.isfinite(I) & (I > max(I_min, 0.0))
+    if ok.sum() < 3:
+        raise ValueError(f"linear mu(I) fit needs at least 3 points with I > {I_min}, got {int(ok.sum())}")
+    A = np.stack([np.ones(ok.sum()), I[ok]], axis=1)
+    coef, *_ = np.linalg.lstsq(A, mu[ok], rcond=None)
+    res = mu[ok] - A @ coef
+    cov = np.linalg.pinv(A.T @ A) * (res @ res) / max(ok.sum() - 2, 1)
+    err = np.sqrt(np.clip(np.diag(cov), 0, None))
+    return {"mu_s": float(coef[0]), "b": float(coef[1]), "mu_s_err": float(err[0]),
+            "b_err": float(err[1]), "n_points": int(ok.sum()), "rms": float(np.sqrt(np.mean(res ** 2)))}
