@@ -110,3 +110,25 @@ def test_no_import_cycle():
 def test_lammps_is_ground_floor():
     assert _graph()["lammps"] <= {"errors", "atomic"}
     assert "simulate" not in _graph()["integration"]
+
+
+def _script_imports(path: Path) -> set[str]:
+    tree = ast.parse(path.read_text(), filename=str(path))
+    names = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names |= {a.name.split(".")[0] for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            names.add(node.module.split(".")[0])
+    return names
+
+
+def test_workflow_scripts_pass_params_straight():
+    # issue 10.3: a rule's script hands its params to a library call; no settings file
+    # (JSON, YAML, pickle, temp file) is written between the rule and the library
+    scripts = sorted((Path(__file__).resolve().parents[1] / "workflow" / "scripts").glob("*.py"))
+    assert len(scripts) >= 10
+    for path in scripts:
+        bad = _script_imports(path) & {"json", "yaml", "pickle", "tempfile"}
+        assert not bad, f"{path.name} imports {sorted(bad)}: pass the params to the library call"
+        assert "granflow" in _script_imports(path), path.name
