@@ -59,7 +59,7 @@ def _run(case, folder):
     folder.mkdir()
     (folder / "in.lmp").write_text(render(case))
     return run_case(folder, case_name=case.name, ranks=1, n_particles=case.derived["n_particles"],
-                    outputs=["particles.dump"])
+                    outputs=["particles.bin"])
 
 
 # ----------------------------------------------------------------------- time step
@@ -89,7 +89,7 @@ def test_unstable_time_step_is_caught_with_a_clear_error(tmp_path, lmp_available
     assert first.startswith(f"case {case.name}: ")
     assert any(word in first for word in ("overlap", "unstable", "Lost atoms", "lost atoms"))
     assert (tmp_path / "run" / "log.lammps.failed").exists()
-    assert not (tmp_path / "run" / "particles.dump").exists()
+    assert not (tmp_path / "run" / "particles.bin").exists()
 
 
 def _case(study, **overrides):
@@ -124,7 +124,7 @@ def test_forced_t_c_over_5_is_caught_at_run_time(tmp_path, capsys, lmp_available
     assert "steps_per_collision >= 10" in first
     assert "small-small  e_n 0.9000" in msg  # the per-pair table follows
     # it failed before the flow run: nothing looks complete
-    for name in ("particles.dump", "run.yaml", "thermo.parquet", "log.lammps"):
+    for name in ("particles.bin", "run.yaml", "thermo.parquet", "log.lammps"):
         assert not (folder / name).exists(), name
     assert (folder / "collision.lmp").exists() and (folder / "collision.log").exists()
     # the same, from the check alone
@@ -208,7 +208,7 @@ def test_very_slow_shear_near_jamming_gives_finite_p_and_mu(tmp_path, lmp_availa
     p, dv = case.parameters, case.derived
     _run(case, tmp_path / "run")
     pq = tmp_path / "run" / "particles.parquet"
-    parse.parse_particles(tmp_path / "run" / "particles.dump", pq,
+    parse.parse_particles(tmp_path / "run" / "particles.bin", pq,
                           metadata={"gravity": dv["gravity"], "rho_p": p["rho_p"]},
                           frozen_types=dv["frozen_types"], dt=dv["dt"])
     df, m = profiles.read_particles(pq)

@@ -15,6 +15,7 @@ import pytest
 import yaml
 
 from granflow import lammps, parse, profiles, simulate
+from granflow.bindump import load_frames
 from granflow.render import phase_ends, restart_every
 from granflow.sweep import expand, write_case_yaml
 from conftest import tiny_config
@@ -31,7 +32,7 @@ def _case(ranks: int = 1, **overrides):
 
 
 def _profiles(folder: Path):
-    assert parse.main([str(folder / "particles.dump"), "-o", str(folder / "particles.parquet"),
+    assert parse.main([str(folder / "particles.bin"), "-o", str(folder / "particles.parquet"),
                        "--case", str(folder / "case.yaml")]) == 0
     particles, meta = profiles.read_particles(folder / "particles.parquet")
     return profiles.coarse_grain(particles, meta, kernel="gaussian", width_d=1.0, n_blocks=4)
@@ -159,14 +160,12 @@ def test_killed_run_resumes_from_its_last_restart(tmp_path, uninterrupted, phase
     assert (thermo["atoms"] == case.derived["n_particles"]).all()
 
     def steps(path):
-        lines = Path(path).read_text().splitlines()
-        return [int(lines[i + 1]) for i, ln in enumerate(lines) if ln == "ITEM: TIMESTEP"]
+        return [fr.step for fr in load_frames(path)]
 
-    assert steps(folder / "particles.dump") == steps(ref_folder / "particles.dump")
-    lines = (folder / "particles.dump").read_text().splitlines()
-    times = [float(lines[i + 1]) for i, ln in enumerate(lines) if ln == "ITEM: TIME"]
-    assert np.allclose(times, np.array(steps(folder / "particles.dump")) * dt, rtol=1e-12)
-    assert len(steps(folder / "particles.dump")) == case.parameters["n_snapshots"]
+    assert steps(folder / "particles.bin") == steps(ref_folder / "particles.bin")
+    times = [fr.time for fr in load_frames(folder / "particles.bin")]
+    assert np.allclose(times, np.array(steps(folder / "particles.bin")) * dt, rtol=1e-12)
+    assert len(steps(folder / "particles.bin")) == case.parameters["n_snapshots"]
     assert not (folder / simulate.CHECKPOINT_DIR).exists()
     log = (folder / "log.lammps").read_text()
     assert f"resumed from restart.{resumed} at step {resumed}" in log
@@ -191,8 +190,7 @@ def test_half_written_restart_file_is_dropped(tmp_path, uninterrupted):
     run = yaml.safe_load((folder / "run.yaml").read_text())
     assert [(s["start_step"], s["restart"]) for s in run["segments"]] == [
         (0, None), (older, f"restart.{older}")]
-    lines = (folder / "particles.dump").read_text().count("ITEM: TIMESTEP")
-    assert lines == case.parameters["n_snapshots"]
+    assert len(load_frames(folder / "particles.bin")) == case.parameters["n_snapshots"]
 
 
 def test_killed_steady_control_resumes_with_its_decisions(tmp_path, lmp_available):

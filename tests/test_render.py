@@ -33,7 +33,8 @@ def test_common_commands(inputs):
         assert _has(text, r"^thermo_modify\s+lost error"), name
         assert _has(text, r"^fix\s+halt_overlap all halt"), name
         assert _has(text, r"^dump\s+particles all custom .* c_sa\[6\] i_frozen"), name
-        assert _has(text, r"format float %\.9g time yes"), name
+        assert _has(text, r"^dump\s+particles all custom \d+ particles\.bin "), name
+        assert _has(text, r"^dump_modify\s+particles sort id time yes$"), name  # binary: no format
         assert "{{" not in text and "{%" not in text, name
 
 

@@ -9,6 +9,7 @@ import pytest
 import yaml
 
 from granflow import simulate
+from granflow.bindump import load_frames
 from granflow.simulate import SimulationError, parse_thermo, run_case
 from granflow.render import render
 from granflow.sweep import expand, write_case_yaml
@@ -27,18 +28,8 @@ def _run(case, tmp_path):
 
 
 def _dump_frames(path):
-    """Plain reading of a text dump: list of (header columns, rows as float array)."""
-    frames, lines, i = [], open(path).read().splitlines(), 0
-    while i < len(lines):
-        if lines[i].startswith("ITEM: NUMBER OF ATOMS"):
-            n = int(lines[i + 1])
-            cols = lines[i + 6].split()[2:]
-            rows = np.array([[float(x) for x in ln.split()] for ln in lines[i + 7:i + 7 + n]])
-            frames.append((cols, rows))
-            i += 7 + n
-        else:
-            i += 1
-    return frames
+    """The frames of a binary particle dump (granflow.bindump): list of (columns, rows)."""
+    return [(fr.columns, fr.values()) for fr in load_frames(path)]
 
 
 @pytest.fixture(scope="module")
@@ -55,7 +46,7 @@ def test_every_flow_ran_without_lost_atoms(tiny_runs):
         assert set(thermo["phase"]) == {"initial", "prepare", "steady", "sample"}, study
         run = yaml.safe_load((folder / "run.yaml").read_text())
         assert run["ranks"] == 1 and run["atom_steps_per_s"] > 0
-        frames = _dump_frames(folder / "particles.dump")
+        frames = _dump_frames(folder / "particles.bin")
         assert len(frames) == case.parameters["n_snapshots"], study
         assert all(rows.shape[0] == n for _, rows in frames), study
         assert thermo["overlap_max_d"].max() < 0.05, study
@@ -80,7 +71,7 @@ def test_chute_flows_down_slope(tiny_runs):
     case, folder, thermo = tiny_runs["chute"]
     vx = thermo["vx_flow"].to_numpy()
     assert vx[-1] > 0.05  # m/s, gravity along +x accelerates the bed down the incline
-    cols, rows = _dump_frames(folder / "particles.dump")[-1]
+    cols, rows = _dump_frames(folder / "particles.bin")[-1]
     ix = cols.index("vx")
     frozen = rows[:, cols.index("i_frozen")] == 1
     assert np.mean(rows[~frozen, ix]) > 0.05
@@ -89,7 +80,7 @@ def test_chute_flows_down_slope(tiny_runs):
 
 def test_bidisperse_has_both_sizes(tiny_runs):
     case, folder, _ = tiny_runs["bidisperse"]
-    cols, rows = _dump_frames(folder / "particles.dump")[0]
+    cols, rows = _dump_frames(folder / "particles.bin")[0]
     flowing = rows[rows[:, cols.index("i_frozen")] == 0]
     sizes, counts = np.unique(np.round(flowing[:, cols.index("diameter")], 9), return_counts=True)
     d = case.parameters["d"]
@@ -113,13 +104,13 @@ def test_forced_large_dt_is_caught(tmp_path, lmp_available):
     (folder / "in.lmp").write_text(render(case))
     with pytest.raises(SimulationError) as info:
         run_case(folder, case_name=case.name, ranks=1, n_particles=case.derived["n_particles"],
-                 outputs=["particles.dump"])
+                 outputs=["particles.bin"])
     msg = str(info.value)
     first = msg.splitlines()[0]
     assert first.startswith(f"case {case.name}: ")
     assert any(k in first for k in ("overlap", "unstable", "Lost atoms", "lost atoms"))
     assert "last lines of log.lammps" in msg
-    assert not (folder / "particles.dump").exists()
+    assert not (folder / "particles.bin").exists()
     assert (folder / "log.lammps.failed").exists()
 
 
@@ -138,7 +129,7 @@ def test_initial_overlap_is_refused(tmp_path, lmp_available):
     (folder / "in.lmp").write_text(text)
     with pytest.raises(SimulationError) as info:
         run_case(folder, case_name=case.name, ranks=1, n_particles=10**9,
-                 outputs=["particles.dump"])
+                 outputs=["particles.bin"])
     assert "initial overlap" in str(info.value).splitlines()[0]
 
 
@@ -201,7 +192,7 @@ def test_overlap_monitor_rows_equal_the_every_row_monitor(tmp_path, lmp_availabl
     folder.mkdir()
     (folder / "in.lmp").write_text(text)
     _, thermo = run_case(folder, case_name=case.name, ranks=1,
-                         n_particles=case.derived["n_particles"], outputs=["particles.dump"])
+                         n_particles=case.derived["n_particles"], outputs=["particles.bin"])
     log = (folder / "log.lammps").read_text()
     rows = simulate.overlap_rows(log)
     every_row = parse_thermo("\n".join(ln for ln in log.splitlines()
@@ -240,7 +231,7 @@ def test_overlap_guard_halts_on_a_monitor_row(tmp_path, lmp_available):
     (folder / "in.lmp").write_text(text.replace("v_overlap_row > 0.05 ", "v_overlap_row > 1e-6 ", 1))
     with pytest.raises(SimulationError) as info:
         run_case(folder, case_name=case.name, ranks=1, n_particles=case.derived["n_particles"],
-                 outputs=["particles.dump"])
+                 outputs=["particles.bin"])
     first = str(info.value).splitlines()[0]
     assert first.startswith(f"case {case.name}: overlap above 0.05 d"), first
     step = int(re.search(r"halt_overlap met on step (\d+)", str(info.value)).group(1))
@@ -265,19 +256,18 @@ def _gz_frames(path):
 
 
 def _steps_of(path):
-    lines = open(path).read().splitlines()
-    return [int(lines[i + 1]) for i, ln in enumerate(lines) if ln == "ITEM: TIMESTEP"]
+    return [fr.step for fr in load_frames(path)]
 
 
 def test_trajectory_is_kept_and_matches_the_dump(tiny_runs):
     """trajectory.dump.gz (dump custom/gz): id type x y z radius vx vy vz, the same grains
-    and positions as particles.dump at the same steps."""
+    and positions as particles.bin at the same steps."""
     for study, (case, folder, _) in tiny_runs.items():
         traj = _gz_frames(folder / "trajectory.dump.gz")
         assert traj, study
         assert all(cols == ["id", "type", "x", "y", "z", "radius", "vx", "vy", "vz"]
                    for _, cols, _ in traj), study
-        dump = dict(zip(_steps_of(folder / "particles.dump"), _dump_frames(folder / "particles.dump")))
+        dump = dict(zip(_steps_of(folder / "particles.bin"), _dump_frames(folder / "particles.bin")))
         for step, cols, rows in traj:
             dcols, drows = dump[step]  # every trajectory frame is a snapshot step
             assert rows.shape[0] == case.derived["n_particles"]
@@ -344,7 +334,7 @@ def test_lmp_named_by_environment(tmp_path, monkeypatch, lmp_available, capsys):
         f"granflow simulate: case {case.name}: integration check: lmp {fake} (GRANFLOW_LMP) "
         f"lacks pair style gran/hooke/history (not listed by `{fake} -h`): use a LAMMPS "
         f"built with the GRANULAR package")
-    assert not (folder / "run.yaml").exists() and not (folder / "particles.dump").exists()
+    assert not (folder / "run.yaml").exists() and not (folder / "particles.bin").exists()
 
     monkeypatch.setenv("GRANFLOW_LMP", str(tmp_path / "nowhere" / "lmp"))
     assert simulate.main([str(folder / "case.yaml")]) == 1
@@ -416,7 +406,7 @@ def test_steady_phase_grows_in_chunks_until_steady(tmp_path, lmp_available):
     sample = thermo[thermo["phase"] == "sample"]
     assert steady["step"].max() == ends["steady"] == sample["step"].min()
     assert run["steps"] == ends["sample"] and run["steps_computed"] == ends["sample"]
-    assert len(_steps_of(folder / "particles.dump")) == case.parameters["n_snapshots"]
+    assert len(_steps_of(folder / "particles.bin")) == case.parameters["n_snapshots"]
     print(f"steady control: {verdicts}, steady phase {ctl['t_steady_s']:.3g} s")
     v_ref = velocity_scale({"flow": case.flow, "parameters": case.parameters})
     for c in ctl["chunks"]:  # the same verdict from the final table, computed again
@@ -445,9 +435,9 @@ def test_contact_method_run_needs_no_stress_atom(tmp_path, lmp_available):
     folder, _ = _run(case, tmp_path)
     text = (folder / "in.lmp").read_text()
     assert not re.search(r"^compute\s+\S+ all stress/atom", text, re.M)
-    head = next(ln for ln in open(folder / "particles.dump") if ln.startswith("ITEM: ATOMS"))
-    assert head.split()[2:] == "id type x y z vx vy vz diameter mass i_frozen".split()
-    assert parse.main([str(folder / "particles.dump"), "-o", str(folder / "particles.parquet"),
+    assert load_frames(folder / "particles.bin")[0].columns == \
+        "id type x y z vx vy vz diameter mass i_frozen".split()
+    assert parse.main([str(folder / "particles.bin"), "-o", str(folder / "particles.parquet"),
                        "--contacts", str(folder / "contacts.dump"),
                        "--contacts-out", str(folder / "contacts.parquet"),
                        "--case", str(folder / "case.yaml")]) == 0

@@ -332,8 +332,9 @@ def test_time_limit_then_retry_resumes(slurm, tmp_path):
     assert second["start_step"] > 0 and second["restart"] == f"restart.{second['start_step']}"
     assert first["last_step"] - second["start_step"] <= every
     assert run["steps"] <= run["steps_computed"] <= run["steps"] + every  # a lower bound: see simulate
-    text = (tmp_path / "case" / "particles.dump").read_text()
-    assert text.count("ITEM: TIMESTEP") == case.parameters["n_snapshots"]
+    from granflow.bindump import load_frames
+
+    assert len(load_frames(tmp_path / "case" / "particles.bin")) == case.parameters["n_snapshots"]
     assert not (tmp_path / "case" / "checkpoint").exists()
     print(f"killed at step {first['last_step']} (TIMEOUT), resumed at {second['start_step']} "
           f"of {run['steps']}, interval {every}; {time.monotonic() - t0:.0f} s in all")

@@ -30,7 +30,7 @@ def test_smoke_outputs_follow_the_contract(smoke):
         for name in ("in.lmp", "log.lammps", "thermo.parquet", "particles.parquet",
                      "profiles.nc", "profiles.png", "run.yaml"):
             assert (folder / name).exists(), folder / name
-        assert not (folder / "particles.dump").exists()  # temp(): removed after parsing
+        assert not (folder / "particles.bin").exists()  # temp(): removed after parsing
         with xr.open_dataset(folder / "profiles.nc") as ds:
             assert float(ds.attrs["mass_error"]) < 1e-10
             for var in ("phi", "rho", "vx", "sigma_zz", "p", "mu", "I", "gamma_dot", "T"):
@@ -87,7 +87,7 @@ def test_failing_case_names_case_and_cause(tmp_path, lmp_available):
     # t_c/2 is refused by the integration check before the flow runs (granflow.integration)
     assert "case gravity_shear/seed~1: integration check failed: dt = t_c/2" in out
     folder = tmp_path / "results" / "runs" / "gravity_shear" / "seed~1"
-    assert not (folder / "run.yaml").exists() and not (folder / "particles.dump").exists()
+    assert not (folder / "run.yaml").exists() and not (folder / "particles.bin").exists()
 
 
 def test_checks_report_only_the_cases_they_are_given(smoke, tmp_path):

@@ -11,16 +11,20 @@ from __future__ import annotations
 import numpy as np
 import pyarrow as pa
 
+from granflow.bindump import BinFrame, where_row
 from granflow.dump import DumpFormatError, Frame, file_line, where_frame
 from granflow.parquetout import FLOAT_COLUMNS, to_numpy
 
 
 def row_where(path, frames: list[Frame], counts: list[int], row: int, column: str | None):
-    """'<file>: frame k (timestep s), line L of the file (atom line l), column c (name)'."""
+    """'<file>: frame k (timestep s), line L of the file (atom line l), column c (name)'
+    (a binary dump's frame: atom row and byte offset, granflow.bindump.where_row)."""
     ends = np.cumsum(counts)
     k = int(np.searchsorted(ends, row, side="right"))
     fr = frames[k]
     line = row - (int(ends[k - 1]) if k else 0) + 1
+    if isinstance(fr, BinFrame):
+        return where_row(path, fr, line - 1, column)
     text = f"{where_frame(path, fr)}, line {file_line(path, fr.offset) + line} of the file " \
            f"(atom line {line})"
     if column is not None and column in fr.columns:

@@ -1,9 +1,10 @@
-"""LAMMPS text dumps -> parquet (`particles.parquet`, `contacts.parquet`): the parse stage.
+"""LAMMPS dumps -> parquet (`particles.parquet`, `contacts.parquet`): the parse stage.
 
-One concept: read the text dumps a granflow case writes (docs/interfaces.md) and write the
+One concept: read the dumps a granflow case writes (docs/interfaces.md) and write the
 parquet files of the data contract (shared/DESIGN.md, "Data contract"). The pieces live
 beside it: `granflow.dump` (frames of a text dump: splitting, headers, number blocks,
-truncation, diagnosis), `granflow.dumpcheck` (the value checks), `granflow.parquetout`
+truncation, diagnosis), `granflow.bindump` (frames of a binary dump, the workflow's
+particles.bin), `granflow.dumpcheck` (the value checks), `granflow.parquetout`
 (schemas, the atomic writer, metadata) and `granflow.contacts` (the pair-force dump).
 This module maps particle columns to the contract, drives the particle parse and holds
 the command line; `parse_particles`, `parse_contacts` and `main` are imported from here.
@@ -37,7 +38,12 @@ command line, ``--case`` (the record, granflow.caserecord) gives ``case``, ``flo
 ``gravity`` and ``rho_p``; ``--run`` (run.yaml) gives ``lammps_version``, the version of the
 lmp that ran as its log header printed it (null without a run.yaml that records it).
 
-Speed: several frames' number blocks are joined into one ``read_csv`` call (``BATCH``
+Particle dumps are text (plain or .gz: dumps from any LAMMPS input) or LAMMPS binary (a
+`dump custom` to a name ending in .bin, what the workflow writes): `granflow.bindump.is_binary`
+chooses by the file's magic string and name. Both give the same parquet from the same
+frames (tests/test_bindump.py: bit for bit against a `%.17g` text dump of the same run).
+
+Speed (text): several frames' number blocks are joined into one ``read_csv`` call (``BATCH``
 bytes) on a parse thread while this thread splits the next frames; output goes through
 one ``pyarrow.parquet.ParquetWriter`` (row groups of a few frames), so memory stays within
 a few batches and a chunk. ``CHUNK`` (read size), ``BATCH`` and ``ROWS_PER_GROUP`` are
@@ -61,6 +67,7 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 
+from granflow import bindump
 from granflow.caserecord import Case
 from granflow.contacts import parse_contacts
 from granflow.dump import (CHUNK, DumpFormatError, Frame, Peekable, Then, batchable, iter_frames,
@@ -169,7 +176,7 @@ def parse_particles(dump_path, out_path, *, metadata: dict | None = None, frozen
                     dt: float | None = None, allow_truncated: bool = False,
                     required: tuple[str, ...] = (), expected_frames: int | None = None,
                     expected_why: str = "", why_required: str = "") -> dict:
-    """Convert a LAMMPS `dump custom` text file (plain or .gz) to particles.parquet.
+    """Convert a LAMMPS `dump custom` file (text, plain or .gz, or binary) to particles.parquet.
 
     Refuses (DumpFormatError naming file, frame, line and column) non-finite values,
     non-positive diameters or masses, an atom id twice in a frame, timesteps that repeat
@@ -182,7 +189,9 @@ def parse_particles(dump_path, out_path, *, metadata: dict | None = None, frozen
     """
     path = Path(dump_path)
     t0 = _time.perf_counter()
-    frames = Peekable(iter_frames(path, "ATOMS", chunk=CHUNK))
+    binary = bindump.is_binary(path)
+    frames = Peekable(bindump.iter_frames(path) if binary
+                      else iter_frames(path, "ATOMS", chunk=CHUNK))
     out = AtomicParquet(out_path, PARTICLE_SCHEMA, rows_per_group=ROWS_PER_GROUP)
     n_frames = n_rows = dropped = 0
     first: Frame | None = None
@@ -206,7 +215,8 @@ def parse_particles(dump_path, out_path, *, metadata: dict | None = None, frozen
     def one(fr: Frame, nxt) -> bool:
         """Parse, check and write one frame on its own; False: stop (frame dropped)."""
         nonlocal dropped
-        tab = read_block(path, fr, fr.columns, types)
+        tab = bindump.table(path, fr, types) if binary \
+            else read_block(path, fr, fr.columns, types)
         if tab.num_rows < fr.n:
             truncated_last(path, fr, tab.num_rows, nxt, allow_truncated)
             dropped += 1
@@ -293,7 +303,7 @@ def parse_particles(dump_path, out_path, *, metadata: dict | None = None, frozen
                 plan_key = tuple(fr.columns)
                 dropped_cols.update(dcols)
                 missing.update(c for c in FLOAT_COLUMNS if c not in mapping)
-            if batchable(fr):
+            if not binary and batchable(fr):
                 batch.append(fr)
                 batch_bytes += len(fr.data)
                 if batch_bytes >= BATCH:
@@ -385,8 +395,9 @@ def expected_frames_of(case: Case) -> tuple[int | None, str]:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         prog="granflow parse",
-        description="LAMMPS text dump(s) -> particles.parquet (and contacts.parquet)")
-    ap.add_argument("dump", help="particle dump (dump custom, plain or .gz)")
+        description="LAMMPS dump(s) -> particles.parquet (and contacts.parquet)")
+    ap.add_argument("dump", help="particle dump (dump custom: text, plain or .gz, or "
+                                 "binary, a name ending in .bin)")
     ap.add_argument("-o", "--out", required=True, help="particles.parquet to write")
     ap.add_argument("--contacts", help="contact dump (dump local)")
     ap.add_argument("--contacts-out", help="contacts.parquet to write (with --contacts)")

@@ -81,7 +81,7 @@ def wants_virial(case: Case) -> bool:
     return case.coarse_grain.get("stress", "virial") != "contact"
 
 
-def context(case: Case, *, particle_dump: str = "particles.dump",
+def context(case: Case, *, particle_dump: str = "particles.bin",
             contact_dump: str = "contacts.dump", trajectory_dump: str = "trajectory.dump.gz",
             restart_file: str = "restart.*", resume: dict[str, Any] | None = None,
             extra_steady: int = 0, pause_after_steady: bool = False) -> dict[str, Any]:

@@ -6,7 +6,7 @@
 (granflow.lammps finds lmp and mpirun: --lmp, $GRANFLOW_LMP / $GRANFLOW_MPIRUN, PATH.)
 
 Checkpoints: the run goes in segments inside checkpoint/ of the case folder (segment k:
-in.<k>.lmp, log.<k>.lammps, particles.<k>.dump, trajectory.<k>.dump.gz, contacts.<k>.dump,
+in.<k>.lmp, log.<k>.lammps, particles.<k>.bin, trajectory.<k>.dump.gz, contacts.<k>.dump,
 restart.<step> every restart_every_s of simulated time, state.yaml with the input's hash
 and the segments' first steps). Segment 0 is in.lmp with those names; when `granflow
 simulate` finds an unfinished attempt at the same input, segment k + 1 starts from the
@@ -321,7 +321,7 @@ def simulate_case(case, workdir: str | Path, *, outputs: list[str], lmp: str | N
                   watcher: lammps.Watcher | None = None, tail: int = 25) -> tuple[dict, pd.DataFrame]:
     """Run the case's flow in `workdir`, resuming an attempt that was killed.
 
-    Writes the `outputs` (particles.dump, trajectory.dump.gz, contacts.dump as asked) and
+    Writes the `outputs` (particles.bin, trajectory.dump.gz, contacts.dump as asked) and
     log.lammps (the segments' logs one after the other); returns (summary, thermo) or
     raises LammpsError (outputs removed, log kept as log.lammps.failed, checkpoints
     dropped). A kill at any point loses at most restart_every steps.
@@ -347,7 +347,7 @@ def simulate_case(case, workdir: str | Path, *, outputs: list[str], lmp: str | N
             else:
                 step, path = found[-1]
                 resume = {"file": path.name, "step": step}
-        names = {"particle_dump": f"particles.{k}.dump", "contact_dump": f"contacts.{k}.dump",
+        names = {"particle_dump": f"particles.{k}.bin", "contact_dump": f"contacts.{k}.dump",
                  "trajectory_dump": f"trajectory.{k}.dump.gz"}
         segments.append({"start": resume["step"] if resume else 0,
                          "restart": resume["file"] if resume else None})
@@ -400,7 +400,7 @@ def simulate_case(case, workdir: str | Path, *, outputs: list[str], lmp: str | N
         shutil.rmtree(ck, ignore_errors=True)
         raise _failed(workdir, "log.lammps.failed", case.name, cause, "\n".join(logs), "",
                       outputs, tail)
-    for name in outputs:  # particles.dump <- checkpoint/particles.<k>.dump, ...
+    for name in outputs:  # particles.bin <- checkpoint/particles.<k>.bin, ...
         stem, _, ext = name.partition(".")
         parts = [(ck / f"{stem}.{i}.{ext}", starts[i + 1], starts[i] * case.derived["dt"])
                  for i in range(len(segments))]
@@ -453,7 +453,7 @@ def outputs_of(case) -> list[str]:
     run.yaml)."""
     from .render import wants_contacts
 
-    return ["particles.dump", "trajectory.dump.gz"] + (["contacts.dump"] if wants_contacts(case)
+    return ["particles.bin", "trajectory.dump.gz"] + (["contacts.dump"] if wants_contacts(case)
                                                        else [])
 
 

@@ -1,11 +1,11 @@
-# LAMMPS text dumps -> parquet (granflow.parse).
+# LAMMPS dumps (particles.bin: binary; contacts.dump: text) -> parquet (granflow.parse).
 
 
 rule parse:
     group:
         "postprocess"
     input:
-        dump=f"{RESULTS}/runs/{{case}}/particles.dump",
+        dump=f"{RESULTS}/runs/{{case}}/particles.bin",
         case=f"{RESULTS}/runs/{{case}}/case.yaml",
         run=f"{RESULTS}/runs/{{case}}/run.yaml",
     output:
@@ -25,7 +25,7 @@ rule parse:
 
 use rule parse as parse_contacts with:
     input:
-        dump=f"{RESULTS}/runs/{{case}}/particles.dump",
+        dump=f"{RESULTS}/runs/{{case}}/particles.bin",
         contacts=f"{RESULTS}/runs/{{case}}/contacts.dump",
         case=f"{RESULTS}/runs/{{case}}/case.yaml",
         run=f"{RESULTS}/runs/{{case}}/run.yaml",

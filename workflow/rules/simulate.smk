@@ -23,7 +23,7 @@ rule simulate:
         lammps_log=f"{RESULTS}/runs/{{case}}/log.lammps",
         thermo=f"{RESULTS}/runs/{{case}}/thermo.parquet",
         run=f"{RESULTS}/runs/{{case}}/run.yaml",
-        particles=temp(f"{RESULTS}/runs/{{case}}/particles.dump"),
+        particles=temp(f"{RESULTS}/runs/{{case}}/particles.bin"),
         trajectory=f"{RESULTS}/runs/{{case}}/trajectory.dump.gz",
     wildcard_constraints:
         case=_alternation(PLAIN_CASES),
@@ -49,7 +49,7 @@ use rule simulate as simulate_contacts with:
         lammps_log=f"{RESULTS}/runs/{{case}}/log.lammps",
         thermo=f"{RESULTS}/runs/{{case}}/thermo.parquet",
         run=f"{RESULTS}/runs/{{case}}/run.yaml",
-        particles=temp(f"{RESULTS}/runs/{{case}}/particles.dump"),
+        particles=temp(f"{RESULTS}/runs/{{case}}/particles.bin"),
         trajectory=f"{RESULTS}/runs/{{case}}/trajectory.dump.gz",
         contacts=temp(f"{RESULTS}/runs/{{case}}/contacts.dump"),
     wildcard_constraints:
