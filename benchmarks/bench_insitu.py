@@ -18,8 +18,9 @@ stress/atom`, the overlap and energy monitors (`compute pair/local dist`, the re
 `fix ave/time`, `fix print`, `fix halt`, the initial-overlap check) and reduces
 `thermo_style` to step/time/atoms at the same interval; everything else (the scene, the
 contact law, the phases, restart files) is the same text. `--baseline REV` (default
-main) also renders the case with the templates of git revision REV (the same context):
-the code before a change, timed in the same process. Every input runs as `lmp -in` in its
+main) also renders the case with the templates of git revision REV (the same context, the
+particle dump named `--baseline-dump`, default particles.dump: a text dump, as main wrote it
+before particles.bin): the code before a change, timed in the same process. Every input runs as `lmp -in` in its
 own folder, interleaved, `--repeats` times; the figures are medians of the lmp process's
 CPU time (user + sys, from rusage: the least load-sensitive figure on a shared machine),
 its wall time and the LAMMPS "Loop time" summed over the phases, and their ratios to the
@@ -105,13 +106,14 @@ def default_case(flow: str, stress: str, fraction: float) -> sweep.Case:
     return case
 
 
-def render_at(case: sweep.Case, templates: Path | None) -> str:
-    """The case's input from `templates` (a folder of templates/*.lmp.j2), else the tree's."""
+def render_at(case: sweep.Case, templates: Path | None, **names) -> str:
+    """The case's input from `templates` (a folder of templates/*.lmp.j2), else the tree's;
+    `names`: render.context's file names (the baseline's particle dump: its own name)."""
     if templates is None:
-        return render.render(case)
+        return render.render(case, **names)
     env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(templates)), undefined=jinja2.StrictUndefined,
                              keep_trailing_newline=True)
-    return env.get_template(f"{case.flow}.lmp.j2").render(**render.context(case))
+    return env.get_template(f"{case.flow}.lmp.j2").render(**render.context(case, **names))
 
 
 def templates_of(rev: str, into: Path) -> Path:
@@ -157,6 +159,9 @@ def main():
     ap.add_argument("--stress", default="virial", choices=["virial", "contact"])
     ap.add_argument("--ranks", type=int, default=1)
     ap.add_argument("--baseline", default="main", help="git revision whose templates are timed too ('none': not)")
+    ap.add_argument("--baseline-dump", default="particles.dump",
+                    help="the particle dump's file name in the baseline's input (a name ending in "
+                         ".bin makes LAMMPS write binary; main before the binary dump: particles.dump)")
     ap.add_argument("--out", default="/tmp/granflow_bench_insitu")
     ap.add_argument("--variants", action="store_true", help="also time without dumps only / without monitors only")
     args = ap.parse_args()
@@ -182,7 +187,9 @@ def main():
             text = render_at(case, None)
             variants = [("full", text), ("stripped", strip(text))]
             if base_templates is not None:
-                variants.append((f"full ({args.baseline})", render_at(case, base_templates)))
+                # the revision's own dump name: before the binary dump, particles.dump (text)
+                variants.append((f"full ({args.baseline})",
+                                 render_at(case, base_templates, particle_dump=args.baseline_dump)))
             if args.variants:
                 variants += [("no dumps", strip(text, monitors=False)), ("no monitors", strip(text, dumps=False))]
             thermo_every = render.context(case)["thermo_every"]
@@ -205,7 +212,8 @@ def main():
         (wf, lf, cf), (ws, ls, cs) = med["full"], med["stripped"]
         dv = case.derived
         steps = sum(dv["steps"].values())
-        dump_mb = sum(p.stat().st_size for p in dirs["full"].glob("*.dump")) / 2**20
+        dump_mb = sum(p.stat().st_size for p in dirs["full"].iterdir()
+                      if p.suffix in (".dump", ".bin")) / 2**20
         print(f"{flow:17s} N={dv['n_particles']:5d} steps={steps:6d} thermo every {thermo_every}, dump every "
               f"{dv['sample_every']} ({dump_mb:.1f} MB, sample {dv['steps']['sample'] / steps:.0%} of the steps): "
               f"full / stripped: CPU {cf:6.2f} / {cs:6.2f} s = {cf / cs:5.3f} (min {low['full'] / low['stripped']:5.3f}); "

@@ -1,13 +1,16 @@
-"""Throughput of granflow.parse.parse_particles on a >=100 MB LAMMPS text dump.
+"""Throughput of granflow.parse.parse_particles on a >=100 MB LAMMPS text dump and on the
+binary dump of the same frames.
 
 Data: one real `lmp` run (SI units, gran/hooke/history, ~4300 particles settling on a
-frozen base under gravity) dumping a frame every 10 steps with the exact columns and
-format of docs/interfaces.md (`%.9g`, `time yes`, `sort id`). Nothing is replicated: every
-frame is a genuine LAMMPS frame.
+frozen base under gravity) dumping a frame every 10 steps twice: as text with the format
+foreign dumps use (`%.9g`, `time yes`, `sort id`) and as LAMMPS binary (`bench.bin`, what
+the workflow writes since its dump is particles.bin: granflow.bindump). Nothing is
+replicated: every frame is a genuine LAMMPS frame.
 
-Prints: median MB/s and rows/s of parse_particles over RUNS runs, peak RSS of the process,
-and the same bytes parsed frame by frame by pyarrow.csv.read_csv alone (the baseline: no
-frame splitting, no parquet write), their ratio, and the load average next to each
+Prints: median MB/s and rows/s of parse_particles over RUNS runs for each dump, the
+binary / text ratio of rows/s (same process, interleaved), peak RSS of the process for
+each, and the text bytes parsed frame by frame by pyarrow.csv.read_csv alone (the
+baseline: no frame splitting, no parquet write), and the load average next to each
 figure (the machine is shared). Files go to benchmarks/out/ and the big ones are
 deleted at the end. Run:  .venv/bin/python benchmarks/bench_parse.py
 """
@@ -64,11 +67,13 @@ compute sa all stress/atom NULL virial
 thermo 1000
 dump d all custom 10 bench.dump id type x y z vx vy vz omegax omegay omegaz diameter mass fx fy fz c_sa[1] c_sa[2] c_sa[3] c_sa[4] c_sa[5] c_sa[6] i_frozen
 dump_modify d sort id format float %.9g time yes
+dump b all custom 10 bench.bin id type x y z vx vy vz omegax omegay omegaz diameter mass fx fy fz c_sa[1] c_sa[2] c_sa[3] c_sa[4] c_sa[5] c_sa[6] i_frozen
+dump_modify b sort id time yes
 run {nsteps}
 """
 
 
-def make_dump() -> Path:
+def make_dump() -> tuple[Path, Path]:
     OUT.mkdir(parents=True, exist_ok=True)
     dump = OUT / "bench.dump"
     # one probe frame to size the run
@@ -82,8 +87,9 @@ def make_dump() -> Path:
     subprocess.run(["lmp", "-in", "in.bench", "-log", "log.bench", "-screen", "none"],
                    cwd=OUT, check=True)
     print(f"lmp wrote {dump.stat().st_size / 1e6:.1f} MB ({n_frames} frames, "
-          f"{frame_bytes / 1e6:.2f} MB each) in {time.perf_counter() - t0:.1f} s")
-    return dump
+          f"{frame_bytes / 1e6:.2f} MB each) and {(OUT / 'bench.bin').stat().st_size / 1e6:.1f} MB "
+          f"binary in {time.perf_counter() - t0:.1f} s")
+    return dump, OUT / "bench.bin"
 
 
 def baseline_pyarrow(dump: Path) -> tuple[float, int]:
@@ -133,27 +139,37 @@ def loadavg() -> str:
 
 
 def main() -> int:
-    dump = make_dump()
+    dump, bdump = make_dump()
     size = dump.stat().st_size
-    mb = size / 1e6
-    out = OUT / "bench.parquet"
+    mb, bmb = size / 1e6, bdump.stat().st_size / 1e6
+    out, bout = OUT / "bench.parquet", OUT / "bench_bin.parquet"
     r0, r1 = peak_rss_of_parse(dump, out)  # also warms the page cache and pyarrow
+    b0, b1 = peak_rss_of_parse(bdump, bout)
     rss_load = loadavg()
     times, cpu, base, bcpu, loads, summary = [], [], [], [], [], None
+    btimes, bincpu = [], []
     print(f"{RUNS} interleaved runs on {os.cpu_count()} cores (load average 1/5/15 min):")
-    for k in range(RUNS):  # interleaved, so that load from other users hits both alike
+    for k in range(RUNS):  # interleaved, so that load from other users hits all alike
         c0 = time.process_time()
         summary = parse_particles(dump, out)
         cpu.append(time.process_time() - c0)
         times.append(summary["seconds"])
         c0 = time.process_time()
+        bsummary = parse_particles(bdump, bout)
+        bincpu.append(time.process_time() - c0)
+        btimes.append(bsummary["seconds"])
+        c0 = time.process_time()
         base.append(baseline_pyarrow(dump)[0])
         bcpu.append(time.process_time() - c0)  # includes the (untimed-wall) frame split
         loads.append(loadavg())
-        print(f"  run {k + 1}: parse_particles {mb / times[-1]:6.0f} MB/s, "
+        print(f"  run {k + 1}: parse_particles text {mb / times[-1]:6.0f} MB/s "
+              f"({summary['n_rows'] / times[-1] / 1e6:.2f} M rows/s), binary "
+              f"{bmb / btimes[-1]:6.0f} MB/s ({bsummary['n_rows'] / btimes[-1] / 1e6:.2f} M rows/s), "
               f"pyarrow.csv alone {mb / base[-1]:6.0f} MB/s, ratio "
               f"{base[-1] / times[-1]:.2f}   [load {loads[-1]}]")
+    assert bsummary["n_rows"] == summary["n_rows"] and bsummary["n_frames"] == summary["n_frames"]
     med, bmed = statistics.median(times), statistics.median(base)
+    binmed = statistics.median(btimes)
     print(f"dump: {mb:.1f} MB, {summary['n_frames']} frames, {summary['n_rows']} rows; "
           f"parquet {out.stat().st_size / 1e6:.1f} MB")
     print(f"parse_particles       median {mb / med:6.0f} MB/s "
@@ -161,13 +177,20 @@ def main() -> int:
           f"{', '.join(f'{t:.2f}' for t in times)} s)   [load {loads[len(loads) // 2]}]")
     print(f"pyarrow.csv alone     median {mb / bmed:6.0f} MB/s "
           f"(read_csv per frame on the same bytes in memory: no split, no write)")
+    print(f"parse_particles, binary median {bmb / binmed:6.0f} MB/s "
+          f"({summary['n_rows'] / binmed / 1e6:.2f} M rows/s; runs "
+          f"{', '.join(f'{t:.2f}' for t in btimes)} s; {bmb:.1f} MB, parquet "
+          f"{bout.stat().st_size / 1e6:.1f} MB)")
+    print(f"ratio binary / text rows/s: {med / binmed:.2f} (medians, wall); CPU "
+          f"{statistics.median(cpu) / statistics.median(bincpu):.2f}")
     print(f"ratio parse_particles / pyarrow.csv throughput: {bmed / med:.2f} (medians, wall)")
     print(f"peak RSS: {r1:.0f} MiB in a fresh process ({r0:.0f} MiB after imports, "
-          f"+{r1 - r0:.0f} MiB for parsing {mb:.0f} MB)   [load {rss_load}]")
+          f"+{r1 - r0:.0f} MiB for parsing {mb:.0f} MB); binary {b1:.0f} MiB "
+          f"(+{b1 - b0:.0f} MiB for {bmb:.0f} MB)   [load {rss_load}]")
     print(f"CPU seconds per 100 MB: parse_particles {100e6 * statistics.median(cpu) / size:.2f}, "
           f"pyarrow.csv alone incl. its frame split {100e6 * statistics.median(bcpu) / size:.2f}")
     print(f"load average now {loadavg()} on {os.cpu_count()} cores")
-    for p in (dump, out):
+    for p in (dump, out, bdump, bout):
         p.unlink(missing_ok=True)
     return 0
 

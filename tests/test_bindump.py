@@ -134,14 +134,16 @@ def test_segments_of_a_binary_dump_join(run1, tmp_path):
     t0 = cut.time
     resumed.write_bytes(b"".join(fr.raw(-t0) for fr in frames[2:]))
     out = tmp_path / "joined.bin"
-    assert lammps.merge_dumps([(killed, cut.step, 0.0), (resumed, None, t0)], out) == len(frames)
+    assert lammps.merge_dumps([(killed, cut.step, 0.0), (resumed, None, t0)], out,
+                              binary=bindump.copy_frames) == len(frames)
     joined = bindump.load_frames(out)
     assert [fr.step for fr in joined] == [fr.step for fr in frames]
     assert np.allclose([fr.time for fr in joined], [fr.time for fr in frames], rtol=1e-12, atol=0)
     assert all(np.array_equal(a.values(), b.values()) for a, b in zip(joined, frames))
     # no time offset: the joined file is the original, byte for byte
     resumed.write_bytes(data[cut.offset:])
-    assert lammps.merge_dumps([(killed, cut.step, 0.0), (resumed, None, 0.0)], out) == len(frames)
+    assert lammps.merge_dumps([(killed, cut.step, 0.0), (resumed, None, 0.0)], out,
+                              binary=bindump.copy_frames) == len(frames)
     assert out.read_bytes() == data
 
 

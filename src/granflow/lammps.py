@@ -291,11 +291,13 @@ def copy_frames(src: str | Path, out, before: int | None, time_offset: float = 0
     return n
 
 
-def merge_dumps(parts: list[tuple[Path, int | None, float]], target: str | Path) -> int:
+def merge_dumps(parts: list[tuple[Path, int | None, float]], target: str | Path,
+                binary: Callable | None = None) -> int:
     """Join the dumps of a run's segments into `target` (atomically): from each part
     [(path, first timestep of the next segment or None, time offset s)] its frames before
-    that step, with the offset added to their times; text dumps (plain or .gz) and binary
-    ones (a target named *.bin: granflow.bindump.copy_frames) alike.
+    that step, with the offset added to their times: text dumps (plain or .gz) frame by
+    frame with `copy_frames`, binary ones with `binary` (granflow.bindump.copy_frames,
+    same arguments, written to a file opened "wb").
     One whole part is hard-linked, not copied. The parts are left as they are (a kill
     while joining loses nothing). Returns the number of frames (-1 when linked)."""
     target = Path(target)
@@ -307,16 +309,12 @@ def merge_dumps(parts: list[tuple[Path, int | None, float]], target: str | Path)
             except OSError:  # a filesystem without hard links
                 shutil.copyfile(parts[0][0], tmp)
         return -1
-    from . import bindump  # numpy, pyarrow: only when joining
-
     n = 0
-    binary = target.name.endswith(".bin")  # a LAMMPS binary dump (granflow.bindump)
     with atomic_path(target) as tmp:
         with (open(tmp, "wb") if binary else _open_text(tmp, "w")) as out:
             for path, before, offset in parts:
                 if path.exists():
-                    n += (bindump.copy_frames if binary else copy_frames)(path, out, before,
-                                                                          offset)
+                    n += (binary or copy_frames)(path, out, before, offset)
     return n
 
 

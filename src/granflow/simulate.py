@@ -59,7 +59,7 @@ import numpy as np
 import pandas as pd
 import yaml
 
-from . import lammps
+from . import bindump, lammps
 from .atomic import atomic_path, write_text
 from .errors import InputError, report
 from .lammps import LammpsError
@@ -404,7 +404,8 @@ def simulate_case(case, workdir: str | Path, *, outputs: list[str], lmp: str | N
         stem, _, ext = name.partition(".")
         parts = [(ck / f"{stem}.{i}.{ext}", starts[i + 1], starts[i] * case.derived["dt"])
                  for i in range(len(segments))]
-        lammps.merge_dumps([p for p in parts if p[0].exists()], workdir / name)
+        lammps.merge_dumps([p for p in parts if p[0].exists()], workdir / name,
+                           binary=bindump.copy_frames if name.endswith(".bin") else None)
     text = "".join(f"# ---- granflow: segment {i}"
                    + (f", resumed from {s['restart']} at step {s['start']}" if s["restart"] else "")
                    + "\n" + logs[i] for i, s in enumerate(segments))
