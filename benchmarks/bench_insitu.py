@@ -212,8 +212,12 @@ def main():
         (wf, lf, cf), (ws, ls, cs) = med["full"], med["stripped"]
         dv = case.derived
         steps = sum(dv["steps"].values())
-        dump_mb = sum(p.stat().st_size for p in dirs["full"].iterdir()
-                      if p.suffix in (".dump", ".bin")) / 2**20
+
+        def dumped(name):  # MB of particle (and contact) dumps in the variant's folder
+            return sum(p.stat().st_size for p in dirs[name].iterdir()
+                       if p.suffix in (".dump", ".bin")) / 2**20
+
+        dump_mb = dumped("full")
         print(f"{flow:17s} N={dv['n_particles']:5d} steps={steps:6d} thermo every {thermo_every}, dump every "
               f"{dv['sample_every']} ({dump_mb:.1f} MB, sample {dv['steps']['sample'] / steps:.0%} of the steps): "
               f"full / stripped: CPU {cf:6.2f} / {cs:6.2f} s = {cf / cs:5.3f} (min {low['full'] / low['stripped']:5.3f}); "
@@ -221,7 +225,8 @@ def main():
               f"load {la0} -> {load()}", flush=True)
         for k in med:
             if k not in ("full", "stripped"):
-                print(f"{'':17s} {k}: CPU {med[k][2]:6.2f} s (x{med[k][2] / cs:5.3f} of stripped, "
+                print(f"{'':17s} {k} ({dumped(k):.1f} MB of dumps): CPU {med[k][2]:6.2f} s "
+                      f"(x{med[k][2] / cs:5.3f} of stripped, "
                       f"min x{low[k] / low['stripped']:5.3f}), "
                       f"wall x{med[k][0] / ws:5.3f}, loop x{med[k][1] / ls:5.3f}", flush=True)
         base = med.get(f"full ({args.baseline})")
