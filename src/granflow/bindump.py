@@ -69,6 +69,11 @@ class BinFrame(Frame):
     chunks: list = field(default_factory=list)  # (file offset of the chunk's doubles, rows)
     binary: bool = True
 
+    @property
+    def nbytes(self) -> int:
+        """Bytes of the frame's values."""
+        return 8 * self.n * self.size_one
+
     def values(self) -> np.ndarray:
         """The frame's values, shape (rows, size_one), float64 (read-only when one chunk)."""
         parts = [np.frombuffer(b, dtype="<f8") for b, _ in self.payload]
@@ -251,9 +256,28 @@ def _not_binary(first: bytes) -> str:
 def table(path, fr: BinFrame, types: dict) -> pa.Table:
     """The frame's values as a table of `types` (pyarrow types by column name): integer
     columns from their doubles, refused (naming the row) where not finite and integral."""
-    vals = fr.values()
+    tab, bad = _table_of(fr.values(), fr.columns, types)
+    if bad is not None:
+        row, name, value = bad
+        raise DumpFormatError(f"{where_row(path, fr, row, name)}: value {value!r} is not an "
+                              "integer")
+    return tab
+
+
+def joined_table(frames: list[BinFrame], columns: list[str], types: dict) -> pa.Table | None:
+    """`table` of several frames' rows at once (the same columns); None where a value is
+    refused: the caller then goes frame by frame, which names the row."""
+    vals = np.concatenate([fr.values() for fr in frames]) if len(frames) > 1 \
+        else frames[0].values()
+    tab, bad = _table_of(vals, columns, types)
+    return tab if bad is None else None
+
+
+def _table_of(vals: np.ndarray, columns: list[str], types: dict):
+    """(table, None), or (None, (row, column, value)) at the first non-integer value of
+    an integer column."""
     arrays = []
-    for j, name in enumerate(fr.columns):
+    for j, name in enumerate(columns):
         col = vals[:, j]
         t = types.get(name, pa.float64())
         if pa.types.is_integer(t):
@@ -262,12 +286,11 @@ def table(path, fr: BinFrame, types: dict) -> pa.Table:
                 bad = ints != col
             if bad.any():
                 row = int(np.argmax(bad))
-                raise DumpFormatError(f"{where_row(path, fr, row, name)}: value "
-                                      f"{float(col[row])!r} is not an integer")
+                return None, (row, name, float(col[row]))
             arrays.append(to_arrow(ints))
         else:
             arrays.append(to_arrow(col))
-    return pa.Table.from_arrays(arrays, names=list(fr.columns))
+    return pa.Table.from_arrays(arrays, names=list(columns)), None
 
 
 def copy_frames(src, out, before: int | None, time_offset: float = 0.0) -> int:

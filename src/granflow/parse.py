@@ -249,8 +249,8 @@ def parse_particles(dump_path, out_path, *, metadata: dict | None = None, frozen
         """Hand the collected batch to the parse thread; finish the one before it."""
         nonlocal batch, batch_bytes
         todo, batch, batch_bytes = batch, [], 0
-        fut = parser.submit(read_joined, todo, todo[0].columns, types) if len(todo) > 1 \
-            else None
+        fut = parser.submit(bindump.joined_table if binary else read_joined, todo,
+                            todo[0].columns, types) if len(todo) > 1 else None
         inflight.append((todo, fut))
         if len(inflight) > 1:
             prev, pfut = inflight.pop(0)
@@ -303,9 +303,9 @@ def parse_particles(dump_path, out_path, *, metadata: dict | None = None, frozen
                 plan_key = tuple(fr.columns)
                 dropped_cols.update(dcols)
                 missing.update(c for c in FLOAT_COLUMNS if c not in mapping)
-            if not binary and batchable(fr):
+            if binary or batchable(fr):  # a binary frame here is whole (rows = natoms)
                 batch.append(fr)
-                batch_bytes += len(fr.data)
+                batch_bytes += fr.nbytes if binary else len(fr.data)
                 if batch_bytes >= BATCH:
                     submit()
                 continue
