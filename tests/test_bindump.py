@@ -120,6 +120,27 @@ def test_parse_gives_the_same_parquet_from_either_dump(which, request, tmp_path,
     assert metas["particles.bin"]["missing_columns"] == sorted("fx fy fz omegax omegay omegaz".split())
 
 
+def test_gzipped_binary_dump_parses_alike(run1, tmp_path, capsys):
+    """A user's gzipped copy (p.bin.gz): the same parquet; cut short, a truncated last frame."""
+    import gzip
+
+    case, folder = run1
+    data = (folder / "particles.bin").read_bytes()
+    (tmp_path / "p.bin.gz").write_bytes(gzip.compress(data))
+    for src, out in ((folder / "particles.bin", "a.parquet"), (tmp_path / "p.bin.gz", "b.parquet")):
+        assert cli.main(["parse", str(src), "-o", str(tmp_path / out)]) == 0
+    a, b = pq.read_table(tmp_path / "a.parquet"), pq.read_table(tmp_path / "b.parquet")
+    assert a.schema == b.schema and a.num_rows == b.num_rows == \
+        len(bindump.load_frames(folder / "particles.bin")) * case.derived["n_particles"]
+    for col in a.column_names:  # bit for bit (the missing columns are NaN)
+        x, y = a[col].to_numpy(), b[col].to_numpy()
+        assert np.array_equal(x.view(np.int64) if x.dtype.kind == "f" else x,
+                              y.view(np.int64) if y.dtype.kind == "f" else y), col
+    cut = gzip.compress(data)
+    rc, err = _parse(capsys, tmp_path, cut[:len(cut) * 9 // 10], name="cut.bin.gz")
+    assert rc == 2 and "cut.bin.gz: frame 2 (timestep" in err and "truncated last frame" in err
+
+
 def test_segments_of_a_binary_dump_join(run1, tmp_path):
     """merge_dumps on binary parts: a killed segment cut inside a frame after `before`, and
     the resumed one, whose times count from 0 (LAMMPS after read_restart): the frames once

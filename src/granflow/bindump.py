@@ -67,7 +67,6 @@ class BinFrame(Frame):
     time_at: int = -1  # byte offset of the time double in `header` (-1: no time)
     payload: list = field(default_factory=list)  # the chunks: (bytes of m doubles, rows)
     chunks: list = field(default_factory=list)  # (file offset of the chunk's doubles, rows)
-    binary: bool = True
 
     @property
     def nbytes(self) -> int:
