@@ -20,7 +20,7 @@ with N is what is measured.
 Stages and what is timed (wall, perf_counter; lmp on 1 rank, OMP_NUM_THREADS=1):
   lmp      "Loop time" of the prepare + steady + sample runs from log.lammps (per phase
            too), and the whole process (setup: create_atoms, neighbour lists, run 0)
-  parse    granflow.parse.parse_particles(particles.dump -> particles.parquet)
+  parse    granflow.parse.parse_particles(particles.bin -> particles.parquet)
   cg       granflow.profiles.coarse_grain(particles.parquet) streamed + write_profiles
            (gaussian w = d, virial, point weighting; numba compiled beforehand)
 parse and cg each run in a fresh child process (timed inside it, imports excluded); the
@@ -185,7 +185,7 @@ def one_size(n_target: float, folder: Path, args) -> dict:
            "load_before": load3()}
     meta = {"gravity": dv["gravity"], "rho_p": case.parameters["rho_p"], "case": case.name}
     for _ in range(repeats):
-        for f in ("particles.dump", "particles.parquet", "log.lammps"):
+        for f in ("particles.bin", "particles.parquet", "log.lammps"):
             (folder / f).unlink(missing_ok=True)
         t0 = time.perf_counter()
         proc, peak = run_peak(["lmp", "-in", "in.lmp", "-log", "log.lammps", "-screen", "none"], cwd=folder,
@@ -202,7 +202,7 @@ def one_size(n_target: float, folder: Path, args) -> dict:
         rec["lmp_loop"].append(sum(phases))
         rec["lmp_phase"].append(phases)
         pr = _child("from granflow import parse\n"
-                    f"summ = parse.parse_particles({str(folder / 'particles.dump')!r}, "
+                    f"summ = parse.parse_particles({str(folder / 'particles.bin')!r}, "
                     f"{str(folder / 'particles.parquet')!r}, metadata={meta!r}, "
                     f"frozen_types={list(dv['frozen_types'])!r}, dt={dv['dt']!r})\n"
                     "out.update(frames=summ['n_frames'], rows=summ['n_rows'], bytes=summ['bytes'])")
@@ -228,7 +228,7 @@ def one_size(n_target: float, folder: Path, args) -> dict:
         "parse": med(rec["parse"]), "cg": med(rec["cg"]), "cg_read": med(rec["cg_read"]),
     }
     if not args.keep:
-        for f in ("particles.dump", "particles.parquet"):
+        for f in ("particles.bin", "particles.parquet"):
             (folder / f).unlink(missing_ok=True)
     return rec
 
