@@ -497,7 +497,7 @@ def test_bad_case_yaml_and_a_failed_run(tmp_path, capsys, lmp_available):
     sweep.write_case_yaml(case, folder / "case.yaml")
     rc, err = run_cli(capsys, "simulate", folder / "case.yaml", "--lmp", shutil.which("false"))
     assert rc == 1 and f"case {case.name}" in err
-    for name in ("run.yaml", "thermo.parquet", "particles.dump"):
+    for name in ("run.yaml", "thermo.parquet", "particles.bin"):
         assert not (folder / name).exists(), name
 
 

@@ -53,7 +53,7 @@ def test_polydisperse_chute_grains_and_base(tmp_path, lmp_available):
     folder = tmp_path / case.name
     write_case_yaml(case, folder / "case.yaml")
     assert simulate.main([str(folder / "case.yaml")]) == 0
-    cols, rows = _dump_frames(folder / "particles.dump")[-1]
+    cols, rows = _dump_frames(folder / "particles.bin")[-1]
     frozen = rows[:, cols.index("i_frozen")] == 1
     d = rows[:, cols.index("diameter")]
     m = rows[:, cols.index("mass")]

@@ -115,7 +115,7 @@ def _run_tiny(case, tmp_path):
     folder.mkdir()
     (folder / "in.lmp").write_text(render(case))
     summary, thermo = run_case(folder, case_name=case.name, ranks=1,
-                               n_particles=case.derived["n_particles"], outputs=["particles.dump"])
+                               n_particles=case.derived["n_particles"], outputs=["particles.bin"])
     return summary, thermo
 
 
@@ -152,7 +152,7 @@ def test_lost_atoms_give_a_clear_error(tmp_path, lmp_available):
     (folder / "in.lmp").write_text(text)
     with pytest.raises(SimulationError) as info:
         run_case(folder, case_name=case.name, ranks=1,
-                 n_particles=case.derived["n_particles"], outputs=["particles.dump"])
+                 n_particles=case.derived["n_particles"], outputs=["particles.bin"])
     first = str(info.value).splitlines()[0]
     assert first.startswith(f"case {case.name}: ")
     assert "Lost atoms" in first or "unstable" in first or "overlap" in first
