@@ -291,10 +291,13 @@ def copy_frames(src: str | Path, out, before: int | None, time_offset: float = 0
     return n
 
 
-def merge_dumps(parts: list[tuple[Path, int | None, float]], target: str | Path) -> int:
+def merge_dumps(parts: list[tuple[Path, int | None, float]], target: str | Path,
+                binary: Callable | None = None) -> int:
     """Join the dumps of a run's segments into `target` (atomically): from each part
     [(path, first timestep of the next segment or None, time offset s)] its frames before
-    that step, with the offset added to their times.
+    that step, with the offset added to their times: text dumps (plain or .gz) frame by
+    frame with `copy_frames`, binary ones with `binary` (granflow.bindump.copy_frames,
+    same arguments, written to a file opened "wb").
     One whole part is hard-linked, not copied. The parts are left as they are (a kill
     while joining loses nothing). Returns the number of frames (-1 when linked)."""
     target = Path(target)
@@ -308,10 +311,10 @@ def merge_dumps(parts: list[tuple[Path, int | None, float]], target: str | Path)
         return -1
     n = 0
     with atomic_path(target) as tmp:
-        with _open_text(tmp, "w") as out:
+        with (open(tmp, "wb") if binary else _open_text(tmp, "w")) as out:
             for path, before, offset in parts:
                 if path.exists():
-                    n += copy_frames(path, out, before, offset)
+                    n += (binary or copy_frames)(path, out, before, offset)
     return n
 
 
