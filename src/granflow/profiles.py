@@ -64,7 +64,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from granflow import cf, cg, snapshots, stationarity
+from granflow import cf, cg, cgstream, snapshots, stationarity
 from granflow import settings as _settings
 from granflow.atomic import atomic_path
 from granflow.errors import InputError
@@ -248,10 +248,10 @@ def coarse_grain(
 
     min_snap = max(1, numba.get_num_threads())  # prange runs over the snapshots of a chunk
     try:
-        scan = _scan(src, t_start, t_end, chunk_rows, min_snap)
+        scan = cgstream.scan(src, t_start, t_end, chunk_rows, min_snap)
     except snapshots.Unsorted:
         src = src.sorted_in_memory()
-        scan = _scan(src, t_start, t_end, chunk_rows, min_snap)
+        scan = cgstream.scan(src, t_start, t_end, chunk_rows, min_snap)
     steps, times = scan["steps"], scan["times"]
     nsnap = len(steps)
 
@@ -264,7 +264,7 @@ def coarse_grain(
         rho_p = float(meta["rho_p"])
     else:
         first = next(src.chunks(["type", "mass", "diameter", "frozen"], chunk_rows=chunk_rows,
-                                by_id=False))
+                                by_id=False, ahead=False))
         cols = pd.DataFrame(first.cols)
         rho_p = grain_density(cols[~cols["frozen"].astype(bool)])
     d_ref = scan["d_ref"]
@@ -282,11 +282,13 @@ def coarse_grain(
         qn, qw = np.zeros(1), np.ones(1)
     sphere_exact = weighting == "volume" and kernel == "heaviside"
 
-    # the sums, chunk by chunk: (n_snap, nz, 18) linear fields, m_tot per snapshot
+    # the sums, chunk by chunk: (n_snap, nz, 18) linear fields, m_tot per snapshot; the
+    # per-particle quantities go to one buffer, reused (the chunks differ by a frame or so)
     sums = np.empty((nsnap, grid.nz, len(LINEAR)))
     m_tot = np.empty(nsnap)
-    names = [c for c in _CG_COLUMNS if c != "step"] + (VIRIAL_COLUMNS if stress == "virial" else [])
+    names = [c for c in cgstream.CG_COLUMNS if c != "step"] + (VIRIAL_COLUMNS if stress == "virial" else [])
     window = steps if scan["windowed"] else None
+    buf = np.empty(0)
     s0 = 0
     for ch in src.chunks(names, steps=window, chunk_rows=chunk_rows, min_snapshots=min_snap):
         col = ch.cols
@@ -294,7 +296,11 @@ def coarse_grain(
         frozen = col["frozen"].astype(bool, copy=False)
         diam = col["diameter"].astype(float, copy=False)
         virial = [col[c] for c in VIRIAL_COLUMNS] if stress == "virial" else None
-        vals = cg.particle_fields(col["mass"], frozen, diam, col["vx"], col["vy"], col["vz"], virial)
+        width_f = cg.N_PARTICLE_FIELDS + (6 if virial is not None else 0)
+        if buf.size < ch.rows * width_f:
+            buf = np.empty(int(1.25 * ch.rows) * width_f)
+        vals = cg.particle_fields(col["mass"], frozen, diam, col["vx"], col["vy"], col["vz"], virial,
+                                  out=buf[:ch.rows * width_f].reshape(ch.rows, width_f))
         m = vals[:, 0]
         z = col["z"]
         part = cg.particle_sums(grid.z0, grid.dz, grid.nz, kern.kind, kp, ch.offsets, z, 0.5 * diam, vals, qn, qw,
@@ -302,10 +308,8 @@ def coarse_grain(
         nf = part.shape[2]
         sums[s0:s0 + n, :, :nf] = part
         if stress == "contact":
-            sums[s0:s0 + n, :, nf:] = _contact_stress(csrc, ch, grid, kern, kp, scan["d_all"])
-        counts = np.diff(ch.offsets)
-        # flowing mass per snapshot (bincount, not reduceat: an empty snapshot sums to 0)
-        m_tot[s0:s0 + n] = np.bincount(np.repeat(np.arange(n), counts), weights=m, minlength=n)
+            sums[s0:s0 + n, :, nf:] = cgstream.contact_stress(csrc, ch, CONTACT_COLUMNS, grid, kern, kp, scan["d_all"])
+        m_tot[s0:s0 + n] = cgstream.mass_per_snapshot(ch.offsets, m)  # flowing mass per snapshot
         s0 += n
     if s0 != nsnap:
         raise InputError(f"{src.what}: {s0} snapshots on the second read, {nsnap} on the first (file changed?)")
@@ -353,99 +357,6 @@ def coarse_grain(
     )
     ds.attrs = at
     return ds
-
-
-# columns of particles.parquet the coarse-graining reads (+ the six virial ones for stress='virial')
-_CG_COLUMNS = ["step", "z", "vx", "vy", "vz", "diameter", "mass", "frozen"]
-_SCAN_COLUMNS = ["time", "z", "diameter", "frozen"]
-
-
-def _scan(src, t_start, t_end, chunk_rows, min_snap) -> dict:
-    """First pass (4 columns): the snapshots in the window and what the grid needs.
-
-    steps, times; z_min/z_max (all centres), r_max; d_ref (mean flowing diameter), d_all
-    (mean diameter); z_lo/z_hi (lowest/highest flowing centre, averaged over the snapshots
-    that have flowing particles); windowed (whether some snapshots are left out).
-    """
-    steps, times, zlo, zhi = [], [], [], []
-    z_min, z_max, r_max = math.inf, -math.inf, 0.0
-    d_fl = d_all = 0.0
-    n_fl = n_all = 0
-    windowed = False
-    for ch in src.chunks(_SCAN_COLUMNS, chunk_rows=chunk_rows, min_snapshots=min_snap, by_id=False):
-        c, off = ch.cols, ch.offsets
-        t = c["time"][off[:-1]]
-        inside = np.ones(len(t), dtype=bool)
-        if t_start is not None:
-            inside &= t >= t_start
-        if t_end is not None:
-            inside &= t <= t_end
-        if not inside.all():
-            windowed = True
-            if not inside.any():
-                continue
-            rows = np.repeat(inside, np.diff(off))
-            c = {k: v[rows] for k, v in c.items()}
-            counts = np.diff(off)[inside]
-            off = np.append(0, np.cumsum(counts)).astype(np.int64)
-        steps.append(ch.steps[inside])
-        times.append(t[inside])
-        z, diam = c["z"], c["diameter"]
-        flowing = ~c["frozen"].astype(bool)
-        z_min, z_max = min(z_min, float(z.min())), max(z_max, float(z.max()))
-        r_max = max(r_max, 0.5 * float(diam.max()))
-        d_fl += float(diam[flowing].sum())
-        n_fl += int(flowing.sum())
-        d_all += float(diam.sum())
-        n_all += len(diam)
-        has = np.add.reduceat(flowing.astype(np.int64), off[:-1]) > 0
-        zf_lo = np.minimum.reduceat(np.where(flowing, z, np.inf), off[:-1])
-        zf_hi = np.maximum.reduceat(np.where(flowing, z, -np.inf), off[:-1])
-        zlo.append(zf_lo[has])
-        zhi.append(zf_hi[has])
-    if not steps:
-        raise InputError(f"{src.what}: no particle snapshots in the window t_start={t_start}, t_end={t_end}")
-    if n_fl == 0:
-        raise InputError(f"{src.what}: every particle is frozen: nothing to coarse-grain")
-    return dict(steps=np.concatenate(steps), times=np.concatenate(times), z_min=z_min, z_max=z_max, r_max=r_max,
-                d_ref=d_fl / n_fl, d_all=d_all / n_all, z_lo=float(np.mean(np.concatenate(zlo))),
-                z_hi=float(np.mean(np.concatenate(zhi))), windowed=windowed)
-
-
-def _contact_stress(csrc, ch, grid, kern, kp, d_mean):
-    """Raw contact-stress sums (n_snap, nz, 6) for the snapshots of chunk `ch` (sorted by step, id)."""
-    c = csrc.for_steps(ch.steps, CONTACT_COLUMNS)
-    st, ids, off = ch.cols["step"], ch.cols["id"], ch.offsets
-    nsnap = len(ch.steps)
-    # row of (step, id): keys snapshot * K + id increase along the chunk (sorted by step, id)
-    K = int(max(ids.max(), c["i"].max() if c["i"].size else 0, c["j"].max() if c["j"].size else 0)) + 1
-    pkey = np.repeat(np.arange(nsnap, dtype=np.int64), np.diff(off)) * K + ids
-    csnap = np.searchsorted(ch.steps, c["step"])
-    rows = {}
-    for end in ("i", "j"):
-        key = csnap * K + c[end]
-        r = np.minimum(np.searchsorted(pkey, key), len(pkey) - 1)
-        bad = pkey[r] != key
-        if bad.any():
-            q = int(np.flatnonzero(bad)[0])
-            raise InputError(f"contacts: particle {end}={int(c[end][q])} at step {int(c['step'][q])} is not in "
-                             "particles.parquet (dump contacts and particles at the same steps)")
-        rows[end] = r.astype(np.int64)
-    cs = c["step"]
-    coff = np.searchsorted(cs, np.append(ch.steps, ch.steps[-1] + 1)).astype(np.int64)
-    force = np.ascontiguousarray(np.column_stack([c["fx"], c["fy"], c["fz"]]).astype(float))
-    branch = np.ascontiguousarray(np.column_stack([c["dx"], c["dy"], c["dz"]]).astype(float))
-    ci, cj = rows["i"], rows["j"]
-    zp = np.ascontiguousarray(ch.cols["z"], dtype=float)
-    # r_z comes from the heights; a contact whose dz disagrees is a data error, not round-off
-    mismatch = np.abs(zp[ci] - zp[cj] - branch[:, 2])
-    tol = 1e-3 * d_mean
-    if mismatch.size and mismatch.max() > tol:
-        q = int(mismatch.argmax())
-        raise InputError(f"contacts: step {int(cs[q])} pair i={int(c['i'][q])} j={int(c['j'][q])}: dz="
-                         f"{branch[q, 2]:.6g} m but z_i - z_j = {zp[ci[q]] - zp[cj[q]]:.6g} m; dz must be r_i - r_j "
-                         "(z is not periodic)")
-    return cg.contact_sums(grid.z0, grid.dz, grid.nz, kern.kind, kp, off, zp, coff, ci, cj, force, branch)
 
 
 def _flatten(d: dict, prefix: str = ""):

@@ -15,11 +15,17 @@ order across the file (a hand-made table, concatenated files) raise `Unsorted`, 
 
 `ContactSource` gives the contacts of a set of steps (contacts.parquet row groups chosen
 by their step statistics), in file order within a step.
+
+Reading ahead: `ParticleSource.chunks` builds the next chunk (row-group reads, numpy
+columns, the carry-over and the order check) on a reader thread while the caller works on
+the current one. pyarrow, numpy's copies and the coarse-graining kernels (numba, nogil)
+release the GIL, so reading overlaps the sums; memory holds one chunk more.
 """
 
 from __future__ import annotations
 
 import json
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator
@@ -28,7 +34,7 @@ import numpy as np
 
 from granflow.errors import InputError
 
-__all__ = ["CHUNK_ROWS", "Chunk", "ParticleSource", "ContactSource", "Unsorted", "read_meta"]
+__all__ = ["CHUNK_ROWS", "Chunk", "ParticleSource", "ContactSource", "Unsorted", "read_meta", "read_ahead"]
 
 CHUNK_ROWS = 1 << 17  # ~131k particle rows per chunk (a parse row group): ~20 MB of columns
 
@@ -71,6 +77,24 @@ def _take(cols: dict, sl) -> dict:
     return {k: v[sl] for k, v in cols.items()}
 
 
+_END = object()
+
+
+def read_ahead(items: Iterator) -> Iterator:
+    """The items of `items`, each produced on a reader thread while the caller holds the previous one.
+
+    Exceptions of the producer are raised here, at the item where they occurred."""
+    items = iter(items)
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="granflow-read") as pool:
+        nxt = pool.submit(next, items, _END)
+        while True:
+            item = nxt.result()
+            if item is _END:
+                return
+            nxt = pool.submit(next, items, _END)
+            yield item
+
+
 class ParticleSource:
     """particles.parquet (path) or a table (pandas DataFrame) as a stream of snapshot chunks."""
 
@@ -97,7 +121,8 @@ class ParticleSource:
     def _groups(self, columns: list[str], chunk_rows: int) -> Iterator[dict]:
         if self._pf is not None:
             for g in range(self._pf.num_row_groups):
-                tab = self._pf.read_row_group(g, columns=columns)
+                # one decoding thread: the reader runs beside the kernels' threads
+                tab = self._pf.read_row_group(g, columns=columns, use_threads=False)
                 yield {c: tab.column(c).to_numpy() for c in columns}
         else:
             n = len(self._df)
@@ -106,12 +131,17 @@ class ParticleSource:
                 yield {c: part[c].to_numpy() for c in columns}
 
     def chunks(self, columns: list[str], *, steps: np.ndarray | None = None, chunk_rows: int = CHUNK_ROWS,
-               min_snapshots: int = 1, by_id: bool = True) -> Iterator[Chunk]:
+               min_snapshots: int = 1, by_id: bool = True, ahead: bool = True) -> Iterator[Chunk]:
         """Chunks of whole snapshots with `columns` (+ step, id), only those in `steps` if given.
 
         Raises Unsorted when a step comes after a larger one. by_id=False: the rows of a
-        snapshot in file order, id not read (for order-free reductions).
+        snapshot in file order, id not read (for order-free reductions). ahead: build the
+        next chunk on a reader thread (`read_ahead`) while the caller works on this one.
         """
+        gen = self._chunks(columns, steps, chunk_rows, min_snapshots, by_id)
+        return read_ahead(gen) if ahead else gen
+
+    def _chunks(self, columns, steps, chunk_rows, min_snapshots, by_id) -> Iterator[Chunk]:
         cols = list(dict.fromkeys(["step", *(["id"] if by_id else []), *columns]))
         keep = None if steps is None else np.asarray(steps, dtype=np.int64)
         buf: list[dict] = []

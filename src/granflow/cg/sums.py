@@ -1,6 +1,8 @@
 """Field sums on the grid: per-snapshot kernel sums of particle quantities and contact stresses.
 
-All sums are raw (not divided by the area A); see granflow.cg for the definitions.
+All sums are raw (not divided by the area A); see granflow.cg for the definitions. The
+kernels release the GIL (nogil): a reader thread builds the next chunk meanwhile
+(granflow.snapshots.read_ahead).
 """
 
 from __future__ import annotations
@@ -67,7 +69,7 @@ def _fill_cdf_lattice(lat, kind, kp, base, dz, m0, m1, shift):
 
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, nogil=True)
 def _particle_sums(z0, dz, nz, kind, kp, offsets, zp, radius, vals, qnodes, qweights, sphere_exact, tab, j0):
     """Sum_i a_i,f * W(z_k - z_i) per snapshot; returns (n_snap, nz, n_fields).
 
@@ -160,7 +162,7 @@ def _particle_sums(z0, dz, nz, kind, kp, offsets, zp, radius, vals, qnodes, qwei
 
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, nogil=True)
 def _contact_sums(z0, dz, nz, kind, kp, p_offsets, zp, c_offsets, ci, cj, force, branch, tab, j0):
     """-sum_pairs f_a r_b psi(z_k) per snapshot, window-averaged; returns (n_snap, nz, 6).
 
@@ -362,7 +364,7 @@ def contact_sums(z0, dz, nz, kind, kp, p_offsets, zp, c_offsets, ci, cj, force, 
 N_PARTICLE_FIELDS = 12  # rho phi jx jy jz kxx kyy kzz kxy kxz kyz md (before A), + 6 stress/atom
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, nogil=True)
 def _particle_fields(mass, frozen, diameter, vx, vy, vz, s0, s1, s2, s3, s4, s5, out):
     n = mass.shape[0]
     vir = out.shape[1] > 12
@@ -393,17 +395,21 @@ def _particle_fields(mass, frozen, diameter, vx, vy, vz, s0, s1, s2, s3, s4, s5,
             row[17] = s5[p]
 
 
-def particle_fields(mass, frozen, diameter, vx, vy, vz, virial=None) -> np.ndarray:
+def particle_fields(mass, frozen, diameter, vx, vy, vz, virial=None, out=None) -> np.ndarray:
     """Per-particle quantities a_i,f summed by `particle_sums`: (n, 12) or (n, 18) with stress/atom.
 
     m, V = pi d^3/6, m v (3), m v v (xx yy zz xy xz yz), m d, all zero for frozen particles,
     then the six stress/atom columns (`virial`: six (n,) arrays xx yy zz xy xz yz, frozen
-    included) as given.
+    included) as given. out: a C-contiguous float64 (n, 12 or 18) array to fill (a buffer
+    reused across chunks), else a new one.
     """
     n = len(mass)
     f8 = lambda a: np.asarray(a, dtype=np.float64)  # noqa: E731
     vir = [f8(v) for v in virial] if virial is not None else [np.zeros(0)] * 6
-    out = np.empty((n, N_PARTICLE_FIELDS + (6 if virial is not None else 0)))
+    shape = (n, N_PARTICLE_FIELDS + (6 if virial is not None else 0))
+    if out is None:
+        out = np.empty(shape)
+    elif out.shape != shape or out.dtype != np.float64 or not out.flags.c_contiguous:
+        raise ValueError(f"particle_fields: out must be a C-contiguous float64 array of shape {shape}")
     _particle_fields(f8(mass), np.asarray(frozen, dtype=np.bool_), f8(diameter), f8(vx), f8(vy), f8(vz), *vir, out)
     return out
-

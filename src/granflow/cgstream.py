@@ -1,0 +1,157 @@
+"""The streamed passes of `granflow.profiles.coarse_grain` over particle snapshots.
+
+First pass, `scan`: only step, time, z, diameter, frozen are read; it fixes the snapshots
+in the window, the grid's extent (lowest and highest centre, largest radius), d_ref (mean
+flowing diameter, the unit of the kernel width) and z_lo/z_hi (lowest/highest flowing
+centre, averaged over the snapshots) for the momentum balance. The grid depends on all
+of them, so the sums of the second pass cannot start before the scan has seen every
+snapshot. The per-snapshot extremes are one numba loop over the chunk (`_extent`), the
+diameter sums numpy's (pairwise, as before).
+
+Second pass (the particle loop in coarse_grain): `contact_stress` gives the contact
+method's raw stress sums of a chunk, matching its contacts to particle rows;
+`mass_per_snapshot` the flowing mass that the mass check compares with.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from granflow import cg
+from granflow.errors import InputError
+
+__all__ = ["CG_COLUMNS", "SCAN_COLUMNS", "scan", "contact_stress", "mass_per_snapshot"]
+
+# columns of particles.parquet the coarse-graining reads (+ the six virial ones for stress='virial')
+CG_COLUMNS = ["step", "z", "vx", "vy", "vz", "diameter", "mass", "frozen"]
+SCAN_COLUMNS = ["time", "z", "diameter", "frozen"]
+
+
+@njit(cache=True, nogil=True)
+def _extent(off, z, diam, frozen, zlo, zhi):
+    """zlo[s], zhi[s] = lowest/highest flowing centre of snapshot s (inf/-inf: none flowing).
+
+    Returns (lowest centre, highest centre, largest diameter, number of flowing rows) of
+    the chunk, frozen included in the first three."""
+    zmin, zmax, dmax = math.inf, -math.inf, -math.inf
+    nfl = 0
+    for s in range(off.shape[0] - 1):
+        lo, hi = math.inf, -math.inf
+        for p in range(off[s], off[s + 1]):
+            zp = z[p]
+            zmin = min(zmin, zp)
+            zmax = max(zmax, zp)
+            dmax = max(dmax, diam[p])
+            if not frozen[p]:
+                nfl += 1
+                lo = min(lo, zp)
+                hi = max(hi, zp)
+        zlo[s] = lo
+        zhi[s] = hi
+    return zmin, zmax, dmax, nfl
+
+
+@njit(cache=True, nogil=True)
+def mass_per_snapshot(off, m):
+    """out[s] = sum of m over the rows of snapshot s, added in row order (as np.bincount does)."""
+    out = np.zeros(off.shape[0] - 1)
+    for s in range(off.shape[0] - 1):
+        acc = 0.0
+        for p in range(off[s], off[s + 1]):
+            acc += m[p]
+        out[s] = acc
+    return out
+
+
+def scan(src, t_start, t_end, chunk_rows, min_snap) -> dict:
+    """First pass (4 columns): the snapshots in the window and what the grid needs.
+
+    steps, times; z_min/z_max (all centres), r_max; d_ref (mean flowing diameter), d_all
+    (mean diameter); z_lo/z_hi (lowest/highest flowing centre, averaged over the snapshots
+    that have flowing particles); windowed (whether some snapshots are left out).
+    """
+    steps, times, zlo, zhi = [], [], [], []
+    z_min, z_max, r_max = math.inf, -math.inf, 0.0
+    d_fl = d_all = 0.0
+    n_fl = n_all = 0
+    windowed = False
+    for ch in src.chunks(SCAN_COLUMNS, chunk_rows=chunk_rows, min_snapshots=min_snap, by_id=False):
+        c, off = ch.cols, ch.offsets
+        t = c["time"][off[:-1]]
+        inside = np.ones(len(t), dtype=bool)
+        if t_start is not None:
+            inside &= t >= t_start
+        if t_end is not None:
+            inside &= t <= t_end
+        if not inside.all():
+            windowed = True
+            if not inside.any():
+                continue
+            rows = np.repeat(inside, np.diff(off))
+            c = {k: v[rows] for k, v in c.items()}
+            counts = np.diff(off)[inside]
+            off = np.append(0, np.cumsum(counts)).astype(np.int64)
+        steps.append(ch.steps[inside])
+        times.append(t[inside])
+        z, diam = c["z"], c["diameter"]
+        frozen = c["frozen"].astype(bool, copy=False)
+        lo, hi = np.empty(len(off) - 1), np.empty(len(off) - 1)
+        zmn, zmx, dmax, nfl = _extent(off, z, diam, frozen, lo, hi)
+        z_min, z_max = min(z_min, zmn), max(z_max, zmx)
+        r_max = max(r_max, 0.5 * dmax)
+        d_fl += float(diam[~frozen].sum())
+        n_fl += nfl
+        d_all += float(diam.sum())
+        n_all += len(diam)
+        has = lo <= hi
+        zlo.append(lo[has])
+        zhi.append(hi[has])
+    if not steps:
+        raise InputError(f"{src.what}: no particle snapshots in the window t_start={t_start}, t_end={t_end}")
+    if n_fl == 0:
+        raise InputError(f"{src.what}: every particle is frozen: nothing to coarse-grain")
+    return dict(steps=np.concatenate(steps), times=np.concatenate(times), z_min=z_min, z_max=z_max, r_max=r_max,
+                d_ref=d_fl / n_fl, d_all=d_all / n_all, z_lo=float(np.mean(np.concatenate(zlo))),
+                z_hi=float(np.mean(np.concatenate(zhi))), windowed=windowed)
+
+
+def contact_stress(csrc, ch, columns, grid, kern, kp, d_mean):
+    """Raw contact-stress sums (n_snap, nz, 6) for the snapshots of chunk `ch` (sorted by step, id).
+
+    csrc: a snapshots.ContactSource; columns: the contact columns to read (step, i, j,
+    fx, fy, fz, dx, dy, dz); d_mean: mean diameter (the tolerance of the dz check)."""
+    c = csrc.for_steps(ch.steps, columns)
+    ids, off = ch.cols["id"], ch.offsets
+    nsnap = len(ch.steps)
+    # row of (step, id): keys snapshot * K + id increase along the chunk (sorted by step, id)
+    K = int(max(ids.max(), c["i"].max() if c["i"].size else 0, c["j"].max() if c["j"].size else 0)) + 1
+    pkey = np.repeat(np.arange(nsnap, dtype=np.int64), np.diff(off)) * K + ids
+    csnap = np.searchsorted(ch.steps, c["step"])
+    rows = {}
+    for end in ("i", "j"):
+        key = csnap * K + c[end]
+        r = np.minimum(np.searchsorted(pkey, key), len(pkey) - 1)
+        bad = pkey[r] != key
+        if bad.any():
+            q = int(np.flatnonzero(bad)[0])
+            raise InputError(f"contacts: particle {end}={int(c[end][q])} at step {int(c['step'][q])} is not in "
+                             "particles.parquet (dump contacts and particles at the same steps)")
+        rows[end] = r.astype(np.int64)
+    cs = c["step"]
+    coff = np.searchsorted(cs, np.append(ch.steps, ch.steps[-1] + 1)).astype(np.int64)
+    force = np.ascontiguousarray(np.column_stack([c["fx"], c["fy"], c["fz"]]).astype(float))
+    branch = np.ascontiguousarray(np.column_stack([c["dx"], c["dy"], c["dz"]]).astype(float))
+    ci, cj = rows["i"], rows["j"]
+    zp = np.ascontiguousarray(ch.cols["z"], dtype=float)
+    # r_z comes from the heights; a contact whose dz disagrees is a data error, not round-off
+    mismatch = np.abs(zp[ci] - zp[cj] - branch[:, 2])
+    tol = 1e-3 * d_mean
+    if mismatch.size and mismatch.max() > tol:
+        q = int(mismatch.argmax())
+        raise InputError(f"contacts: step {int(cs[q])} pair i={int(c['i'][q])} j={int(c['j'][q])}: dz="
+                         f"{branch[q, 2]:.6g} m but z_i - z_j = {zp[ci[q]] - zp[cj[q]]:.6g} m; dz must be r_i - r_j "
+                         "(z is not periodic)")
+    return cg.contact_sums(grid.z0, grid.dz, grid.nz, kern.kind, kp, off, zp, coff, ci, cj, force, branch)
