@@ -10,13 +10,21 @@ per second, for
     a temp file in the same process, timed interleaved); for the contact method also
     with the pairwise reference (tests/cg_pairwise_reference.py) and contact_sums
     alone, and
-  * end to end: the synthetic set written as particles.parquet / contacts.parquet (row
-    groups of ~128k rows, like `granflow parse`), then granflow.profiles.coarse_grain on
+  * end to end: the synthetic set written as particles.parquet / contacts.parquet with
+    `granflow parse`'s writer options (row groups of 128k rows, snappy, dictionary-encoded
+    step/type/frozen, statistics on step only), then granflow.profiles.coarse_grain on
     the paths (streamed: reading, sums, averaging, blocks) and write_profiles (NetCDF),
-    beside the pre-streaming in-memory twin (tests/profiles_inmemory_twin.py) on the
-    pandas tables read from the same files,
+    beside the same at git `--baseline` (default main: that revision's src/granflow,
+    imported in this process under its own name and set aside, timed interleaved, its
+    profiles compared) and the pre-streaming in-memory twin
+    (tests/profiles_inmemory_twin.py) on the pandas tables read from the same files,
+  * where the end-to-end time goes (`--stages`): each stage timed inside one run of the
+    current code (scan, waiting for the reader thread, particle_fields, particle_sums,
+    contact_stress, derivation + blocks + checks, NetCDF), and the reading alone (the
+    chunks without the sums; the parquet decode of the same columns; the file's bytes),
 and the numpy twin (tests/cg_numpy_twin.py) on a few snapshots, scaled.
 Prints figures, no pass/fail. Run: NUMBA_NUM_THREADS=2 .venv/bin/python benchmarks/bench_cg.py
+[--baseline REV] [--stages] [--snapshots 100] [--stress virial,contact] [--e2e-only]
 """
 
 from __future__ import annotations
@@ -40,18 +48,24 @@ from profiles_inmemory_twin import coarse_grain_in_memory  # noqa: E402
 
 
 def write_parquet(P, C, meta, folder):
-    """The synthetic tables as particles.parquet / contacts.parquet (granflow metadata, 128k-row groups)."""
+    """The synthetic tables as particles.parquet / contacts.parquet, written as `granflow parse`
+    writes them (granflow metadata, 128k-row groups, granflow.parquetout's writer options)."""
     import json
 
     import pyarrow as pa
     import pyarrow.parquet as pq
 
+    from granflow.parquetout import ROWS_PER_GROUP
+
     paths = []
     for name, df in (("particles", P), ("contacts", C)):
-        tab = pa.Table.from_pandas(df, preserve_index=False)
-        tab = tab.replace_schema_metadata({"granflow": json.dumps(meta)})
+        tab = pa.Table.from_pandas(df, preserve_index=False).replace_schema_metadata(None)
         path = Path(folder) / f"{name}.parquet"
-        pq.write_table(tab, path, row_group_size=1 << 17, compression="snappy")
+        with pq.ParquetWriter(path, tab.schema, compression="snappy", store_schema=False,
+                              use_dictionary=[c for c in ("type", "step", "frozen", "i", "j") if c in df],
+                              write_statistics=["step"]) as writer:
+            writer.write_table(tab, row_group_size=ROWS_PER_GROUP)
+            writer.add_key_value_metadata({"granflow": json.dumps(meta)})
         paths.append(path)
     return paths
 
@@ -152,14 +166,187 @@ def baseline_module(rev):
     return mod
 
 
+def baseline_granflow(rev):
+    """granflow.profiles as of git `rev` (its src/granflow and config schema), or None if unavailable.
+
+    The package is extracted to a temp folder and imported under its own name, then its
+    modules are taken out of sys.modules again and the current ones put back: the old
+    functions keep their own module globals, so both versions run in this process."""
+    import importlib
+    import io
+    import subprocess
+    import tarfile
+    import tempfile
+
+    root = Path(__file__).resolve().parents[1]
+    try:
+        data = subprocess.run(["git", "archive", rev, "src/granflow", "workflow/schemas"], cwd=root, capture_output=True,
+                              check=True).stdout
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    tmp = Path(tempfile.mkdtemp(prefix="granflow_before_"))
+    tarfile.open(fileobj=io.BytesIO(data)).extractall(tmp, filter="data")
+    mine = lambda k: k == "granflow" or k.startswith("granflow.")  # noqa: E731
+    current = {k: sys.modules.pop(k) for k in list(sys.modules) if mine(k)}
+    sys.path.insert(0, str(tmp / "src"))
+    try:
+        before = importlib.import_module("granflow.profiles")
+    finally:
+        sys.path.remove(str(tmp / "src"))
+        for k in [k for k in sys.modules if mine(k)]:
+            del sys.modules[k]
+        sys.modules.update(current)
+    return before
+
+
+def max_rel_diff(a, b):
+    """Largest |a - b| over the largest |b|, over every variable of two profile Datasets (NaN where both are)."""
+    worst = 0.0
+    for v in b.data_vars:
+        x, y = a[v].values, b[v].values
+        if not np.array_equal(np.isnan(x), np.isnan(y)):
+            return float("inf")
+        scale = np.nanmax(np.abs(y)) if np.isfinite(y).any() else 0.0
+        if scale > 0:
+            worst = max(worst, float(np.nanmax(np.abs(x - y)) / scale))
+    return worst
+
+
+def stages(ppath, cpath, stress, nc, nps):
+    """Where one end-to-end run of the current code spends its time (wall; the reader thread overlaps)."""
+    import pyarrow.parquet as pq
+
+    from granflow import cgstream, snapshots
+
+    spent = {}
+    in_scan = [False]
+
+    def timed(mod, name, label=None):
+        fn = getattr(mod, name)
+
+        def wrapper(*a, **k):
+            t = time.perf_counter()
+            try:
+                return fn(*a, **k)
+            finally:
+                key = label or name
+                spent[key] = spent.get(key, 0.0) + time.perf_counter() - t
+        return fn, wrapper
+
+    def scan(*a, **k):
+        in_scan[0] = True
+        try:
+            return scan_fn(*a, **k)
+        finally:
+            in_scan[0] = False
+
+    def ahead(gen):
+        it = ahead_fn(gen)
+        while True:
+            t = time.perf_counter()
+            item = next(it, None)
+            key = "  of which waiting for the reader" if in_scan[0] else "waiting for the reader thread"
+            spent[key] = spent.get(key, 0.0) + time.perf_counter() - t
+            if item is None:
+                return
+            yield item
+
+    patches = [(cg, "particle_fields", None), (cg, "particle_sums", None), (cgstream, "contact_stress", None),
+               (profiles, "derive", "derive (mean and blocks)"), (cgstream, "scan", "scan (first pass)")]
+    saved = []
+    for mod, name, label in patches:
+        fn, wrapper = timed(mod, name, label)
+        saved.append((mod, name, fn))
+        setattr(mod, name, wrapper)
+    scan_fn, cgstream.scan = cgstream.scan, scan
+    ahead_fn, snapshots.read_ahead = snapshots.read_ahead, ahead
+    try:
+        t0 = time.perf_counter()
+        ds = profiles.coarse_grain(ppath, None, cpath if stress == "contact" else None, kernel="gaussian",
+                                   width_d=1.0, stress=stress)
+        t1 = time.perf_counter()
+        profiles.write_profiles(ds, nc)
+        t2 = time.perf_counter()
+    finally:
+        snapshots.read_ahead = ahead_fn
+        cgstream.scan = scan_fn
+        for mod, name, fn in saved:
+            setattr(mod, name, fn)
+    spent["write_profiles (NetCDF)"] = t2 - t1
+    total = t2 - t0
+    spent["rest (Python, copies, attributes)"] = total - sum(v for k, v in spent.items() if not k.startswith(" "))
+    print(f"  stages of one end-to-end run ({stress}), {total:.3f} s wall = {nps / total:.3g} /s:")
+    for k, v in spent.items():
+        print(f"    {k:40s} {v:7.3f} s {100 * v / total:5.1f} %")
+    # the reading alone: the chunks of the second pass without the sums, and the decode alone
+    names = [c for c in cgstream.CG_COLUMNS if c != "step"] + (profiles.VIRIAL_COLUMNS if stress == "virial" else [])
+    src = snapshots.ParticleSource(ppath)
+    pf = pq.ParquetFile(ppath)
+    cols = list(dict.fromkeys(["step", "id", *names]))
+    alone = interleaved({
+        "chunks alone (read, columns, carry-over, checks)": lambda: [None for _ in src.chunks(names, ahead=False)],
+        "parquet decode alone (same columns)": lambda: [pf.read_row_group(g, columns=cols, use_threads=False)
+                                                        for g in range(pf.num_row_groups)],
+        "scan alone": lambda: cgstream.scan(src, None, None, snapshots.CHUNK_ROWS, numba.get_num_threads())},
+        repeats=3)
+    mb = sum(pf.metadata.row_group(g).column(pf.schema_arrow.names.index(c)).total_compressed_size
+             for g in range(pf.num_row_groups) for c in cols) / 1e6
+    for k, (w, c) in alone.items():
+        print(f"    {k:48s} {w:7.3f} s wall, {c:7.3f} s CPU = {nps / w:9.3g} rows/s "
+              f"({mb:.0f} MB compressed read)" if "decode" in k else
+              f"    {k:48s} {w:7.3f} s wall, {c:7.3f} s CPU = {nps / w:9.3g} rows/s")
+
+
 def loadavg():
     return "/".join(f"{x:.2f}" for x in os.getloadavg())
 
 
+def end_to_end(stress, e2e, e2e_in_memory, before, nps, nth, kernels, args, paths):
+    """Interleaved end-to-end timings: now, git --baseline, the in-memory twin; then --stages."""
+    now = e2e()
+    fns = {"streamed (now)": e2e}
+    if before is not None:
+        ref = e2e(before)
+        fns[f"streamed (git {args.baseline})"] = lambda: e2e(before)
+        print(f"  {stress}: profiles now vs git {args.baseline}: max |diff| / max |before| = "
+              f"{max_rel_diff(now, ref):.2e}")
+    fns["in memory (pre-streaming twin)"] = e2e_in_memory
+    la0 = loadavg()
+    res = interleaved(fns, repeats=args.repeats)
+    print(f"  end to end, parquet -> NetCDF ({stress}; median of {args.repeats}, interleaved; load average "
+          f"{la0} before, {loadavg()} after):")
+    for name, (t_e, t_ec) in res.items():
+        line = (f"    {name:32s} {nps / t_e:9.3g} /s wall ({t_e:.3f} s), {nps / t_ec:9.3g} /CPU-s "
+                f"(x{nth} = {nth * nps / t_ec:9.3g} /s uncontended)")
+        if kernels is not None:
+            line += f"; end to end / kernels: wall {t_e / kernels[0]:5.2f}x, CPU {t_ec / kernels[1]:5.2f}x"
+        print(line)
+    t_now = res["streamed (now)"]
+    for name, (t_e, t_ec) in res.items():
+        if name != "streamed (now)":
+            print(f"    speed-up now over {name:26s} wall x{t_e / t_now[0]:5.2f}, CPU x{t_ec / t_now[1]:5.2f}")
+    if args.stages:
+        ppath, cpath, tmp = paths
+        stages(ppath, cpath, stress, Path(tmp) / f"{stress}_stages.nc", nps)
+
+
 def main():
+    import argparse
     import tempfile
 
-    P, C, meta, d = synthetic()
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--baseline", default="main", help="git revision of the end-to-end 'before' (default main)")
+    ap.add_argument("--stages", action="store_true", help="print where the end-to-end time goes")
+    ap.add_argument("--snapshots", type=int, default=100, help="snapshots of 10^4 grains (default 100)")
+    ap.add_argument("--stress", default="virial,contact", help="stress methods (default virial,contact)")
+    ap.add_argument("--e2e-only", action="store_true", help="skip the kernel-only and numpy-twin timings")
+    ap.add_argument("--repeats", type=int, default=5, help="interleaved end-to-end repeats (default 5)")
+    args = ap.parse_args()
+    before = baseline_granflow(args.baseline) if args.baseline else None
+    print(f"end to end before = src/granflow at git {args.baseline}" if before is not None
+          else f"end to end before: git {args.baseline} unavailable")
+
+    P, C, meta, d = synthetic(nsnap=args.snapshots)
     tmp = tempfile.mkdtemp(prefix="bench_cg_")
     ppath, cpath = write_parquet(P, C, meta, tmp)
     nps = len(P)
@@ -175,7 +362,24 @@ def main():
     rev = os.environ.get("BENCH_CG_BEFORE", "fc51550")  # commit before the per-particle contact sums / moments
     old = baseline_module(rev)
     print(f"before = granflow/cg.py at git {rev}" if old else f"before: git {rev} unavailable, pairwise reference only")
-    for stress in ("virial", "contact"):
+    for stress in args.stress.split(","):
+        nc = Path(tmp) / f"{stress}.nc"
+
+        def e2e(mod=profiles, stress=stress, nc=nc):
+            ds = mod.coarse_grain(ppath, None, cpath if stress == "contact" else None, kernel="gaussian",
+                                  width_d=1.0, stress=stress)
+            mod.write_profiles(ds, nc)
+            return ds
+
+        def e2e_in_memory():
+            Pm, mm = profiles.read_particles(ppath)
+            Cm = profiles.read_contacts(cpath) if stress == "contact" else None
+            ds = coarse_grain_in_memory(Pm, mm, Cm, kernel="gaussian", width_d=1.0, stress=stress)
+            profiles.write_profiles(ds, nc)
+
+        if args.e2e_only:
+            end_to_end(stress, e2e, e2e_in_memory, before, nps, nth, None, args, (ppath, cpath, tmp))
+            continue
         off, z, rad, vals, coff, ci, cj, f, r = arrays(P, C, stress)
 
         def particles():
@@ -217,21 +421,6 @@ def main():
 
         tw = interleaved({"twin": run_twin}, repeats=1)["twin"]
         t_tw, t_tw_cpu = (t * (nps / soff[-1]) for t in tw)
-        nc = Path(tmp) / f"{stress}.nc"
-
-        def e2e():
-            ds = profiles.coarse_grain(ppath, None, cpath if stress == "contact" else None, kernel="gaussian",
-                                       width_d=1.0, stress=stress)
-            profiles.write_profiles(ds, nc)
-
-        def e2e_in_memory():
-            Pm, mm = profiles.read_particles(ppath)
-            Cm = profiles.read_contacts(cpath) if stress == "contact" else None
-            ds = coarse_grain_in_memory(Pm, mm, Cm, kernel="gaussian", width_d=1.0, stress=stress)
-            profiles.write_profiles(ds, nc)
-
-        e2e()
-        e2e_res = interleaved({"streamed": e2e, "in memory (before)": e2e_in_memory}, repeats=3)
         print(f"{stress}: load average {la0} before, {la1} after the numba timings (median of 5, interleaved)")
         for name, (t_nb, t_cpu) in res.items():
             line = (f"  {name:40s} {nps / t_nb:9.3g} /s wall, {nps / t_cpu:9.3g} /CPU-s "
@@ -253,12 +442,7 @@ def main():
             ref = contact_sums_pairwise(grid.z0, dz, grid.nz, kern.kind, kp, off, z, coff, ci, cj, f, r)
             print(f"  per-particle vs pairwise contact_sums: max |diff| / max |pairwise| = "
                   f"{np.abs(got - ref).max() / np.abs(ref).max():.2e}")
-        t_k, t_kc = res["kernels"]
-        for name, (t_e, t_ec) in e2e_res.items():
-            print(f"  end to end, parquet -> NetCDF, {name:18s} {nps / t_e:9.3g} /s wall ({t_e:.2f} s), "
-                  f"{nps / t_ec:9.3g} /CPU-s (x{nth} = {nth * nps / t_ec:9.3g} /s uncontended); "
-                  f"kernels / end to end: wall {t_e / t_k:5.2f}x, CPU {t_ec / t_kc:5.2f}x")
-        print(f"  load average after the end-to-end timings: {loadavg()}")
+        end_to_end(stress, e2e, e2e_in_memory, before, nps, nth, res["kernels"], args, (ppath, cpath, tmp))
     print(f"load average at the end: {loadavg()}")
 
 

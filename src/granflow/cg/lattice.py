@@ -54,7 +54,8 @@ def _add_moments(acc, moments, tab, j0, nj):
     moments[half, d, k, f] = sum over the sources in cell k and half-cell `half` of their
     weight a_f times T_d(y): the table interpolant evaluated for all sources of a cell at
     once. Only cells k whose whole lattice window lies in the grid may hold moments; the
-    product runs as flat axpys over the contiguous (cells x fields) blocks.
+    product runs as flat axpys over the contiguous (cells x fields) blocks, on 1-d views
+    (LLVM vectorises those; indexing the flat arrays at an offset it did not: 9x slower).
     """
     nz, nf = acc.shape
     klo = -j0
@@ -72,8 +73,10 @@ def _add_moments(acc, moments, tab, j0, nj):
                     continue
                 a0 = (klo + j0 + jj) * nf
                 m0 = klo * nf
+                a = accf[a0:a0 + n]
+                m = mf[m0:m0 + n]
                 for i in range(n):
-                    accf[a0 + i] += cf * mf[m0 + i]
+                    a[i] += cf * m[i]
 
 
 @njit(cache=True)
