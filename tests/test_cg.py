@@ -671,3 +671,31 @@ def test_streaming_reads_sorted_dumps_without_sorting(real_run, monkeypatch):
     ds = profiles.coarse_grain(real_run / "p_small_groups.parquet", chunk_rows=300)
     assert ds.attrs["n_snapshots"] == 7
     assert ds.attrs["mass_error"] < 1e-12
+
+
+def test_read_ahead_produces_the_next_chunk_while_the_caller_holds_this_one():
+    """snapshots.read_ahead: same items in order, the next one built on the reader thread
+    before it is asked for, and a producer's error raised at the item where it occurred."""
+    import threading
+
+    from granflow.snapshots import read_ahead
+
+    assert list(read_ahead(iter(range(7)))) == list(range(7))
+    started = [threading.Event() for _ in range(3)]
+    where = []
+
+    def producer():
+        for k in range(3):
+            started[k].set()
+            where.append(threading.current_thread().name)
+            yield k
+        raise ValueError("frame 3 is broken")
+
+    got = []
+    with pytest.raises(ValueError, match="frame 3 is broken"):
+        for k in read_ahead(producer()):
+            got.append(k)
+            if k < 2:  # the producer is already at item k + 1, before the caller asks for it
+                assert started[k + 1].wait(timeout=10)
+    assert got == [0, 1, 2]
+    assert all(name.startswith("granflow-read") for name in where)
