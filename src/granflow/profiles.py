@@ -228,7 +228,6 @@ def coarse_grain(
     chunk_rows: particle rows per streamed chunk (whole snapshots, at least one per numba
     thread). Returns the profiles.nc Dataset (DESIGN.md data contract).
     """
-    import numba
     import xarray as xr
 
     if stress not in ("virial", "contact"):
@@ -246,7 +245,7 @@ def coarse_grain(
         csrc = snapshots.ContactSource(contacts)
         _check_columns(csrc.columns, CONTACT_COLUMNS, csrc.what)
 
-    min_snap = max(1, numba.get_num_threads())  # prange runs over the snapshots of a chunk
+    min_snap = max(1, cgstream.kernel_threads())  # prange runs over the snapshots of a chunk
     try:
         scan = cgstream.scan(src, t_start, t_end, chunk_rows, min_snap)
     except snapshots.Unsorted:
