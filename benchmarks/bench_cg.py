@@ -43,7 +43,7 @@ import pandas as pd  # noqa: E402
 
 import cg_numpy_twin as twin  # noqa: E402
 from cg_pairwise_reference import contact_sums_pairwise  # noqa: E402
-from granflow import cg, profiles  # noqa: E402
+from granflow import cg, cgstream, profiles  # noqa: E402
 from profiles_inmemory_twin import coarse_grain_in_memory  # noqa: E402
 
 
@@ -164,6 +164,43 @@ def baseline_module(rev):
     sys.modules["cg_before"] = mod  # dataclasses look the module up
     spec.loader.exec_module(mod)
     return mod
+
+
+CHILD = """
+import json, sys, time
+from granflow import profiles
+ppath, cpath, stress, nc, repeats = sys.argv[1], sys.argv[2] or None, sys.argv[3], sys.argv[4], int(sys.argv[5])
+wall, cpu = [], []
+for k in range(repeats + 1):  # the first run loads numba's cache
+    t, c = time.perf_counter(), time.process_time()
+    ds = profiles.coarse_grain(ppath, None, cpath if stress == "contact" else None, kernel="gaussian", width_d=1.0,
+                               stress=stress)
+    profiles.write_profiles(ds, nc)
+    if k:
+        wall.append(time.perf_counter() - t)
+        cpu.append(time.process_time() - c)
+print(json.dumps({"file": profiles.__file__, "wall": wall, "cpu": cpu}))
+"""
+
+
+def fresh_processes(srcs, ppath, cpath, stress, nc, rounds=3, repeats=3):
+    """End to end in fresh child processes (as `granflow coarse-grain` runs: its first parallel kernel
+    starts numba's threads), one per source tree and round, interleaved; median (wall, CPU) each."""
+    import json
+    import subprocess
+
+    out = {k: ([], []) for k in srcs}
+    for _ in range(rounds):
+        for name, src in srcs.items():
+            env = dict(os.environ, PYTHONPATH=str(src))
+            env.pop("OMP_WAIT_POLICY", None)
+            res = subprocess.run([sys.executable, "-c", CHILD, str(ppath), str(cpath or ""), stress, str(nc),
+                                  str(repeats)], env=env, capture_output=True, text=True, check=True)
+            got = json.loads(res.stdout.strip().splitlines()[-1])
+            assert got["file"].startswith(str(src)), (got["file"], src)
+            out[name][0].extend(got["wall"])
+            out[name][1].extend(got["cpu"])
+    return {k: (float(np.median(w)), float(np.median(c))) for k, (w, c) in out.items()}
 
 
 def baseline_granflow(rev):
@@ -325,8 +362,21 @@ def end_to_end(stress, e2e, e2e_in_memory, before, nps, nth, kernels, args, path
     for name, (t_e, t_ec) in res.items():
         if name != "streamed (now)":
             print(f"    speed-up now over {name:26s} wall x{t_e / t_now[0]:5.2f}, CPU x{t_ec / t_now[1]:5.2f}")
+    ppath, cpath, tmp = paths
+    if args.fresh and before is not None:
+        srcs = {"fresh processes (now)": Path(profiles.__file__).parents[1],
+                f"fresh processes (git {args.baseline})": Path(before.__file__).parents[1]}
+        la0 = loadavg()
+        fr = fresh_processes(srcs, ppath, cpath if stress == "contact" else None, stress,
+                             Path(tmp) / f"{stress}_fresh.nc")
+        print(f"  end to end in fresh processes ({stress}; median of 3 x 3, interleaved; load average {la0} "
+              f"before, {loadavg()} after):")
+        for name, (t_e, t_ec) in fr.items():
+            print(f"    {name:32s} {nps / t_e:9.3g} /s wall ({t_e:.3f} s), {nps / t_ec:9.3g} /CPU-s "
+                  f"(x{nth} = {nth * nps / t_ec:9.3g} /s uncontended)")
+        (a, ac), (b, bc) = fr.values()
+        print(f"    speed-up now over git {args.baseline:19s} wall x{b / a:5.2f}, CPU x{bc / ac:5.2f}")
     if args.stages:
-        ppath, cpath, tmp = paths
         stages(ppath, cpath, stress, Path(tmp) / f"{stress}_stages.nc", nps)
 
 
@@ -341,6 +391,8 @@ def main():
     ap.add_argument("--stress", default="virial,contact", help="stress methods (default virial,contact)")
     ap.add_argument("--e2e-only", action="store_true", help="skip the kernel-only and numpy-twin timings")
     ap.add_argument("--repeats", type=int, default=5, help="interleaved end-to-end repeats (default 5)")
+    ap.add_argument("--fresh", action="store_true",
+                    help="also end to end in fresh processes, now and --baseline interleaved (3 x 3 runs each)")
     args = ap.parse_args()
     before = baseline_granflow(args.baseline) if args.baseline else None
     print(f"end to end before = src/granflow at git {args.baseline}" if before is not None
