@@ -18,13 +18,18 @@ per second, for
     imported in this process under its own name and set aside, timed interleaved, its
     profiles compared) and the pre-streaming in-memory twin
     (tests/profiles_inmemory_twin.py) on the pandas tables read from the same files,
+  * with `--fresh`, the same end to end in fresh child processes (now and `--baseline`,
+    3 rounds of 3 runs, interleaved): as `granflow coarse-grain` runs, its own first
+    kernel starting numba's threads (in this process they are started once, as
+    coarse_grain starts them, so the in-process "before" runs with sleeping idle
+    workers too; the fresh processes show what the workflow gets),
   * where the end-to-end time goes (`--stages`): each stage timed inside one run of the
     current code (scan, waiting for the reader thread, particle_fields, particle_sums,
     contact_stress, derivation + blocks + checks, NetCDF), and the reading alone (the
     chunks without the sums; the parquet decode of the same columns; the file's bytes),
 and the numpy twin (tests/cg_numpy_twin.py) on a few snapshots, scaled.
 Prints figures, no pass/fail. Run: NUMBA_NUM_THREADS=2 .venv/bin/python benchmarks/bench_cg.py
-[--baseline REV] [--stages] [--snapshots 100] [--stress virial,contact] [--e2e-only]
+[--baseline REV] [--fresh] [--stages] [--snapshots 100] [--stress virial,contact] [--e2e-only] [--repeats 5]
 """
 
 from __future__ import annotations
