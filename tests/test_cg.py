@@ -699,3 +699,24 @@ def test_read_ahead_produces_the_next_chunk_while_the_caller_holds_this_one():
                 assert started[k + 1].wait(timeout=10)
     assert got == [0, 1, 2]
     assert all(name.startswith("granflow-read") for name in where)
+
+
+def test_streamed_contact_naming_a_particle_not_in_the_snapshot_is_refused(real_run, tmp_path):
+    """A contact end whose id is not among its step's particle rows: InputError naming the
+    end, the id and the step (the first such contact in file order; end i before end j)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from granflow.errors import InputError
+
+    tab = pq.read_table(real_run / "c.parquet")
+    steps = tab.column("step").to_numpy()
+    j = tab.column("j").to_numpy().copy()
+    q = int(np.flatnonzero(steps == np.unique(steps)[3])[2])  # a contact of the 4th snapshot
+    j[q] = 10**6
+    bad = tab.set_column(tab.schema.get_field_index("j"), "j", pa.array(j))
+    pq.write_table(bad, tmp_path / "c.parquet", row_group_size=40)
+    with pytest.raises(InputError, match=rf"contacts: particle j=1000000 at step {int(steps[q])} is not in "
+                                         "particles.parquet"):
+        profiles.coarse_grain(real_run / "p_small_groups.parquet", None, tmp_path / "c.parquet", stress="contact",
+                              chunk_rows=300)

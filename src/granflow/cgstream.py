@@ -142,6 +142,27 @@ def scan(src, t_start, t_end, chunk_rows, min_snap) -> dict:
                 z_hi=float(np.mean(np.concatenate(zhi))), windowed=windowed)
 
 
+@njit(cache=True, nogil=True)
+def _contact_rows(p_off, ids, c_off, cid, K):
+    """Row of each contact end among the chunk's particle rows; -1 where its id is absent.
+
+    Snapshot s: particle rows p_off[s]:p_off[s+1] (ids 0 <= id < K, each once), contacts
+    c_off[s]:c_off[s+1] with end ids cid. One id -> row table per snapshot: O(rows + contacts)."""
+    lut = np.full(K, -1, np.int64)
+    out = np.empty(cid.shape[0], np.int64)
+    for s in range(p_off.shape[0] - 1):
+        for p in range(p_off[s], p_off[s + 1]):
+            if 0 <= ids[p] < K:
+                lut[ids[p]] = p
+        for q in range(c_off[s], c_off[s + 1]):
+            k = cid[q]
+            out[q] = lut[k] if 0 <= k < K else -1
+        for p in range(p_off[s], p_off[s + 1]):
+            if 0 <= ids[p] < K:
+                lut[ids[p]] = -1
+    return out
+
+
 def contact_stress(csrc, ch, columns, grid, kern, kp, d_mean):
     """Raw contact-stress sums (n_snap, nz, 6) for the snapshots of chunk `ch` (sorted by step, id).
 
@@ -149,23 +170,18 @@ def contact_stress(csrc, ch, columns, grid, kern, kp, d_mean):
     fx, fy, fz, dx, dy, dz); d_mean: mean diameter (the tolerance of the dz check)."""
     c = csrc.for_steps(ch.steps, columns)
     ids, off = ch.cols["id"], ch.offsets
-    nsnap = len(ch.steps)
-    # row of (step, id): keys snapshot * K + id increase along the chunk (sorted by step, id)
-    K = int(max(ids.max(), c["i"].max() if c["i"].size else 0, c["j"].max() if c["j"].size else 0)) + 1
-    pkey = np.repeat(np.arange(nsnap, dtype=np.int64), np.diff(off)) * K + ids
-    csnap = np.searchsorted(ch.steps, c["step"])
-    rows = {}
-    for end in ("i", "j"):
-        key = csnap * K + c[end]
-        r = np.minimum(np.searchsorted(pkey, key), len(pkey) - 1)
-        bad = pkey[r] != key
-        if bad.any():
-            q = int(np.flatnonzero(bad)[0])
-            raise InputError(f"contacts: particle {end}={int(c[end][q])} at step {int(c['step'][q])} is not in "
-                             "particles.parquet (dump contacts and particles at the same steps)")
-        rows[end] = r.astype(np.int64)
     cs = c["step"]
     coff = np.searchsorted(cs, np.append(ch.steps, ch.steps[-1] + 1)).astype(np.int64)
+    # row of (step, id): ids increase within a snapshot of the chunk (sorted by step, id)
+    K = int(max(ids.max(), c["i"].max() if c["i"].size else 0, c["j"].max() if c["j"].size else 0)) + 1
+    rows = {}
+    for end in ("i", "j"):
+        r = _contact_rows(off, np.asarray(ids, np.int64), coff, np.asarray(c[end], np.int64), K)
+        if r.size and r.min() < 0:
+            q = int(np.flatnonzero(r < 0)[0])
+            raise InputError(f"contacts: particle {end}={int(c[end][q])} at step {int(c['step'][q])} is not in "
+                             "particles.parquet (dump contacts and particles at the same steps)")
+        rows[end] = r
     force = np.ascontiguousarray(np.column_stack([c["fx"], c["fy"], c["fz"]]).astype(float))
     branch = np.ascontiguousarray(np.column_stack([c["dx"], c["dy"], c["dz"]]).astype(float))
     ci, cj = rows["i"], rows["j"]
