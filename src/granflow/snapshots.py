@@ -246,7 +246,14 @@ class ContactSource:
             a, b = np.searchsorted(self._sorted_steps, [lo, hi + 1])
             idx = self._order[a:b]
             c = {k: self._df[k].to_numpy()[idx] for k in cols}
-        c = _take(c, np.isin(c["step"], steps))
+        st = c["step"]
+        if st.size and np.all(st[1:] >= st[:-1]):  # in step order (as parse writes): one run of rows
+            a, b = np.searchsorted(st, [lo, hi + 1])
+            run = st[a:b]
+            present = run[np.append(0, np.flatnonzero(np.diff(run)) + 1)] if run.size else run
+            if np.isin(present, steps).all():  # every step of the run is asked for: views, no copy
+                return {k: v[a:b] for k, v in c.items()}
+        c = _take(c, np.isin(st, steps))
         st = c["step"]
         if st.size and np.any(np.diff(st) < 0):
             c = _take(c, np.argsort(st, kind="stable"))
