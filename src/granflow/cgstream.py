@@ -1,0 +1,197 @@
+"""The streamed passes of `granflow.profiles.coarse_grain` over particle snapshots.
+
+First pass, `scan`: only step, time, z, diameter, frozen are read; it fixes the snapshots
+in the window, the grid's extent (lowest and highest centre, largest radius), d_ref (mean
+flowing diameter, the unit of the kernel width) and z_lo/z_hi (lowest/highest flowing
+centre, averaged over the snapshots) for the momentum balance. The grid depends on all
+of them, so the sums of the second pass cannot start before the scan has seen every
+snapshot. The per-snapshot extremes are one numba loop over the chunk (`_extent`), the
+diameter sums numpy's (pairwise, as before).
+
+`kernel_threads` starts numba's worker threads so that they sleep, not spin, between
+the kernels of two chunks. Second pass (the particle loop in coarse_grain): `contact_stress` gives the contact
+method's raw stress sums of a chunk, matching its contacts to particle rows;
+`mass_per_snapshot` the flowing mass that the mass check compares with.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+
+import numba
+import numpy as np
+from numba import njit
+
+from granflow import cg
+from granflow.errors import InputError
+
+__all__ = ["CG_COLUMNS", "SCAN_COLUMNS", "kernel_threads", "scan", "contact_stress", "mass_per_snapshot"]
+
+# columns of particles.parquet the coarse-graining reads (+ the six virial ones for stress='virial')
+CG_COLUMNS = ["step", "z", "vx", "vy", "vz", "diameter", "mass", "frozen"]
+SCAN_COLUMNS = ["time", "z", "diameter", "frozen"]
+
+
+def kernel_threads() -> int:
+    """The number of numba threads, starting them (if not yet) with idle workers that sleep.
+
+    numba's OpenMP layer (libgomp) keeps an idle worker spinning for a while after each
+    parallel loop when OMP_WAIT_POLICY is unset: between two chunks' kernels the workers
+    burn the cores that the reader thread and the Python between the kernels need
+    (1e6-row bench at load ~6: 0.37 -> 0.23 CPU-s end to end, wall 0.97 -> 0.52 s, with
+    PASSIVE). libgomp reads the variable once, when numba loads it at its first thread
+    launch: it is set to PASSIVE for that moment only, unless the user has set it, and
+    removed after, so an OpenMP runtime loaded later in the process (torch's) keeps its
+    default. Threads started earlier (another parallel kernel ran first) are left as they are.
+    """
+    if "OMP_WAIT_POLICY" in os.environ:
+        return numba.get_num_threads()
+    os.environ["OMP_WAIT_POLICY"] = "PASSIVE"
+    try:
+        return numba.get_num_threads()
+    finally:
+        del os.environ["OMP_WAIT_POLICY"]
+
+
+@njit(cache=True, nogil=True)
+def _extent(off, z, diam, frozen, zlo, zhi):
+    """zlo[s], zhi[s] = lowest/highest flowing centre of snapshot s (inf/-inf: none flowing).
+
+    Returns (lowest centre, highest centre, largest diameter, number of flowing rows) of
+    the chunk, frozen included in the first three."""
+    zmin, zmax, dmax = math.inf, -math.inf, -math.inf
+    nfl = 0
+    for s in range(off.shape[0] - 1):
+        lo, hi = math.inf, -math.inf
+        for p in range(off[s], off[s + 1]):
+            zp = z[p]
+            zmin = min(zmin, zp)
+            zmax = max(zmax, zp)
+            dmax = max(dmax, diam[p])
+            if not frozen[p]:
+                nfl += 1
+                lo = min(lo, zp)
+                hi = max(hi, zp)
+        zlo[s] = lo
+        zhi[s] = hi
+    return zmin, zmax, dmax, nfl
+
+
+@njit(cache=True, nogil=True)
+def mass_per_snapshot(off, m):
+    """out[s] = sum of m over the rows of snapshot s, added in row order (as np.bincount does)."""
+    out = np.zeros(off.shape[0] - 1)
+    for s in range(off.shape[0] - 1):
+        acc = 0.0
+        for p in range(off[s], off[s + 1]):
+            acc += m[p]
+        out[s] = acc
+    return out
+
+
+def scan(src, t_start, t_end, chunk_rows, min_snap) -> dict:
+    """First pass (4 columns): the snapshots in the window and what the grid needs.
+
+    steps, times; z_min/z_max (all centres), r_max; d_ref (mean flowing diameter), d_all
+    (mean diameter); z_lo/z_hi (lowest/highest flowing centre, averaged over the snapshots
+    that have flowing particles); windowed (whether some snapshots are left out).
+    """
+    steps, times, zlo, zhi = [], [], [], []
+    z_min, z_max, r_max = math.inf, -math.inf, 0.0
+    d_fl = d_all = 0.0
+    n_fl = n_all = 0
+    windowed = False
+    for ch in src.chunks(SCAN_COLUMNS, chunk_rows=chunk_rows, min_snapshots=min_snap, by_id=False):
+        c, off = ch.cols, ch.offsets
+        t = c["time"][off[:-1]]
+        inside = np.ones(len(t), dtype=bool)
+        if t_start is not None:
+            inside &= t >= t_start
+        if t_end is not None:
+            inside &= t <= t_end
+        if not inside.all():
+            windowed = True
+            if not inside.any():
+                continue
+            rows = np.repeat(inside, np.diff(off))
+            c = {k: v[rows] for k, v in c.items()}
+            counts = np.diff(off)[inside]
+            off = np.append(0, np.cumsum(counts)).astype(np.int64)
+        steps.append(ch.steps[inside])
+        times.append(t[inside])
+        z, diam = c["z"], c["diameter"]
+        frozen = c["frozen"].astype(bool, copy=False)
+        lo, hi = np.empty(len(off) - 1), np.empty(len(off) - 1)
+        zmn, zmx, dmax, nfl = _extent(off, z, diam, frozen, lo, hi)
+        z_min, z_max = min(z_min, zmn), max(z_max, zmx)
+        r_max = max(r_max, 0.5 * dmax)
+        d_fl += float(diam[~frozen].sum())
+        n_fl += nfl
+        d_all += float(diam.sum())
+        n_all += len(diam)
+        has = lo <= hi
+        zlo.append(lo[has])
+        zhi.append(hi[has])
+    if not steps:
+        raise InputError(f"{src.what}: no particle snapshots in the window t_start={t_start}, t_end={t_end}")
+    if n_fl == 0:
+        raise InputError(f"{src.what}: every particle is frozen: nothing to coarse-grain")
+    return dict(steps=np.concatenate(steps), times=np.concatenate(times), z_min=z_min, z_max=z_max, r_max=r_max,
+                d_ref=d_fl / n_fl, d_all=d_all / n_all, z_lo=float(np.mean(np.concatenate(zlo))),
+                z_hi=float(np.mean(np.concatenate(zhi))), windowed=windowed)
+
+
+@njit(cache=True, nogil=True)
+def _contact_rows(p_off, ids, c_off, cid, K):
+    """Row of each contact end among the chunk's particle rows; -1 where its id is absent.
+
+    Snapshot s: particle rows p_off[s]:p_off[s+1] (ids 0 <= id < K, each once), contacts
+    c_off[s]:c_off[s+1] with end ids cid. One id -> row table per snapshot: O(rows + contacts)."""
+    lut = np.full(K, -1, np.int64)
+    out = np.empty(cid.shape[0], np.int64)
+    for s in range(p_off.shape[0] - 1):
+        for p in range(p_off[s], p_off[s + 1]):
+            if 0 <= ids[p] < K:
+                lut[ids[p]] = p
+        for q in range(c_off[s], c_off[s + 1]):
+            k = cid[q]
+            out[q] = lut[k] if 0 <= k < K else -1
+        for p in range(p_off[s], p_off[s + 1]):
+            if 0 <= ids[p] < K:
+                lut[ids[p]] = -1
+    return out
+
+
+def contact_stress(csrc, ch, columns, grid, kern, kp, d_mean):
+    """Raw contact-stress sums (n_snap, nz, 6) for the snapshots of chunk `ch` (sorted by step, id).
+
+    csrc: a snapshots.ContactSource; columns: the contact columns to read (step, i, j,
+    fx, fy, fz, dx, dy, dz); d_mean: mean diameter (the tolerance of the dz check)."""
+    c = csrc.for_steps(ch.steps, columns)
+    ids, off = ch.cols["id"], ch.offsets
+    cs = c["step"]
+    coff = np.searchsorted(cs, np.append(ch.steps, ch.steps[-1] + 1)).astype(np.int64)
+    # row of (step, id): ids increase within a snapshot of the chunk (sorted by step, id)
+    K = int(max(ids.max(), c["i"].max() if c["i"].size else 0, c["j"].max() if c["j"].size else 0)) + 1
+    rows = {}
+    for end in ("i", "j"):
+        r = _contact_rows(off, np.asarray(ids, np.int64), coff, np.asarray(c[end], np.int64), K)
+        if r.size and r.min() < 0:
+            q = int(np.flatnonzero(r < 0)[0])
+            raise InputError(f"contacts: particle {end}={int(c[end][q])} at step {int(c['step'][q])} is not in "
+                             "particles.parquet (dump contacts and particles at the same steps)")
+        rows[end] = r
+    force = np.ascontiguousarray(np.column_stack([c["fx"], c["fy"], c["fz"]]).astype(float))
+    branch = np.ascontiguousarray(np.column_stack([c["dx"], c["dy"], c["dz"]]).astype(float))
+    ci, cj = rows["i"], rows["j"]
+    zp = np.ascontiguousarray(ch.cols["z"], dtype=float)
+    # r_z comes from the heights; a contact whose dz disagrees is a data error, not round-off
+    mismatch = np.abs(zp[ci] - zp[cj] - branch[:, 2])
+    tol = 1e-3 * d_mean
+    if mismatch.size and mismatch.max() > tol:
+        q = int(mismatch.argmax())
+        raise InputError(f"contacts: step {int(cs[q])} pair i={int(c['i'][q])} j={int(c['j'][q])}: dz="
+                         f"{branch[q, 2]:.6g} m but z_i - z_j = {zp[ci[q]] - zp[cj[q]]:.6g} m; dz must be r_i - r_j "
+                         "(z is not periodic)")
+    return cg.contact_sums(grid.z0, grid.dz, grid.nz, kern.kind, kp, off, zp, coff, ci, cj, force, branch)
