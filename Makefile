@@ -12,10 +12,12 @@ STAMP := $(VENV)/.granflow-installed
 run: setup
 	$(VENV)/bin/snakemake --cores $(CORES) --configfile config/config.yaml
 
+# one pytest session for all of it: the SLURM tests compare their smoke run through sbatch
+# with the session's local smoke run (conftest.smoke_run) instead of running a second one
 test: setup
 	bash tests/browser/install.sh
-	$(VENV)/bin/pytest -q
-	$(MAKE) test-slurm
+	bash tests/slurm/install.sh
+	$(VENV)/bin/pytest -q -m "slurm or not slurm"
 
 test-fast: setup
 	$(VENV)/bin/pytest -q -m "not workflow and not slurm"

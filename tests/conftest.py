@@ -60,7 +60,10 @@ SMOKE = ROOT / "config" / "smoke.yaml"
 def smoke_run(tmp_path_factory, lmp_available) -> Path:
     """The work folder of ONE real smoke-sweep run (config/smoke.yaml), shared by every test
     that reads a finished run (test_workflow, test_cf, test_page, test_contract): the
-    outputs are under `<work>/results`. Tests must not change them (copy first)."""
+    outputs are under `<work>/results`, Snakemake's output in `<work>/snakemake.log`
+    (test_slurm compares its run through SLURM with this one). Tests must not change them
+    (copy first)."""
     workdir = tmp_path_factory.mktemp("smoke")
-    snakemake(workdir, SMOKE)
+    proc = snakemake(workdir, SMOKE)
+    (workdir / "snakemake.log").write_text(proc.stdout + proc.stderr)
     return workdir

@@ -37,6 +37,7 @@ SNAKEMAKE = Path(sys.executable).parent / "snakemake"
 SLURM_DIR = Path(os.environ.get("GRANFLOW_SLURM_DIR", "/tmp/granflow-slurm"))
 CTLD_LOG = SLURM_DIR / "log" / "slurmctld.log"
 SMOKE = "config/smoke.yaml"
+SMOKE_LOG = "snakemake.log"  # conftest.smoke_run's output, in its work folder
 # How long the smoke run may take through SLURM (status polling adds ~10-30 s per level).
 SMOKE_TIMEOUT_S = int(os.environ.get("GRANFLOW_SLURM_SMOKE_TIMEOUT_S", "1800"))
 
@@ -52,20 +53,41 @@ def _env() -> dict[str, str]:
     return env
 
 
+class _Background:
+    """A command running in the background; its output goes to a log file (no pipe to fill)."""
+
+    def __init__(self, cmd: list[str], cwd: Path, log: Path):
+        self.cmd, self.log = cmd, log
+        self.t0 = time.monotonic()
+        with open(log, "w") as fh:
+            self.proc = subprocess.Popen(cmd, cwd=cwd, env=_env(), text=True,
+                                         stdout=fh, stderr=subprocess.STDOUT)
+
+    def wait(self, timeout: float) -> tuple[int, str, float]:
+        """Wait until `timeout` s after the start; return (exit code, output, wall seconds)."""
+        try:
+            rc = self.proc.wait(timeout=max(timeout - (time.monotonic() - self.t0), 1.0))
+            tail = ""
+        except subprocess.TimeoutExpired:
+            self.stop()
+            rc, tail = -999, f"\n[test_slurm] TIMEOUT after {timeout} s: {' '.join(self.cmd)}"
+        wall = time.monotonic() - self.t0
+        return rc, self.log.read_text(errors="replace") + tail, wall
+
+    def stop(self) -> None:
+        """SIGTERM (Snakemake cancels its SLURM jobs with scancel), then SIGKILL after 30 s."""
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+
+
 def _run(cmd: list[str], cwd: Path, timeout: float, log: Path) -> tuple[int, str, float]:
     """Run cmd in cwd; return (exit code, stdout+stderr, wall seconds); keep a log file."""
-    t0 = time.monotonic()
-    try:
-        proc = subprocess.run(cmd, cwd=cwd, env=_env(), text=True, timeout=timeout,
-                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
-        rc, out = proc.returncode, proc.stdout
-    except subprocess.TimeoutExpired as exc:
-        out = exc.stdout if isinstance(exc.stdout, str) else (exc.stdout or b"").decode()
-        rc = -999
-        out += f"\n[test_slurm] TIMEOUT after {timeout} s: {' '.join(cmd)}"
-    wall = time.monotonic() - t0
-    log.write_text(out)
-    return rc, out, wall
+    return _Background(cmd, cwd, log).wait(timeout)
 
 
 def _copy_repo(dest: Path) -> Path:
@@ -93,6 +115,15 @@ def _squeue_states(run_id: str) -> dict[str, str]:
     return dict(line.split("|", 1) for line in out.split())
 
 
+def _slurm_selected(markexpr: str) -> bool:
+    """Whether the -m expression itself selects a test marked only `slurm`: `-m slurm` and
+    `-m "slurm or not slurm"` do; no -m, `-m "not slurm"` and `-m workflow` do not."""
+    from _pytest.mark.expression import Expression
+
+    return bool(markexpr) and Expression.compile(markexpr).evaluate(
+        lambda name, **kwargs: name == "slurm")
+
+
 @pytest.fixture(scope="module")
 def slurm(request):
     """A running single-node SLURM; stopped at the end of the module.
@@ -102,10 +133,9 @@ def slurm(request):
     lock on ``$GRANFLOW_SLURM_DIR.lock`` keeps a second pytest on the same machine from
     stopping the daemons under the first one's jobs.
     """
-    markexpr = request.config.getoption("markexpr", "") or ""
-    if "slurm" not in markexpr or re.search(r"not\s+slurm", markexpr):
-        pytest.skip("starts real SLURM daemons (root): selected only by `-m slurm`, "
-                    "i.e. `make test-slurm`, which `make test` runs")
+    if not _slurm_selected(request.config.getoption("markexpr", "") or ""):
+        pytest.skip("starts real SLURM daemons (root): selected only by a -m expression "
+                    "that selects `slurm`, as `make test` and `make test-slurm` pass")
     if os.geteuid() != 0:
         pytest.fail("the SLURM tests start munged/slurmctld/slurmd and write "
                     "/etc/slurm/slurm.conf: run them as root (CI does), e.g. "
@@ -228,12 +258,14 @@ def _compare_runs(a: Path, b: Path) -> list[str]:
     return compared
 
 
-def test_smoke_through_slurm_equals_local_run(slurm, tmp_path):
-    """`snakemake --profile profiles/slurm` runs the smoke sweep via sbatch, same outputs."""
+def test_smoke_through_slurm_equals_local_run(slurm, smoke_run, tmp_path):
+    """`snakemake --profile profiles/slurm` runs the smoke sweep via sbatch, same outputs
+    as the `--cores 2` run of the same working tree (conftest.smoke_run: the session's one
+    local smoke run, shared with test_workflow and the others when they run in the same
+    pytest session, as `make test` does)."""
     assert (REPO / "Snakefile").is_file() and (REPO / SMOKE).is_file(), (
         f"the smoke workflow is not there yet: {REPO / 'Snakefile'}, {REPO / SMOKE}")
     via_slurm = _copy_repo(tmp_path / "slurm")
-    local = _copy_repo(tmp_path / "local")
 
     offset = _log_offset()
     rc, out, wall = _run(
@@ -245,35 +277,11 @@ def test_smoke_through_slurm_equals_local_run(slurm, tmp_path):
     ids = _assert_went_through_sbatch(out, offset)
     print(f"smoke via SLURM: {len(ids)} sbatch jobs in {wall:.0f} s")
 
-    rc, out_l, wall_l = _run(
-        [str(SNAKEMAKE), "--cores", "2", "--configfile", SMOKE],
-        cwd=local, timeout=SMOKE_TIMEOUT_S, log=tmp_path / "local.log")
-    assert rc == 0, f"smoke with --cores 2 failed (exit {rc}):\n{_tail(out_l)}"
-    assert not SUBMITTED_RE.search(out_l)
-    print(f"smoke local: {wall_l:.0f} s")
+    out_l = (smoke_run / SMOKE_LOG).read_text()
+    assert "Finished jobid" in out_l and not SUBMITTED_RE.search(out_l), _tail(out_l)
 
-    compared = _compare_runs(via_slurm, local)
+    compared = _compare_runs(via_slurm, smoke_run)
     print(f"equal in both runs: {len(compared)} files")
-
-
-def test_slurm_time_limit_fails_rule(slurm, tmp_path):
-    """A job SLURM kills for its time limit fails the rule, with TIMEOUT in the message."""
-    t0 = time.monotonic()
-    rc, out, wall = _run(
-        [str(SNAKEMAKE), "-s", str(SLURM_SCRIPTS / "timeout" / "Snakefile"),
-         "--profile", str(REPO / "profiles" / "slurm"),
-         "--slurm-init-seconds-before-status-checks", "5"],
-        cwd=tmp_path, timeout=400, log=tmp_path / "timeout.log")
-    assert rc not in (0, -999), f"exit {rc} after {wall:.0f} s:\n{_tail(out)}"
-    m = re.search(r"SLURM-job '(\d+)' failed, SLURM status is: 'TIMEOUT'", out)
-    assert m, "Snakemake's error does not carry SLURM's TIMEOUT:\n" + _tail(out)
-    assert "Error in rule overslept" in out
-    state = _squeue_states(RUN_ID_RE.search(out).group(1))
-    assert state.get(m.group(1)) == "TIMEOUT", state
-    ctld = CTLD_LOG.read_text(errors="replace")
-    assert f"Time limit exhausted for JobId={m.group(1)}" in ctld
-    assert not (tmp_path / "overslept.txt").exists()
-    print(f"TIMEOUT detected, Snakemake failed after {time.monotonic() - t0:.0f} s")
 
 
 def test_mpi_ranks_through_slurm(slurm, tmp_path):
@@ -297,10 +305,11 @@ def test_mpi_ranks_through_slurm(slurm, tmp_path):
     print(f"MPI through SLURM: {wall:.0f} s")
 
 
-def test_time_limit_then_retry_resumes(slurm, tmp_path):
+def test_time_limit_then_retry_resumes(slurm, timeout_workflow, tmp_path):
     """A `granflow simulate` killed by SLURM at its time limit (1 min) is retried
     (--retries 1) and the retry continues from the newest restart file, not step 0:
-    at most one restart interval is computed twice, and the dump has every snapshot."""
+    at most one restart interval is computed twice, and the dump has every snapshot.
+    (timeout_workflow: the time-limit test's job sleeps out its minute beside this one.)"""
     sys.path.insert(0, str(REPO / "tests"))
     from conftest import tiny_config
     from granflow.render import restart_every
@@ -337,6 +346,42 @@ def test_time_limit_then_retry_resumes(slurm, tmp_path):
     assert not (tmp_path / "case" / "checkpoint").exists()
     print(f"killed at step {first['last_step']} (TIMEOUT), resumed at {second['start_step']} "
           f"of {run['steps']}, interval {every}; {time.monotonic() - t0:.0f} s in all")
+
+
+@pytest.fixture(scope="module")
+def timeout_workflow(slurm, tmp_path_factory):
+    """tests/slurm/timeout through the profile, started in the background.
+
+    Its one job sleeps on one of the node's two CPUs until SLURM kills it at its 1-minute
+    limit. test_time_limit_then_retry_resumes asks for this fixture, so that minute passes
+    beside its own first attempt (a serial lmp on the other CPU) instead of after it;
+    test_slurm_time_limit_fails_rule then collects the result. Stopped (scancel through
+    Snakemake) at the end of the module if no test collected it.
+    """
+    work = tmp_path_factory.mktemp("timeout")
+    job = _Background(
+        [str(SNAKEMAKE), "-s", str(SLURM_SCRIPTS / "timeout" / "Snakefile"),
+         "--profile", str(REPO / "profiles" / "slurm"),
+         "--slurm-init-seconds-before-status-checks", "5"],
+        cwd=work, log=work / "timeout.log")
+    yield work, job
+    job.stop()
+
+
+def test_slurm_time_limit_fails_rule(timeout_workflow):
+    """A job SLURM kills for its time limit fails the rule, with TIMEOUT in the message."""
+    work, job = timeout_workflow
+    rc, out, wall = job.wait(timeout=400)
+    assert rc not in (0, -999), f"exit {rc} after {wall:.0f} s:\n{_tail(out)}"
+    m = re.search(r"SLURM-job '(\d+)' failed, SLURM status is: 'TIMEOUT'", out)
+    assert m, "Snakemake's error does not carry SLURM's TIMEOUT:\n" + _tail(out)
+    assert "Error in rule overslept" in out
+    state = _squeue_states(RUN_ID_RE.search(out).group(1))
+    assert state.get(m.group(1)) == "TIMEOUT", state
+    ctld = CTLD_LOG.read_text(errors="replace")
+    assert f"Time limit exhausted for JobId={m.group(1)}" in ctld
+    assert not (work / "overslept.txt").exists()
+    print(f"TIMEOUT detected, Snakemake failed {wall:.0f} s after its start")
 
 
 def yaml_load(path: Path):
