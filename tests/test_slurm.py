@@ -1,17 +1,23 @@
 """The SLURM profile, proven against a real single-node SLURM (Debian's slurm-wlm 22.05).
 
-Run as root (CI does): ``make test-slurm``, i.e.
-``bash tests/slurm/install.sh && .venv/bin/pytest -m slurm tests/test_slurm.py``.
+Run as root (CI does): ``make test`` (one pytest session with everything else) or ``make
+test-slurm``, i.e. ``bash tests/slurm/install.sh && .venv/bin/pytest -m slurm
+tests/test_slurm.py``.
 
 - ``tests/slurm/start.sh`` starts munged, slurmctld and ``slurmd -N localhost`` with no
   accounting database (so the profile's ``slurm-status-command: squeue`` is the one that
   works) and ``MinJobAge=3600``; ``tests/slurm/stop.sh`` stops them afterwards.
-- The smoke config runs through ``snakemake --profile profiles/slurm`` in one copy of the
-  repository and through ``snakemake --cores 2`` in another; every job must have gone
-  through sbatch (the plugin's "submitted with SLURM jobid N" lines, the same ids
-  COMPLETED in ``squeue --states=all`` and ``_slurm_rpc_submit_batch_job: JobId=N`` in
-  the slurmctld log), and the outputs of the two runs must be equal.
-- A rule that sleeps past a 1-minute limit must fail with SLURM's reason (TIMEOUT).
+- Every rule of the smoke workflow runs through ``snakemake --profile profiles/slurm`` in
+  a copy of the repository (one case of each study, and every job that reads all cases;
+  the other cases' files come from the session's ``--cores 2`` smoke run,
+  conftest.smoke_run); every job must have gone through sbatch (the plugin's "submitted
+  with SLURM jobid N" lines, the same ids COMPLETED in ``squeue --states=all`` and
+  ``_slurm_rpc_submit_batch_job: JobId=N`` in the slurmctld log), and what it made must
+  equal the local run's files.
+- LAMMPS runs on 1 and 2 MPI ranks inside SLURM jobs.
+- A rule that sleeps past a 1-minute limit must fail with SLURM's reason (TIMEOUT); a
+  ``granflow simulate`` killed at its limit and retried resumes from its restart file.
+  The two time limits run side by side (the sleeping job needs none of the CPU).
 
 Nothing here is skipped: when SLURM cannot run, the fixture fails with the daemons' logs.
 """
@@ -212,8 +218,11 @@ def _log_offset() -> int:
     return CTLD_LOG.stat().st_size if CTLD_LOG.exists() else 0
 
 
-def _compare_runs(a: Path, b: Path) -> list[str]:
+def _compare_runs(a: Path, b: Path, cases: set[str] | None = None) -> list[str]:
     """Assert the smoke outputs of two runs are equal; return the compared paths.
+
+    cases: the case folders to compare (`<study>/<case>` below results/runs; all of a's
+    when None), and always the datasets.
 
     Exactly (bytes): case.yaml, in.lmp -- rendered from config, no clock in them.
     Exactly (values): thermo.parquet, particles.parquet, contacts.parquet, profiles.nc,
@@ -233,6 +242,8 @@ def _compare_runs(a: Path, b: Path) -> list[str]:
             continue
         rel = fa.relative_to(a)
         fb = b / rel
+        if cases is not None and "/".join(fa.relative_to(runs_a).parts[:2]) not in cases:
+            continue
         if fa.name in {"case.yaml", "in.lmp"}:
             assert fb.is_file(), f"{rel} missing in the local run"
             assert fa.read_bytes() == fb.read_bytes(), f"{rel} differs"
@@ -247,25 +258,72 @@ def _compare_runs(a: Path, b: Path) -> list[str]:
         else:
             continue
         compared.append(str(rel))
-    for rel in ["results/dataset/dataset.nc"]:
-        if (a / rel).exists():
-            with xr.open_dataset(a / rel) as da, xr.open_dataset(b / rel) as db:
-                # dem_wall_s is each case's measured LAMMPS wall time: a timing, not a result
-                assert (da["dem_wall_s"] > 0).all() and (db["dem_wall_s"] > 0).all()
-                xr.testing.assert_equal(da.drop_vars("dem_wall_s"), db.drop_vars("dem_wall_s"))
-            compared.append(rel)
+    for rel in ["results/dataset/dataset.nc", "results/dataset/dataset_fine.nc"]:
+        assert (a / rel).is_file() and (b / rel).is_file(), f"{rel} missing"
+        with xr.open_dataset(a / rel) as da, xr.open_dataset(b / rel) as db:
+            # dem_wall_s is each case's measured LAMMPS wall time: a timing, not a result
+            assert (da["dem_wall_s"] > 0).all() and (db["dem_wall_s"] > 0).all()
+            xr.testing.assert_equal(da.drop_vars("dem_wall_s"), db.drop_vars("dem_wall_s"))
+        compared.append(rel)
     assert any(p.endswith("in.lmp") for p in compared), compared
     return compared
 
 
+def _one_case_per_study(runs: Path) -> set[str]:
+    """The first case (in name order) of every study below a results/runs folder."""
+    first = {}
+    for case_yaml in sorted(runs.glob("*/*/case.yaml")):
+        study, case = case_yaml.parent.relative_to(runs).parts
+        first.setdefault(study, f"{study}/{case}")
+    return set(first.values())
+
+
+def _seed_results(local: Path, dest: Path, rerun: set[str]) -> None:
+    """Copy the local run's per-case files (run folder, benchmark files; mtimes kept) of
+    every case not in rerun into dest/results. Nothing else is copied: the rerun cases,
+    the dataset, the model, the reports and the page are left for the run to make."""
+    res = local / "results"
+    for f in sorted(res.rglob("*")):
+        rel = f.relative_to(res).parts
+        if not f.is_file():
+            continue
+        if rel[0] == "runs" and len(rel) >= 4:  # runs/<study>/<case>/...
+            case = "/".join(rel[1:3])
+        elif rel[0] == "benchmarks" and len(rel) == 4:  # benchmarks/<rule>/<study>/<case>.tsv
+            case = f"{rel[2]}/{Path(rel[3]).stem}"
+        else:
+            continue
+        if case not in rerun:
+            (dest / "results" / Path(*rel)).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(f, dest / "results" / Path(*rel))
+
+
+def _rules_run(out: str) -> list[str]:
+    """The rules of every job a Snakemake log says finished (group members included)."""
+    return sorted(re.findall(r"Finished jobid: \d+ \(Rule: (\w+)\)", out))
+
+
 def test_smoke_through_slurm_equals_local_run(slurm, smoke_run, tmp_path):
-    """`snakemake --profile profiles/slurm` runs the smoke sweep via sbatch, same outputs
-    as the `--cores 2` run of the same working tree (conftest.smoke_run: the session's one
-    local smoke run, shared with test_workflow and the others when they run in the same
-    pytest session, as `make test` does)."""
+    """`snakemake --profile profiles/slurm` runs every rule of the smoke workflow via sbatch,
+    with the outputs of the `--cores 2` run of the same working tree (conftest.smoke_run:
+    the session's one local smoke run, which `make test` shares with test_workflow and the
+    others).
+
+    Through SLURM go one case of every study (every flow: simulate, parse and
+    coarse-graining, the fine grid, the run-history plot) and every job that reads all
+    cases (both datasets, the checks, training, prediction, the page); the other cases'
+    files are the local run's, copied with their times, so Snakemake has nothing to do for
+    them. The case files made through SLURM and both datasets must equal the local ones.
+    """
     assert (REPO / "Snakefile").is_file() and (REPO / SMOKE).is_file(), (
         f"the smoke workflow is not there yet: {REPO / 'Snakefile'}, {REPO / SMOKE}")
+    local_log = (smoke_run / SMOKE_LOG).read_text()
+    assert "Finished jobid" in local_log and not SUBMITTED_RE.search(local_log), (
+        _tail(local_log))
     via_slurm = _copy_repo(tmp_path / "slurm")
+    rerun = _one_case_per_study(smoke_run / "results" / "runs")
+    assert len(rerun) == len(yaml_load(REPO / SMOKE)["studies"]), rerun
+    _seed_results(smoke_run, via_slurm, rerun)
 
     offset = _log_offset()
     rc, out, wall = _run(
@@ -277,11 +335,14 @@ def test_smoke_through_slurm_equals_local_run(slurm, smoke_run, tmp_path):
     ids = _assert_went_through_sbatch(out, offset)
     print(f"smoke via SLURM: {len(ids)} sbatch jobs in {wall:.0f} s")
 
-    out_l = (smoke_run / SMOKE_LOG).read_text()
-    assert "Finished jobid" in out_l and not SUBMITTED_RE.search(out_l), _tail(out_l)
+    # every rule the local run ran, and each per-case rule once per rerun case only
+    ran, ran_local = _rules_run(out), _rules_run(local_log)
+    assert set(ran) == set(ran_local), (sorted(set(ran_local) - set(ran)), _tail(out))
+    assert ran.count("simulate") == len(rerun), (ran, rerun)
+    assert ran_local.count("simulate") > len(rerun), ran_local
 
-    compared = _compare_runs(via_slurm, smoke_run)
-    print(f"equal in both runs: {len(compared)} files")
+    compared = _compare_runs(via_slurm, smoke_run, cases=rerun)
+    print(f"equal in both runs: {len(compared)} files of {sorted(rerun)} and the datasets")
 
 
 def test_mpi_ranks_through_slurm(slurm, tmp_path):
