@@ -64,20 +64,21 @@ class _Background:
 
     def __init__(self, cmd: list[str], cwd: Path, log: Path):
         self.cmd, self.log = cmd, log
-        self.t0 = time.monotonic()
+        self.t0, self.t0_epoch = time.monotonic(), time.time()
         with open(log, "w") as fh:
             self.proc = subprocess.Popen(cmd, cwd=cwd, env=_env(), text=True,
                                          stdout=fh, stderr=subprocess.STDOUT)
 
     def wait(self, timeout: float) -> tuple[int, str, float]:
-        """Wait until `timeout` s after the start; return (exit code, output, wall seconds)."""
+        """Wait until `timeout` s after the start; return (exit code, output, wall seconds
+        from the start to the last line written, i.e. the exit, however late collected)."""
         try:
             rc = self.proc.wait(timeout=max(timeout - (time.monotonic() - self.t0), 1.0))
             tail = ""
         except subprocess.TimeoutExpired:
             self.stop()
             rc, tail = -999, f"\n[test_slurm] TIMEOUT after {timeout} s: {' '.join(self.cmd)}"
-        wall = time.monotonic() - self.t0
+        wall = min(time.monotonic() - self.t0, self.log.stat().st_mtime - self.t0_epoch)
         return rc, self.log.read_text(errors="replace") + tail, wall
 
     def stop(self) -> None:
