@@ -1,17 +1,23 @@
 """The SLURM profile, proven against a real single-node SLURM (Debian's slurm-wlm 22.05).
 
-Run as root (CI does): ``make test-slurm``, i.e.
-``bash tests/slurm/install.sh && .venv/bin/pytest -m slurm tests/test_slurm.py``.
+Run as root (CI does): ``make test`` (one pytest session with everything else) or ``make
+test-slurm``, i.e. ``bash tests/slurm/install.sh && .venv/bin/pytest -m slurm
+tests/test_slurm.py``.
 
 - ``tests/slurm/start.sh`` starts munged, slurmctld and ``slurmd -N localhost`` with no
   accounting database (so the profile's ``slurm-status-command: squeue`` is the one that
   works) and ``MinJobAge=3600``; ``tests/slurm/stop.sh`` stops them afterwards.
-- The smoke config runs through ``snakemake --profile profiles/slurm`` in one copy of the
-  repository and through ``snakemake --cores 2`` in another; every job must have gone
-  through sbatch (the plugin's "submitted with SLURM jobid N" lines, the same ids
-  COMPLETED in ``squeue --states=all`` and ``_slurm_rpc_submit_batch_job: JobId=N`` in
-  the slurmctld log), and the outputs of the two runs must be equal.
-- A rule that sleeps past a 1-minute limit must fail with SLURM's reason (TIMEOUT).
+- Every rule of the smoke workflow runs through ``snakemake --profile profiles/slurm`` in
+  a copy of the repository (one case of each study, and every job that reads all cases;
+  the other cases' files come from the session's ``--cores 2`` smoke run,
+  conftest.smoke_run); every job must have gone through sbatch (the plugin's "submitted
+  with SLURM jobid N" lines, the same ids COMPLETED in ``squeue --states=all`` and
+  ``_slurm_rpc_submit_batch_job: JobId=N`` in the slurmctld log), and what it made must
+  equal the local run's files.
+- LAMMPS runs on 1 and 2 MPI ranks inside SLURM jobs.
+- A rule that sleeps past a 1-minute limit must fail with SLURM's reason (TIMEOUT); a
+  ``granflow simulate`` killed at its limit and retried resumes from its restart file.
+  The two time limits run side by side (the sleeping job needs none of the CPU).
 
 Nothing here is skipped: when SLURM cannot run, the fixture fails with the daemons' logs.
 """
@@ -37,6 +43,7 @@ SNAKEMAKE = Path(sys.executable).parent / "snakemake"
 SLURM_DIR = Path(os.environ.get("GRANFLOW_SLURM_DIR", "/tmp/granflow-slurm"))
 CTLD_LOG = SLURM_DIR / "log" / "slurmctld.log"
 SMOKE = "config/smoke.yaml"
+SMOKE_LOG = "snakemake.log"  # conftest.smoke_run's output, in its work folder
 # How long the smoke run may take through SLURM (status polling adds ~10-30 s per level).
 SMOKE_TIMEOUT_S = int(os.environ.get("GRANFLOW_SLURM_SMOKE_TIMEOUT_S", "1800"))
 
@@ -52,20 +59,42 @@ def _env() -> dict[str, str]:
     return env
 
 
+class _Background:
+    """A command running in the background; its output goes to a log file (no pipe to fill)."""
+
+    def __init__(self, cmd: list[str], cwd: Path, log: Path):
+        self.cmd, self.log = cmd, log
+        self.t0, self.t0_epoch = time.monotonic(), time.time()
+        with open(log, "w") as fh:
+            self.proc = subprocess.Popen(cmd, cwd=cwd, env=_env(), text=True,
+                                         stdout=fh, stderr=subprocess.STDOUT)
+
+    def wait(self, timeout: float) -> tuple[int, str, float]:
+        """Wait until `timeout` s after the start; return (exit code, output, wall seconds
+        from the start to the last line written, i.e. the exit, however late collected)."""
+        try:
+            rc = self.proc.wait(timeout=max(timeout - (time.monotonic() - self.t0), 1.0))
+            tail = ""
+        except subprocess.TimeoutExpired:
+            self.stop()
+            rc, tail = -999, f"\n[test_slurm] TIMEOUT after {timeout} s: {' '.join(self.cmd)}"
+        wall = min(time.monotonic() - self.t0, self.log.stat().st_mtime - self.t0_epoch)
+        return rc, self.log.read_text(errors="replace") + tail, wall
+
+    def stop(self) -> None:
+        """SIGTERM (Snakemake cancels its SLURM jobs with scancel), then SIGKILL after 30 s."""
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+
+
 def _run(cmd: list[str], cwd: Path, timeout: float, log: Path) -> tuple[int, str, float]:
     """Run cmd in cwd; return (exit code, stdout+stderr, wall seconds); keep a log file."""
-    t0 = time.monotonic()
-    try:
-        proc = subprocess.run(cmd, cwd=cwd, env=_env(), text=True, timeout=timeout,
-                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
-        rc, out = proc.returncode, proc.stdout
-    except subprocess.TimeoutExpired as exc:
-        out = exc.stdout if isinstance(exc.stdout, str) else (exc.stdout or b"").decode()
-        rc = -999
-        out += f"\n[test_slurm] TIMEOUT after {timeout} s: {' '.join(cmd)}"
-    wall = time.monotonic() - t0
-    log.write_text(out)
-    return rc, out, wall
+    return _Background(cmd, cwd, log).wait(timeout)
 
 
 def _copy_repo(dest: Path) -> Path:
@@ -93,6 +122,15 @@ def _squeue_states(run_id: str) -> dict[str, str]:
     return dict(line.split("|", 1) for line in out.split())
 
 
+def _slurm_selected(markexpr: str) -> bool:
+    """Whether the -m expression itself selects a test marked only `slurm`: `-m slurm` and
+    `-m "slurm or not slurm"` do; no -m, `-m "not slurm"` and `-m workflow` do not."""
+    from _pytest.mark.expression import Expression
+
+    return bool(markexpr) and Expression.compile(markexpr).evaluate(
+        lambda name, **kwargs: name == "slurm")
+
+
 @pytest.fixture(scope="module")
 def slurm(request):
     """A running single-node SLURM; stopped at the end of the module.
@@ -102,10 +140,9 @@ def slurm(request):
     lock on ``$GRANFLOW_SLURM_DIR.lock`` keeps a second pytest on the same machine from
     stopping the daemons under the first one's jobs.
     """
-    markexpr = request.config.getoption("markexpr", "") or ""
-    if "slurm" not in markexpr or re.search(r"not\s+slurm", markexpr):
-        pytest.skip("starts real SLURM daemons (root): selected only by `-m slurm`, "
-                    "i.e. `make test-slurm`, which `make test` runs")
+    if not _slurm_selected(request.config.getoption("markexpr", "") or ""):
+        pytest.skip("starts real SLURM daemons (root): selected only by a -m expression "
+                    "that selects `slurm`, as `make test` and `make test-slurm` pass")
     if os.geteuid() != 0:
         pytest.fail("the SLURM tests start munged/slurmctld/slurmd and write "
                     "/etc/slurm/slurm.conf: run them as root (CI does), e.g. "
@@ -182,8 +219,11 @@ def _log_offset() -> int:
     return CTLD_LOG.stat().st_size if CTLD_LOG.exists() else 0
 
 
-def _compare_runs(a: Path, b: Path) -> list[str]:
+def _compare_runs(a: Path, b: Path, cases: set[str] | None = None) -> list[str]:
     """Assert the smoke outputs of two runs are equal; return the compared paths.
+
+    cases: the case folders to compare (`<study>/<case>` below results/runs; all of a's
+    when None), and always the datasets.
 
     Exactly (bytes): case.yaml, in.lmp -- rendered from config, no clock in them.
     Exactly (values): thermo.parquet, particles.parquet, contacts.parquet, profiles.nc,
@@ -203,6 +243,8 @@ def _compare_runs(a: Path, b: Path) -> list[str]:
             continue
         rel = fa.relative_to(a)
         fb = b / rel
+        if cases is not None and "/".join(fa.relative_to(runs_a).parts[:2]) not in cases:
+            continue
         if fa.name in {"case.yaml", "in.lmp"}:
             assert fb.is_file(), f"{rel} missing in the local run"
             assert fa.read_bytes() == fb.read_bytes(), f"{rel} differs"
@@ -217,23 +259,72 @@ def _compare_runs(a: Path, b: Path) -> list[str]:
         else:
             continue
         compared.append(str(rel))
-    for rel in ["results/dataset/dataset.nc"]:
-        if (a / rel).exists():
-            with xr.open_dataset(a / rel) as da, xr.open_dataset(b / rel) as db:
-                # dem_wall_s is each case's measured LAMMPS wall time: a timing, not a result
-                assert (da["dem_wall_s"] > 0).all() and (db["dem_wall_s"] > 0).all()
-                xr.testing.assert_equal(da.drop_vars("dem_wall_s"), db.drop_vars("dem_wall_s"))
-            compared.append(rel)
+    for rel in ["results/dataset/dataset.nc", "results/dataset/dataset_fine.nc"]:
+        assert (a / rel).is_file() and (b / rel).is_file(), f"{rel} missing"
+        with xr.open_dataset(a / rel) as da, xr.open_dataset(b / rel) as db:
+            # dem_wall_s is each case's measured LAMMPS wall time: a timing, not a result
+            assert (da["dem_wall_s"] > 0).all() and (db["dem_wall_s"] > 0).all()
+            xr.testing.assert_equal(da.drop_vars("dem_wall_s"), db.drop_vars("dem_wall_s"))
+        compared.append(rel)
     assert any(p.endswith("in.lmp") for p in compared), compared
     return compared
 
 
-def test_smoke_through_slurm_equals_local_run(slurm, tmp_path):
-    """`snakemake --profile profiles/slurm` runs the smoke sweep via sbatch, same outputs."""
+def _one_case_per_study(runs: Path) -> set[str]:
+    """The first case (in name order) of every study below a results/runs folder."""
+    first = {}
+    for case_yaml in sorted(runs.glob("*/*/case.yaml")):
+        study, case = case_yaml.parent.relative_to(runs).parts
+        first.setdefault(study, f"{study}/{case}")
+    return set(first.values())
+
+
+def _seed_results(local: Path, dest: Path, rerun: set[str]) -> None:
+    """Copy the local run's per-case files (run folder, benchmark files; mtimes kept) of
+    every case not in rerun into dest/results. Nothing else is copied: the rerun cases,
+    the dataset, the model, the reports and the page are left for the run to make."""
+    res = local / "results"
+    for f in sorted(res.rglob("*")):
+        rel = f.relative_to(res).parts
+        if not f.is_file():
+            continue
+        if rel[0] == "runs" and len(rel) >= 4:  # runs/<study>/<case>/...
+            case = "/".join(rel[1:3])
+        elif rel[0] == "benchmarks" and len(rel) == 4:  # benchmarks/<rule>/<study>/<case>.tsv
+            case = f"{rel[2]}/{Path(rel[3]).stem}"
+        else:
+            continue
+        if case not in rerun:
+            (dest / "results" / Path(*rel)).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(f, dest / "results" / Path(*rel))
+
+
+def _rules_run(out: str) -> list[str]:
+    """The rules of every job a Snakemake log says finished (group members included)."""
+    return sorted(re.findall(r"Finished jobid: \d+ \(Rule: (\w+)\)", out))
+
+
+def test_smoke_through_slurm_equals_local_run(slurm, smoke_run, tmp_path):
+    """`snakemake --profile profiles/slurm` runs every rule of the smoke workflow via sbatch,
+    with the outputs of the `--cores 2` run of the same working tree (conftest.smoke_run:
+    the session's one local smoke run, which `make test` shares with test_workflow and the
+    others).
+
+    Through SLURM go one case of every study (every flow: simulate, parse and
+    coarse-graining, the fine grid, the run-history plot) and every job that reads all
+    cases (both datasets, the checks, training, prediction, the page); the other cases'
+    files are the local run's, copied with their times, so Snakemake has nothing to do for
+    them. The case files made through SLURM and both datasets must equal the local ones.
+    """
     assert (REPO / "Snakefile").is_file() and (REPO / SMOKE).is_file(), (
         f"the smoke workflow is not there yet: {REPO / 'Snakefile'}, {REPO / SMOKE}")
+    local_log = (smoke_run / SMOKE_LOG).read_text()
+    assert "Finished jobid" in local_log and not SUBMITTED_RE.search(local_log), (
+        _tail(local_log))
     via_slurm = _copy_repo(tmp_path / "slurm")
-    local = _copy_repo(tmp_path / "local")
+    rerun = _one_case_per_study(smoke_run / "results" / "runs")
+    assert len(rerun) == len(yaml_load(REPO / SMOKE)["studies"]), rerun
+    _seed_results(smoke_run, via_slurm, rerun)
 
     offset = _log_offset()
     rc, out, wall = _run(
@@ -245,35 +336,14 @@ def test_smoke_through_slurm_equals_local_run(slurm, tmp_path):
     ids = _assert_went_through_sbatch(out, offset)
     print(f"smoke via SLURM: {len(ids)} sbatch jobs in {wall:.0f} s")
 
-    rc, out_l, wall_l = _run(
-        [str(SNAKEMAKE), "--cores", "2", "--configfile", SMOKE],
-        cwd=local, timeout=SMOKE_TIMEOUT_S, log=tmp_path / "local.log")
-    assert rc == 0, f"smoke with --cores 2 failed (exit {rc}):\n{_tail(out_l)}"
-    assert not SUBMITTED_RE.search(out_l)
-    print(f"smoke local: {wall_l:.0f} s")
+    # every rule the local run ran, and each per-case rule once per rerun case only
+    ran, ran_local = _rules_run(out), _rules_run(local_log)
+    assert set(ran) == set(ran_local), (sorted(set(ran_local) - set(ran)), _tail(out))
+    assert ran.count("simulate") == len(rerun), (ran, rerun)
+    assert ran_local.count("simulate") > len(rerun), ran_local
 
-    compared = _compare_runs(via_slurm, local)
-    print(f"equal in both runs: {len(compared)} files")
-
-
-def test_slurm_time_limit_fails_rule(slurm, tmp_path):
-    """A job SLURM kills for its time limit fails the rule, with TIMEOUT in the message."""
-    t0 = time.monotonic()
-    rc, out, wall = _run(
-        [str(SNAKEMAKE), "-s", str(SLURM_SCRIPTS / "timeout" / "Snakefile"),
-         "--profile", str(REPO / "profiles" / "slurm"),
-         "--slurm-init-seconds-before-status-checks", "5"],
-        cwd=tmp_path, timeout=400, log=tmp_path / "timeout.log")
-    assert rc not in (0, -999), f"exit {rc} after {wall:.0f} s:\n{_tail(out)}"
-    m = re.search(r"SLURM-job '(\d+)' failed, SLURM status is: 'TIMEOUT'", out)
-    assert m, "Snakemake's error does not carry SLURM's TIMEOUT:\n" + _tail(out)
-    assert "Error in rule overslept" in out
-    state = _squeue_states(RUN_ID_RE.search(out).group(1))
-    assert state.get(m.group(1)) == "TIMEOUT", state
-    ctld = CTLD_LOG.read_text(errors="replace")
-    assert f"Time limit exhausted for JobId={m.group(1)}" in ctld
-    assert not (tmp_path / "overslept.txt").exists()
-    print(f"TIMEOUT detected, Snakemake failed after {time.monotonic() - t0:.0f} s")
+    compared = _compare_runs(via_slurm, smoke_run, cases=rerun)
+    print(f"equal in both runs: {len(compared)} files of {sorted(rerun)} and the datasets")
 
 
 def test_mpi_ranks_through_slurm(slurm, tmp_path):
@@ -297,10 +367,11 @@ def test_mpi_ranks_through_slurm(slurm, tmp_path):
     print(f"MPI through SLURM: {wall:.0f} s")
 
 
-def test_time_limit_then_retry_resumes(slurm, tmp_path):
+def test_time_limit_then_retry_resumes(slurm, timeout_workflow, tmp_path):
     """A `granflow simulate` killed by SLURM at its time limit (1 min) is retried
     (--retries 1) and the retry continues from the newest restart file, not step 0:
-    at most one restart interval is computed twice, and the dump has every snapshot."""
+    at most one restart interval is computed twice, and the dump has every snapshot.
+    (timeout_workflow: the time-limit test's job sleeps out its minute beside this one.)"""
     sys.path.insert(0, str(REPO / "tests"))
     from conftest import tiny_config
     from granflow.render import restart_every
@@ -338,6 +409,42 @@ def test_time_limit_then_retry_resumes(slurm, tmp_path):
     assert not (tmp_path / "case" / "checkpoint").exists()
     print(f"killed at step {first['last_step']} (TIMEOUT), resumed at {second['start_step']} "
           f"of {run['steps']}, interval {every}; {time.monotonic() - t0:.0f} s in all")
+
+
+@pytest.fixture(scope="module")
+def timeout_workflow(slurm, tmp_path_factory):
+    """tests/slurm/timeout through the profile, started in the background.
+
+    Its one job sleeps on one of the node's two CPUs until SLURM kills it at its 1-minute
+    limit. test_time_limit_then_retry_resumes asks for this fixture, so that minute passes
+    beside its own first attempt (a serial lmp on the other CPU) instead of after it;
+    test_slurm_time_limit_fails_rule then collects the result. Stopped (scancel through
+    Snakemake) at the end of the module if no test collected it.
+    """
+    work = tmp_path_factory.mktemp("timeout")
+    job = _Background(
+        [str(SNAKEMAKE), "-s", str(SLURM_SCRIPTS / "timeout" / "Snakefile"),
+         "--profile", str(REPO / "profiles" / "slurm"),
+         "--slurm-init-seconds-before-status-checks", "5"],
+        cwd=work, log=work / "timeout.log")
+    yield work, job
+    job.stop()
+
+
+def test_slurm_time_limit_fails_rule(timeout_workflow):
+    """A job SLURM kills for its time limit fails the rule, with TIMEOUT in the message."""
+    work, job = timeout_workflow
+    rc, out, wall = job.wait(timeout=400)
+    assert rc not in (0, -999), f"exit {rc} after {wall:.0f} s:\n{_tail(out)}"
+    m = re.search(r"SLURM-job '(\d+)' failed, SLURM status is: 'TIMEOUT'", out)
+    assert m, "Snakemake's error does not carry SLURM's TIMEOUT:\n" + _tail(out)
+    assert "Error in rule overslept" in out
+    state = _squeue_states(RUN_ID_RE.search(out).group(1))
+    assert state.get(m.group(1)) == "TIMEOUT", state
+    ctld = CTLD_LOG.read_text(errors="replace")
+    assert f"Time limit exhausted for JobId={m.group(1)}" in ctld
+    assert not (work / "overslept.txt").exists()
+    print(f"TIMEOUT detected, Snakemake failed {wall:.0f} s after its start")
 
 
 def yaml_load(path: Path):
