@@ -629,3 +629,17 @@ def test_simulate_killed_mid_run_leaves_no_run_record(tmp_path, lmp_available):
             proc.wait()
     assert not (folder / "run.yaml").exists() and not (folder / "thermo.parquet").exists()
     assert not [p.name for p in folder.iterdir() if ".tmp" in p.name]
+
+
+def test_closed_pipe_is_not_a_traceback():
+    """`granflow cases FILE | head -1` once head has gone: exit 1, no traceback."""
+    read_end, write_end = os.pipe()
+    os.close(read_end)                      # the reader is gone before the first write
+    try:
+        res = subprocess.run([str(ROOT / ".venv" / "bin" / "granflow"), "cases",
+                              str(ROOT / "config" / "study.yaml")], stdout=write_end,
+                             stderr=subprocess.PIPE, cwd=ROOT, env=ENV, text=True, timeout=120)
+    finally:
+        os.close(write_end)
+    assert res.returncode == 1, res.stderr
+    assert "Traceback" not in res.stderr and "BrokenPipe" not in res.stderr, res.stderr

@@ -6,6 +6,7 @@ Every subcommand lives in its own module as `main(argv: list[str]) -> int`.
 from __future__ import annotations
 
 import importlib
+import os
 import sys
 
 from granflow.errors import EXIT_BAD_INPUT, GranflowError
@@ -52,6 +53,11 @@ def main(argv: list[str] | None = None) -> int:
         # a stage's own error that its main() let through: one line, no traceback
         print(f"granflow {name}: {exc}", file=sys.stderr)
         return exc.exit_code
+    except BrokenPipeError:
+        # the reader of stdout went away (`granflow cases ... | head`): stop quietly, and
+        # point stdout at /dev/null so the interpreter's final flush cannot fail again
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 1
 
 
 def version() -> str:
