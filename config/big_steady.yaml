@@ -1,8 +1,10 @@
 # issue 14.3: a 119,380-grain couette (80 x 80 d, 14 d deep) on 2 MPI ranks to a steady
-# state (the default couette's phases: 0.04 + 0.5 + 0.5 s, 50 snapshots), against the
-# default 10 x 8 d box with 6 seeds: the big box's profiles must agree with the small
-# boxes' mean within their between-seed noise (docs/scaling.md, "A big case to a steady
-# state"). ~33 min wall on 2 cores for the big case (9.8e9 atom-steps), 1 min for the small.
+# state, against the default 10 x 8 d box (6 seeds) and a 20 x 16 d box (3 seeds), all with
+# the same protocol (0.04 + 1.0 + 1.0 s, 100 snapshots): the big box's profiles against the
+# smaller boxes' mean within their between-seed noise (docs/scaling.md, "A big case to a
+# steady state"). Session 5 ran 0.5 + 0.5 s: the big case was "too short to tell" and its
+# mu 10 % below the small box's; the 20 x 16 d box tells a lateral finite-size effect from
+# a bed still compacting. 48 min wall on 2 cores (the big case: 1.9e10 atom-steps, 42 min of lmp).
 #   snakemake --cores 2 --configfile config/big_steady.yaml --until coarse_grain
 #   snakemake --profile profiles/slurm --configfile config/big_steady.yaml --until coarse_grain
 results: results/big_steady
@@ -12,14 +14,18 @@ defaults:
   steps_per_collision: 10
   h_d: 14
   t_prepare: 0.04
-  t_steady: 0.5
-  t_sample: 0.5
-  n_snapshots: 50
+  t_steady: 1.0
+  t_sample: 1.0
+  n_snapshots: 100
 
 studies:
   - name: big
     flow: couette
     base: {P: 200, V: 0.1, ranks: 2, lx_d: 80, ly_d: 80}
+  - name: medium
+    flow: couette
+    base: {P: 200, V: 0.1, lx_d: 20, ly_d: 16}
+    seeds: [1, 2, 3]
   - name: small
     flow: couette
     base: {P: 200, V: 0.1, lx_d: 10, ly_d: 8}
@@ -28,3 +34,4 @@ studies:
 coarse_grain: {kernel: gaussian, width_d: 1.0, stress: virial, weighting: point, n_blocks: 5}
 
 resolution_study: false
+max_atom_steps: 2.5e+10          # the big case: 1.9e10 atom-steps
