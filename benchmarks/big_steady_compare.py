@@ -1,11 +1,14 @@
-"""Compare the big box of config/big_steady.yaml with the smaller boxes (issue 14.3).
+"""Compare runs of one parameter point in boxes of different lateral size (issue 14.3).
 
 Usage:
-    .venv/bin/python benchmarks/big_steady_compare.py results/big_steady [--md FILE]
+    .venv/bin/python benchmarks/big_steady_compare.py results/big_steady [--md FILE] [--figure PNG]
+    .venv/bin/python benchmarks/big_steady_compare.py results/lateral
 
-Each study of the results folder (big, medium, small) is a group of runs of the same
-parameter point in boxes of different lateral size. For each pair (group A against a
-reference group R with several seeds) it prints, per variable, over the bulk of the bed:
+Each study of the results folder is a group of seeds. Studies whose runs differ only in
+lx_d, ly_d and ranks are one point in different boxes (config/big_steady.yaml: big,
+medium, small; config/lateral.yaml: <flow>_<box>). For each pair of them, the larger box A
+against a smaller reference box R with at least 2 seeds, it prints, per variable, over the
+bulk of the bed:
 
 * the bulk means of A and R (R's with its between-seed standard deviation);
 * ``rms z``: the RMS over the bulk grid points of (A - mean R) / noise, where
@@ -42,6 +45,16 @@ def _load(runs: Path) -> dict[str, list[xr.Dataset]]:
         ds.attrs["steady_verdict"] = run.get("steady", {}).get("verdict", "?")
         groups.setdefault(nc.parent.parent.name, []).append(ds)
     return groups
+
+
+BOX_KEYS = ("parameters_lx_d", "parameters_ly_d", "parameters_ranks", "parameters_seed")
+
+
+def _point(ds: xr.Dataset) -> tuple:
+    """What makes runs one parameter point: the flow and every parameter but box and seed."""
+    return (ds.attrs["flow"],) + tuple(sorted(
+        (k, str(v)) for k, v in ds.attrs.items()
+        if k.startswith("parameters_") and k not in BOX_KEYS))
 
 
 def _area(ds: xr.Dataset) -> float:
@@ -90,6 +103,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("results", type=Path)
     ap.add_argument("--md", type=Path, help="also write the tables to this markdown file")
+    ap.add_argument("--figure", type=Path, help="also draw each box's mean profiles (PNG)")
     args = ap.parse_args(argv)
     groups = _load(args.results / "runs")
     if not groups:
@@ -100,8 +114,10 @@ def main(argv: list[str] | None = None) -> int:
         verdicts = ", ".join(_steady(r) for r in runs)
         lines.append(f"- {name}: {len(runs)} run(s), {runs[0].attrs['parameters_lx_d']:g} x "
                      f"{runs[0].attrs['parameters_ly_d']:g} d; steady test: {verdicts}")
-    pairs = [(a, r) for a in ("big", "medium") for r in ("medium", "small")
-             if a != r and a in groups and r in groups and len(groups[r]) >= 2]
+    by_area = sorted(groups, key=lambda g: -_area(groups[g][0]))
+    pairs = [(a, r) for i, a in enumerate(by_area) for r in by_area[i + 1:]
+             if _point(groups[a][0]) == _point(groups[r][0]) and len(groups[r]) >= 2
+             and _area(groups[a][0]) > _area(groups[r][0])]
     for a, r in pairs:
         lines += ["", f"### {a} against {r} (mean of {len(groups[a])} against {len(groups[r])} seeds)",
                   "", f"| variable | {a} bulk | {r} bulk (sd of seeds) | rms z | mean z |",
@@ -113,7 +129,44 @@ def main(argv: list[str] | None = None) -> int:
     print(text)
     if args.md:
         args.md.write_text(text + "\n")
+    if args.figure:
+        _figure(groups, args.figure)
     return 0
+
+
+def _figure(groups: dict[str, list[xr.Dataset]], path: Path) -> None:
+    """mu, phi, T and vx against z/d for each box, one row per point: the seeds' mean,
+    +- their sd shaded."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = [("mu", "mu"), ("phi", "phi"), ("T", "T (m$^2$/s$^2$)"), ("vx", "vx (m/s)")]
+    points: dict[tuple, list[str]] = {}
+    for group, runs in groups.items():
+        points.setdefault(_point(runs[0]), []).append(group)
+    fig, axes = plt.subplots(len(points), len(names), figsize=(13, 3.6 * len(points)),
+                             squeeze=False)
+    for row, members in zip(axes, points.values()):
+        for group in sorted(members, key=lambda g: -_area(groups[g][0])):
+            runs = groups[group]
+            z = runs[0].z.values
+            d = float(runs[0].attrs["parameters_d"])
+            label = (f"{group}: {runs[0].attrs['parameters_lx_d']:g} x "
+                     f"{runs[0].attrs['parameters_ly_d']:g} d, {len(runs)} seed(s)")
+            for ax, (var, title) in zip(row, names):
+                v = np.array([_on(r, var, z) for r in runs])
+                m = v.mean(axis=0)
+                line, = ax.plot(m, z / d, label=label)
+                if len(runs) > 1:
+                    sd = v.std(axis=0, ddof=1)
+                    ax.fill_betweenx(z / d, m - sd, m + sd, color=line.get_color(), alpha=0.25)
+                ax.set_xlabel(title)
+        row[0].set_ylabel(f"z / d ({groups[members[0]][0].attrs['flow']})")
+        row[0].legend(fontsize=7, loc="upper left")
+    fig.suptitle("lateral box size: each box's mean profiles over its seeds (+- sd)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
 
 
 if __name__ == "__main__":
