@@ -1,10 +1,11 @@
 # issue 14.3: a 119,380-grain couette (80 x 80 d, 14 d deep) on 2 MPI ranks to a steady
-# state, against the default 10 x 8 d box (6 seeds) and a 20 x 16 d box (3 seeds), all with
+# state, against the default 10 x 8 d box (6 seeds), 20 x 16 d and 40 x 32 d (3 seeds each), all with
 # the same protocol (0.04 + 1.0 + 1.0 s, 100 snapshots): the big box's profiles against the
 # smaller boxes' mean within their between-seed noise (docs/scaling.md, "A big case to a
 # steady state"). Session 5 ran 0.5 + 0.5 s: the big case was "too short to tell" and its
 # mu 10 % below the small box's; the 20 x 16 d box tells a lateral finite-size effect from
-# a bed still compacting. 48 min wall on 2 cores (the big case: 1.9e10 atom-steps, 42 min of lmp).
+# a bed still compacting. 48 min wall on 2 cores (the big case: 1.9e10 atom-steps, 42 min of
+# lmp), and about 35 min more for the 40 x 32 d box.
 #   snakemake --cores 2 --configfile config/big_steady.yaml --until coarse_grain
 #   snakemake --profile profiles/slurm --configfile config/big_steady.yaml --until coarse_grain
 results: results/big_steady
@@ -22,6 +23,10 @@ studies:
   - name: big
     flow: couette
     base: {P: 200, V: 0.1, ranks: 2, lx_d: 80, ly_d: 80}
+  - name: large             # session 6: is 40 x 32 d converged to the 80 x 80 d bed?
+    flow: couette
+    base: {P: 200, V: 0.1, lx_d: 40, ly_d: 32}
+    seeds: [1, 2, 3]
   - name: medium
     flow: couette
     base: {P: 200, V: 0.1, lx_d: 20, ly_d: 16}

@@ -1,9 +1,10 @@
 # Lateral box size per flow (session 6): config/big_steady.yaml found the default 10 x 8 d
 # couette box's bulk mu 12 % above an 80 x 80 d bed's at I ~ 0.02. This asks the same of
-# the other plate flows and of a faster couette point: each point in its default box and
-# in a box twice as long and wide, 3 seeds each, with the default sweep's protocol.
+# the other flows and of a faster couette point: each point in its default box and in a
+# box twice as long and wide, 3 seeds each, with the default (chute: the study's) protocol.
 # Compare with benchmarks/big_steady_compare.py results/lateral (it pairs the studies that
-# differ only in lx_d, ly_d). ~20 min wall on 2 cores (6.2e9 atom-steps).
+# differ only in lx_d, ly_d). ~1 h wall on 2 cores (1.5e10 atom-steps, 2.1e10 at most with the
+# chutes' steady control).
 #   snakemake --cores 2 --configfile config/lateral.yaml --until coarse_grain
 #   snakemake --profile profiles/slurm --configfile config/lateral.yaml --until coarse_grain
 results: results/lateral
@@ -34,6 +35,16 @@ studies:
     flow: bidisperse_shear
     base: {P: 100, V: 0.2, size_ratio: 1.5, fraction_large: 0.5, h_d: 14, kappa: 10000,
            t_prepare: 0.06, t_steady: 0.5, t_sample: 0.25, lx_d: 28, ly_d: 24}
+    seeds: [1, 2, 3]
+  - name: chute_10x8           # the study's h_d 20 chute at 24 degrees (2 of 3 seeds steady there)
+    flow: chute
+    base: {polydispersity: 0.2, t_prepare: 0.05, t_steady: 1.5, t_steady_max: 3.0, t_sample: 1.0,
+           h_d: 20, theta: 24, lx_d: 10, ly_d: 8}
+    seeds: [1, 2, 3]
+  - name: chute_20x16
+    flow: chute
+    base: {polydispersity: 0.2, t_prepare: 0.05, t_steady: 1.5, t_steady_max: 3.0, t_sample: 1.0,
+           h_d: 20, theta: 24, lx_d: 20, ly_d: 16}
     seeds: [1, 2, 3]
 
 coarse_grain: {kernel: gaussian, width_d: 1.0, stress: virial, weighting: point, n_blocks: 5}
