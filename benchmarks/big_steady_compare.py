@@ -12,9 +12,9 @@ bulk of the bed:
 
 * the bulk means of A and R (R's with its between-seed standard deviation);
 * ``rms z``: the RMS over the bulk grid points of (A - mean R) / noise, where
-  noise = sd_R(z) * sqrt(1/n_R + a_R / a_A) is the between-seed spread of R at that height,
-  scaled for the mean of n_R seeds and for A's own noise (a box of area a_A fluctuates as
-  a_R / a_A times the variance of R's box; one seed of A). A value near 1 means agreement
+  noise = sd_R(z) * sqrt(1/n_R + (a_R / a_A) / n_A) is the between-seed spread of R at that
+  height, scaled for the mean of n_R seeds and for the mean of A's n_A seeds (a box of area
+  a_A fluctuates with a_R / a_A times the variance of R's box). A value near 1 means agreement
   within noise; the grid points are correlated over about a kernel width, so a handful of
   independent values stand behind each rms;
 * ``mean z``: the same for the bulk-averaged profile (one number per run, the sharper test

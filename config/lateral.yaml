@@ -3,14 +3,14 @@
 # the other flows and of a faster couette point: each point in its default box and in a
 # box twice as long and wide, 3 seeds each, with the default (chute: the study's) protocol.
 # Compare with benchmarks/big_steady_compare.py results/lateral (it pairs the studies that
-# differ only in lx_d, ly_d). ~1 h wall on 2 cores (1.5e10 atom-steps, 2.1e10 at most with the
-# chutes' steady control).
+# differ only in lx_d, ly_d). 40 min wall on 2 cores through the SLURM profile (1.88e10
+# atom-steps with the chutes' steady control; session 6).
 #   snakemake --cores 2 --configfile config/lateral.yaml --until coarse_grain
 #   snakemake --profile profiles/slurm --configfile config/lateral.yaml --until coarse_grain
 results: results/lateral
 
 studies:
-  - name: couette_10x8      # the default sweep's couette V = 0.4 (the fast end, I ~ 0.1)
+  - name: couette_10x8      # the default sweep's couette V = 0.4 (the fast end, I ~ 0.06)
     flow: couette
     base: {P: 200, V: 0.4, h_d: 14, t_prepare: 0.04, t_steady: 0.5, t_sample: 0.5, lx_d: 10, ly_d: 8}
     seeds: [1, 2, 3]

@@ -5,6 +5,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 import xarray as xr
 import yaml
@@ -105,3 +106,17 @@ def test_checks_report_only_the_cases_they_are_given(smoke, tmp_path):
     assert checks.main([str(runs), "-o", str(tmp_path / "mine.csv"), "--cases", *map(str, cases)]) == 0
     assert len(pd.read_csv(tmp_path / "all.csv")) == len(cases) + 1
     assert len(pd.read_csv(tmp_path / "mine.csv")) == len(cases)
+
+
+def test_chute_starts_down_slope_on_bagnold_profile(smoke):
+    """After prepare, a chute's grains are set on v = v_s (1 - s^1.5) over the bed as it is
+    then (s: depth over the current thickness, in [0, 1]): the mean flowing vx is v_s times
+    the mean of 1 - s^1.5: 0.6 for grains spread evenly in depth, as the smoke chutes' lattice
+    still is after its 0.02 s of prepare (measured 0.58). With the nominal height h in place
+    of the current thickness, a bed still settling from its lattice, up to 2.6 h tall,
+    started with its lower part thrown up-slope (smoke: 0.29; a study chute: mean vx < 0)."""
+    for case in sorted((smoke / "results" / "runs" / "chute").iterdir()):
+        v_s = yaml.safe_load((case / "case.yaml").read_text())["derived"]["bagnold_guess"]["v_surface"]
+        th = pd.read_parquet(case / "thermo.parquet")
+        first = th[th["phase"] == "steady"].sort_values("step", kind="stable").iloc[0]
+        assert 0.45 < first["vx_flow"] / v_s < 0.75, (case.name, first["vx_flow"], v_s)
