@@ -5,10 +5,10 @@ Usage:
     .venv/bin/python benchmarks/big_steady_compare.py results/lateral
 
 Each study of the results folder is a group of seeds. Studies whose runs differ only in
-lx_d, ly_d and ranks are one point in different boxes (config/big_steady.yaml: big,
-medium, small; config/lateral.yaml: <flow>_<box>). For each pair of them, the larger box A
-against a smaller reference box R with at least 2 seeds, it prints, per variable, over the
-bulk of the bed:
+lx_d, ly_d and ranks are one point in different boxes (config/big_steady.yaml: big, large,
+large_2ranks, medium, small; config/lateral.yaml: <flow>_<box>). For each pair of them, the
+larger box A (or the same box on more MPI ranks) against a smaller reference box R (fewer
+ranks) with at least 2 seeds, it prints, per variable, over the bulk of the bed:
 
 * the bulk means of A and R (R's with its between-seed standard deviation);
 * ``rms z``: the RMS over the bulk grid points of (A - mean R) / noise, where
@@ -114,10 +114,14 @@ def main(argv: list[str] | None = None) -> int:
         verdicts = ", ".join(_steady(r) for r in runs)
         lines.append(f"- {name}: {len(runs)} run(s), {runs[0].attrs['parameters_lx_d']:g} x "
                      f"{runs[0].attrs['parameters_ly_d']:g} d; steady test: {verdicts}")
-    by_area = sorted(groups, key=lambda g: -_area(groups[g][0]))
-    pairs = [(a, r) for i, a in enumerate(by_area) for r in by_area[i + 1:]
+    def box(g: str) -> tuple[float, int]:
+        return _area(groups[g][0]), int(groups[g][0].attrs["parameters_ranks"])
+
+    by_box = sorted(groups, key=lambda g: tuple(-x for x in box(g)))
+    # a larger box against a smaller one, or the same box on more MPI ranks against fewer
+    pairs = [(a, r) for i, a in enumerate(by_box) for r in by_box[i + 1:]
              if _point(groups[a][0]) == _point(groups[r][0]) and len(groups[r]) >= 2
-             and _area(groups[a][0]) > _area(groups[r][0])]
+             and box(a) != box(r)]
     for a, r in pairs:
         lines += ["", f"### {a} against {r} (mean of {len(groups[a])} against {len(groups[r])} seeds)",
                   "", f"| variable | {a} bulk | {r} bulk (sd of seeds) | rms z | mean z |",

@@ -27,6 +27,9 @@ studies:
     flow: couette
     base: {P: 200, V: 0.1, lx_d: 40, ly_d: 32}
     seeds: [1, 2, 3]
+  - name: large_2ranks      # the same box on 2 MPI ranks, as the big case runs: do ranks matter?
+    flow: couette
+    base: {P: 200, V: 0.1, lx_d: 40, ly_d: 32, ranks: 2}
   - name: medium
     flow: couette
     base: {P: 200, V: 0.1, lx_d: 20, ly_d: 16}
