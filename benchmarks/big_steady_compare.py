@@ -99,6 +99,19 @@ def compare(a: list[xr.Dataset], ref: list[xr.Dataset], d: float) -> list[dict]:
     return rows
 
 
+def bulk_means(runs: list[xr.Dataset], d: float) -> dict[str, float]:
+    """The seeds' mean of each variable over the group's own bulk (log10 I for I)."""
+    z = runs[0].z.values
+    phi = np.mean([_on(r, "phi", z) for r in runs], axis=0)
+    mat = z[phi > 0.5 * np.nanmax(phi)]
+    zb = z[(z >= mat.min() + 3 * d) & (z <= mat.max() - 3 * d)]
+    out = {}
+    for var in VARIABLES:
+        v = np.array([_on(r, var, zb) for r in runs])
+        out["log10_I" if var == "I" else var] = float(np.mean(np.log10(v) if var == "I" else v))
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("results", type=Path)
@@ -109,11 +122,15 @@ def main(argv: list[str] | None = None) -> int:
     if not groups:
         raise SystemExit(f"big_steady_compare: no profiles.nc under {args.results / 'runs'}")
     d = float(next(iter(groups.values()))[0].attrs["parameters_d"])
-    lines = []
+    lines = ["| study | box | grains | ranks | seeds | mu | phi | log10 I | T (m^2/s^2) | steady test |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for name, runs in groups.items():
+        a = runs[0].attrs
+        m = bulk_means(runs, d)
         verdicts = ", ".join(_steady(r) for r in runs)
-        lines.append(f"- {name}: {len(runs)} run(s), {runs[0].attrs['parameters_lx_d']:g} x "
-                     f"{runs[0].attrs['parameters_ly_d']:g} d; steady test: {verdicts}")
+        lines.append(f"| {name} | {a['parameters_lx_d']:g} x {a['parameters_ly_d']:g} d | "
+                     f"{int(a['derived_n_particles']):,} | {int(a['parameters_ranks'])} | {len(runs)} | "
+                     f"{m['mu']:.4f} | {m['phi']:.4f} | {m['log10_I']:.3f} | {m['T']:.3g} | {verdicts} |")
     def box(g: str) -> tuple[float, int]:
         return _area(groups[g][0]), int(groups[g][0].attrs["parameters_ranks"])
 
