@@ -76,6 +76,39 @@ def fig_chute_map(study: str, grid: dict, path: Path) -> None:
     plt.close(fig)
 
 
+def fig_chute_series(study: str, cases: list[dict], path: Path) -> None:
+    """vx_flow against time from each chute case's thermo.parquet, a colour per angle; the
+    sampling window drawn solid, the rest of the run thin (the approach to steady flow)."""
+    import pandas as pd
+    plt = _plt()
+    def angle(c):
+        return float(c["varied"].get("theta", c.get("theta", np.nan)))
+    thetas = sorted({angle(c) for c in cases})
+    colours = dict(zip(thetas, plt.cm.viridis(np.linspace(0, 0.9, max(len(thetas), 1)))))
+    fig, ax = plt.subplots(figsize=(6.0, 3.4))
+    for c in cases:
+        th = pd.read_parquet(c["dir"] / "thermo.parquet", columns=["time", "vx_flow", "phase"])
+        th = th[th["phase"].isin(["steady", "sample"])]
+        t = angle(c)
+        mark = {"steady": "", "unsteady": " x", "arrested": " o"}.get(c["steady"].get("verdict"), " ?")
+        run = th[th["phase"] == "steady"]
+        ax.plot(run["time"], run["vx_flow"], color=colours[t], lw=0.6, alpha=0.6)
+        smp = th[th["phase"] == "sample"]
+        ax.plot(smp["time"], smp["vx_flow"], color=colours[t], lw=1.4,
+                label=f"{t:g} deg" if c["seed"] == "1" else None)
+        if mark.strip() and len(smp):
+            ax.annotate(mark.strip(), (smp["time"].iloc[-1], smp["vx_flow"].iloc[-1]),
+                        fontsize=8, color=colours[t])
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("mean vx of the flowing grains (m/s)")
+    ax.set_title(f"{study}: approach to steady flow (thick: sampling window; x: unsteady)",
+                 fontsize=9)
+    ax.legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
 def fig_floors(summary: dict, path: Path, names: tuple[str, ...]) -> None:
     plt = _plt()
     studies = list(summary)

@@ -106,3 +106,22 @@ def test_dump_holds_only_what_the_stress_method_reads(inputs):
         dump = re.search(r"^dump\s+particles all custom .*$", text, re.M).group(0)
         assert dump.split()[6:] == "id type x y z vx vy vz diameter mass i_frozen".split(), name
         assert not _has(text, r"^compute\s+\S+ all stress/atom"), name
+
+
+def test_chute_starts_at_the_measured_speed():
+    """The chute's starting surface speed: from mu(I) = tan theta on CHUTE_START, whose fit
+    must give back the steady mean speeds it was fitted to (rheology.py's table, U / 0.553 =
+    v_surface, h_d 20, d 1 mm) within 2 %; a case's `v_start` replaces it in the input."""
+    from granflow.sweep import bagnold_guess
+    for theta, U in ((22, 0.221), (23, 0.329), (24, 0.455), (25, 0.621)):
+        g = bagnold_guess({"theta": theta, "h_d": 20, "d": 1e-3, "g": 9.81})
+        assert g["source"] == "CHUTE_START"
+        assert g["v_surface"] * 0.553 == pytest.approx(U, rel=0.02), theta
+    cfg = tiny_config()
+    cfg["studies"] = [s for s in cfg["studies"] if s["flow"] == "chute"]
+    default = render(expand(cfg)[0])
+    cfg["studies"][0].setdefault("base", {})["v_start"] = 0.4321
+    text = render(expand(cfg)[0])
+    assert _has(text, r"^variable\s+v_bagnold atom 0\.4321\*\(1\.0-")
+    assert "v_surface from v_start" in text and "v_surface from CHUTE_START" in default
+    assert not _has(default, r"^variable\s+v_bagnold atom 0\.4321\*")

@@ -21,9 +21,24 @@ from __future__ import annotations
 
 import numpy as np
 
-# tan 20.9 deg and tan 32.76 deg to four places, as sweep's Bagnold guess always used them
-# (the chute's initial velocities, hence its DEM trajectories, depend on these digits)
+# tan 20.9 deg and tan 32.76 deg to four places
 JOP_2006 = {"mu_s": 0.3819, "mu_2": 0.6435, "I_0": 0.279}
+
+# The chute start's mu(I) (granflow.sweep.bagnold_guess). Its I is the one whose Bagnold profile,
+# set after prepare, starts the bed at its steady mean speed U: v_surface = (2 I / 3d) sqrt(phi
+# g cos theta) h^1.5 = U / 0.553, where 0.553 is the flowing grains' mean vx over v_surface in
+# the first 0.25 s after the set (0.548-0.557, three 20 x 16 d runs at 22 and 24 deg; 0.6 for a
+# bed of even density, less as the base shears it). mu_2 kept at Jop's; fitted (least squares,
+# session 7) to the mean vx_flow of 15 runs of this workflow's default chute grains (Hookean,
+# friction 0.5, restitution 0.9, d +- 20 %, kappa 2000, amorphous base, h_d 20; 10 x 8 d and
+# 20 x 16 d boxes) over their last 1 s of 3-5 s of flow, some still creeping a few per cent:
+#   theta, deg      22     23     24     25
+#   U measured      0.221  0.329  0.455  0.621  m/s (means over 3, 3, 8, 1 runs)
+#   I this law      0.090  0.135  0.189  0.257  (fit to 0.4 % of the measured means)
+#   I Jop 2006      0.026  0.055  0.089  0.132  (started the bed at under half its speed)
+# mu_s = tan 19.2 deg. Only the start's speed depends on it, not a result; a user with other
+# grains sets the chute's `v_start` (m/s) from a measured run instead.
+CHUTE_START = {"mu_s": 0.3475, "mu_2": 0.6435, "I_0": 0.3829}
 
 
 def mu_of_I(I, mu_s: float, mu_2: float, I_0: float):

@@ -33,7 +33,7 @@ import yaml
 from granflow import basepack, caserecord, settings
 from granflow.errors import InputError
 from granflow.settings import ConfigError
-from granflow.rheology import JOP_2006
+from granflow.rheology import CHUTE_START, I_of_mu
 
 FLOWS = ("couette", "gravity_shear", "chute", "bidisperse_shear")
 PLATE_FLOWS = ("couette", "gravity_shear", "bidisperse_shear")
@@ -42,14 +42,14 @@ PHI_0 = 0.6  # volume fraction assumed for the chute's basal pressure scale
 
 # the parameter defaults are the schema's (workflow/schemas/config.schema.yaml, the one
 # owner); a flow takes those of the parameters that apply to it
-_FLOW_KEYS = {"V", "P", "g", "theta", "size_ratio", "fraction_large"}
+_FLOW_KEYS = {"V", "P", "g", "theta", "v_start", "size_ratio", "fraction_large"}
 _PARAMETER_DEFAULTS = settings.defaults("parameters")
 COMMON_DEFAULTS: dict[str, Any] = {k: v for k, v in _PARAMETER_DEFAULTS.items()
                                    if k not in _FLOW_KEYS}
 FLOW_DEFAULTS: dict[str, dict[str, Any]] = {
     "couette": {k: _PARAMETER_DEFAULTS[k] for k in ("V", "P")},
     "gravity_shear": {k: _PARAMETER_DEFAULTS[k] for k in ("V", "P", "g")},
-    "chute": {k: _PARAMETER_DEFAULTS[k] for k in ("theta", "g")},
+    "chute": {k: _PARAMETER_DEFAULTS[k] for k in ("theta", "v_start", "g")},
     "bidisperse_shear": {k: _PARAMETER_DEFAULTS[k]
                          for k in ("V", "P", "g", "size_ratio", "fraction_large")},
 }
@@ -77,7 +77,7 @@ def applicable_parameters(flow: str) -> set[str]:
     if flow in GRAVITY_FLOWS:
         keys |= {"g"}
     if flow == "chute":
-        keys |= {"theta"}
+        keys |= {"theta", "v_start"}
     if flow == "bidisperse_shear":
         keys |= {"size_ratio", "fraction_large"}
     return keys
@@ -187,24 +187,24 @@ def chute_base_sites(lx: float, ly: float, p: dict[str, Any],
     return basepack.rsa_layer(lx, ly, p["d"], z_base, p["roughness"], 1000 + int(p["seed"]))
 
 
-JOP_MU_S, JOP_MU_2, JOP_I_0 = (JOP_2006[k] for k in ("mu_s", "mu_2", "I_0"))  # granflow.rheology
-
-
 def bagnold_guess(p: dict[str, Any]) -> dict[str, float]:
     """Initial chute profile: Bagnold's v(z) = (2 I/3d) sqrt(phi g cos theta) [h^1.5 - (h-z)^1.5]
-    with I from local mu(I) = tan(theta) (Jop et al. 2006 constants, clipped to [1e-3, 0.3]).
-    Only a starting point: it shortens the approach to steady flow, it is not a result.
+    with I from mu(I) = tan(theta) on granflow.rheology.CHUTE_START (fitted so that the bed starts
+    at the steady mean speed of this workflow's default chute grains; clipped to [1e-3, 0.5]),
+    or the surface speed `v_start` where a case sets it. Only a starting point, not a result:
+    the approach to steady flow relaxes over ~1 s, so a start 18 % slow (the first fit, to the
+    surface speed) still creeps after 3 s in a 20 x 16 d box (NOTES.md, session 7).
     """
-    mu = math.tan(math.radians(p["theta"]))
-    if mu <= JOP_MU_S:
-        inertial = 1e-3
-    elif mu >= JOP_MU_2:
-        inertial = 0.3
-    else:
-        inertial = min(0.3, max(1e-3, JOP_I_0 * (mu - JOP_MU_S) / (JOP_MU_2 - mu)))
     height = p["h_d"] * p["d"]
-    scale = 2 * inertial / (3 * p["d"]) * math.sqrt(PHI_0 * p["g"] * math.cos(math.radians(p["theta"])))
-    return {"I": inertial, "height": height, "v_surface": scale * height**1.5}
+    scale = 2 / (3 * p["d"]) * math.sqrt(PHI_0 * p["g"] * math.cos(math.radians(p["theta"])))
+    if p.get("v_start") is not None:
+        v_surface = float(p["v_start"])
+        return {"I": v_surface / (scale * height**1.5), "height": height, "v_surface": v_surface,
+                "source": "v_start"}
+    mu = math.tan(math.radians(p["theta"]))
+    inertial = min(0.5, max(1e-3, float(I_of_mu(mu, **CHUTE_START))))
+    return {"I": inertial, "height": height, "v_surface": scale * inertial * height**1.5,
+            "source": "CHUTE_START"}
 
 
 def derive(flow: str, p: dict[str, Any], where: str = "") -> dict[str, Any]:

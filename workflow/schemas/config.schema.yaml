@@ -173,7 +173,7 @@ $defs:
     enum: [d, rho_p, mu, restitution, kappa, kn, kt_ratio, gamma_t_ratio, steps_per_collision,
            dt, unsafe_allow_large_dt, lx_d, ly_d, h_d, V, P, theta, size_ratio, fraction_large,
            t_prepare, t_steady, t_sample, n_snapshots, ranks, g, roughness, contacts,
-           restart_every_s, t_steady_max, polydispersity]
+           restart_every_s, t_steady_max, polydispersity, v_start]
   coarse_grain:
     type: object
     additionalProperties: false
@@ -206,6 +206,7 @@ $defs:
       V: {type: number, exclusiveMinimum: 0, default: 0.1, description: "plate speed in x, m/s (plate flows)"}
       P: {type: number, exclusiveMinimum: 0, default: 200.0, description: "normal stress on the plate, Pa (plate flows)"}
       theta: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 90, default: 24.0, description: "chute inclination, degrees"}
+      v_start: {type: [number, "null"], exclusiveMinimum: 0, default: null, description: "chute: surface speed of the Bagnold profile the bed starts on after prepare, m/s (null: from mu(I) = tan theta on granflow.rheology.CHUTE_START, fitted to the default grains); set it from a measured run for other grains"}
       size_ratio: {type: number, minimum: 1, default: 1.5, description: "d_large/d (bidisperse)"}
       fraction_large: {type: number, minimum: 0, maximum: 1, default: 0.5, description: "number fraction of large grains (bidisperse)"}
       t_prepare: {type: number, exclusiveMinimum: 0, default: 0.05, description: "settling/compaction time, s"}

@@ -1,0 +1,20 @@
+# Issue 12.4 (session 7): chutes with a steady range. The study's h_d 20 chute at four angles in
+# a 20 x 16 d box (10 x 8 d's noise hides a creep of a few per cent per second that 20 x 16 d
+# resolves: config/lateral.yaml), 3 seeds each, started on the measured-speed Bagnold profile
+# (granflow.rheology.CHUTE_START) after a prepare long enough to settle the bed (0.15 s).
+# A case passes when the steady test (granflow.stationarity) passes on the last t_sample of
+# its steady phase, which grows by t_sample at a time to at most t_steady_max.
+#   snakemake --cores 2 --configfile config/chute_steady.yaml --until ensemble physics_checks
+#   PYTHONPATH=$PWD/src .venv/bin/python benchmarks/chute_steady_report.py results/chute_steady
+results: results/chute_steady
+
+studies:
+  - name: chute_20x16
+    flow: chute
+    base: {polydispersity: 0.2, t_prepare: 0.15, t_steady: 1.0, t_steady_max: 3.0, t_sample: 1.0,
+           h_d: 20, lx_d: 20, ly_d: 16}
+    vary: {theta: [22, 23, 24, 25]}
+    seeds: [1, 2, 3]
+
+coarse_grain: {kernel: gaussian, width_d: 1.0, stress: virial, weighting: point, n_blocks: 5}
+resolution_study: false
