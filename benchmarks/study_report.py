@@ -259,6 +259,10 @@ def chute_lines(study: str, grid: dict) -> list[str]:
                 cls["all" if n == len(done) else "some" if n else "none"].append(t)
         passing = sorted(cls["all"] + cls["some"])
         holds = len(cls["all"]) >= 4 and max(cls["all"]) - min(cls["all"]) >= 2
+        major = [t for t in thetas
+                 if 2 * sum(x == "steady" for x in grid.get((h, t), []) if x is not None)
+                 > len([x for x in grid.get((h, t), []) if x is not None])]
+        holds_major = len(major) >= 4 and max(major) - min(major) >= 2
         pending = sum(x is None for t in thetas for x in grid.get((h, t), []))
         ang = {k: ", ".join(f"{t:g}" for t in v) or "-" for k, v in cls.items()}
         lines.append(f"- h_d {h:g}: steady in all seeds run at {ang['all']}, in some at "
@@ -267,7 +271,12 @@ def chute_lines(study: str, grid: dict) -> list[str]:
                      f"{'holds' if holds else 'does not hold'}"
                      + ("" if holds or len(passing) < 4 or max(passing) - min(passing) < 2
                         else "; counting angles steady in some seeds it would")
-                     + (f" ({pending} seed(s) not run yet)" if pending else "") + ".")
+                     + (f" ({pending} seed(s) not run yet)" if pending else "") + "."
+                     + f" Steady in most seeds at {', '.join(f'{t:g}' for t in major) or '-'}"
+                     f" (deg): >= 4 angles spanning >= 2 deg {'hold' if holds_major else 'do not hold'}.")
+    lines += ["", "All seeds steady at four angles is a strict bar: the test's false alarms are 5 % "
+              "per case, so 12 stationary runs all pass with probability 0.95^12 = 0.54; most "
+              "seeds (2 of 3) at each of four angles, with 0.993^4 = 0.97."]
     return lines + [""]
 
 

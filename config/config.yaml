@@ -31,9 +31,10 @@ studies:
     vary: {V: [0.05, 0.1, 0.15, 0.2, 0.3, 0.4]}
   - name: chute             # free-surface flow down a rough, amorphous incline (granflow.basepack)
     flow: chute             # grains d +- 20 %: a monodisperse bed orders into layers and
-    # accelerates at every angle (session 4, docs/study.md); steady at 23-25 degrees in the study
-    # (22: drifts); the steady phase grows until the test passes, to at most 2.5 s
-    base: {h_d: 14, polydispersity: 0.2, t_prepare: 0.05, t_steady: 1.5, t_steady_max: 2.5,
+    # accelerates at every angle (session 4, docs/study.md). Settled for 0.15 s, then started
+    # at the steady speed (rheology.CHUTE_START; docs/chute_steady.md); the steady phase grows
+    # until the test passes, to at most 2.5 s
+    base: {h_d: 14, polydispersity: 0.2, t_prepare: 0.15, t_steady: 1.0, t_steady_max: 2.5,
            t_sample: 1.0}
     vary: {theta: [23.0, 24.0, 25.0]}
   - name: bidisperse        # gravity shear of a 1.5:1 mixture; stiffer: heavy grains settle hard

@@ -31,8 +31,10 @@ studies:
     vary: {V: [0.05, 0.1, 0.15, 0.2, 0.3, 0.4], P: [100, 200, 400]}
     seeds: [1, 2, 3]
   - name: chute             # polydisperse (d +- 20 %) on an amorphous base: a monodisperse bed
-    flow: chute             # orders into layers and accelerates (docs/study.md); two depths
-    base: {polydispersity: 0.2, t_prepare: 0.05, t_steady: 1.5, t_steady_max: 3.0, t_sample: 1.0}
+    flow: chute             # orders into layers and accelerates (docs/study.md); two depths.
+    # Settled for 0.15 s, then started at the steady speed (rheology.CHUTE_START): Jop's law
+    # started it at half and it crept for 3-4 s (session 6-7; docs/chute_steady.md)
+    base: {polydispersity: 0.2, t_prepare: 0.15, t_steady: 1.0, t_steady_max: 3.0, t_sample: 1.0}
     vary: {h_d: [14, 20], theta: [22, 23, 24, 25]}  # 21.5 at h_d 14: one seed arrested, one creeping up (first try)
     seeds: [1, 2, 3]
   - name: bidisperse        # gravity shear of a mixture: size ratio x number fraction of large
