@@ -5,7 +5,7 @@
 # chute_10x8 is config/study.yaml's chute block (two depths, the study's 10 x 8 d box) with the
 # same start. A case passes when the steady test (granflow.stationarity) passes on the last
 # t_sample of its steady phase, which grows by t_sample at a time to at most t_steady_max.
-# About 40 min on 2 cores (session 7: docs/chute_steady.md gives the measured figures).
+# About 45 min on 2 cores for chute_20x16, 20 min for chute_10x8 (session 7: docs/chute_steady.md gives the measured figures).
 #   snakemake --cores 2 --configfile config/chute_steady.yaml --until physics_checks
 #   PYTHONPATH=$PWD/src .venv/bin/python benchmarks/study_report.py results/chute_steady \
 #     --md docs/chute_steady.md --figures docs/chute_steady --config config/chute_steady.yaml \
@@ -15,9 +15,11 @@ results: results/chute_steady
 studies:
   - name: chute_20x16
     flow: chute
-    # t_sample 2 s: at 22-23 deg tau_int of vx_flow reached 0.3-0.45 s in this box, and a 1 s
-    # window held 2.2-2.9 effective samples, too few for the test to tell (first try)
-    base: {polydispersity: 0.2, t_prepare: 0.15, t_steady: 1.0, t_steady_max: 3.0, t_sample: 2.0,
+    # t_sample 2 s: tau_int of vx_flow reaches 0.3-0.45 s in this box, and a 1 s window held
+    # 2.2-2.9 effective samples at 22-23 deg, too few for the test to tell (first try). The
+    # steady phase is 1.5 s, not grown: a 1 s phase let the start's last 1-4 % show as drift
+    # and every growth step costs 2 s of the bigger box (second try); the verdict is on the window
+    base: {polydispersity: 0.2, t_prepare: 0.15, t_steady: 1.5, t_steady_max: null, t_sample: 2.0,
            h_d: 20, lx_d: 20, ly_d: 16}
     vary: {theta: [22, 23, 24, 25]}
     seeds: [1, 2, 3]
