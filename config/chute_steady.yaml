@@ -3,12 +3,14 @@
 # resolves: config/lateral.yaml), 3 seeds each, started on the measured-speed Bagnold profile
 # (granflow.rheology.CHUTE_START) after a prepare long enough to settle the bed (0.15 s).
 # chute_10x8 is config/study.yaml's chute block (two depths, the study's 10 x 8 d box) with the
-# same start. A case passes when the steady test (granflow.stationarity) passes on the last
-# t_sample of its steady phase, which grows by t_sample at a time to at most t_steady_max.
-# About 45 min on 2 cores for chute_20x16, 20 min for chute_10x8 (session 7: docs/chute_steady.md gives the measured figures).
+# same start. A case is steady when the steady test (granflow.stationarity) passes on its
+# sampling window (chute_10x8: its steady phase grows by t_sample until the test passes on the
+# last t_sample of it, to at most t_steady_max).
+# chute_20x16: 58 min on 2 cores (session 7, docs/chute_steady.md); chute_10x8 (about 20 min)
+# was not run in session 7. Both studies, then the page (of what has run):
 #   snakemake --cores 2 --configfile config/chute_steady.yaml --until physics_checks
 #   PYTHONPATH=$PWD/src .venv/bin/python benchmarks/study_report.py results/chute_steady \
-#     --md docs/chute_steady.md --figures docs/chute_steady --config config/chute_steady.yaml \
+#     --md docs/chute_steady.md --figures docs/chute_steady \
 #     --title "Chutes with a steady range (issue 12.4)"
 results: results/chute_steady
 
