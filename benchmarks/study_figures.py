@@ -81,6 +81,7 @@ def fig_chute_series(study: str, cases: list[dict], path: Path) -> None:
     sampling window drawn solid, the rest of the run thin (the approach to steady flow)."""
     import pandas as pd
     plt = _plt()
+
     def angle(c):
         return float(c["varied"].get("theta", c.get("theta", np.nan)))
     thetas = sorted({angle(c) for c in cases})
