@@ -29,6 +29,33 @@ def test_jop_constants_and_inverses():
         0.01 * math.sqrt(100.0 / RHO) / D / 0.4, rel=1e-12)
 
 
+def test_chute_relaxation_time_is_that_of_the_momentum_balance():
+    """A bed 0.1 % off its steady mean speed, integrated through dU/dt = g (sin theta -
+    cos theta mu(I)) with I proportional to U (RK4, 4000 steps over 4 T), decays as
+    exp(-t/T) with chute_relaxation_time's T to 0.2 %; angles outside the law refuse."""
+    law, g = rh.CHUTE_START, 9.81
+    for theta, U in ((22, 0.221), (25, 0.621)):
+        T = rh.chute_relaxation_time(theta, U, **law, g=g)
+        I_ss = float(rh.I_of_mu(math.tan(math.radians(theta)), **law))
+        s, c = math.sin(math.radians(theta)), math.cos(math.radians(theta))
+
+        def rate(u):
+            return g * (s - c * float(rh.mu_of_I(I_ss * u / U, **law)))
+
+        u, h, n = U * 1.001, 4 * T / 4000, 4000
+        for _ in range(n):
+            k1 = rate(u)
+            k2 = rate(u + h * k1 / 2)
+            k3 = rate(u + h * k2 / 2)
+            k4 = rate(u + h * k3)
+            u += h * (k1 + 2 * k2 + 2 * k3 + k4) / 6
+        T_ode = 4 * T / math.log(1e-3 * U / (u - U))
+        assert T_ode == pytest.approx(T, rel=2e-3), theta
+    assert 0.5 < rh.chute_relaxation_time(22, 0.221, **law) < 0.6  # ~0.53 s at 22 deg
+    with pytest.raises(ValueError, match="outside"):
+        rh.chute_relaxation_time(18, 0.1, **law)
+
+
 def test_creep_is_the_analytic_exponential():
     """Constant mu < mu_s, g_loc = 0: g = g_w exp(-z/xi), xi = A d / sqrt(mu_s - mu)."""
     A, mu0 = 0.45, 0.30

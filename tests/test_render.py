@@ -6,6 +6,7 @@ import re
 import pytest
 
 from granflow.render import render
+from granflow.rheology import CHUTE_MEAN_OVER_SURFACE
 from granflow.sweep import expand
 from conftest import tiny_config
 
@@ -110,13 +111,14 @@ def test_dump_holds_only_what_the_stress_method_reads(inputs):
 
 def test_chute_starts_at_the_measured_speed():
     """The chute's starting surface speed: from mu(I) = tan theta on CHUTE_START, whose fit
-    must give back the steady mean speeds it was fitted to (rheology.py's table, U / 0.553 =
-    v_surface, h_d 20, d 1 mm) within 2 %; a case's `v_start` replaces it in the input."""
+    must give back the steady mean speeds it was fitted to (rheology.py's table, U /
+    CHUTE_MEAN_OVER_SURFACE = v_surface, h_d 20, d 1 mm) within 2 %; a case's `v_start`
+    replaces it in the input."""
     from granflow.sweep import bagnold_guess
     for theta, U in ((22, 0.221), (23, 0.329), (24, 0.455), (25, 0.621)):
         g = bagnold_guess({"theta": theta, "h_d": 20, "d": 1e-3, "g": 9.81})
         assert g["source"] == "CHUTE_START"
-        assert g["v_surface"] * 0.553 == pytest.approx(U, rel=0.02), theta
+        assert g["v_surface"] * CHUTE_MEAN_OVER_SURFACE == pytest.approx(U, rel=0.02), theta
     cfg = tiny_config()
     cfg["studies"] = [s for s in cfg["studies"] if s["flow"] == "chute"]
     default = render(expand(cfg)[0])

@@ -26,7 +26,7 @@ JOP_2006 = {"mu_s": 0.3819, "mu_2": 0.6435, "I_0": 0.279}
 
 # The chute start's mu(I) (granflow.sweep.bagnold_guess). Its I is the one whose Bagnold profile,
 # set after prepare, starts the bed at its steady mean speed U: v_surface = (2 I / 3d) sqrt(phi
-# g cos theta) h^1.5 = U / 0.553, where 0.553 is the flowing grains' mean vx over v_surface in
+# g cos theta) h^1.5 = U / CHUTE_MEAN_OVER_SURFACE, the flowing grains' mean vx over v_surface in
 # the first 0.25 s after the set (0.548-0.557, three 20 x 16 d runs at 22 and 24 deg; 0.6 for a
 # bed of even density, less as the base shears it). mu_2 kept at Jop's; fitted (least squares,
 # session 7) to the mean vx_flow of 15 runs of this workflow's default chute grains (Hookean,
@@ -39,6 +39,7 @@ JOP_2006 = {"mu_s": 0.3819, "mu_2": 0.6435, "I_0": 0.279}
 # mu_s = tan 19.2 deg. Only the start's speed depends on it, not a result; a user with other
 # grains sets the chute's `v_start` (m/s) from a measured run instead.
 CHUTE_START = {"mu_s": 0.3475, "mu_2": 0.6435, "I_0": 0.3829}
+CHUTE_MEAN_OVER_SURFACE = 0.553
 
 
 def mu_of_I(I, mu_s: float, mu_2: float, I_0: float):
@@ -54,6 +55,25 @@ def I_of_mu(mu, mu_s: float, mu_2: float, I_0: float):
         I = I_0 * (mu - mu_s) / (mu_2 - mu)
     I = np.where(mu <= mu_s, 0.0, np.where(mu >= mu_2, np.inf, I))
     return np.where(np.isfinite(mu), I, np.nan)
+
+
+def chute_relaxation_time(theta_deg: float, U: float, mu_s: float, mu_2: float, I_0: float,
+                          g: float = 9.81) -> float:
+    """Relaxation time T (s) of a chute bed's mean speed U (m/s) about its steady state.
+
+    Depth-averaged momentum balance dU/dt = g (sin theta - cos theta mu(I)), with I
+    proportional to U (Bagnold) and the steady I where mu(I) = tan theta, linearised:
+    T = U / (g cos theta I dmu/dI). The bed's mean speed then fluctuates as an
+    Ornstein-Uhlenbeck series of relaxation time T, whose integrated autocorrelation time is
+    2T: a steady test on it needs windows many times 2T long (granflow.stationarity).
+    """
+    mu = np.tan(np.radians(theta_deg))
+    if not mu_s < mu < mu_2:
+        raise ValueError(f"tan({theta_deg} deg) = {mu:.4g} is outside (mu_s, mu_2) = "
+                         f"({mu_s:g}, {mu_2:g}): no steady flow on this law")
+    inertial = float(I_of_mu(mu, mu_s, mu_2, I_0))
+    dmu_di = (mu_2 - mu_s) * I_0 / (inertial + I_0) ** 2
+    return float(U / (g * np.cos(np.radians(theta_deg)) * inertial * dmu_di))
 
 
 def mu_linear(I, mu_s: float, b: float):

@@ -1,0 +1,146 @@
+"""False alarms of the steady test (granflow.stationarity) against the window's length.
+
+Two sources of stationary windows:
+
+  * synthetic (default): an Ornstein-Uhlenbeck series of relaxation time T (seconds) sampled
+    every `--dt` seconds (the chute's thermo spacing, 0.018 s), plus white noise of `--white`
+    times its standard deviation (the collisional jitter of ke_flow and vx_flow), for each
+    window length in `--windows`. `drift_test` runs on each replica with the case verdict's
+    critical value for two tested series (Bonferroni m = 2), so the nominal rate per series
+    is ALPHA / 2 = 2.5 %. Printed per window: rows, the true statistical inefficiency g of
+    the series, the median estimate, the fraction flagged as drifting (false alarms), and
+    the fraction "too short to tell" (n_eff < MIN_N_EFF).
+    The chute's T is its mean speed's linear relaxation (granflow.rheology.chute_relaxation_time);
+    `--theta` prints it on CHUTE_START for the schema's grains.
+  * `--thermo FILE...`: the sampling windows of real runs (thermo.parquet), each cut into
+    consecutive pieces of `--piece` seconds; `assess_phase` gives each piece and the whole
+    window a verdict, as the workflow would (no arrest scale). A run that is steady over its
+    whole window and whose pieces fail far above ALPHA shows that the short window, not the
+    flow, fails the test.
+
+Prints figures, no pass/fail. Run:
+  PYTHONPATH=src .venv/bin/python benchmarks/steady_false_alarms.py [--T 0.75] [--windows 2,4,10]
+  PYTHONPATH=src .venv/bin/python benchmarks/steady_false_alarms.py --thermo results/.../thermo.parquet --piece 2
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+
+import numpy as np
+import pandas as pd
+
+from granflow import rheology, settings, stationarity as st, sweep
+
+
+def ou_series(rng: np.random.Generator, n: int, dt: float, T: float, white: float) -> np.ndarray:
+    phi = math.exp(-dt / T)
+    e = rng.normal(size=n) * math.sqrt(1 - phi**2)
+    x = np.empty(n)
+    x[0] = rng.normal()
+    for i in range(1, n):
+        x[i] = phi * x[i - 1] + e[i]
+    return x + white * rng.normal(size=n)
+
+
+def true_inefficiency(dt: float, T: float, white: float) -> float:
+    """g of OU + white noise: (var_ou g_ou + var_w) / (var_ou + var_w), g_ou = (1+phi)/(1-phi)."""
+    phi = math.exp(-dt / T)
+    return ((1 + phi) / (1 - phi) + white**2) / (1 + white**2)
+
+
+def relaxation_time(theta_deg: float, h_d: float) -> tuple[float, float]:
+    """(U, T) of a chute bed of the schema's default grains: U its start's mean speed (the
+    steady one within 1-4 %: granflow.rheology), T = rheology.chute_relaxation_time on
+    CHUTE_START."""
+    p = dict(settings.defaults("parameters"), theta=theta_deg, h_d=h_d)
+    u = rheology.CHUTE_MEAN_OVER_SURFACE * sweep.bagnold_guess(p)["v_surface"]
+    return u, rheology.chute_relaxation_time(theta_deg, u, **rheology.CHUTE_START, g=p["g"])
+
+
+def synthetic(args) -> None:
+    rng = np.random.default_rng(args.seed)
+    g_true = true_inefficiency(args.dt, args.T, args.white)
+    print(f"OU relaxation T {args.T:g} s + white noise {args.white:g} sd, dt {args.dt:g} s: true g "
+          f"{g_true:.1f} rows (tau_int {g_true * args.dt:.2f} s); {args.replicas} replicas per "
+          f"window; nominal false alarms per series {st.ALPHA / 2:.1%}")
+    print("| window s | rows | n_eff true | g median estimate | false alarms | too short to tell |")
+    print("|---|---|---|---|---|---|")
+    for w in args.windows:
+        n = int(round(w / args.dt)) + 1
+        t = np.arange(n) * args.dt
+        fails = short = 0
+        gs = []
+        for _ in range(args.replicas):
+            r = st.drift_test(t, ou_series(rng, n, args.dt, args.T, args.white) + 10.0, n_tests=2)
+            gs.append(r["statistical_inefficiency"])
+            if r["n_eff"] < st.MIN_N_EFF:
+                short += 1
+            elif not r["passed"]:
+                fails += 1
+        print(f"| {w:g} | {n} | {n / g_true:.1f} | {np.median(gs):.1f} | "
+              f"{fails / args.replicas:.1%} | {short / args.replicas:.1%} |")
+
+
+def pieces(args) -> None:
+    print(f"Sampling windows cut into {args.piece:g} s pieces (verdicts of assess_phase)")
+    print("| run | window s | whole window | pieces | steady | drifting | too short |")
+    print("|---|---|---|---|---|---|---|")
+    tot = {"n": 0, "steady": 0, "drift": 0, "short": 0}
+    for path in args.thermo:
+        th = pd.read_parquet(path)
+        flow = "chute" if "chute" in str(path) else "couette"
+        th = th.sort_values("step", kind="stable").drop_duplicates("step", keep="last")
+        s = th[th["phase"] == "sample"]
+        whole = st.assess_phase(s, flow)
+        t = s["time"].to_numpy(dtype=float)
+        k = int(math.floor((t[-1] - t[0]) / args.piece + 0.01))  # thermo rows miss the nominal end by a step
+        counts = {"steady": 0, "drift": 0, "short": 0}
+        for i in range(k):
+            lo = t[0] + i * args.piece
+            part = s[(s["time"] >= lo) & (s["time"] <= lo + args.piece + 1e-9)]
+            v = st.assess_phase(part, flow)
+            key = ("steady" if v["verdict"] == "steady" else
+                   "short" if "too short" in v["reason"] or "thermo rows" in v["reason"] else "drift")
+            counts[key] += 1
+        tot["n"] += k
+        for key in counts:
+            tot[key] += counts[key]
+        name = "/".join(str(path).split("/")[-3:-1])
+        print(f"| {name} | {t[-1] - t[0]:.2f} | {whole['verdict']} | {k} | {counts['steady']} | "
+              f"{counts['drift']} | {counts['short']} |")
+    if tot["n"]:
+        print(f"| all | | | {tot['n']} | {tot['steady'] / tot['n']:.0%} | "
+              f"{tot['drift'] / tot['n']:.0%} | {tot['short'] / tot['n']:.0%} |")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--T", type=float, default=0.75, help="OU relaxation time, s")
+    ap.add_argument("--dt", type=float, default=0.018, help="sample spacing, s")
+    ap.add_argument("--white", type=float, default=0.5, help="white noise, in OU sd")
+    ap.add_argument("--windows", type=lambda s: [float(v) for v in s.split(",")],
+                    default=[1, 2, 4, 8, 10, 15])
+    ap.add_argument("--replicas", type=int, default=400)
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--theta", type=float, nargs="*", default=[],
+                    help="print the chute relaxation time T at these angles (deg)")
+    ap.add_argument("--h_d", type=float, default=20.0, help="chute bed depth in d (--theta)")
+    ap.add_argument("--thermo", nargs="*", default=[], help="thermo.parquet files to cut")
+    ap.add_argument("--piece", type=float, default=2.0, help="piece length, s (--thermo)")
+    args = ap.parse_args(argv)
+    for th in args.theta:
+        u, tr = relaxation_time(th, args.h_d)
+        print(f"chute h_d {args.h_d:g}, theta {th:g} deg: U {u:.3f} m/s, T {tr:.2f} s, "
+              f"tau_int = 2T {2 * tr:.2f} s")
+    if args.thermo:
+        pieces(args)
+    else:
+        synthetic(args)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
