@@ -452,6 +452,44 @@ PREAMBLE = [
     ""]
 
 
+CHECK_COLUMNS = {  # physics_checks.csv columns shown per flow (granflow.checks), with a label
+    "chute": (("mu_error", "mu_bulk / tan theta - 1 (abs)"), ("bagnold_r2", "Bagnold R^2")),
+    "gravity_shear": (("hydrostatic_error", "hydrostatic error"),),
+    "couette": (("sigma_zz_over_P", "sigma_zz / P"),),
+    "bidisperse_shear": (("sigma_zz_over_P", "sigma_zz / P"),),
+}
+
+
+def checks_section(results: Path) -> list[str]:
+    """The physics checks of the steady cases, per study: reports/physics_checks.csv
+    (rule physics_checks) summarised as median [min, max]; nothing when it is absent."""
+    import pandas as pd
+
+    path = results / "reports" / "physics_checks.csv"
+    if not path.exists():
+        return ["## Physics checks", "", f"No {Path(*path.parts[-3:])} yet (rule physics_checks).", ""]
+    table = pd.read_csv(path)
+    table["study"] = table["case"].str.split("/").str[0]
+    lines = ["## Physics checks (steady cases only)", "",
+             f"From {Path(*path.parts[-3:])} (granflow.checks: a case that is not steady has no "
+             "mu = tan(theta) or Bagnold check). Median [min, max] over the steady cases; "
+             "momentum residual: granflow.profiles' rms residual of the steady momentum balance "
+             "over the bulk, relative to the largest stress.", "",
+             "| study (flow) | steady / cases | momentum residual | flow checks |", "|---|---|---|---|"]
+    for study, rows in table.groupby("study", sort=False):
+        flow = rows["flow"].iloc[0]
+        ok = rows[rows["steady"] == "steady"]
+
+        def span(col):
+            v = ok[col].dropna().to_numpy(dtype=float) if col in ok else np.array([])
+            return (f"{np.median(v):.4g} [{v.min():.4g}, {v.max():.4g}]" if len(v) else "-")
+
+        flow_checks = "; ".join(f"{label} {span(col)}" for col, label in CHECK_COLUMNS.get(flow, ()))
+        lines.append(f"| {study} ({flow}) | {len(ok)} / {len(rows)} | {span('momentum_residual')} | "
+                     f"{flow_checks or '-'} |")
+    return lines + [""]
+
+
 def write_floors_csv(points: list[dict], path: Path) -> None:
     """One row per point and variable: the per-point figures behind the floors table."""
     from granflow.atomic import write_text
@@ -505,6 +543,7 @@ def report(results: Path, md: Path, figures: Path, config: str | None, wall_s: f
                   f"({_relpath(figures / 'noise_floors.csv', md.parent)}).", ""]
     else:
         lines += ["## Noise floors", "", "No point has two steady seeds with profiles yet.", ""]
+    lines += checks_section(results)
     lines += cost_section(results, studies, wall_s)
     lines += dataset_section(results)
     lines += ["## Figures", ""] + [f"![{p.stem}]({_relpath(p, md.parent)})" for p in figs] + [""]

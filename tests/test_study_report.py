@@ -109,3 +109,22 @@ def test_missing_folder_and_bad_benchmark_are_one_line(tmp_path, capsys):
     bad.write_text("s\th:m:s\tcpu_time\n")
     with pytest.raises(sr.InputError, match="b.tsv: benchmark file without a data row"):
         sr.read_tsv(bad)
+
+
+def test_checks_section_summarises_steady_cases_only(tmp_path):
+    """Median [min, max] of each flow's checks over the steady cases of a study; an
+    unsteady case counts in 'steady / cases' but not in the figures."""
+    (tmp_path / "reports").mkdir()
+    (tmp_path / "reports" / "physics_checks.csv").write_text(
+        "case,flow,steady,momentum_residual,mu_error,bagnold_r2,sigma_zz_over_P\n"
+        "ch/theta~22_seed~1,chute,steady,0.01,0.04,0.999,\n"
+        "ch/theta~22_seed~2,chute,steady,0.03,0.06,0.997,\n"
+        "ch/theta~22_seed~3,chute,steady,0.02,0.05,0.998,\n"
+        "ch/theta~25_seed~1,chute,unsteady,0.9,,,\n"
+        "cou/V~0.1_seed~1,couette,steady,0.005,,,0.99\n")
+    rows = [line for line in sr.checks_section(tmp_path) if line.startswith("| ch") or
+            line.startswith("| cou")]
+    assert rows[0] == ("| ch (chute) | 3 / 4 | 0.02 [0.01, 0.03] | mu_bulk / tan theta - 1 (abs) "
+                       "0.05 [0.04, 0.06]; Bagnold R^2 0.998 [0.997, 0.999] |")
+    assert rows[1] == "| cou (couette) | 1 / 1 | 0.005 [0.005, 0.005] | sigma_zz / P 0.99 [0.99, 0.99] |"
+    assert "No none/reports/physics_checks.csv yet" in "\n".join(sr.checks_section(tmp_path / "none"))
