@@ -462,7 +462,7 @@ CHECK_COLUMNS = {  # physics_checks.csv columns shown per flow (granflow.checks)
 
 def checks_section(results: Path) -> list[str]:
     """The physics checks of the steady cases, per study: reports/physics_checks.csv
-    (rule physics_checks) summarised as median [min, max]; nothing when it is absent."""
+    (rule physics_checks) summarised as median [min, max]; a one-line note when it is absent."""
     import pandas as pd
 
     path = results / "reports" / "physics_checks.csv"
