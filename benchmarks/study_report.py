@@ -453,7 +453,8 @@ PREAMBLE = [
 
 
 CHECK_COLUMNS = {  # physics_checks.csv columns shown per flow (granflow.checks), with a label
-    "chute": (("mu_error", "mu_bulk / tan theta - 1 (abs)"), ("bagnold_r2", "Bagnold R^2")),
+    "chute": (("stress_ratio_error", "sigma_xz / sigma_zz vs tan theta (rel., abs)"),
+              ("mu_error", "mu_bulk vs tan theta (rel., abs)"), ("bagnold_r2", "Bagnold R^2")),
     "gravity_shear": (("hydrostatic_error", "hydrostatic error"),),
     "couette": (("sigma_zz_over_P", "sigma_zz / P"),),
     "bidisperse_shear": (("sigma_zz_over_P", "sigma_zz / P"),),
@@ -472,9 +473,11 @@ def checks_section(results: Path) -> list[str]:
     table["study"] = table["case"].str.split("/").str[0]
     lines = ["## Physics checks (steady cases only)", "",
              f"From {Path(*path.parts[-3:])} (granflow.checks: a case that is not steady has no "
-             "mu = tan(theta) or Bagnold check). Median [min, max] over the steady cases; "
+             "tan(theta) or Bagnold check). Median [min, max] over the steady cases; "
              "momentum residual: granflow.profiles' rms residual of the steady momentum balance "
-             "over the bulk, relative to the largest stress.", "",
+             "over the bulk, relative to the largest stress. A chute's sigma_xz / sigma_zz "
+             "must equal tan theta; its mu = |sigma_xz| / p differs from it by the normal-stress "
+             "differences.", "",
              "| study (flow) | steady / cases | momentum residual | flow checks |", "|---|---|---|---|"]
     for study, rows in table.groupby("study", sort=False):
         flow = rows["flow"].iloc[0]

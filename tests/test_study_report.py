@@ -116,15 +116,16 @@ def test_checks_section_summarises_steady_cases_only(tmp_path):
     unsteady case counts in 'steady / cases' but not in the figures."""
     (tmp_path / "reports").mkdir()
     (tmp_path / "reports" / "physics_checks.csv").write_text(
-        "case,flow,steady,momentum_residual,mu_error,bagnold_r2,sigma_zz_over_P\n"
-        "ch/theta~22_seed~1,chute,steady,0.01,0.04,0.999,\n"
-        "ch/theta~22_seed~2,chute,steady,0.03,0.06,0.997,\n"
-        "ch/theta~22_seed~3,chute,steady,0.02,0.05,0.998,\n"
-        "ch/theta~25_seed~1,chute,unsteady,0.9,,,\n"
-        "cou/V~0.1_seed~1,couette,steady,0.005,,,0.99\n")
+        "case,flow,steady,momentum_residual,stress_ratio_error,mu_error,bagnold_r2,sigma_zz_over_P\n"
+        "ch/theta~22_seed~1,chute,steady,0.01,0.002,0.04,0.999,\n"
+        "ch/theta~22_seed~2,chute,steady,0.03,0.001,0.06,0.997,\n"
+        "ch/theta~22_seed~3,chute,steady,0.02,0.003,0.05,0.998,\n"
+        "ch/theta~25_seed~1,chute,unsteady,0.9,,,,\n"
+        "cou/V~0.1_seed~1,couette,steady,0.005,,,,0.99\n")
     rows = [line for line in sr.checks_section(tmp_path) if line.startswith("| ch") or
             line.startswith("| cou")]
-    assert rows[0] == ("| ch (chute) | 3 / 4 | 0.02 [0.01, 0.03] | mu_bulk / tan theta - 1 (abs) "
-                       "0.05 [0.04, 0.06]; Bagnold R^2 0.998 [0.997, 0.999] |")
+    assert rows[0] == ("| ch (chute) | 3 / 4 | 0.02 [0.01, 0.03] | sigma_xz / sigma_zz vs tan theta "
+                       "(rel., abs) 0.002 [0.001, 0.003]; mu_bulk vs tan theta (rel., abs) 0.05 "
+                       "[0.04, 0.06]; Bagnold R^2 0.998 [0.997, 0.999] |")
     assert rows[1] == "| cou (couette) | 1 / 1 | 0.005 [0.005, 0.005] | sigma_zz / P 0.99 [0.99, 0.99] |"
     assert "No none/reports/physics_checks.csv yet" in "\n".join(sr.checks_section(tmp_path / "none"))

@@ -5,14 +5,19 @@
     gravity_shear  hydrostatic: d sigma_zz/dz = rho g in the bulk (least-squares slope
                    against the bulk mean of rho g); below the shear band vx decays
                    exponentially, vx ~ exp(z/lambda): lambda from a fit of log vx
-    chute          mu = tan(theta) in the bulk; vx(z) follows Bagnold's
+    chute          sigma_xz / sigma_zz = tan(theta) in the bulk (stress_ratio: the
+                   ratio of the bulk sums; the steady momentum balance fixes it exactly);
+                   mu = |sigma_xz| / p, p = -trace/3, exceeds tan(theta) by the normal-
+                   stress differences (sigma_yy is ~17 % below sigma_zz at 24 deg: mu_bulk
+                   +5 %), so mu_error measures those, not an error; vx(z) follows Bagnold's
                    v0 [h^1.5 - (h - z)^1.5] (R^2 of a one-parameter fit, h the surface)
     every flow     mass_error and momentum_residual as written by granflow.profiles;
                    the steady verdict of granflow.stationarity (run.yaml's `steady:` block
                    or the case's thermo.parquet): steady, steady_reason,
-                   statistical_inefficiency, n_eff, time_to_steady_s. The chute's mu_error
-                   and Bagnold fit are reported on steady cases only (an accelerating or
-                   arresting chute has neither mu = tan(theta) nor a Bagnold profile), and
+                   statistical_inefficiency, n_eff, time_to_steady_s. The chute's errors
+                   (stress_ratio_error, mu_error) and Bagnold fit are reported on steady
+                   cases only (an accelerating or arresting chute has neither
+                   sigma_xz / sigma_zz = tan(theta) nor a Bagnold profile), and
                    `granflow checks` prints a WARNING line per unsteady or arrested case.
 
 The bulk is where phi exceeds 80 % of its maximum, shrunk by `margin_d` diameters (3.5:
@@ -120,11 +125,14 @@ def check_case(profile_path: str | Path, case_yaml: str | Path, margin_d: float 
     if flow == "chute":
         tan = math.tan(math.radians(p["theta"]))
         out["tan_theta"] = tan
+        out["stress_ratio"] = float(abs(np.sum(ds["sigma_xz"].values[mask])
+                                        / np.sum(ds["sigma_zz"].values[mask])))
         if out["steady"] == "steady":
+            out["stress_ratio_error"] = float(abs(out["stress_ratio"] - tan) / tan)
             out["mu_error"] = float(abs(out["mu_bulk"] - tan) / tan)
             out.update(bagnold(ds, mask, d))
         else:
-            out["note"] = f"{out['steady']}: no mu = tan(theta) or Bagnold check"
+            out["note"] = f"{out['steady']}: no tan(theta) or Bagnold check"
     return out
 
 
