@@ -12,7 +12,8 @@ Two sources of stationary windows:
     the fraction "too short to tell" (n_eff < MIN_N_EFF).
     The chute's T is its mean speed's linear relaxation (granflow.rheology.chute_relaxation_time);
     `--theta` prints it on CHUTE_START for the schema's grains.
-  * `--thermo FILE...`: the sampling windows of real runs (thermo.parquet), each cut into
+  * `--thermo FILE...`: the sampling windows of real runs (thermo.parquet beside its case.yaml,
+    which gives the flow), each cut into
     consecutive pieces of `--piece` seconds; `assess_phase` gives each piece and the whole
     window a verdict, as the workflow would (no arrest scale). A run that is steady over its
     whole window and whose pieces fail far above ALPHA shows that the short window, not the
@@ -28,11 +29,13 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from granflow import rheology, settings, stationarity as st, sweep
+from granflow.caserecord import Case
 
 
 def ou_series(rng: np.random.Generator, n: int, dt: float, T: float, white: float) -> np.ndarray:
@@ -76,10 +79,10 @@ def synthetic(args) -> None:
         for _ in range(args.replicas):
             r = st.drift_test(t, ou_series(rng, n, args.dt, args.T, args.white) + 10.0, n_tests=2)
             gs.append(r["statistical_inefficiency"])
-            if r["n_eff"] < st.MIN_N_EFF:
-                short += 1
-            elif not r["passed"]:
+            if not r["passed"]:  # in assess_phase's order: a drift, else too short to tell
                 fails += 1
+            elif r["n_eff"] < st.MIN_N_EFF:
+                short += 1
         print(f"| {w:g} | {n} | {n / g_true:.1f} | {np.median(gs):.1f} | "
               f"{fails / args.replicas:.1%} | {short / args.replicas:.1%} |")
 
@@ -91,7 +94,7 @@ def pieces(args) -> None:
     tot = {"n": 0, "steady": 0, "drift": 0, "short": 0}
     for path in args.thermo:
         th = pd.read_parquet(path)
-        flow = "chute" if "chute" in str(path) else "couette"
+        flow = Case.from_yaml(Path(path).parent / "case.yaml").flow
         th = th.sort_values("step", kind="stable").drop_duplicates("step", keep="last")
         s = th[th["phase"] == "sample"]
         whole = st.assess_phase(s, flow)
@@ -102,8 +105,8 @@ def pieces(args) -> None:
             lo = t[0] + i * args.piece
             part = s[(s["time"] >= lo) & (s["time"] <= lo + args.piece + 1e-9)]
             v = st.assess_phase(part, flow)
-            key = ("steady" if v["verdict"] == "steady" else
-                   "short" if "too short" in v["reason"] or "thermo rows" in v["reason"] else "drift")
+            drifts = any(r["tested"] and not r["passed"] for r in v["series"].values())
+            key = "steady" if v["verdict"] == "steady" else "drift" if drifts else "short"
             counts[key] += 1
         tot["n"] += k
         for key in counts:
