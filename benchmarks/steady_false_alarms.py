@@ -9,7 +9,13 @@ Two sources of stationary windows:
     critical value for two tested series (Bonferroni m = 2), so the nominal rate per series
     is ALPHA / 2 = 2.5 %. Printed per window: rows, the true statistical inefficiency g of
     the series, the median estimate, the fraction flagged as drifting (false alarms), and
-    the fraction "too short to tell" (n_eff < MIN_N_EFF).
+    the fraction "too short to tell" (n_eff < MIN_N_EFF). `--drift D` adds a linear drift of
+    D OU standard deviations over each window, and the flagged fraction becomes the power.
+    `--estimator` picks where the drift test's g comes from: `window` (the workflow's: Geyer's
+    sequence on the window's own residuals), `parametric` (a candidate, not in the workflow:
+    rho(t) = A exp(-t / tau) fitted over the first e-fold of the bias-corrected
+    autocorrelation, then summed), or `floor` (the window's g, but at least `--floor` x 2T /
+    dt rows: the relaxation time known from physics, off by that factor).
     The chute's T is its mean speed's linear relaxation (granflow.rheology.chute_relaxation_time);
     `--theta` prints it on CHUTE_START for the schema's grains.
   * `--thermo FILE...`: the sampling windows of real runs (thermo.parquet beside its case.yaml,
@@ -54,6 +60,43 @@ def true_inefficiency(dt: float, T: float, white: float) -> float:
     return ((1 + phi) / (1 - phi) + white**2) / (1 + white**2)
 
 
+def parametric_inefficiency(resid: np.ndarray, iterations: int = 3) -> float:
+    """g from rho(t) = A q^t fitted (log-linear least squares) to the residuals'
+    autocorrelation over lags 1..L, L its first e-fold (2 <= L <= N/4), after the trend
+    correction of stationarity.statistical_inefficiency (rho_c = (rho + a)/(1 + a), a = 2g/N,
+    iterated); g = 1 + 2 A q / (1 - q). Near-white residuals (rho_c(1) <= 0.05) keep Geyer's."""
+    n = len(resid)
+    rho = st.autocorrelation(resid)
+    g = st.initial_sequence_time(rho, n)
+    for _ in range(iterations):
+        a = 2.0 * g / n
+        rc = (rho + a) / (1 + a)
+        if rc[1] <= 0.05:
+            g = st.initial_sequence_time(rc, n)
+            continue
+        below = np.nonzero(rc[1:] < rc[1] / math.e)[0]
+        lag_max = min(max(int(below[0]) + 1 if below.size else n // 4, 2), max(n // 4, 2))
+        lags = np.arange(1, lag_max + 1)
+        slope, icpt = np.polyfit(lags, np.log(np.clip(rc[1:lag_max + 1], 1e-6, None)), 1)
+        if slope >= 0:
+            g = float(n)
+            continue
+        amp, q = min(math.exp(icpt), 1.0), math.exp(slope)
+        g = float(min(max(1 + 2 * amp * q / (1 - q), 1.0), n))
+    return g
+
+
+def window_g(args, t: np.ndarray, x: np.ndarray) -> float | None:
+    """The g the drift test gets under `--estimator` (None: the test's own estimate)."""
+    if args.estimator == "window":
+        return None
+    tc = t - t.mean()
+    resid = x - x.mean() - tc * float(np.sum(tc * (x - x.mean())) / np.sum(tc**2))
+    if args.estimator == "parametric":
+        return parametric_inefficiency(resid)
+    return max(st.statistical_inefficiency(resid, trend=True), args.floor * 2 * args.T / args.dt)
+
+
 def relaxation_time(theta_deg: float, h_d: float) -> tuple[float, float]:
     """(U, T) of a chute bed of the schema's default grains: U its start's mean speed (the
     steady one within 1-4 %: granflow.rheology), T = rheology.chute_relaxation_time on
@@ -68,7 +111,9 @@ def synthetic(args) -> None:
     g_true = true_inefficiency(args.dt, args.T, args.white)
     print(f"OU relaxation T {args.T:g} s + white noise {args.white:g} sd, dt {args.dt:g} s: true g "
           f"{g_true:.1f} rows (tau_int {g_true * args.dt:.2f} s); {args.replicas} replicas per "
-          f"window; nominal false alarms per series {st.ALPHA / 2:.1%}")
+          f"window; nominal false alarms per series {st.ALPHA / 2:.1%}; g: {args.estimator}"
+          + (f" (floor {args.floor:g} x 2T)" if args.estimator == "floor" else "")
+          + (f"; a drift of {args.drift:g} sd added (flagged = power)" if args.drift else ""))
     print("| window s | rows | n_eff true | g median estimate | false alarms | too short to tell |")
     print("|---|---|---|---|---|---|")
     for w in args.windows:
@@ -77,7 +122,8 @@ def synthetic(args) -> None:
         fails = short = 0
         gs = []
         for _ in range(args.replicas):
-            r = st.drift_test(t, ou_series(rng, n, args.dt, args.T, args.white) + 10.0, n_tests=2)
+            x = ou_series(rng, n, args.dt, args.T, args.white) + 10.0 + args.drift * t / t[-1]
+            r = st.drift_test(t, x, g=window_g(args, t, x), n_tests=2)
             gs.append(r["statistical_inefficiency"])
             if not r["passed"]:  # in assess_phase's order: a drift, else too short to tell
                 fails += 1
@@ -128,6 +174,13 @@ def main(argv=None) -> int:
                     default=[1, 2, 4, 8, 10, 15])
     ap.add_argument("--replicas", type=int, default=400)
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--drift", type=float, default=0.0,
+                    help="add a linear drift of this many OU sd over each window: the "
+                         "flagged column is then the test's power, not false alarms")
+    ap.add_argument("--estimator", choices=["window", "parametric", "floor"], default="window",
+                    help="where the drift test's g comes from (synthetic series)")
+    ap.add_argument("--floor", type=float, default=1.0,
+                    help="--estimator floor: g >= FLOOR x 2T / dt")
     ap.add_argument("--theta", type=float, nargs="*", default=[],
                     help="print the chute relaxation time T at these angles (deg)")
     ap.add_argument("--h_d", type=float, default=20.0, help="chute bed depth in d (--theta)")
