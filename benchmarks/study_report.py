@@ -150,6 +150,7 @@ def read_cases(results: Path, config: str | None) -> list[dict]:
         rec["run"] = run.exists()
         rec["steady"] = (_yaml(run).get("steady") or {}) if run.exists() else {}
         rec["profiles"] = (cpath.parent / "profiles.nc").exists()
+        rec["parameters"] = doc.get("parameters") or {}
         found[name] = rec
     for name, rec in expected.items():
         found.setdefault(name, {**rec, "run": False, "steady": {}, "profiles": False})
@@ -186,13 +187,39 @@ def _med(vals) -> float:
     return float(np.median(v)) if v else float("nan")
 
 
+def drift_resolution(steady: dict) -> float:
+    """The smallest drift over the window that the test would have flagged, relative to the
+    series' mean: the largest c x SEM(drift) / |mean| over the tested series (NaN if none)."""
+    vals = [float(r["critical_sigmas"]) * float(r["drift_sem"]) / abs(float(r["mean"]))
+            for r in (steady.get("series") or {}).values()
+            if r.get("tested") and r.get("mean") and all(
+                k in r for k in ("critical_sigmas", "drift_sem"))]
+    return max(vals) if vals else float("nan")
+
+
+def chute_tau_ratio(case: dict) -> float:
+    """A steady chute's measured tau_int over the 2T that physics gives for its measured mean
+    speed (vx_flow's mean; rheology.chute_relaxation_time on CHUTE_START); NaN if unknown."""
+    from granflow import rheology
+
+    st = case["steady"]
+    p = case.get("parameters") or {}
+    try:
+        u = float(st["series"]["vx_flow"]["mean"])
+        t_relax = rheology.chute_relaxation_time(float(p["theta"]), u, **rheology.CHUTE_START,
+                                                 g=float(p["g"]))
+        return float(st["tau_int_s"]) / (2.0 * t_relax)
+    except (KeyError, TypeError, ValueError):
+        return float("nan")
+
+
 def steady_section(cases: list[dict]) -> tuple[list[str], dict]:
     """Markdown lines of item 1 and {study: {(h_d, theta): [verdicts]}} for the chute map."""
     lines = ["## Steady state per flow", "",
              "| study (flow) | cases run / planned | points (>= 2 steady seeds) | steady | "
              "unsteady | arrested | time to steady s, median [min, max] | tau_int s | g (rows) "
-             "| n_eff |", "|---|---|---|---|---|---|---|---|---|---|"]
-    reasons, maps = [], {}
+             "| n_eff | drift it rules out |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+    reasons, tau_lines, maps = [], [], {}
     by_study = defaultdict(list)
     for c in cases:
         by_study[c["study"]].append(c)
@@ -210,7 +237,8 @@ def steady_section(cases: list[dict]) -> tuple[list[str], dict]:
             f"{v.count('steady')} | {v.count('unsteady')} | {v.count('arrested')} | {tts_s} | "
             f"{_fmt(_med(s.get('tau_int_s') for s in st))} | "
             f"{_fmt(_med(s.get('statistical_inefficiency') for s in st))} | "
-            f"{_fmt(_med(s.get('n_eff') for s in st), '.0f')} |")
+            f"{_fmt(_med(s.get('n_eff') for s in st), '.0f')} | "
+            f"{_fmt(100 * _med(drift_resolution(s) for s in st), '.2g')} % |")
         for c in done:
             if c["steady"].get("verdict") != "steady":
                 reasons.append(f"- `{c['case']}`: {c['steady'].get('verdict', 'no verdict')}: "
@@ -222,15 +250,28 @@ def steady_section(cases: list[dict]) -> tuple[list[str], dict]:
                        float(c["varied"].get("theta", c.get("theta", np.nan))))
                 grid[key].append(c["steady"].get("verdict") if c["run"] else None)
             maps[study] = dict(grid)
+            ratios = [r for r in (chute_tau_ratio(c) for c in st_c) if np.isfinite(r)]
+            if ratios:
+                tau_lines.append(f"- {study}: measured tau_int / physics 2T on the {len(ratios)} "
+                               f"steady runs: median {_med(ratios):.2g} [{min(ratios):.2g}, "
+                               f"{max(ratios):.2g}] (2T = 2 rheology.chute_relaxation_time at "
+                               "the run's mean speed: below 1, the window underestimates its "
+                               "error bars; docs/steady_test.md)")
     lines += ["", "Medians over the steady cases (tau_int, g = statistical inefficiency in thermo "
               "rows, n_eff = effective samples in the sampling window: run.yaml `steady`; a case "
               "without run.yaml is pending or its simulate job failed). "
               "Time to steady: from the start of phase `steady` to the earliest start, on a grid of "
               "half the sampling window, from which the rest of the run passes the test (0: "
-              "steady from the start of the phase, to that resolution).", ""]
+              "steady from the start of the phase, to that resolution). Drift it rules out: the "
+              "smallest drift over the window, relative to the series' mean, that the test would "
+              "have flagged (c x SEM of the drift, the largest over the tested series), with the "
+              "window's own g: a steady verdict says nothing about smaller drifts "
+              "(docs/steady_test.md).", ""]
     if reasons:
         lines += ["Non-steady cases (the drifting series: drift over the window relative to its "
                   "mean, in SEM; `> c`: the critical multiple it exceeded):", ""] + reasons + [""]
+    if tau_lines:
+        lines += tau_lines + [""]
     for study, grid in maps.items():
         lines += chute_lines(study, grid)
     return lines, maps
