@@ -77,8 +77,9 @@ def fig_chute_map(study: str, grid: dict, path: Path) -> None:
 
 
 def fig_chute_series(study: str, cases: list[dict], path: Path) -> None:
-    """vx_flow against time from each chute case's thermo.parquet, a colour per angle; the
-    sampling window drawn solid, the rest of the run thin (the approach to steady flow)."""
+    """vx_flow against time from each chute case's thermo.parquet, a colour per angle (and a
+    line style per depth, when there are several); the sampling window drawn thick, the rest
+    of the run thin (the approach to steady flow)."""
     import pandas as pd
     plt = _plt()
 
@@ -86,6 +87,11 @@ def fig_chute_series(study: str, cases: list[dict], path: Path) -> None:
         return float(c["varied"].get("theta", c.get("theta", np.nan)))
     thetas = sorted({angle(c) for c in cases})
     colours = dict(zip(thetas, plt.cm.viridis(np.linspace(0, 0.9, max(len(thetas), 1)))))
+
+    def depth(c):
+        return float(c["varied"].get("h_d", c.get("h_d", np.nan)))
+    depths = sorted({depth(c) for c in cases})
+    styles = dict(zip(depths, ["-", "--", ":", "-."] * len(depths)))
     fig, ax = plt.subplots(figsize=(6.0, 3.4))
     for c in cases:
         th = pd.read_parquet(c["dir"] / "thermo.parquet", columns=["time", "vx_flow", "phase"])
@@ -93,10 +99,12 @@ def fig_chute_series(study: str, cases: list[dict], path: Path) -> None:
         t = angle(c)
         mark = {"steady": "", "unsteady": " x", "arrested": " o"}.get(c["steady"].get("verdict"), " ?")
         run = th[th["phase"] == "steady"]
-        ax.plot(run["time"], run["vx_flow"], color=colours[t], lw=0.6, alpha=0.6)
+        ls = styles[depth(c)]
+        ax.plot(run["time"], run["vx_flow"], color=colours[t], lw=0.6, alpha=0.6, ls=ls)
         smp = th[th["phase"] == "sample"]
-        ax.plot(smp["time"], smp["vx_flow"], color=colours[t], lw=1.4,
-                label=f"{t:g} deg" if c["seed"] == "1" else None)
+        label = f"{t:g} deg" if len(depths) == 1 else f"h_d {depth(c):g}, {t:g} deg"
+        ax.plot(smp["time"], smp["vx_flow"], color=colours[t], lw=1.4, ls=ls,
+                label=label if c["seed"] == "1" else None)
         if mark.strip() and len(smp):
             ax.annotate(mark.strip(), (smp["time"].iloc[-1], smp["vx_flow"].iloc[-1]),
                         fontsize=8, color=colours[t])
