@@ -23,6 +23,10 @@ studies:
   - name: big
     flow: couette
     base: {P: 200, V: 0.1, ranks: 2, lx_d: 80, ly_d: 80}
+  - name: big_settled       # session 10: a second seed, settled twice as long (2.0 s): is the
+    flow: couette           # big box's mu 4.4 % below 40 x 32 d's its size or a bed still settling?
+    base: {P: 200, V: 0.1, ranks: 2, lx_d: 80, ly_d: 80, t_steady: 2.0}
+    seeds: [2]
   - name: large             # session 6: is 40 x 32 d converged to the 80 x 80 d bed?
     flow: couette
     base: {P: 200, V: 0.1, lx_d: 40, ly_d: 32}
@@ -42,4 +46,4 @@ studies:
 coarse_grain: {kernel: gaussian, width_d: 1.0, stress: virial, weighting: point, n_blocks: 5}
 
 resolution_study: false
-max_atom_steps: 2.5e+10          # the big case: 1.9e10 atom-steps
+max_atom_steps: 3.0e+10          # the big case: 1.9e10 atom-steps; big_settled 2.9e10
