@@ -140,17 +140,18 @@ def pieces(args) -> None:
     tot = {"n": 0, "steady": 0, "drift": 0, "short": 0}
     for path in args.thermo:
         th = pd.read_parquet(path)
-        flow = Case.from_yaml(Path(path).parent / "case.yaml").flow
+        rec = Case.from_yaml(Path(path).parent / "case.yaml")
+        case = {"case": rec.name, "flow": rec.flow, "parameters": rec.parameters}
         th = th.sort_values("step", kind="stable").drop_duplicates("step", keep="last")
         s = th[th["phase"] == "sample"]
-        whole = st.assess_phase(s, flow)
+        whole = st.assess_case(s, case)
         t = s["time"].to_numpy(dtype=float)
         k = int(math.floor((t[-1] - t[0]) / args.piece + 0.01))  # thermo rows miss the nominal end by a step
         counts = {"steady": 0, "drift": 0, "short": 0}
         for i in range(k):
             lo = t[0] + i * args.piece
             part = s[(s["time"] >= lo) & (s["time"] <= lo + args.piece + 1e-9)]
-            v = st.assess_phase(part, flow)
+            v = st.assess_case(part, case)
             drifts = any(r["tested"] and not r["passed"] for r in v["series"].values())
             key = "steady" if v["verdict"] == "steady" else "drift" if drifts else "short"
             counts[key] += 1

@@ -44,6 +44,7 @@ import yaml
 
 from granflow.ensemble import point_of, pool, seed_of
 from granflow.errors import GranflowError, InputError
+from granflow.stationarity import drift_resolution, tau_floor
 
 I_FLOOR = 1e-6
 FLOOR_VARS = ("vx", "phi", "log10_I")
@@ -187,28 +188,15 @@ def _med(vals) -> float:
     return float(np.median(v)) if v else float("nan")
 
 
-def drift_resolution(steady: dict) -> float:
-    """The smallest drift over the window that the test would have flagged, relative to the
-    series' mean: the largest c x SEM(drift) / |mean| over the tested series (NaN if none)."""
-    vals = [float(r["critical_sigmas"]) * float(r["drift_sem"]) / abs(float(r["mean"]))
-            for r in (steady.get("series") or {}).values()
-            if r.get("tested") and r.get("mean") and all(
-                k in r for k in ("critical_sigmas", "drift_sem"))]
-    return max(vals) if vals else float("nan")
-
-
 def chute_tau_ratio(case: dict) -> float:
-    """A steady chute's measured tau_int over the 2T that physics gives for its measured mean
-    speed (vx_flow's mean; rheology.chute_relaxation_time on CHUTE_START); NaN if unknown."""
-    from granflow import rheology
-
+    """A chute's measured tau_int (the window's own estimate, before the test's floor) over
+    the 2T that physics gives for its measured mean speed (stationarity.tau_floor at
+    vx_flow's mean); NaN if unknown."""
     st = case["steady"]
-    p = case.get("parameters") or {}
     try:
-        u = float(st["series"]["vx_flow"]["mean"])
-        t_relax = rheology.chute_relaxation_time(float(p["theta"]), u, **rheology.CHUTE_START,
-                                                 g=float(p["g"]))
-        return float(st["tau_int_s"]) / (2.0 * t_relax)
+        floor = tau_floor(case, float(st["series"]["vx_flow"]["mean"]))
+        own = st.get("tau_int_window_s", st["tau_int_s"])  # runs before the floor: tau_int_s
+        return float(own) / floor if floor else float("nan")
     except (KeyError, TypeError, ValueError):
         return float("nan")
 
@@ -238,7 +226,7 @@ def steady_section(cases: list[dict]) -> tuple[list[str], dict]:
             f"{_fmt(_med(s.get('tau_int_s') for s in st))} | "
             f"{_fmt(_med(s.get('statistical_inefficiency') for s in st))} | "
             f"{_fmt(_med(s.get('n_eff') for s in st), '.0f')} | "
-            f"{_fmt(100 * _med(drift_resolution(s) for s in st), '.2g')} % |")
+            f"{_fmt(100 * _med(drift_resolution(s.get('series') or {}) for s in st), '.2g')} % |")
         for c in done:
             if c["steady"].get("verdict") != "steady":
                 reasons.append(f"- `{c['case']}`: {c['steady'].get('verdict', 'no verdict')}: "

@@ -384,10 +384,10 @@ def test_segments_join_without_missing_or_repeated_frames(tmp_path, suffix):
 
 def test_steady_phase_grows_in_chunks_until_steady(tmp_path, lmp_available):
     """t_steady_max: the steady phase goes on in chunks of t_sample (restart-based) until
-    assess_phase on its last t_sample says steady (or the cap); each decision is the one
-    assess_phase gives on those rows of thermo.parquet, and sampling starts after it."""
+    assess_case on its last t_sample says steady (or the cap); each decision is the one
+    assess_case gives on those rows of thermo.parquet, and sampling starts after it."""
     from granflow.render import phase_ends
-    from granflow.stationarity import assess_phase, velocity_scale
+    from granflow.stationarity import assess_case
 
     cfg = tiny_config(t_steady=0.01, t_sample=0.02, n_snapshots=4, lx_d=7, ly_d=6,
                       restart_every_s=0.004, t_steady_max=0.2)
@@ -408,14 +408,38 @@ def test_steady_phase_grows_in_chunks_until_steady(tmp_path, lmp_available):
     assert run["steps"] == ends["sample"] and run["steps_computed"] == ends["sample"]
     assert len(_steps_of(folder / "particles.bin")) == case.parameters["n_snapshots"]
     print(f"steady control: {verdicts}, steady phase {ctl['t_steady_s']:.3g} s")
-    v_ref = velocity_scale({"flow": case.flow, "parameters": case.parameters})
+    rec = {"case": case.name, "flow": case.flow, "parameters": case.parameters}
     for c in ctl["chunks"]:  # the same verdict from the final table, computed again
         rows = steady[steady["time"] <= c["t_end_s"] * (1 + 1e-9)]
         ke_ref = float(rows["ke_flow"].max())
         window = rows[rows["time"] >= c["t_end_s"] - case.parameters["t_sample"] * (1 + 1e-9)]
-        again = assess_phase(window, case.flow, ke_ref=ke_ref, v_ref=v_ref)
+        again = assess_case(window, rec, ke_ref=ke_ref)
         assert (again["verdict"], again["reason"]) == (c["verdict"], c["reason"])
     assert run["steady"]["verdict"] in ("steady", "unsteady", "arrested")
+
+
+def test_chute_too_short_by_physics_samples_without_growing(tmp_path, lmp_available):
+    """A tiny chute's 0.02 s window is far shorter than the 2T physics gives its bed
+    (stationarity.tau_floor at its mean speed): steady control judges it too short to tell
+    at once and samples, instead of growing the steady phase to its cap; run.yaml says so
+    and names the window the test needs."""
+    from granflow import rheology
+
+    cfg = tiny_config(t_steady=0.01, t_sample=0.02, n_snapshots=4, t_steady_max=0.2)
+    case = [c for c in expand(cfg) if c.flow == "chute"][0]
+    folder, thermo = _run(case, tmp_path)
+    run = yaml.safe_load((folder / "run.yaml").read_text())
+    ctl, st = run["steady_control"], run["steady"]
+    assert len(ctl["chunks"]) == 1 and ctl["short_by_floor"] and not ctl["capped"], ctl
+    assert ctl["t_steady_s"] == pytest.approx(case.derived["steps"]["steady"] * case.derived["dt"])
+    sample = thermo[thermo["phase"] == "sample"]
+    u = float(sample["vx_flow"].mean())
+    t_relax = rheology.chute_relaxation_time(case.parameters["theta"], abs(u),
+                                             **rheology.CHUTE_START, g=case.parameters["g"])
+    assert st["tau_floor_s"] == pytest.approx(2 * t_relax, rel=1e-6)
+    assert st["verdict"] == "unsteady" and "too short to tell" in st["reason"]
+    assert st["window_needed_s"] == pytest.approx(4 * st["tau_floor_s"])
+    assert st["tau_int_s"] >= st["tau_floor_s"] * (1 - 1e-9) > st["tau_int_window_s"]
 
 
 def test_contact_method_run_needs_no_stress_atom(tmp_path, lmp_available):

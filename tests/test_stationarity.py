@@ -184,14 +184,14 @@ def relaxing_thermo(n=400, dt=5e-3, t_relax=0.1, seed=2):
 
 
 def test_steady_record_time_to_steady():
-    case = {"case": "chute/theta~22_seed~1", "flow": "chute",
-            "parameters": {"g": 9.81, "d": 1e-3, "theta": 22}}
+    case = {"case": "couette/V~0.2_seed~1", "flow": "couette", "parameters": {"V": 0.2}}
     rec = st.steady_record(relaxing_thermo(), case)
     assert rec["verdict"] == "steady", rec["reason"]
     # transient 2 exp(-t/0.1) falls below the noise (3 %) after ~0.4-0.6 s; the grid is
     # half the 0.5 s window: the first start that passes is 0.25-1.0 s
     assert 0.25 <= rec["time_to_steady_s"] <= 1.0
-    assert rec["v_ref"] == pytest.approx(math.sqrt(9.81e-3))
+    assert rec["v_ref"] == pytest.approx(0.2)
+    assert math.isnan(rec["tau_floor_s"])  # no physics floor on a plate flow
     assert rec["n_samples"] == 100 and rec["window_s"] == pytest.approx(99 * 5e-3)
     # the same run sampled from the start of the steady phase is not steady
     early = relaxing_thermo().assign(phase="sample")
@@ -214,3 +214,92 @@ def test_case_steady_prefers_run_yaml(tmp_path):
     (tmp_path / "run.yaml").unlink()
     with pytest.raises(InputError, match="thermo.parquet: cannot read"):
         st.case_steady(tmp_path)
+
+
+def ou(rng, n, dt, t_relax):
+    """Ornstein-Uhlenbeck series of relaxation time t_relax, unit sd (tau_int = 2 t_relax)."""
+    a = math.exp(-dt / t_relax)
+    return ar1(a, n, rng, math.sqrt(1 - a * a))
+
+
+CHUTE = {"case": "chute/theta~24_seed~1", "flow": "chute",
+         "parameters": {"g": 9.81, "d": 1e-3, "theta": 24.0}}
+
+
+def chute_window(rng, window_s, u=0.3, dt=0.01, drift_sd=0.0, sd=0.02):
+    """A chute's sampling window: vx_flow = u (1 + sd OU(T)) with T physics' relaxation time
+    at u, ke_flow ~ vx^2, plus a linear drift of drift_sd OU sd over the window."""
+    from granflow import rheology
+
+    t_relax = rheology.chute_relaxation_time(24.0, u, **rheology.CHUTE_START, g=9.81)
+    n = int(round(window_s / dt)) + 1
+    x = ou(rng, n, dt, t_relax) + drift_sd * np.arange(n) / (n - 1)
+    vx = u * (1 + sd * x)
+    return thermo(1e-3 * vx**2, vx, dt=dt), t_relax
+
+
+def test_tau_floor_is_twice_the_chute_relaxation_time():
+    from granflow import rheology
+
+    t_relax = rheology.chute_relaxation_time(24.0, 0.3, **rheology.CHUTE_START, g=9.81)
+    assert st.tau_floor(CHUTE, 0.3) == pytest.approx(2 * t_relax)
+    assert st.tau_floor(CHUTE, -0.3) == pytest.approx(2 * t_relax)  # a speed, either sign
+    assert st.tau_floor(CHUTE, 0.6) == pytest.approx(4 * t_relax)  # T grows with U
+    assert st.tau_floor({"flow": "couette", "parameters": {"V": 0.1}}, 0.05) is None
+    steep = {**CHUTE, "parameters": {**CHUTE["parameters"], "theta": 40.0}}
+    assert st.tau_floor(steep, 0.3) is None  # tan 40 deg beyond mu_2: no steady flow on the law
+
+
+def test_chute_floor_turns_short_windows_into_too_short_to_tell():
+    """A stationary chute bed's 2 s window (about two 2T here): its own g calls it drifting
+    in 8 of these 100 cases (nominal 5); with the floor it is too short to tell, never
+    drifting, and the reason names the window the test needs (min_n_eff x 2T)."""
+    rng = np.random.default_rng(8)
+    own = floor = 0
+    for _ in range(100):
+        th, t_relax = chute_window(rng, 2.0)
+        a = st.assess_phase(th, "chute")
+        own += any(not s["passed"] for s in a["series"].values())
+        r = st.assess_case(th, CHUTE)
+        assert r["verdict"] == "unsteady" and r["short_by_floor"], r["reason"]
+        floor += any(not s["passed"] for s in r["series"].values())
+        u = float(th["vx_flow"].mean())  # T at the window's mean speed (within ~5 % of 0.3)
+        assert r["tau_floor_s"] == pytest.approx(2 * t_relax * u / 0.3, rel=1e-9)
+        assert r["window_needed_s"] == pytest.approx(st.MIN_N_EFF * r["tau_floor_s"])
+        assert r["statistical_inefficiency"] == pytest.approx(r["tau_floor_s"] / 0.01, rel=1e-6)
+    assert own >= 4 and floor == 0, (own, floor)  # seeded: own is 8
+    assert "too short to tell" in r["reason"] and f"{r['window_needed_s']:.3g} s" in r["reason"]
+
+
+def test_chute_floor_keeps_power_on_long_windows():
+    """Windows of 12 x 2T: stationary beds pass at about the nominal rate, a drift of 6 OU sd
+    over the window is flagged, and drift_resolution is c SEM(drift) / |mean| of the worst
+    series, which the flagged drift exceeds."""
+    from granflow import rheology
+
+    rng = np.random.default_rng(9)
+    window = 24 * rheology.chute_relaxation_time(24.0, 0.3, **rheology.CHUTE_START, g=9.81)
+    passed = 0
+    for _ in range(60):
+        th, _ = chute_window(rng, window)
+        r = st.assess_case(th, CHUTE)
+        passed += r["verdict"] == "steady"
+        assert not r["short_by_floor"]
+        res = max(s["critical_sigmas"] * s["drift_sem"] / abs(s["mean"])
+                  for s in r["series"].values() if s["tested"])
+        assert r["drift_resolution"] == pytest.approx(res)
+    assert passed >= 53  # nominal 57 of 60; the floor only widens the error bar
+    th, _ = chute_window(rng, window, drift_sd=6.0)
+    r = st.assess_case(th, CHUTE)
+    assert r["verdict"] == "unsteady" and "drifts" in r["reason"], r["reason"]
+    vx = r["series"]["vx_flow"]
+    assert abs(vx["relative_drift"]) > vx["detectable_drift"]
+
+
+def test_drift_resolution_is_the_largest_flaggable_relative_drift():
+    series = {"ke_flow": {"mean": 2.0, "drift_sem": 0.04, "critical_sigmas": 2.5, "tested": True},
+              "vx_flow": {"mean": -0.5, "drift_sem": 0.01, "critical_sigmas": 3.0, "tested": True},
+              "z_plate": {"mean": 0.01, "drift_sem": 0.01, "critical_sigmas": 2.0, "tested": False}}
+    # ke: 2.5 * 0.04 / 2 = 5 %; vx: 3 * 0.01 / 0.5 = 6 %; the monitored z_plate (200 %) is not tested
+    assert st.drift_resolution(series) == pytest.approx(0.06)
+    assert math.isnan(st.drift_resolution({}))

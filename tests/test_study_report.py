@@ -131,22 +131,15 @@ def test_checks_section_summarises_steady_cases_only(tmp_path):
     assert "No none/reports/physics_checks.csv yet" in "\n".join(sr.checks_section(tmp_path / "none"))
 
 
-def test_drift_resolution_is_the_largest_flaggable_relative_drift():
-    series = {"ke_flow": {"mean": 2.0, "drift_sem": 0.04, "critical_sigmas": 2.5, "tested": True},
-              "vx_flow": {"mean": -0.5, "drift_sem": 0.01, "critical_sigmas": 3.0, "tested": True},
-              "z_plate": {"mean": 0.01, "drift_sem": 0.01, "critical_sigmas": 2.0, "tested": False}}
-    # ke: 2.5 * 0.04 / 2 = 5 %; vx: 3 * 0.01 / 0.5 = 6 %; the monitored z_plate (200 %) is not tested
-    assert sr.drift_resolution({"series": series}) == pytest.approx(0.06)
-    assert math.isnan(sr.drift_resolution({"series": {}}))
-
-
 def test_chute_tau_ratio_against_the_linearised_momentum_balance():
     mu_s, mu_2, i0 = 0.3475, 0.6435, 0.3829                    # rheology.CHUTE_START
     theta, u, g = 24.0, 0.456, 9.81
     mu = math.tan(math.radians(theta))
     inertial = i0 * (mu - mu_s) / (mu_2 - mu)                  # mu(I) = tan theta, inverted by hand
     relax = u / (g * math.cos(math.radians(theta)) * inertial * (mu_2 - mu_s) * i0 / (inertial + i0) ** 2)
-    case = {"parameters": {"theta": theta, "g": g},
+    case = {"flow": "chute", "parameters": {"theta": theta, "g": g},
             "steady": {"tau_int_s": 0.75 * 2 * relax, "series": {"vx_flow": {"mean": u}}}}
-    assert sr.chute_tau_ratio(case) == pytest.approx(0.75, rel=1e-9)
+    assert sr.chute_tau_ratio(case) == pytest.approx(0.75, rel=1e-9)  # a run before the floor
+    case["steady"].update(tau_int_s=2 * relax, tau_int_window_s=0.5 * 2 * relax)
+    assert sr.chute_tau_ratio(case) == pytest.approx(0.5, rel=1e-9)  # the window's own estimate
     assert math.isnan(sr.chute_tau_ratio({"parameters": {}, "steady": {}}))

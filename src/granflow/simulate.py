@@ -19,9 +19,11 @@ log.lammps and their thermo rows merged the same way; checkpoint/ is removed. A
 restart file cut by a kill is dropped and the one before it used.
 
 Steady control (case parameter t_steady_max above t_steady): segments pause at the end
-of the steady phase; `assess_phase` (granflow.stationarity) on its last t_sample decides
-whether the next segment lengthens it by one chunk (t_sample of steps) or samples; the
-decisions go into run.yaml under `steady_control` (docs/interfaces.md).
+of the steady phase; `assess_case` (granflow.stationarity) on its last t_sample decides
+whether the next segment lengthens it by one chunk (t_sample of steps) or samples (also
+when the window is shorter than the test needs by physics' floor on tau_int, which no
+growth mends: `short_by_floor`); the decisions go into run.yaml under `steady_control`
+(docs/interfaces.md).
 
 `granflow simulate` first runs the integration check of granflow.integration (binary
 collisions of the case's contact law at its dt, collision.lmp / collision.log): a dt that
@@ -282,17 +284,19 @@ def steady_control(case) -> dict | None:
 
 
 def _judge_steady(case, thermo: pd.DataFrame) -> dict:
-    """assess_phase on the last t_sample of the steady phase so far (granflow.stationarity)."""
-    from .stationarity import assess_phase, velocity_scale
+    """assess_case on the last t_sample of the steady phase so far (granflow.stationarity).
+    short_by_floor: the window is too short for the test however long the phase grows."""
+    from .stationarity import assess_case
 
     steady = thermo[thermo["phase"] == "steady"]
     t_end = float(steady["time"].max())
     window = steady[steady["time"] >= t_end - case.parameters["t_sample"] * (1 + 1e-9)]
-    res = assess_phase(window, case.flow, ke_ref=float(steady["ke_flow"].max()),
-                       v_ref=velocity_scale({"case": case.name, "flow": case.flow,
-                                             "parameters": case.parameters}))
+    res = assess_case(window, {"case": case.name, "flow": case.flow,
+                               "parameters": case.parameters},
+                      ke_ref=float(steady["ke_flow"].max()))
     return {"t_end_s": t_end, "verdict": res["verdict"], "reason": res["reason"],
-            "n_eff": float(res["n_eff"]), "tau_int_s": float(res["tau_int_s"])}
+            "n_eff": float(res["n_eff"]), "tau_int_s": float(res["tau_int_s"]),
+            "short_by_floor": bool(res["short_by_floor"])}
 
 
 def _merge_thermo(ends: dict[str, int], logs: list[str], starts: list[int],
@@ -379,7 +383,7 @@ def simulate_case(case, workdir: str | Path, *, outputs: list[str], lmp: str | N
                                                        case.derived["dt"]))
             judged["extra_steady_s"] = control["extra_steady"] * case.derived["dt"]
             control["chunks"].append(judged)
-            if (judged["verdict"] != "unsteady"
+            if (judged["verdict"] != "unsteady" or judged["short_by_floor"]
                     or control["extra_steady"] + limits["chunk"] > limits["max_extra"]):
                 control["decided"] = True
             else:
@@ -443,7 +447,8 @@ def simulate_case(case, workdir: str | Path, *, outputs: list[str], lmp: str | N
             "time_to_steady_s": ((case.derived["steps"]["steady"] + control["extra_steady"])
                                  * case.derived["dt"] if last.get("verdict") == "steady"
                                  else float("nan")),
-            "capped": last.get("verdict") == "unsteady",
+            "capped": last.get("verdict") == "unsteady" and not last.get("short_by_floor"),
+            "short_by_floor": bool(last.get("short_by_floor", False)),
             "chunks": control["chunks"]}
     # checkpoint/ stays until run.yaml is written (main): a kill before that resumes
     return summary, thermo

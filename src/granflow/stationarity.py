@@ -56,6 +56,18 @@ their ke and velocity are steady). Verdicts:
 
 tau_int_s (seconds) = g times the mean sample spacing, the largest over the tested series;
 `statistical_inefficiency` and `n_eff` are those of that series.
+
+Physics' floor on g (chutes, `tau_floor`, applied by `assess_case`)
+--------------------------------------------------------------------
+A chute bed's mean speed relaxes on T = rheology.chute_relaxation_time, so its tau_int is
+2T (0.6-2 s on the study's beds). A window of a few T underestimates its own g (1-2 s
+windows: a median 0.1-0.2 of 2T), its error bar shrinks, and stationary beds fail the test
+(19 % false alarms per series at 2 s; docs/steady_test.md). On a chute g is therefore
+never below 2T / dt, T at the window's mean vx_flow: OU series then give 0-3 % false
+alarms even with T off by 2x, and a window shorter than min_n_eff x 2T is "too short to
+tell" (not "drifting"), which lengthening the steady phase does not mend. The price is
+power, which is the truth about short windows: each verdict records `drift_resolution`,
+the smallest relative drift it would have flagged.
 """
 
 from __future__ import annotations
@@ -159,11 +171,14 @@ def critical_sigmas(n_eff: float, n_tests: int = 1, alpha: float = ALPHA) -> flo
 
 
 def drift_test(t: np.ndarray, x: np.ndarray, n_sigma: float | None = None,
-               g: float | None = None, n_tests: int = 1, alpha: float = ALPHA) -> dict:
+               g: float | None = None, n_tests: int = 1, alpha: float = ALPHA,
+               g_min: float = 1.0) -> dict:
     """Linear drift of x(t) over the window and its SEM from the residuals' tau_int
-    (`g`: a statistical inefficiency known from elsewhere, instead of the residuals').
-    Passes when |drift| <= c SEM(drift): c = `n_sigma`, or critical_sigmas(n_eff,
-    n_tests, alpha) when it is None."""
+    (`g`: a statistical inefficiency known from elsewhere, instead of the residuals'),
+    never below `g_min` (a floor physics gives, e.g. 2T / dt on a chute). Passes when
+    |drift| <= c SEM(drift): c = `n_sigma`, or critical_sigmas(n_eff, n_tests, alpha) when
+    it is None. `detectable_drift`: c SEM(drift) over |mean|, the smallest relative drift
+    over the window the test flags; `g_window`: g before the floor."""
     t = np.asarray(t, dtype=float)
     x = np.asarray(x, dtype=float)
     n = len(x)
@@ -175,7 +190,8 @@ def drift_test(t: np.ndarray, x: np.ndarray, n_sigma: float | None = None,
         raise InputError("drift test: the sample times are all equal")
     b = float(np.sum(tc * (x - x.mean())) / sxx)
     resid = x - x.mean() - b * tc
-    g = statistical_inefficiency(resid, trend=True) if g is None else max(float(g), 1.0)
+    g_window = statistical_inefficiency(resid, trend=True) if g is None else max(float(g), 1.0)
+    g = max(g_window, float(g_min))
     s2 = float(np.sum(resid**2) / (n - 2))
     span = float(t[-1] - t[0])
     drift = b * span
@@ -188,11 +204,24 @@ def drift_test(t: np.ndarray, x: np.ndarray, n_sigma: float | None = None,
             "drift_sigmas": float(abs(drift) / sem_drift) if sem_drift > 0 else
             (0.0 if drift == 0 else float("inf")),
             "relative_drift": float(drift / mean) if mean else float("nan"),
-            "statistical_inefficiency": float(g), "n_eff": float(n / g), "n": int(n),
-            "critical_sigmas": c, "passed": passed}
+            "statistical_inefficiency": float(g), "g_window": float(g_window),
+            "n_eff": float(n / g), "n": int(n), "critical_sigmas": c, "passed": passed,
+            "detectable_drift": float(c * sem_drift / abs(mean)) if mean else float("nan")}
 
 
 MONITORED = ("z_plate",)
+
+
+def drift_resolution(series: dict) -> float:
+    """What a steady verdict rules out: the smallest drift over the window, relative to the
+    series' mean, that the test would have flagged, c SEM(drift) / |mean|, the largest over
+    the tested series (NaN if none). series: assess_phase's or run.yaml's `series` block."""
+    vals = [float(r["critical_sigmas"]) * float(r["drift_sem"]) / abs(float(r["mean"]))
+            for r in series.values()
+            if r.get("tested", True) and r.get("mean") and all(
+                k in r for k in ("critical_sigmas", "drift_sem"))]
+    vals = [v for v in vals if np.isfinite(v)]
+    return max(vals) if vals else float("nan")
 
 
 def tested_series(thermo: pd.DataFrame, flow: str) -> list[str]:
@@ -216,11 +245,15 @@ def assess_phase(thermo: pd.DataFrame, flow: str, *, v_ref: float | None = None,
                  ke_ref: float | None = None, n_sigma: float | None = None,
                  arrest_ratio: float = ARREST_RATIO, arrest_ratio_v: float = ARREST_RATIO_V,
                  min_samples: int = MIN_SAMPLES, min_n_eff: float = MIN_N_EFF,
-                 g: dict[str, float] | None = None) -> dict:
+                 g: dict[str, float] | None = None, tau_floor_s: float | None = None) -> dict:
     """Verdict steady / unsteady / arrested of the thermo rows of one window (module doc).
 
     g: {series: statistical inefficiency} to use instead of each window's own estimate
     (steady_record: the sampling window's, for longer windows that may hold a transient).
+    tau_floor_s: a lower bound (s) on every tested series' integrated autocorrelation time
+    (`tau_floor`); g is never below tau_floor_s / dt. A window that passes the drift test
+    but holds fewer than min_n_eff samples by that floor is too short to tell however long
+    the run goes on: `short_by_floor` is True and `window_needed_s` the window that would do.
     """
     for col in ("step", "time", "ke_flow", "vx_flow"):
         if col not in thermo.columns:
@@ -229,7 +262,10 @@ def assess_phase(thermo: pd.DataFrame, flow: str, *, v_ref: float | None = None,
     n = len(th)
     out: dict = {"verdict": "unsteady", "reason": "", "n_samples": int(n), "series": {},
                  "tau_int_s": float("nan"), "statistical_inefficiency": float("nan"),
-                 "n_eff": float("nan"), "window_s": float("nan")}
+                 "n_eff": float("nan"), "window_s": float("nan"),
+                 "tau_floor_s": float("nan") if tau_floor_s is None else float(tau_floor_s),
+                 "short_by_floor": False, "window_needed_s": float("nan"),
+                 "drift_resolution": float("nan")}
     if n < min_samples:
         out["reason"] = f"only {n} thermo rows in the window (need {min_samples})"
         return out
@@ -245,15 +281,20 @@ def assess_phase(thermo: pd.DataFrame, flow: str, *, v_ref: float | None = None,
     out.update(ke_start=ke_start, ke_end=ke_end, vx_end=vx_end)
     names = tested_series(th, flow)
     n_tests = sum(name not in MONITORED for name in names)
+    g_min = 1.0 if tau_floor_s is None or not tau_floor_s > 0 else float(tau_floor_s) / dt
     for name in names:
+        tested_here = name not in MONITORED
         out["series"][name] = drift_test(t, th[name].to_numpy(dtype=float), n_sigma,
-                                         None if g is None else g.get(name), n_tests=n_tests)
-        out["series"][name]["tested"] = name not in MONITORED
+                                         None if g is None else g.get(name), n_tests=n_tests,
+                                         g_min=g_min if tested_here else 1.0)
+        out["series"][name]["tested"] = tested_here
     tested = [k for k, s in out["series"].items() if s["tested"]]
     if tested:
         worst = max(tested, key=lambda k: out["series"][k]["statistical_inefficiency"])
         g = out["series"][worst]["statistical_inefficiency"]
-        out.update(statistical_inefficiency=g, n_eff=n / g, tau_int_s=g * dt, tau_series=worst)
+        out.update(statistical_inefficiency=g, n_eff=n / g, tau_int_s=g * dt, tau_series=worst,
+                   tau_int_window_s=max(out["series"][k]["g_window"] for k in tested) * dt,
+                   drift_resolution=drift_resolution(out["series"]))
     if ke_start > 0 and ke_end < arrest_ratio * ke_start:
         out.update(verdict="arrested", reason=f"ke_flow fell to {ke_end / ke_start:.2g} of its "
                    f"start ({ke_end:.3g} J against {ke_start:.3g} J)")
@@ -271,9 +312,16 @@ def assess_phase(thermo: pd.DataFrame, flow: str, *, v_ref: float | None = None,
             ((k, out["series"][k]) for k in failed))
         return out
     if out["series"] and out["n_eff"] < min_n_eff:
+        floored = g_min > 1.0 and out["series"][out["tau_series"]]["g_window"] < g_min
         out["reason"] = (f"only {out['n_eff']:.2g} effective samples in the window "
                          f"({out['tau_series']}: g = {out['statistical_inefficiency']:.3g} of "
                          f"{n} rows; need {min_n_eff:g}): too short to tell")
+        if floored:
+            need = min_n_eff * float(tau_floor_s)
+            out.update(short_by_floor=True, window_needed_s=need)
+            out["reason"] += (f": physics puts tau_int at >= {float(tau_floor_s):.3g} s "
+                              f"(tau_floor), so a window of {need:.3g} s is "
+                              f"needed (t_sample)")
         return out
     crit = ", ".join(f"{k} {out['series'][k]['critical_sigmas']:.2g}" for k in tested)
     out.update(verdict="steady", reason=f"no drift beyond its critical SEM multiple ({crit})"
@@ -297,6 +345,41 @@ def velocity_scale(case: dict) -> float | None:
     return None
 
 
+def tau_floor(case: dict, u: float) -> float | None:
+    """Physics' lower bound (s) on the integrated autocorrelation time of a case's tested
+    series, at the window's mean flow speed u (m/s); None where physics gives none.
+
+    On a chute the bed's mean speed relaxes on T = rheology.chute_relaxation_time at u on
+    CHUTE_START (the law the chute starts from), an Ornstein-Uhlenbeck series whose tau_int
+    is 2T; ke_flow follows it (linearised, d ke ~ 2 U dU). Measured on 10 s windows of real
+    chutes the estimated tau_int is 0.75 of it (median; the estimator's own bias on OU
+    series: 0.67), while 1-2 s windows estimate 0.1-0.2 of it: their own g hides the
+    correlation and the test raises false alarms (docs/steady_test.md). None on plate
+    flows, on an angle outside the law's range, or at rest."""
+    if case.get("flow") != "chute":
+        return None
+    from . import rheology
+
+    p = case.get("parameters") or {}
+    try:
+        theta, grav = float(p["theta"]), abs(float(p.get("g", 9.81)))
+        t_relax = rheology.chute_relaxation_time(theta, abs(float(u)), **rheology.CHUTE_START,
+                                                 g=grav)
+    except (KeyError, TypeError, ValueError):
+        return None
+    return 2.0 * t_relax if np.isfinite(t_relax) and t_relax > 0 else None
+
+
+def assess_case(window: pd.DataFrame, case: dict, *, ke_ref: float | None = None,
+                g: dict[str, float] | None = None) -> dict:
+    """`assess_phase` of a case's window with the case's velocity scale and, on a chute,
+    the floor of `tau_floor` at the window's mean vx_flow: the verdict the workflow gives
+    (simulate's steady control, run.yaml). case: {"case", "flow", "parameters"}."""
+    u = float(window["vx_flow"].mean()) if "vx_flow" in window.columns and len(window) else 0.0
+    return assess_phase(window, case.get("flow"), v_ref=velocity_scale(case), ke_ref=ke_ref,
+                        g=g, tau_floor_s=tau_floor(case, u))
+
+
 def _plain(v):
     if isinstance(v, (np.floating, float)):
         return float(v)
@@ -315,7 +398,12 @@ def steady_record(thermo: pd.DataFrame, case: dict, *, sample_phase: str = "samp
     with ke_ref the largest ke_flow after preparation (phases steady and sample) and the
     velocity scale of `velocity_scale`.
     statistical_inefficiency, n_eff, tau_int_s: of the sampling window (its most
-    correlated tested series).
+    correlated tested series), as the test used them: on a chute never below physics'
+    floor tau_floor_s (`tau_floor`); tau_int_window_s: the window's own estimate.
+    drift_resolution: the smallest drift over the window, relative to the mean, that the
+    test would have flagged (c SEM(drift) / |mean|, the worst tested series; per series
+    `detectable_drift`): what a steady verdict rules out. window_needed_s: on a chute too
+    short to tell by the floor, the sampling window the test needs.
     time_to_steady_s: on a steady case, the earliest start t0, on a grid of half the
     sampling window from the start of the steady phase, from which the whole rest of the
     run passes the same test, measured from the start of the steady phase (t_steady_s
@@ -324,7 +412,6 @@ def steady_record(thermo: pd.DataFrame, case: dict, *, sample_phase: str = "samp
     otherwise inflate g and hide itself).
     """
     name = case.get("case", "?")
-    flow = case.get("flow")
     if "phase" not in thermo.columns:
         raise InputError(f"case {name}: thermo has no 'phase' column")
     th = thermo.sort_values("step", kind="stable").drop_duplicates("step", keep="last")
@@ -334,20 +421,23 @@ def steady_record(thermo: pd.DataFrame, case: dict, *, sample_phase: str = "samp
         raise InputError(f"case {name}: thermo has no rows of phase {sample_phase!r}")
     ke_ref = float(after["ke_flow"].max())
     v_ref = velocity_scale(case)
-    res = assess_phase(sample, flow, v_ref=v_ref, ke_ref=ke_ref)
+    res = assess_case(sample, case, ke_ref=ke_ref)
     rec = {"verdict": res["verdict"], "reason": res["reason"],
            "test": "drift of ke_flow and vx_flow over the sampling window within c SEM (from "
-                   f"tau_int; c: Student t, {ALPHA:g} false alarms per case, Bonferroni over "
-                   "the series); arrested below "
+                   f"tau_int, on a chute at least physics' 2T; c: Student t, {ALPHA:g} false "
+                   "alarms per case, Bonferroni over the series); arrested below "
                    f"{ARREST_RATIO:g} ke_ref or {ARREST_RATIO_V:g} v_ref",
            "statistical_inefficiency": res["statistical_inefficiency"], "n_eff": res["n_eff"],
-           "tau_int_s": res["tau_int_s"], "n_samples": res["n_samples"],
+           "tau_int_s": res["tau_int_s"],
+           "tau_int_window_s": res.get("tau_int_window_s", float("nan")),
+           "tau_floor_s": res["tau_floor_s"], "drift_resolution": res["drift_resolution"],
+           "window_needed_s": res["window_needed_s"], "n_samples": res["n_samples"],
            "window_s": res["window_s"], "ke_ref": ke_ref,
            "v_ref": float("nan") if v_ref is None else v_ref,
            "time_to_steady_s": float("nan"), "t_steady_s": float("nan"),
            "series": {k: {f: _plain(s[f]) for f in (
                "mean", "sem", "drift", "drift_sem", "relative_drift", "statistical_inefficiency",
-               "critical_sigmas", "tested", "passed")}
+               "g_window", "detectable_drift", "critical_sigmas", "tested", "passed")}
                       for k, s in res["series"].items()}}
     if res["verdict"] == "steady" and not after.empty:
         t = after["time"].to_numpy(dtype=float)
@@ -357,7 +447,7 @@ def steady_record(thermo: pd.DataFrame, case: dict, *, sample_phase: str = "samp
         g_sample = {k: v["statistical_inefficiency"] for k, v in res["series"].items()}
         while t0 <= float(sample["time"].iloc[0]) + 1e-12 * max(abs(t0), 1.0):
             win = after[after["time"] >= t0 - 1e-12 * max(abs(t0), 1.0)]
-            if assess_phase(win, flow, v_ref=v_ref, ke_ref=ke_ref, g=g_sample)["verdict"] == "steady":
+            if assess_case(win, case, ke_ref=ke_ref, g=g_sample)["verdict"] == "steady":
                 rec.update(t_steady_s=t0, time_to_steady_s=t0 - t_first)
                 break
             t0 += step
