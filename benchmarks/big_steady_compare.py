@@ -2,6 +2,7 @@
 
 Usage:
     .venv/bin/python benchmarks/big_steady_compare.py results/big_steady [--md FILE] [--figure PNG]
+        [--settling]
     .venv/bin/python benchmarks/big_steady_compare.py results/lateral
 
 Each study of the results folder is a group of seeds. Studies whose runs differ only in
@@ -112,11 +113,42 @@ def bulk_means(runs: list[xr.Dataset], d: float) -> dict[str, float]:
     return out
 
 
+def settling(runs: Path, bin_s: float = 0.5) -> list[str]:
+    """Is a bed still settling? Per run: the plate height z_plate (the bed's height under
+    the imposed pressure: it falls as the bed compacts) and ke_flow in bins of `bin_s` from
+    the start of the steady phase, each bin's mean relative to the last bin's."""
+    import pandas as pd
+
+    lines = []
+    for th_path in sorted(runs.glob("*/*/thermo.parquet")):
+        th = pd.read_parquet(th_path).sort_values("step").drop_duplicates("step", keep="last")
+        th = th[th["phase"].isin(["steady", "sample"])]
+        if th.empty or "z_plate" not in th.columns:
+            continue
+        t = th["time"].to_numpy() - float(th["time"].iloc[0])
+        nbins = max(int(round(t[-1] / bin_s)), 1)  # the last row lands a step short of the end
+        k = np.minimum((t / bin_s).astype(int), nbins - 1)
+        z = th.groupby(k)["z_plate"].mean().to_numpy()
+        ke = th.groupby(k)["ke_flow"].mean().to_numpy()
+        if not lines:
+            lines = ["| run | quantity | " + " | ".join(
+                f"{i * bin_s:g}-{(i + 1) * bin_s:g} s" for i in range(len(z))) + " |",
+                "|---|---|" + "---|" * len(z)]
+        name = "/".join(th_path.parts[-3:-1])
+        lines.append(f"| {name} | z_plate / last - 1 | " + " | ".join(
+            f"{v / z[-1] - 1:+.2e}" for v in z) + " |")
+        lines.append(f"| {name} | ke_flow / last - 1 | " + " | ".join(
+            f"{v / ke[-1] - 1:+.3f}" for v in ke) + " |")
+    return lines
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("results", type=Path)
     ap.add_argument("--md", type=Path, help="also write the tables to this markdown file")
     ap.add_argument("--figure", type=Path, help="also draw each box's mean profiles (PNG)")
+    ap.add_argument("--settling", action="store_true",
+                    help="also print each run's bed height and ke_flow per 0.5 s after prepare")
     args = ap.parse_args(argv)
     groups = _load(args.results / "runs")
     if not groups:
@@ -146,6 +178,9 @@ def main(argv: list[str] | None = None) -> int:
         for row in compare(groups[a], groups[r], d):
             lines.append(f"| {row['var']} | {row['a']:.4g} | {row['ref']:.4g} ({row['ref_sd']:.2g}) "
                          f"| {row['rms_z']:.2f} | {row['mean_z']:+.2f} |")
+    if args.settling:
+        lines += ["", "### Settling: bed height and ke_flow per 0.5 s from the start of the "
+                  "steady phase, against the last 0.5 s", ""] + settling(args.results / "runs")
     text = "\n".join(lines)
     print(text)
     if args.md:

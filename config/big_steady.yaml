@@ -27,6 +27,13 @@ studies:
     flow: couette           # big box's mu 4.4 % below 40 x 32 d's its size or a bed still settling?
     base: {P: 200, V: 0.1, ranks: 2, lx_d: 80, ly_d: 80, t_steady: 2.0}
     seeds: [2]
+  - name: medium_settled    # session 10: the same 2.0 s settle in 20 x 16 d and 10 x 8 d:
+    flow: couette           # does a smaller box's mu move with the settling time too?
+    base: {P: 200, V: 0.1, lx_d: 20, ly_d: 16, t_steady: 2.0}
+  - name: small_settled
+    flow: couette
+    base: {P: 200, V: 0.1, lx_d: 10, ly_d: 8, t_steady: 2.0}
+    seeds: [1, 2, 3]
   - name: large             # session 6: is 40 x 32 d converged to the 80 x 80 d bed?
     flow: couette
     base: {P: 200, V: 0.1, lx_d: 40, ly_d: 32}
