@@ -5,7 +5,8 @@
 # steady state"). Session 5 ran 0.5 + 0.5 s: the big case was "too short to tell" and its
 # mu 10 % below the small box's; the 20 x 16 d box tells a lateral finite-size effect from
 # a bed still compacting. 48 min wall on 2 cores (the big case: 1.9e10 atom-steps, 42 min of
-# lmp), and about 35 min more for the 40 x 32 d box.
+# lmp), and about 35 min more for the 40 x 32 d box. Session 10's big_settled: 62 min (3,696 s
+# of lmp); medium_settled and small_settled: ~7 min together on one core.
 #   snakemake --cores 2 --configfile config/big_steady.yaml --until coarse_grain
 #   snakemake --profile profiles/slurm --configfile config/big_steady.yaml --until coarse_grain
 results: results/big_steady

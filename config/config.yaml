@@ -35,8 +35,8 @@ studies:
     # at the steady speed (rheology.CHUTE_START; docs/chute_steady.md); the steady phase grows
     # while it drifts, to at most 2.5 s. Its 1 s window is shorter than the 4 x 2T (3-5 s
     # here; 2T: the bed's relaxation, stationarity.tau_floor) the steady test needs, so these
-    # chutes are "too short to tell" and stay out of the dataset: a 5 s window would cost
-    # about 8 min of CPU more than make run's 10 minutes allow (docs/steady_test.md)
+    # chutes are "too short to tell" and stay out of the dataset: a 5 s window would add
+    # ~5 min of CPU (24 s per simulated s each) and take make run past 10 minutes
     base: {h_d: 14, polydispersity: 0.2, t_prepare: 0.15, t_steady: 1.0, t_steady_max: 2.5,
            t_sample: 1.0}
     vary: {theta: [23.0, 24.0, 25.0]}
