@@ -32,13 +32,15 @@ studies:
   - name: chute             # free-surface flow down a rough, amorphous incline (granflow.basepack)
     flow: chute             # grains d +- 20 %: a monodisperse bed orders into layers and
     # accelerates at every angle (session 4, docs/study.md). Settled for 0.15 s, then started
-    # at the steady speed (rheology.CHUTE_START; docs/chute_steady.md); the steady phase grows
-    # while it drifts, to at most 2.5 s. Its 1 s window is shorter than the 4 x 2T (3-5 s
-    # here; 2T: the bed's relaxation, stationarity.tau_floor) the steady test needs, so these
-    # chutes are "too short to tell" and stay out of the dataset: a 5 s window would add
-    # ~5 min of CPU (24 s per simulated s each) and take make run past 10 minutes
-    base: {h_d: 14, polydispersity: 0.2, t_prepare: 0.15, t_steady: 1.0, t_steady_max: 2.5,
-           t_sample: 1.0}
+    # at the steady speed (rheology.CHUTE_START; docs/chute_steady.md). The steady test needs
+    # a window of 4 x 2T, 2T the bed's relaxation (stationarity.tau_floor), which grows as
+    # h^1.5: 3.3-4.9 s at h_d 14, too dear for make run (its 1 s windows were too short to
+    # tell), 2.0-3.2 s at h_d 10, where a 4.65 s run costs what 2.2 s did at h_d 14 (session
+    # 10: 3 s windows, 23 and 24 deg steady, 25 deg 3.8 effective samples; 3.5 s: all three
+    # steady, 4.5-7 effective samples, make run 8 min 22 s). The steady phase grows by one
+    # window if it drifts
+    base: {h_d: 10, polydispersity: 0.2, t_prepare: 0.15, t_steady: 1.0, t_steady_max: 4.5,
+           t_sample: 3.5, n_snapshots: 200}
     vary: {theta: [23.0, 24.0, 25.0]}
   - name: bidisperse        # gravity shear of a 1.5:1 mixture; stiffer: heavy grains settle hard
     flow: bidisperse_shear
