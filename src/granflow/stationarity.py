@@ -206,20 +206,26 @@ def drift_test(t: np.ndarray, x: np.ndarray, n_sigma: float | None = None,
             "relative_drift": float(drift / mean) if mean else float("nan"),
             "statistical_inefficiency": float(g), "g_window": float(g_window),
             "n_eff": float(n / g), "n": int(n), "critical_sigmas": c, "passed": passed,
-            "detectable_drift": float(c * sem_drift / abs(mean)) if mean else float("nan")}
+            "detectable_drift": detectable_drift(c, sem_drift, mean)}
 
 
 MONITORED = ("z_plate",)
 
 
+def detectable_drift(c: float, drift_sem: float, mean: float) -> float:
+    """The smallest drift over the window, relative to the series' mean, that the test
+    flags: c SEM(drift) / |mean| (NaN for a zero mean)."""
+    return float(c) * float(drift_sem) / abs(float(mean)) if mean else float("nan")
+
+
 def drift_resolution(series: dict) -> float:
-    """What a steady verdict rules out: the smallest drift over the window, relative to the
-    series' mean, that the test would have flagged, c SEM(drift) / |mean|, the largest over
-    the tested series (NaN if none). series: assess_phase's or run.yaml's `series` block."""
-    vals = [float(r["critical_sigmas"]) * float(r["drift_sem"]) / abs(float(r["mean"]))
+    """What a steady verdict rules out: `detectable_drift`, the largest over the tested
+    series (NaN if none). series: assess_phase's or run.yaml's `series` block (records
+    written before session 10 lack detectable_drift: it is computed from their fields)."""
+    vals = [detectable_drift(r["critical_sigmas"], r["drift_sem"], r["mean"])
             for r in series.values()
-            if r.get("tested", True) and r.get("mean") and all(
-                k in r for k in ("critical_sigmas", "drift_sem"))]
+            if r.get("tested", True) and all(
+                k in r for k in ("critical_sigmas", "drift_sem", "mean"))]
     vals = [v for v in vals if np.isfinite(v)]
     return max(vals) if vals else float("nan")
 
