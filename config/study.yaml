@@ -21,7 +21,8 @@ defaults:
 studies:
   - name: couette           # homogeneous shear: I from 0.005 to 0.14 (V x P)
     flow: couette
-    base: {h_d: 14, t_prepare: 0.04, t_steady: 0.5, t_sample: 0.5, t_steady_max: 1.0}
+    # 1 s windows (0.5 s until session 10 ruled out only drifts of 72 % or more)
+    base: {h_d: 14, t_prepare: 0.04, t_steady: 0.5, t_sample: 1.0, t_steady_max: 1.5}
     vary: {V: [0.05, 0.1, 0.2, 0.4], P: [100, 200, 400, 800]}
     seeds: [1, 2, 3]
   - name: gravity_shear     # the deep creeping zone: the densest grid; P sets the ratio of the
@@ -33,9 +34,12 @@ studies:
   - name: chute             # polydisperse (d +- 20 %) on an amorphous base: a monodisperse bed
     flow: chute             # orders into layers and accelerates (docs/study.md); two depths.
     # Settled for 0.15 s, then started at the steady speed (rheology.CHUTE_START): Jop's law
-    # started it at half and it crept for 3-4 s (session 6-7; docs/chute_steady.md)
-    base: {polydispersity: 0.2, t_prepare: 0.15, t_steady: 1.0, t_steady_max: 3.0, t_sample: 1.0}
-    vary: {h_d: [14, 20], theta: [22, 23, 24, 25]}  # 21.5 at h_d 14: one seed arrested, one creeping up (first try)
+    # started it at half and it crept for 3-4 s (session 6-7; docs/chute_steady.md).
+    # Windows of 6 s: the steady test needs >= 4 x 2T (T = rheology.chute_relaxation_time,
+    # 2T ~ h^1.5), 3.3-4.9 s at h_d 14 (session 10); h_d 20 would need ~10 s (+1 h of CPU):
+    # config/chute_steady.yaml runs it (12 of 12 seeds steady, docs/chute_steady.md)
+    base: {polydispersity: 0.2, t_prepare: 0.15, t_steady: 1.0, t_steady_max: 2.5, t_sample: 6.0}
+    vary: {h_d: [10, 14], theta: [22, 23, 24, 25]}  # 21.5 at h_d 14: one seed arrested, one creeping up (first try)
     seeds: [1, 2, 3]
   - name: bidisperse        # gravity shear of a mixture: size ratio x number fraction of large
     flow: bidisperse_shear
