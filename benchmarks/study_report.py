@@ -5,8 +5,9 @@
 
 Reads only: runs/<study>/<case>/{case.yaml, run.yaml, profiles.nc}, ensembles/<point>/
 {case.yaml, profiles.nc}, benchmarks/<rule>/**.tsv, dataset/dataset.nc. Writes the markdown
-and the PNGs. Per flow (study): steady verdicts, time to steady, tau_int; the noise floors
-of one seed against the pooled seeds; the cost per rule; the dataset's splits.
+and the PNGs. Per flow (study): steady verdicts, time to steady, tau_int; the plate flows'
+compaction (z_plate, monitored); the noise floors of one seed against the pooled seeds;
+the cost per rule; the dataset's splits.
 
 Noise floors (one point = one parameter set, S >= 2 steady seeds x_1 .. x_S on one z grid)
 -----------------------------------------------------------------------------------------
@@ -45,6 +46,7 @@ import yaml
 from granflow.ensemble import point_of, pool, seed_of
 from granflow.errors import GranflowError, InputError
 from granflow.stationarity import drift_resolution, tau_floor
+from granflow.sweep import PLATE_FLOWS
 
 I_FLOOR = 1e-6
 FLOOR_VARS = ("vx", "phi", "log10_I")
@@ -309,6 +311,42 @@ def chute_lines(study: str, grid: dict) -> list[str]:
     return lines + [""]
 
 
+def compaction_section(cases: list[dict]) -> list[str]:
+    """Markdown lines: how much the plate flows' beds still compact over their windows.
+
+    z_plate (the bed height under the imposed pressure) is monitored, not tested
+    (granflow.stationarity.MONITORED): per plate-flow study, over its steady cases, the drift
+    of z_plate over the sampling window relative to its mean (median [min, max], and per
+    second of window), and how many of them drift by more than the test's c SEM, i.e. would
+    not be steady if z_plate entered the verdict.
+    """
+    rows = []
+    by_study = defaultdict(list)
+    for c in cases:
+        if c["flow"] in PLATE_FLOWS and c["steady"].get("verdict") == "steady":
+            z = (c["steady"].get("series") or {}).get("z_plate")
+            if z and all(k in z for k in ("relative_drift", "drift_sigmas", "critical_sigmas")):
+                by_study[c["study"]].append((z, float(c["steady"].get("window_s", np.nan))))
+    for study, recs in by_study.items():
+        rel = [100 * float(z["relative_drift"]) for z, _ in recs]
+        rate = [r / w for r, (_, w) in zip(rel, recs) if np.isfinite(w) and w > 0]
+        beyond = sum(float(z["drift_sigmas"]) > float(z["critical_sigmas"]) for z, _ in recs)
+        rows.append(f"| {study} | {len(recs)} | {_fmt(_med(rel), '.2g')} [{_fmt(min(rel), '.2g')}, "
+                    f"{_fmt(max(rel), '.2g')}] | {_fmt(_med(rate), '.2g')} | "
+                    f"{_fmt(_med(float(z['drift_sigmas']) for z, _ in recs), '.2g')} | "
+                    f"{beyond} / {len(recs)} |")
+    if not rows:
+        return []
+    return ["## Compaction of the plate flows (z_plate, monitored)", "",
+            "| study | steady cases | z_plate drift over the window, % of its mean, median "
+            "[min, max] | median % per s | median SEM | beyond c SEM |", "|---|---|---|---|---|---|"
+            ] + rows + ["", "z_plate is reported by the steady test but does not enter the verdict "
+                        "(granflow.stationarity.MONITORED): a negative drift is a bed still "
+                        "compacting under the plate while its kinetic energy and velocity pass. "
+                        "`beyond c SEM`: the steady cases that would be unsteady if z_plate were "
+                        "tested.", ""]
+
+
 # ----------------------------------------------------------------------------- pooled seeds
 def _open(path: Path) -> xr.Dataset:
     try:
@@ -553,7 +591,7 @@ def report(results: Path, md: Path, figures: Path, config: str | None, wall_s: f
              f"{len({c['point'] for c in cases})} parameter points.", ""] \
         + ([f"Note: {note}", ""] if note else []) + ([] if title else PREAMBLE)
     st_lines, maps = steady_section(cases)
-    lines += st_lines
+    lines += st_lines + compaction_section(cases)
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     import study_figures as sf
     figs = []

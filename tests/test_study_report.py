@@ -143,3 +143,18 @@ def test_chute_tau_ratio_against_the_linearised_momentum_balance():
     case["steady"].update(tau_int_s=2 * relax, tau_int_window_s=0.5 * 2 * relax)
     assert sr.chute_tau_ratio(case) == pytest.approx(0.5, rel=1e-9)  # the window's own estimate
     assert math.isnan(sr.chute_tau_ratio({"parameters": {}, "steady": {}}))
+
+
+def test_compaction_section_counts_the_steady_plate_flows_only():
+    """z_plate's drift per plate-flow study over its steady cases; chutes and unsteady cases
+    are left out; 'beyond c SEM' counts drift_sigmas > critical_sigmas."""
+    def case(study, flow, verdict, rel, sig, window=0.5):
+        z = {"relative_drift": rel, "drift_sigmas": sig, "critical_sigmas": 2.5, "tested": False}
+        return {"study": study, "flow": flow,
+                "steady": {"verdict": verdict, "window_s": window, "series": {"z_plate": z}}}
+    cases = [case("cou", "couette", "steady", -0.004, 3.0), case("cou", "couette", "steady", -0.002, 1.0),
+             case("cou", "couette", "steady", 0.001, 0.5), case("cou", "couette", "unsteady", -0.5, 40.0),
+             case("ch", "chute", "steady", -0.1, 30.0)]
+    rows = [line for line in sr.compaction_section(cases) if line.startswith("| cou")]
+    assert rows == ["| cou | 3 | -0.2 [-0.4, 0.1] | -0.4 | 1 | 1 / 3 |"]
+    assert sr.compaction_section([case("ch", "chute", "steady", -0.1, 30.0)]) == []

@@ -79,6 +79,7 @@ import numpy as np
 import pandas as pd
 
 from .errors import InputError
+from .sweep import PLATE_FLOWS
 
 SOKAL_C = 5.0
 ALPHA = 0.05  # false-alarm rate of a case's verdict (all tested series together)
@@ -86,7 +87,6 @@ ARREST_RATIO = 1e-3
 ARREST_RATIO_V = 1e-2
 MIN_SAMPLES = 20
 MIN_N_EFF = 4.0
-PLATE_FLOWS = ("couette", "gravity_shear", "bidisperse_shear")
 
 
 def autocorrelation(x: np.ndarray) -> np.ndarray:
