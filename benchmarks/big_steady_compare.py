@@ -2,7 +2,7 @@
 
 Usage:
     .venv/bin/python benchmarks/big_steady_compare.py results/big_steady [--md FILE] [--figure PNG]
-        [--settling]
+        [--settling] [--order]
     .venv/bin/python benchmarks/big_steady_compare.py results/lateral
 
 Each study of the results folder is a group of seeds. Studies whose runs differ only in
@@ -142,6 +142,60 @@ def settling(runs: Path, bin_s: float = 0.5) -> list[str]:
     return lines
 
 
+def order(runs: Path, frames: int = 5) -> list[str]:
+    """Is a bed ordering? Per run: the bulk's crystalline fraction and mean q6
+    (granflow.structure.bulk_order) at `frames` snapshots spread evenly over the sampling
+    window of particles.parquet, read one row group at a time, and the frame's bulk stress
+    ratio |sum sxz / sum szz| over the same grains (stress/atom; one frame, so noisier than
+    a profile's mean). The bulk: flowing grains more than 3 d from the lowest and highest
+    flowing centre."""
+    import json
+
+    import pyarrow.parquet as pq
+
+    from granflow import structure
+
+    lines = []
+    for path in sorted(runs.glob("*/*/particles.parquet")):
+        f = pq.ParquetFile(path)
+        meta = json.loads(f.schema_arrow.metadata[b"granflow"])
+        box = np.asarray(meta["box"], dtype=float)
+        lengths = tuple(float(hi - lo) if per else None
+                        for (lo, hi), per in zip(box, meta["periodic"]))
+        steps = np.unique(f.read(columns=["step"]).column(0).to_numpy())
+        want = steps[np.linspace(0, len(steps) - 1, min(frames, len(steps))).round().astype(int)]
+        res = {}
+        for rg in range(f.metadata.num_row_groups):
+            t = f.read_row_group(rg, columns=["step", "time", "x", "y", "z", "diameter",
+                                              "frozen", "sxz", "szz"]).to_pandas()
+            for step, fr in t[t["step"].isin(want)].groupby("step"):
+                flowing = ~fr["frozen"].to_numpy(dtype=bool)
+                d = float(fr["diameter"].to_numpy()[flowing].mean())
+                o = structure.bulk_order(fr[["x", "y", "z"]].to_numpy(), lengths, d, flowing)
+                z = fr["z"].to_numpy()
+                lo, hi = z[flowing].min(), z[flowing].max()
+                bulk = flowing & (z > lo + 3 * d) & (z < hi - 3 * d)
+                o["mu"] = float(abs(fr["sxz"].to_numpy()[bulk].sum() / fr["szz"].to_numpy()[bulk].sum()))
+                res[int(step)] = (float(fr["time"].iloc[0]), o)
+        if not res:
+            continue
+        keys = sorted(res)
+        t0 = res[keys[0]][0]
+        if not lines:
+            lines = ["| run | quantity | " + " | ".join(f"frame {i + 1}" for i in range(len(keys)))
+                     + " |", "|---|---|" + "---|" * len(keys)]
+        name = "/".join(path.parts[-3:-1])
+        lines.append(f"| {name} | t - t_window s | " + " | ".join(
+            f"{res[k][0] - t0:.2f}" for k in keys) + " |")
+        lines.append(f"| {name} | crystalline fraction | " + " | ".join(
+            f"{res[k][1]['crystalline_fraction']:.4f}" for k in keys) + " |")
+        lines.append(f"| {name} | mean q6 | " + " | ".join(
+            f"{res[k][1]['q6']:.4f}" for k in keys) + " |")
+        lines.append(f"| {name} | bulk mu of the frame | " + " | ".join(
+            f"{res[k][1]['mu']:.4f}" for k in keys) + " |")
+    return lines
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("results", type=Path)
@@ -149,6 +203,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--figure", type=Path, help="also draw each box's mean profiles (PNG)")
     ap.add_argument("--settling", action="store_true",
                     help="also print each run's bed height and ke_flow per 0.5 s after prepare")
+    ap.add_argument("--order", action="store_true",
+                    help="also print each run's crystalline fraction over its sampling window")
     args = ap.parse_args(argv)
     groups = _load(args.results / "runs")
     if not groups:
@@ -181,6 +237,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.settling:
         lines += ["", "### Settling: bed height and ke_flow per 0.5 s from the start of the "
                   "steady phase, against the last 0.5 s", ""] + settling(args.results / "runs")
+    if args.order:
+        lines += ["", "### Order: the bulk's crystalline fraction (ten Wolde-Frenkel) and mean q6 "
+                  "over the sampling window (granflow.structure)", ""] + order(args.results / "runs")
     text = "\n".join(lines)
     print(text)
     if args.md:
