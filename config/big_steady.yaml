@@ -6,7 +6,9 @@
 # mu 10 % below the small box's; the 20 x 16 d box tells a lateral finite-size effect from
 # a bed still compacting. 48 min wall on 2 cores (the big case: 1.9e10 atom-steps, 42 min of
 # lmp), and about 35 min more for the 40 x 32 d box. Session 10's big_settled: 62 min (3,696 s
-# of lmp); medium_settled and small_settled: ~7 min together on one core.
+# of lmp); medium_settled and small_settled: ~7 min together on one core. Session 11 added
+# big_poly, medium_poly, small_poly (d +- 20 %: a bed that does not crystallise), not run yet:
+# big_poly ~1 h of lmp on 2 ranks, the other six ~13 min on one core.
 #   snakemake --cores 2 --configfile config/big_steady.yaml --until coarse_grain
 #   snakemake --profile profiles/slurm --configfile config/big_steady.yaml --until coarse_grain
 results: results/big_steady
@@ -34,6 +36,17 @@ studies:
   - name: small_settled
     flow: couette
     base: {P: 200, V: 0.1, lx_d: 10, ly_d: 8, t_steady: 2.0}
+    seeds: [1, 2, 3]
+  - name: big_poly          # session 11: the big beds order (docs/scaling.md, "Order"): the same
+    flow: couette           # point with d +- 20 % (as the chutes), which does not crystallise;
+    base: {P: 200, V: 0.1, ranks: 2, lx_d: 80, ly_d: 80, polydispersity: 0.2}  # ~2.7e10 atom-steps
+  - name: medium_poly
+    flow: couette
+    base: {P: 200, V: 0.1, lx_d: 20, ly_d: 16, polydispersity: 0.2}
+    seeds: [1, 2, 3]
+  - name: small_poly
+    flow: couette
+    base: {P: 200, V: 0.1, lx_d: 10, ly_d: 8, polydispersity: 0.2}
     seeds: [1, 2, 3]
   - name: large             # session 6: is 40 x 32 d converged to the 80 x 80 d bed?
     flow: couette
