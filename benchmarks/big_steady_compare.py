@@ -164,18 +164,18 @@ def order(runs: Path, frames: int = 5) -> list[str]:
                         for (lo, hi), per in zip(box, meta["periodic"]))
         steps = np.unique(f.read(columns=["step"]).column(0).to_numpy())
         want = steps[np.linspace(0, len(steps) - 1, min(frames, len(steps))).round().astype(int)]
+        stress = {"sxz", "szz"} <= set(f.schema_arrow.names)  # virial runs only
+        cols = ["step", "time", "x", "y", "z", "diameter", "frozen"] + (["sxz", "szz"] if stress else [])
         res = {}
         for rg in range(f.metadata.num_row_groups):
-            t = f.read_row_group(rg, columns=["step", "time", "x", "y", "z", "diameter",
-                                              "frozen", "sxz", "szz"]).to_pandas()
+            t = f.read_row_group(rg, columns=cols).to_pandas()
             for step, fr in t[t["step"].isin(want)].groupby("step"):
                 flowing = ~fr["frozen"].to_numpy(dtype=bool)
                 d = float(fr["diameter"].to_numpy()[flowing].mean())
                 o = structure.bulk_order(fr[["x", "y", "z"]].to_numpy(), lengths, d, flowing)
-                z = fr["z"].to_numpy()
-                lo, hi = z[flowing].min(), z[flowing].max()
-                bulk = flowing & (z > lo + 3 * d) & (z < hi - 3 * d)
-                o["mu"] = float(abs(fr["sxz"].to_numpy()[bulk].sum() / fr["szz"].to_numpy()[bulk].sum()))
+                bulk = structure.bulk_mask(fr["z"].to_numpy(), flowing, d)
+                o["mu"] = (float(abs(fr["sxz"].to_numpy()[bulk].sum() / fr["szz"].to_numpy()[bulk].sum()))
+                           if stress else float("nan"))
                 res[int(step)] = (float(fr["time"].iloc[0]), o)
         if not res:
             continue

@@ -23,7 +23,8 @@ import numpy as np
 import scipy.special as sp
 from scipy.spatial import cKDTree
 
-__all__ = ["L", "D6_SOLID", "N_SOLID_BONDS", "RC_D", "bond_order", "crystalline", "bulk_order"]
+__all__ = ["L", "D6_SOLID", "N_SOLID_BONDS", "RC_D", "bond_order", "crystalline", "bulk_mask",
+           "bulk_order"]
 
 L = 6
 D6_SOLID = 0.7
@@ -94,6 +95,15 @@ def crystalline(order: dict[str, np.ndarray]) -> np.ndarray:
     return count >= N_SOLID_BONDS
 
 
+def bulk_mask(z: np.ndarray, flowing: np.ndarray, d: float, edge_d: float = 3.0) -> np.ndarray:
+    """The flowing grains more than edge_d diameters d from the lowest and highest flowing
+    centre (bool per grain)."""
+    z = np.asarray(z, dtype=float)
+    flowing = np.asarray(flowing, dtype=bool)
+    lo, hi = z[flowing].min(), z[flowing].max()
+    return flowing & (z > lo + edge_d * d) & (z < hi - edge_d * d)
+
+
 def bulk_order(pos: np.ndarray, lengths: tuple, d: float, flowing: np.ndarray,
                edge_d: float = 3.0) -> dict[str, float]:
     """Mean q6, crystalline fraction and mean neighbour count of the flowing grains more than
@@ -101,10 +111,7 @@ def bulk_order(pos: np.ndarray, lengths: tuple, d: float, flowing: np.ndarray,
     grains beside them; every grain, walls included, counts as a neighbour)."""
     order = bond_order(pos, lengths, RC_D * d)
     xtal = crystalline(order)
-    z = np.asarray(pos, dtype=float)[:, 2]
-    flowing = np.asarray(flowing, dtype=bool)
-    lo, hi = z[flowing].min(), z[flowing].max()
-    bulk = flowing & (z > lo + edge_d * d) & (z < hi - edge_d * d)
+    bulk = bulk_mask(np.asarray(pos, dtype=float)[:, 2], flowing, d, edge_d)
     if not bulk.any():
         raise ValueError(f"no flowing grain more than {edge_d:g} d from both edges")
     return {"q6": float(order["q6"][bulk].mean()),
