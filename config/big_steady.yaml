@@ -8,8 +8,8 @@
 # lmp), and about 35 min more for the 40 x 32 d box. Session 10's big_settled: 62 min (3,696 s
 # of lmp); medium_settled and small_settled: ~7 min together on one core. Session 11 added
 # big_poly, medium_poly, small_poly (d +- 20 %: hard spheres this polydisperse do not
-# crystallise), not run yet:
-# big_poly ~1 h of lmp on 2 ranks, the other six ~13 min on one core.
+# crystallise): medium_poly and small_poly ran in session 11 (they agree in mu within
+# 1.4 noise units; docs/scaling.md "Order"); big_poly (~1 h of lmp on 2 ranks) has not run.
 #   snakemake --cores 2 --configfile config/big_steady.yaml --until coarse_grain
 #   snakemake --profile profiles/slurm --configfile config/big_steady.yaml --until coarse_grain
 results: results/big_steady
