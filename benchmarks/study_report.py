@@ -324,17 +324,19 @@ def compaction_section(cases: list[dict]) -> list[str]:
     by_study = defaultdict(list)
     for c in cases:
         if c["flow"] in PLATE_FLOWS and c["steady"].get("verdict") == "steady":
-            z = (c["steady"].get("series") or {}).get("z_plate")
-            if z and all(k in z for k in ("relative_drift", "drift_sigmas", "critical_sigmas")):
-                by_study[c["study"]].append((z, float(c["steady"].get("window_s", np.nan))))
+            z = (c["steady"].get("series") or {}).get("z_plate") or {}
+            if all(k in z for k in ("relative_drift", "drift", "drift_sem", "critical_sigmas")):
+                sig = abs(float(z["drift"])) / float(z["drift_sem"]) if z["drift_sem"] else math.inf
+                by_study[c["study"]].append((100 * float(z["relative_drift"]), sig,
+                                             float(z["critical_sigmas"]),
+                                             float(c["steady"].get("window_s", np.nan))))
     for study, recs in by_study.items():
-        rel = [100 * float(z["relative_drift"]) for z, _ in recs]
-        rate = [r / w for r, (_, w) in zip(rel, recs) if np.isfinite(w) and w > 0]
-        beyond = sum(float(z["drift_sigmas"]) > float(z["critical_sigmas"]) for z, _ in recs)
+        rel = [r[0] for r in recs]
+        rate = [r[0] / r[3] for r in recs if np.isfinite(r[3]) and r[3] > 0]
+        beyond = sum(r[1] > r[2] for r in recs)
         rows.append(f"| {study} | {len(recs)} | {_fmt(_med(rel), '.2g')} [{_fmt(min(rel), '.2g')}, "
                     f"{_fmt(max(rel), '.2g')}] | {_fmt(_med(rate), '.2g')} | "
-                    f"{_fmt(_med(float(z['drift_sigmas']) for z, _ in recs), '.2g')} | "
-                    f"{beyond} / {len(recs)} |")
+                    f"{_fmt(_med(r[1] for r in recs), '.2g')} | {beyond} / {len(recs)} |")
     if not rows:
         return []
     return ["## Compaction of the plate flows (z_plate, monitored)", "",

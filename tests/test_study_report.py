@@ -147,9 +147,12 @@ def test_chute_tau_ratio_against_the_linearised_momentum_balance():
 
 def test_compaction_section_counts_the_steady_plate_flows_only():
     """z_plate's drift per plate-flow study over its steady cases; chutes and unsteady cases
-    are left out; 'beyond c SEM' counts drift_sigmas > critical_sigmas."""
+    are left out; 'beyond c SEM' counts |drift| / drift_sem > critical_sigmas (run.yaml's
+    series record: no drift_sigmas in it)."""
     def case(study, flow, verdict, rel, sig, window=0.5):
-        z = {"relative_drift": rel, "drift_sigmas": sig, "critical_sigmas": 2.5, "tested": False}
+        mean = 0.016
+        z = {"mean": mean, "drift": rel * mean, "drift_sem": abs(rel * mean) / sig,
+             "relative_drift": rel, "critical_sigmas": 2.5, "tested": False}
         return {"study": study, "flow": flow,
                 "steady": {"verdict": verdict, "window_s": window, "series": {"z_plate": z}}}
     cases = [case("cou", "couette", "steady", -0.004, 3.0), case("cou", "couette", "steady", -0.002, 1.0),
