@@ -23,6 +23,12 @@ studies:
     base: {h_d: 14, t_prepare: 0.04, t_steady: 0.5, t_sample: 3.0, t_steady_max: 1.5}
     vary: {V: [0.1, 0.4], P: [200]}
     seeds: [1, 2, 3]
+  - name: couette_poly      # the same with d +- 20 % (a bed that does not order)
+    flow: couette
+    base: {h_d: 14, t_prepare: 0.04, t_steady: 0.5, t_sample: 3.0, t_steady_max: 1.5,
+           polydispersity: 0.2}
+    vary: {V: [0.1, 0.4], P: [200]}
+    seeds: [1, 2, 3]
 
 coarse_grain: {kernel: gaussian, width_d: 1.0, stress: virial, weighting: point, n_blocks: 5}
 resolution_study: false
