@@ -317,8 +317,9 @@ def compaction_section(cases: list[dict]) -> list[str]:
     z_plate (the bed height under the imposed pressure) is monitored, not tested
     (granflow.stationarity.MONITORED): per plate-flow study, over its steady cases, the drift
     of z_plate over the sampling window relative to its mean (median [min, max], and per
-    second of window), and how many of them drift by more than the test's c SEM, i.e. would
-    not be steady if z_plate entered the verdict.
+    second of window), how many of them drift by more than the test's c SEM, i.e. would
+    not be steady if z_plate entered the verdict, and the bed's compaction speed
+    |drift| / window against the plate speed V (NaN where the case has no V).
     """
     rows = []
     by_study = defaultdict(list)
@@ -327,26 +328,37 @@ def compaction_section(cases: list[dict]) -> list[str]:
             z = (c["steady"].get("series") or {}).get("z_plate") or {}
             if all(k in z for k in ("relative_drift", "drift", "drift_sem", "critical_sigmas")):
                 sig = abs(float(z["drift"])) / float(z["drift_sem"]) if z["drift_sem"] else math.inf
+                window = float(c["steady"].get("window_s", np.nan))
+                v = float((c.get("parameters") or {}).get("V") or np.nan)
                 by_study[c["study"]].append((100 * float(z["relative_drift"]), sig,
-                                             float(z["critical_sigmas"]),
-                                             float(c["steady"].get("window_s", np.nan))))
+                                             float(z["critical_sigmas"]), window,
+                                             abs(float(z["drift"])) / window / v))
     for study, recs in by_study.items():
         rel = [r[0] for r in recs]
         rate = [r[0] / r[3] for r in recs if np.isfinite(r[3]) and r[3] > 0]
         beyond = sum(r[1] > r[2] for r in recs)
         rows.append(f"| {study} | {len(recs)} | {_fmt(_med(rel), '.2g')} [{_fmt(min(rel), '.2g')}, "
                     f"{_fmt(max(rel), '.2g')}] | {_fmt(_med(rate), '.2g')} | "
-                    f"{_fmt(_med(r[1] for r in recs), '.2g')} | {beyond} / {len(recs)} |")
+                    f"{_fmt(_med(r[1] for r in recs), '.2g')} | {beyond} / {len(recs)} | "
+                    f"{_fmt(_med(r[4] for r in recs), '.2g')} |")
     if not rows:
         return []
     return ["## Compaction of the plate flows (z_plate, monitored)", "",
             "| study | steady cases | z_plate drift over the window, % of its mean, median "
-            "[min, max] | median % per s | median SEM | beyond c SEM |", "|---|---|---|---|---|---|"
+            "[min, max] | median % per s | median SEM | beyond c SEM | compaction speed / V, "
+            "median |", "|---|---|---|---|---|---|---|"
             ] + rows + ["", "z_plate is reported by the steady test but does not enter the verdict "
                         "(granflow.stationarity.MONITORED): a negative drift is a bed still "
                         "compacting under the plate while its kinetic energy and velocity pass. "
                         "`beyond c SEM`: the steady cases that would be unsteady if z_plate were "
-                        "tested.", ""]
+                        "tested. Why it stays out: a drift this slow and steady is a change of "
+                        "state, not of the momentum balance. Its speed |drift| / window is the "
+                        "last column's fraction of the plate speed, and the inertia it carries is "
+                        "smaller still. A window's mean profile is then the state at the window's "
+                        "middle to first order, in every variable at once, so a closure that maps "
+                        "the local state to the flow sees a consistent pair. What it does shift "
+                        "is phi (by up to half the drift, the bed's mass being fixed), against the "
+                        "phi noise floors of the next section.", ""]
 
 
 # ----------------------------------------------------------------------------- pooled seeds

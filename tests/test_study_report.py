@@ -149,15 +149,16 @@ def test_compaction_section_counts_the_steady_plate_flows_only():
     """z_plate's drift per plate-flow study over its steady cases; chutes and unsteady cases
     are left out; 'beyond c SEM' counts |drift| / drift_sem > critical_sigmas (run.yaml's
     series record: no drift_sigmas in it)."""
-    def case(study, flow, verdict, rel, sig, window=0.5):
+    def case(study, flow, verdict, rel, sig, window=0.5, V=0.1):
         mean = 0.016
         z = {"mean": mean, "drift": rel * mean, "drift_sem": abs(rel * mean) / sig,
              "relative_drift": rel, "critical_sigmas": 2.5, "tested": False}
-        return {"study": study, "flow": flow,
+        return {"study": study, "flow": flow, "parameters": {"V": V},
                 "steady": {"verdict": verdict, "window_s": window, "series": {"z_plate": z}}}
     cases = [case("cou", "couette", "steady", -0.004, 3.0), case("cou", "couette", "steady", -0.002, 1.0),
              case("cou", "couette", "steady", 0.001, 0.5), case("cou", "couette", "unsteady", -0.5, 40.0),
              case("ch", "chute", "steady", -0.1, 30.0)]
     rows = [line for line in sr.compaction_section(cases) if line.startswith("| cou")]
-    assert rows == ["| cou | 3 | -0.2 [-0.4, 0.1] | -0.4 | 1 | 1 / 3 |"]
+    # compaction speeds |rel| 0.016 / 0.5 s / 0.1 m/s: 1.28e-3, 6.4e-4, 3.2e-4 of V
+    assert rows == ["| cou | 3 | -0.2 [-0.4, 0.1] | -0.4 | 1 | 1 / 3 | 0.00064 |"]
     assert sr.compaction_section([case("ch", "chute", "steady", -0.1, 30.0)]) == []
