@@ -13,11 +13,12 @@ run: setup
 	$(VENV)/bin/snakemake --cores $(CORES) --configfile config/config.yaml
 
 # one pytest session for all of it: the SLURM tests compare their smoke run through sbatch
-# with the session's local smoke run (conftest.smoke_run) instead of running a second one
+# with the session's local smoke run (conftest.smoke_run) instead of running a second one;
+# the 15 slowest tests are listed at the end (where the suite's time goes)
 test: setup
 	bash tests/browser/install.sh
 	bash tests/slurm/install.sh
-	$(VENV)/bin/pytest -q -m "slurm or not slurm"
+	$(VENV)/bin/pytest -q -m "slurm or not slurm" --durations=15
 
 test-fast: setup
 	$(VENV)/bin/pytest -q -m "not workflow and not slurm"
