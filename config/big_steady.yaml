@@ -9,7 +9,9 @@
 # of lmp); medium_settled and small_settled: ~7 min together on one core. Session 11 added
 # big_poly, medium_poly, small_poly (d +- 20 %: hard spheres this polydisperse do not
 # crystallise): medium_poly and small_poly ran in session 11 (they agree in mu within
-# 1.4 noise units; docs/scaling.md "Order"); big_poly (~1 h of lmp on 2 ranks) has not run.
+# 1.4 noise units; docs/scaling.md "Order"). big_poly ran in session 12 (52 min of lmp on 2
+# ranks, 8.1e6 atom-steps/s): it does not order, and its mu is 1.5 % below 20 x 16 d's and
+# 2.2 % below 10 x 8 d's (monodisperse: 15.7 %); docs/scaling.md "The polydisperse 80 x 80 d bed".
 #   snakemake --cores 2 --configfile config/big_steady.yaml --until coarse_grain
 #   snakemake --profile profiles/slurm --configfile config/big_steady.yaml --until coarse_grain
 results: results/big_steady
@@ -40,7 +42,7 @@ studies:
     seeds: [1, 2, 3]
   - name: big_poly          # session 11: the big beds order (docs/scaling.md, "Order"): the same
     flow: couette           # point with d +- 20 % (as the chutes), which does not crystallise;
-    base: {P: 200, V: 0.1, ranks: 2, lx_d: 80, ly_d: 80, polydispersity: 0.2}  # ~2.7e10 atom-steps
+    base: {P: 200, V: 0.1, ranks: 2, lx_d: 80, ly_d: 80, polydispersity: 0.2}  # 2.54e10 atom-steps
   - name: medium_poly
     flow: couette
     base: {P: 200, V: 0.1, lx_d: 20, ly_d: 16, polydispersity: 0.2}
