@@ -51,6 +51,10 @@ studies:
     flow: couette
     base: {P: 200, V: 0.1, lx_d: 10, ly_d: 8, polydispersity: 0.2}
     seeds: [1, 2, 3]
+  - name: large_poly        # session 12: big_poly's mu is 1.5 % below medium_poly's: does
+    flow: couette           # 40 x 32 d sit between them (a size effect that converges)?
+    base: {P: 200, V: 0.1, lx_d: 40, ly_d: 32, polydispersity: 0.2}
+    seeds: [1, 2, 3]
   - name: large             # session 6: is 40 x 32 d converged to the 80 x 80 d bed?
     flow: couette
     base: {P: 200, V: 0.1, lx_d: 40, ly_d: 32}
