@@ -332,7 +332,8 @@ def compaction_section(cases: list[dict]) -> list[str]:
                 v = float((c.get("parameters") or {}).get("V") or np.nan)
                 by_study[c["study"]].append((100 * float(z["relative_drift"]), sig,
                                              float(z["critical_sigmas"]), window,
-                                             abs(float(z["drift"])) / window / v))
+                                             abs(float(z["drift"])) / window / v
+                                             if window > 0 and v > 0 else math.nan))
     for study, recs in by_study.items():
         rel = [r[0] for r in recs]
         rate = [r[0] / r[3] for r in recs if np.isfinite(r[3]) and r[3] > 0]
