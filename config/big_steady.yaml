@@ -10,8 +10,9 @@
 # big_poly, medium_poly, small_poly (d +- 20 %: hard spheres this polydisperse do not
 # crystallise): medium_poly and small_poly ran in session 11 (they agree in mu within
 # 1.4 noise units; docs/scaling.md "Order"). big_poly ran in session 12 (52 min of lmp on 2
-# ranks, 8.1e6 atom-steps/s): it does not order, and its mu is 1.5 % below 20 x 16 d's and
-# 2.2 % below 10 x 8 d's (monodisperse: 15.7 %); docs/scaling.md "The polydisperse 80 x 80 d bed".
+# ranks, 8.1e6 atom-steps/s): it does not order, and its mu is 0.5 % below 40 x 32 d's
+# (large_poly, within noise), 1.5 % below 20 x 16 d's and 2.2 % below 10 x 8 d's
+# (monodisperse: 15.7 %); docs/scaling.md "The polydisperse 80 x 80 d bed".
 #   snakemake --cores 2 --configfile config/big_steady.yaml --until coarse_grain
 #   snakemake --profile profiles/slurm --configfile config/big_steady.yaml --until coarse_grain
 results: results/big_steady
@@ -52,7 +53,7 @@ studies:
     base: {P: 200, V: 0.1, lx_d: 10, ly_d: 8, polydispersity: 0.2}
     seeds: [1, 2, 3]
   - name: large_poly        # session 12: big_poly's mu is 1.5 % below medium_poly's: does
-    flow: couette           # 40 x 32 d sit between them (a size effect that converges)?
+    flow: couette           # 40 x 32 d sit between them? (yes: 0.3769; 30 min on 2 cores)
     base: {P: 200, V: 0.1, lx_d: 40, ly_d: 32, polydispersity: 0.2}
     seeds: [1, 2, 3]
   - name: large             # session 6: is 40 x 32 d converged to the 80 x 80 d bed?
