@@ -11,8 +11,8 @@ per second, for
     with the pairwise reference (tests/cg_pairwise_reference.py) and contact_sums
     alone, and
   * end to end: the synthetic set written as particles.parquet / contacts.parquet with
-    `granflow parse`'s writer options (row groups of 128k rows, snappy, dictionary-encoded
-    step/type/frozen, statistics on step only), then granflow.profiles.coarse_grain on
+    `granflow parse`'s writer options (row groups of 128k rows,
+    granflow.parquetout.WRITER_OPTIONS: LZ4, dictionaries, statistics on step only), then granflow.profiles.coarse_grain on
     the paths (streamed: reading, sums, averaging, blocks) and write_profiles (NetCDF),
     beside the same at git `--baseline` (default main: that revision's src/granflow,
     imported in this process under its own name and set aside, timed interleaved, its
@@ -24,9 +24,10 @@ per second, for
     coarse_grain starts them, so the in-process "before" runs with sleeping idle
     workers too; the fresh processes show what the workflow gets),
   * where the end-to-end time goes (`--stages`): each stage timed inside one run of the
-    current code (scan, waiting for the reader thread, particle_fields, particle_sums,
-    contact_stress, derivation + blocks + checks, NetCDF), and the reading alone (the
-    chunks without the sums; the parquet decode of the same columns; the file's bytes),
+    current code (scan, waiting for the reader thread, particle_field_sums (the sums with
+    the per-particle quantities formed in the kernel), contact_stress, derivation +
+    blocks + checks, NetCDF), and the reading alone (the chunks without the sums; the
+    parquet decode of the same columns; the file's bytes),
 and the numpy twin (tests/cg_numpy_twin.py) on a few snapshots, scaled.
 Prints figures, no pass/fail. Run: NUMBA_NUM_THREADS=2 .venv/bin/python benchmarks/bench_cg.py
 [--baseline REV] [--fresh] [--stages] [--snapshots 100] [--stress virial,contact] [--e2e-only] [--repeats 5]
@@ -52,9 +53,15 @@ from granflow import cg, cgstream, profiles  # noqa: E402
 from profiles_inmemory_twin import coarse_grain_in_memory  # noqa: E402
 
 
-def write_parquet(P, C, meta, folder):
+# how `granflow parse` wrote the parquet files before granflow.parquetout.WRITER_OPTIONS
+# (session 13): a --baseline without them reads files written so
+LEGACY_WRITER_OPTIONS = dict(compression="snappy", use_dictionary=["type", "step", "frozen", "i", "j"],
+                             write_statistics=["step"], store_schema=False)
+
+
+def write_parquet(P, C, meta, folder, options):
     """The synthetic tables as particles.parquet / contacts.parquet, written as `granflow parse`
-    writes them (granflow metadata, 128k-row groups, granflow.parquetout's writer options)."""
+    writes them (granflow metadata, 128k-row groups, the writer options given)."""
     import json
 
     import pyarrow as pa
@@ -62,13 +69,12 @@ def write_parquet(P, C, meta, folder):
 
     from granflow.parquetout import ROWS_PER_GROUP
 
+    Path(folder).mkdir(parents=True, exist_ok=True)
     paths = []
     for name, df in (("particles", P), ("contacts", C)):
         tab = pa.Table.from_pandas(df, preserve_index=False).replace_schema_metadata(None)
         path = Path(folder) / f"{name}.parquet"
-        with pq.ParquetWriter(path, tab.schema, compression="snappy", store_schema=False,
-                              use_dictionary=[c for c in ("type", "step", "frozen", "i", "j") if c in df],
-                              write_statistics=["step"]) as writer:
+        with pq.ParquetWriter(path, tab.schema, **options) as writer:
             writer.write_table(tab, row_group_size=ROWS_PER_GROUP)
             writer.add_key_value_metadata({"granflow": json.dumps(meta)})
         paths.append(path)
@@ -188,15 +194,17 @@ print(json.dumps({"file": profiles.__file__, "wall": wall, "cpu": cpu}))
 """
 
 
-def fresh_processes(srcs, ppath, cpath, stress, nc, rounds=3, repeats=3):
+def fresh_processes(srcs, stress, nc, rounds=3, repeats=3):
     """End to end in fresh child processes (as `granflow coarse-grain` runs: its first parallel kernel
-    starts numba's threads), one per source tree and round, interleaved; median (wall, CPU) each."""
+    starts numba's threads), one per source tree and round, interleaved; median (wall, CPU) each.
+
+    srcs: name -> (source tree, particles.parquet, contacts.parquet or None)."""
     import json
     import subprocess
 
     out = {k: ([], []) for k in srcs}
     for _ in range(rounds):
-        for name, src in srcs.items():
+        for name, (src, ppath, cpath) in srcs.items():
             env = dict(os.environ, PYTHONPATH=str(src))
             env.pop("OMP_WAIT_POLICY", None)
             res = subprocess.run([sys.executable, "-c", CHILD, str(ppath), str(cpath or ""), stress, str(nc),
@@ -209,7 +217,8 @@ def fresh_processes(srcs, ppath, cpath, stress, nc, rounds=3, repeats=3):
 
 
 def baseline_granflow(rev):
-    """granflow.profiles as of git `rev` (its src/granflow and config schema), or None if unavailable.
+    """(granflow.profiles, the parquet writer options of its parse) as of git `rev` (its
+    src/granflow and config schema), or (None, None) if unavailable.
 
     The package is extracted to a temp folder and imported under its own name, then its
     modules are taken out of sys.modules again and the current ones put back: the old
@@ -225,7 +234,7 @@ def baseline_granflow(rev):
         data = subprocess.run(["git", "archive", rev, "src/granflow", "workflow/schemas"], cwd=root, capture_output=True,
                               check=True).stdout
     except (OSError, subprocess.CalledProcessError):
-        return None
+        return None, None
     tmp = Path(tempfile.mkdtemp(prefix="granflow_before_"))
     tarfile.open(fileobj=io.BytesIO(data)).extractall(tmp, filter="data")
     mine = lambda k: k == "granflow" or k.startswith("granflow.")  # noqa: E731
@@ -233,23 +242,29 @@ def baseline_granflow(rev):
     sys.path.insert(0, str(tmp / "src"))
     try:
         before = importlib.import_module("granflow.profiles")
+        options = getattr(importlib.import_module("granflow.parquetout"), "WRITER_OPTIONS", LEGACY_WRITER_OPTIONS)
     finally:
         sys.path.remove(str(tmp / "src"))
         for k in [k for k in sys.modules if mine(k)]:
             del sys.modules[k]
         sys.modules.update(current)
-    return before
+    return before, options
 
 
 def max_rel_diff(a, b):
-    """Largest |a - b| over the largest |b|, over every variable of two profile Datasets (NaN where both are)."""
+    """Largest |a - b| over its scale, over every variable of two profile Datasets (inf where their
+    NaNs differ). The scale, as tests/test_cg.py's: a field's largest |b|; a SEM's, its field's (a
+    constant field's SEM is round-off); a stress component's, the largest component's."""
+    stress = [v for v in b.data_vars if v.startswith("sigma_") and not v.endswith("_sem")]
     worst = 0.0
     for v in b.data_vars:
         x, y = a[v].values, b[v].values
         if not np.array_equal(np.isnan(x), np.isnan(y)):
             return float("inf")
-        scale = np.nanmax(np.abs(y)) if np.isfinite(y).any() else 0.0
-        if scale > 0:
+        name = v.removesuffix("_sem")
+        base = np.stack([b[c].values for c in stress]) if name.startswith("sigma_") else b[name].values
+        scale = np.nanmax(np.abs(base)) if np.isfinite(base).any() else 0.0
+        if scale > 0 and np.isfinite(x).any():
             worst = max(worst, float(np.nanmax(np.abs(x - y)) / scale))
     return worst
 
@@ -293,7 +308,7 @@ def stages(ppath, cpath, stress, nc, nps):
                 return
             yield item
 
-    patches = [(cg, "particle_fields", None), (cg, "particle_sums", None), (cgstream, "contact_stress", None),
+    patches = [(cg, "particle_field_sums", None), (cgstream, "contact_stress", None),
                (profiles, "derive", "derive (mean and blocks)"), (cgstream, "scan", "scan (first pass)")]
     saved = []
     for mod, name, label in patches:
@@ -329,7 +344,7 @@ def stages(ppath, cpath, stress, nc, nps):
         "chunks alone (read, columns, carry-over, checks)": lambda: [None for _ in src.chunks(names, ahead=False)],
         "parquet decode alone (same columns)": lambda: [pf.read_row_group(g, columns=cols, use_threads=False)
                                                         for g in range(pf.num_row_groups)],
-        "scan alone": lambda: cgstream.scan(src, None, None, snapshots.CHUNK_ROWS, numba.get_num_threads())},
+        "scan alone": lambda: cgstream.scan(src, None, None, snapshots.CHUNK_ROWS)},
         repeats=3)
     mb = sum(pf.metadata.row_group(g).column(pf.schema_arrow.names.index(c)).total_compressed_size
              for g in range(pf.num_row_groups) for c in cols) / 1e6
@@ -343,13 +358,14 @@ def loadavg():
     return "/".join(f"{x:.2f}" for x in os.getloadavg())
 
 
-def end_to_end(stress, e2e, e2e_in_memory, before, nps, nth, kernels, args, paths):
-    """Interleaved end-to-end timings: now, git --baseline, the in-memory twin; then --stages."""
+def end_to_end(stress, e2e, e2e_in_memory, before, nps, nth, kernels, args, paths, before_paths):
+    """Interleaved end-to-end timings: now, git --baseline (on the files its parse writes), the
+    in-memory twin; then --stages."""
     now = e2e()
     fns = {"streamed (now)": e2e}
     if before is not None:
-        ref = e2e(before)
-        fns[f"streamed (git {args.baseline})"] = lambda: e2e(before)
+        ref = e2e(before, paths=before_paths)
+        fns[f"streamed (git {args.baseline})"] = lambda: e2e(before, paths=before_paths)
         print(f"  {stress}: profiles now vs git {args.baseline}: max |diff| / max |before| = "
               f"{max_rel_diff(now, ref):.2e}")
     fns["in memory (pre-streaming twin)"] = e2e_in_memory
@@ -369,11 +385,12 @@ def end_to_end(stress, e2e, e2e_in_memory, before, nps, nth, kernels, args, path
             print(f"    speed-up now over {name:26s} wall x{t_e / t_now[0]:5.2f}, CPU x{t_ec / t_now[1]:5.2f}")
     ppath, cpath, tmp = paths
     if args.fresh and before is not None:
-        srcs = {"fresh processes (now)": Path(profiles.__file__).parents[1],
-                f"fresh processes (git {args.baseline})": Path(before.__file__).parents[1]}
+        contact = stress == "contact"
+        srcs = {"fresh processes (now)": (Path(profiles.__file__).parents[1], ppath, cpath if contact else None),
+                f"fresh processes (git {args.baseline})": (Path(before.__file__).parents[1], before_paths[0],
+                                                           before_paths[1] if contact else None)}
         la0 = loadavg()
-        fr = fresh_processes(srcs, ppath, cpath if stress == "contact" else None, stress,
-                             Path(tmp) / f"{stress}_fresh.nc")
+        fr = fresh_processes(srcs, stress, Path(tmp) / f"{stress}_fresh.nc")
         print(f"  end to end in fresh processes ({stress}; median of 3 x 3, interleaved; load average {la0} "
               f"before, {loadavg()} after):")
         for name, (t_e, t_ec) in fr.items():
@@ -399,13 +416,22 @@ def main():
     ap.add_argument("--fresh", action="store_true",
                     help="also end to end in fresh processes, now and --baseline interleaved (3 x 3 runs each)")
     args = ap.parse_args()
-    before = baseline_granflow(args.baseline) if args.baseline else None
+    from granflow.parquetout import WRITER_OPTIONS
+
+    before, before_options = baseline_granflow(args.baseline) if args.baseline else (None, None)
     print(f"end to end before = src/granflow at git {args.baseline}" if before is not None
           else f"end to end before: git {args.baseline} unavailable")
 
     P, C, meta, d = synthetic(nsnap=args.snapshots)
     tmp = tempfile.mkdtemp(prefix="bench_cg_")
-    ppath, cpath = write_parquet(P, C, meta, tmp)
+    ppath, cpath = write_parquet(P, C, meta, tmp, WRITER_OPTIONS)
+    before_paths = (ppath, cpath)
+    if before is not None and before_options != WRITER_OPTIONS:
+        before_paths = write_parquet(P, C, meta, Path(tmp) / "before", before_options)
+        mb = lambda p: p.stat().st_size / 1e6  # noqa: E731
+        print(f"git {args.baseline} reads the files its parse writes ({before_options['compression']}): "
+              f"particles {mb(before_paths[0]):.1f} MB, contacts {mb(before_paths[1]):.1f} MB; now "
+              f"({WRITER_OPTIONS['compression']}) {mb(ppath):.1f} MB, {mb(cpath):.1f} MB")
     nps = len(P)
     print(f"numba threads: {numba.get_num_threads()}; {nps:.3g} particle-snapshots, {len(C):.3g} contact-snapshots, "
           f"{P.step.nunique()} snapshots")
@@ -422,8 +448,8 @@ def main():
     for stress in args.stress.split(","):
         nc = Path(tmp) / f"{stress}.nc"
 
-        def e2e(mod=profiles, stress=stress, nc=nc):
-            ds = mod.coarse_grain(ppath, None, cpath if stress == "contact" else None, kernel="gaussian",
+        def e2e(mod=profiles, stress=stress, nc=nc, paths=(ppath, cpath)):
+            ds = mod.coarse_grain(paths[0], None, paths[1] if stress == "contact" else None, kernel="gaussian",
                                   width_d=1.0, stress=stress)
             mod.write_profiles(ds, nc)
             return ds
@@ -435,7 +461,7 @@ def main():
             profiles.write_profiles(ds, nc)
 
         if args.e2e_only:
-            end_to_end(stress, e2e, e2e_in_memory, before, nps, nth, None, args, (ppath, cpath, tmp))
+            end_to_end(stress, e2e, e2e_in_memory, before, nps, nth, None, args, (ppath, cpath, tmp), before_paths)
             continue
         off, z, rad, vals, coff, ci, cj, f, r = arrays(P, C, stress)
 
@@ -499,7 +525,7 @@ def main():
             ref = contact_sums_pairwise(grid.z0, dz, grid.nz, kern.kind, kp, off, z, coff, ci, cj, f, r)
             print(f"  per-particle vs pairwise contact_sums: max |diff| / max |pairwise| = "
                   f"{np.abs(got - ref).max() / np.abs(ref).max():.2e}")
-        end_to_end(stress, e2e, e2e_in_memory, before, nps, nth, res["kernels"], args, (ppath, cpath, tmp))
+        end_to_end(stress, e2e, e2e_in_memory, before, nps, nth, res["kernels"], args, (ppath, cpath, tmp), before_paths)
     print(f"load average at the end: {loadavg()}")
 
 

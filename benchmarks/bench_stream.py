@@ -89,7 +89,9 @@ def write_parquet(path, cols, meta, nsnap, dt=1e-6):
                        metadata={"granflow": json.dumps(meta)})
     n = len(cols["id"])
     per_group = max(1, (1 << 17) // n)
-    with pq.ParquetWriter(path, schema, compression="snappy") as w:
+    from granflow.parquetout import WRITER_OPTIONS
+
+    with pq.ParquetWriter(path, schema, **{**WRITER_OPTIONS, "store_schema": True}) as w:
         batch = []
         for step, c in snapshots(cols, nsnap):
             arr = {"step": np.full(n, step, np.int64), "time": np.full(n, step * dt), "id": c["id"],

@@ -673,6 +673,89 @@ def test_streaming_reads_sorted_dumps_without_sorting(real_run, monkeypatch):
     assert ds.attrs["mass_error"] < 1e-12
 
 
+@pytest.mark.parametrize("group_rows,chunk_rows,min_snap", [(64, 50, 2), (64, 50, 1), (64, 200, 3), (7, 20, 2),
+                                                         (1000, 50, 2)])
+def test_chunks_are_whole_frames_and_copy_only_the_carried_frame(tmp_path, group_rows, chunk_rows, min_snap):
+    """ParticleSource.chunks on row groups that cut frames: every frame once, whole, in order,
+    its rows as in the file; at least min_snapshots frames a chunk (bar the last); only
+    the frames joined across a row-group boundary are copied, the rest are views."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from granflow import snapshots
+
+    nframe, per = 40, 10
+    step = np.repeat(np.arange(nframe) * 5, per)
+    z = np.random.default_rng(0).uniform(size=step.size)
+    ids = np.tile(np.arange(1, per + 1), nframe)
+    pq.write_table(pa.table({"step": step, "id": ids, "z": z}), tmp_path / "p.parquet", row_group_size=group_rows)
+    chunks = list(snapshots.ParticleSource(tmp_path / "p.parquet").chunks(
+        ["z"], chunk_rows=chunk_rows, min_snapshots=min_snap, ahead=False))
+    assert np.array_equal(np.concatenate([c.steps for c in chunks]), np.arange(nframe) * 5)
+    assert np.array_equal(np.concatenate([c.cols["z"] for c in chunks]), z)
+    for c in chunks:
+        assert np.array_equal(np.diff(c.offsets), np.full(len(c.steps), per))
+        assert np.array_equal(c.cols["step"][c.offsets[:-1]], c.steps)
+    assert all(len(c.steps) >= min_snap for c in chunks[:-1])
+    copied = sum(c.rows for c in chunks[:-1] if c.cols["z"].base is None)
+    n_groups = -(-step.size // group_rows)
+    if chunk_rows <= group_rows and group_rows >= (min_snap + 2) * per:  # a head and a body in each group
+        assert copied <= (n_groups - 1) * min_snap * per
+        assert any(c.cols["z"].base is not None for c in chunks[1:])
+
+
+def test_chunks_sort_ids_within_a_frame_and_refuse_a_twin(tmp_path):
+    """Frames in step order with ids out of order inside them (not a `sort id` dump): each
+    chunk comes out sorted by id, its rows moved with their ids; an id twice in a frame is an
+    InputError naming the id and the step."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from granflow import snapshots
+    from granflow.errors import InputError
+
+    nframe, per = 6, 10
+    step = np.repeat(np.arange(nframe) * 5, per)
+    ids = np.concatenate([np.random.default_rng(k).permutation(per) + 1 for k in range(nframe)])
+    z = step * 1e-3 + ids * 0.1
+    pq.write_table(pa.table({"step": step, "id": ids, "z": z}), tmp_path / "p.parquet", row_group_size=25)
+    chunks = list(snapshots.ParticleSource(tmp_path / "p.parquet").chunks(["z"], chunk_rows=20, min_snapshots=2,
+                                                                          ahead=False))
+    got_ids = np.concatenate([c.cols["id"] for c in chunks])
+    assert np.array_equal(got_ids, np.tile(np.arange(1, per + 1), nframe))
+    assert np.array_equal(np.concatenate([c.cols["z"] for c in chunks]),
+                          np.repeat(np.arange(nframe) * 5e-3, per) + got_ids * 0.1)
+    ids[23] = ids[22]  # frame 2 (step 10) holds one id twice
+    pq.write_table(pa.table({"step": step, "id": ids, "z": z}), tmp_path / "twin.parquet", row_group_size=25)
+    with pytest.raises(InputError, match=rf"atom id {ids[22]} appears twice at step 10"):
+        list(snapshots.ParticleSource(tmp_path / "twin.parquet").chunks(["z"], chunk_rows=20, ahead=False))
+
+
+def test_netcdf_write_gives_the_file_that_to_netcdf_gives(real_run, tmp_path):
+    """granflow.netcdf.write (definitions first, then the data) against xarray's to_netcdf on a
+    real profiles.nc: the same dimensions, variables in order, dtypes, attributes (fill values
+    and `coordinates` included), storage and data."""
+    import netCDF4
+
+    from granflow import cf, netcdf
+
+    ds = profiles.coarse_grain(real_run / "p.parquet", attrs={"parameters": {"V": 0.1, "L": [6, 5]}, "seed": 3})
+    out = cf.profiles(ds.copy())
+    out.to_netcdf(tmp_path / "xarray.nc", engine="netcdf4", encoding=cf.encoding(out))
+    netcdf.write(out, tmp_path / "fast.nc", encoding=cf.encoding(out))
+
+    def contents(path):
+        with netCDF4.Dataset(path) as f:
+            return (f.data_model, {k: len(d) for k, d in f.dimensions.items()},
+                    [(k, repr(f.getncattr(k))) for k in f.ncattrs()],
+                    [(n, v.dtype, v.dimensions, [(k, repr(v.getncattr(k))) for k in v.ncattrs()], v.chunking(),
+                      v.filters(), np.ma.filled(v[...], np.nan).tobytes()) for n, v in f.variables.items()])
+
+    want = contents(tmp_path / "xarray.nc")
+    assert len(want[3]) == 39 and any(k == "_FillValue" for k, _ in want[3][0][3])
+    assert contents(tmp_path / "fast.nc") == want
+
+
 def test_read_ahead_produces_the_next_chunk_while_the_caller_holds_this_one():
     """snapshots.read_ahead: same items in order, the next one built on the reader thread
     before it is asked for, and a producer's error raised at the item where it occurred."""

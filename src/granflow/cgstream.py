@@ -5,8 +5,11 @@ in the window, the grid's extent (lowest and highest centre, largest radius), d_
 flowing diameter, the unit of the kernel width) and z_lo/z_hi (lowest/highest flowing
 centre, averaged over the snapshots) for the momentum balance. The grid depends on all
 of them, so the sums of the second pass cannot start before the scan has seen every
-snapshot. The per-snapshot extremes are one numba loop over the chunk (`_extent`), the
-diameter sums numpy's (pairwise, as before).
+snapshot. It reads the row groups on as many threads as the kernels have
+(`ParticleSource.map_groups`: the decoding and the numba loop release the GIL, and the
+pass has nothing else to run beside it); per group the extremes are one numba loop
+(`_extent`), the diameter sums numpy's, and the pieces of a frame cut by a group's edge
+are joined afterwards.
 
 `kernel_threads` starts numba's worker threads so that they sleep, not spin, between
 the kernels of two chunks. Second pass (the particle loop in coarse_grain): `contact_stress` gives the contact
@@ -79,67 +82,68 @@ def _extent(off, z, diam, frozen, zlo, zhi):
 
 
 @njit(cache=True, nogil=True)
-def mass_per_snapshot(off, m):
-    """out[s] = sum of m over the rows of snapshot s, added in row order (as np.bincount does)."""
+def mass_per_snapshot(off, mass, frozen):
+    """out[s] = sum of the flowing grains' mass over the rows of snapshot s, in row order."""
     out = np.zeros(off.shape[0] - 1)
     for s in range(off.shape[0] - 1):
         acc = 0.0
         for p in range(off[s], off[s + 1]):
-            acc += m[p]
+            acc += mass[p] * (0.0 if frozen[p] else 1.0)
         out[s] = acc
     return out
 
 
-def scan(src, t_start, t_end, chunk_rows, min_snap) -> dict:
+def _scan_part(ch, t_start, t_end) -> dict:
+    """The scan's sums over one row group (`ParticleSource.map_groups`): per frame piece its
+    step, time, lowest/highest flowing centre; over the rows the extremes and diameter sums."""
+    c, off = ch.cols, ch.offsets
+    t = c["time"][off[:-1]]
+    inside = np.ones(len(t), dtype=bool)
+    if t_start is not None:
+        inside &= t >= t_start
+    if t_end is not None:
+        inside &= t <= t_end
+    out = dict(windowed=not inside.all(), steps=ch.steps[inside], times=t[inside])
+    if not inside.all():
+        rows = np.repeat(inside, np.diff(off))
+        c = {k: v[rows] for k, v in c.items()}
+        off = np.append(0, np.cumsum(np.diff(off)[inside])).astype(np.int64)
+    z, diam = c["z"], c["diameter"]
+    frozen = c["frozen"].astype(bool, copy=False)
+    lo, hi = np.empty(len(off) - 1), np.empty(len(off) - 1)
+    out["z_min"], out["z_max"], out["d_max"], out["n_fl"] = _extent(off, z, diam, frozen, lo, hi)
+    out.update(lo=lo, hi=hi, d_fl=float(diam[~frozen].sum()), d_all=float(diam.sum()), n_all=len(diam))
+    return out
+
+
+def scan(src, t_start, t_end, chunk_rows, workers: int = 2) -> dict:
     """First pass (4 columns): the snapshots in the window and what the grid needs.
 
     steps, times; z_min/z_max (all centres), r_max; d_ref (mean flowing diameter), d_all
     (mean diameter); z_lo/z_hi (lowest/highest flowing centre, averaged over the snapshots
-    that have flowing particles); windowed (whether some snapshots are left out).
+    that have flowing particles); windowed (whether some snapshots are left out). The row
+    groups are read `workers` at a time (`ParticleSource.map_groups`); the pieces of a
+    frame cut by a group's edge are joined here (min / max of their extremes).
     """
-    steps, times, zlo, zhi = [], [], [], []
-    z_min, z_max, r_max = math.inf, -math.inf, 0.0
-    d_fl = d_all = 0.0
-    n_fl = n_all = 0
-    windowed = False
-    for ch in src.chunks(SCAN_COLUMNS, chunk_rows=chunk_rows, min_snapshots=min_snap, by_id=False):
-        c, off = ch.cols, ch.offsets
-        t = c["time"][off[:-1]]
-        inside = np.ones(len(t), dtype=bool)
-        if t_start is not None:
-            inside &= t >= t_start
-        if t_end is not None:
-            inside &= t <= t_end
-        if not inside.all():
-            windowed = True
-            if not inside.any():
-                continue
-            rows = np.repeat(inside, np.diff(off))
-            c = {k: v[rows] for k, v in c.items()}
-            counts = np.diff(off)[inside]
-            off = np.append(0, np.cumsum(counts)).astype(np.int64)
-        steps.append(ch.steps[inside])
-        times.append(t[inside])
-        z, diam = c["z"], c["diameter"]
-        frozen = c["frozen"].astype(bool, copy=False)
-        lo, hi = np.empty(len(off) - 1), np.empty(len(off) - 1)
-        zmn, zmx, dmax, nfl = _extent(off, z, diam, frozen, lo, hi)
-        z_min, z_max = min(z_min, zmn), max(z_max, zmx)
-        r_max = max(r_max, 0.5 * dmax)
-        d_fl += float(diam[~frozen].sum())
-        n_fl += nfl
-        d_all += float(diam.sum())
-        n_all += len(diam)
-        has = lo <= hi
-        zlo.append(lo[has])
-        zhi.append(hi[has])
-    if not steps:
+    parts = src.map_groups(SCAN_COLUMNS, lambda ch: _scan_part(ch, t_start, t_end), chunk_rows=chunk_rows,
+                           workers=workers)
+    windowed = any(p["windowed"] for p in parts)
+    parts = [p for p in parts if len(p["steps"])]
+    if not parts:
         raise InputError(f"{src.what}: no particle snapshots in the window t_start={t_start}, t_end={t_end}")
+    steps = np.concatenate([p["steps"] for p in parts])
+    first = np.flatnonzero(np.append(True, steps[1:] != steps[:-1]))  # a frame's first piece
+    lo = np.minimum.reduceat(np.concatenate([p["lo"] for p in parts]), first)
+    hi = np.maximum.reduceat(np.concatenate([p["hi"] for p in parts]), first)
+    n_fl = sum(p["n_fl"] for p in parts)
     if n_fl == 0:
         raise InputError(f"{src.what}: every particle is frozen: nothing to coarse-grain")
-    return dict(steps=np.concatenate(steps), times=np.concatenate(times), z_min=z_min, z_max=z_max, r_max=r_max,
-                d_ref=d_fl / n_fl, d_all=d_all / n_all, z_lo=float(np.mean(np.concatenate(zlo))),
-                z_hi=float(np.mean(np.concatenate(zhi))), windowed=windowed)
+    has = lo <= hi
+    return dict(steps=steps[first], times=np.concatenate([p["times"] for p in parts])[first],
+                z_min=min(p["z_min"] for p in parts), z_max=max(p["z_max"] for p in parts),
+                r_max=0.5 * max(p["d_max"] for p in parts), d_ref=sum(p["d_fl"] for p in parts) / n_fl,
+                d_all=sum(p["d_all"] for p in parts) / sum(p["n_all"] for p in parts),
+                z_lo=float(np.mean(lo[has])), z_hi=float(np.mean(hi[has])), windowed=windowed)
 
 
 @njit(cache=True, nogil=True)

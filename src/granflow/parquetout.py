@@ -33,6 +33,17 @@ CONTACT_SCHEMA = pa.schema(
 
 ROWS_PER_GROUP = 1 << 17  # ~128k rows (~25 MB of arrow data) per parquet row group
 
+# How both files are encoded (docs/interfaces.md, "Encoding"). LZ4 (LZ4_RAW) decodes 1.6x
+# faster than snappy for files no larger (the coarse-graining's reads are bound by it,
+# session 13). Dictionary encoding where a row group holds few distinct values: step,
+# time, type, frozen; id (a frame's ids recur in every frame of the group), diameter and
+# mass (mono- and bidisperse beds); contact ends i, j. A dictionary that outgrows its
+# page limit (1 MB: a polydisperse bed's diameters, frames of 1e5 grains) falls back to
+# plain encoding by itself. Statistics on step only (ContactSource picks row groups by them).
+WRITER_OPTIONS = dict(compression="lz4",
+                      use_dictionary=["step", "time", "id", "type", "diameter", "mass", "frozen", "i", "j"],
+                      write_statistics=["step"], store_schema=False)
+
 
 _ARROW_TYPES = {np.dtype(np.int64): pa.int64(), np.dtype(np.int32): pa.int32(),
                 np.dtype(np.float64): pa.float64()}
@@ -74,9 +85,7 @@ class AtomicParquet:
         fd, tmp = tempfile.mkstemp(prefix=self.out.name + ".", suffix=".tmp", dir=self.out.parent)
         os.close(fd)
         self.tmp = Path(tmp)
-        self.writer = pq.ParquetWriter(self.tmp, schema, compression="snappy",
-                                       use_dictionary=["type", "step", "frozen", "i", "j"],
-                                       write_statistics=["step"], store_schema=False)
+        self.writer = pq.ParquetWriter(self.tmp, schema, **WRITER_OPTIONS)
         self.pending: list[pa.Table] = []
         self.rows = 0
         # row groups are encoded and written on a background thread (pyarrow releases the

@@ -64,7 +64,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from granflow import cf, cg, cgstream, snapshots, stationarity
+from granflow import cf, cg, cgstream, netcdf, snapshots, stationarity
 from granflow import settings as _settings
 from granflow.atomic import atomic_path
 from granflow.errors import InputError
@@ -247,10 +247,10 @@ def coarse_grain(
 
     min_snap = max(1, cgstream.kernel_threads())  # prange runs over the snapshots of a chunk
     try:
-        scan = cgstream.scan(src, t_start, t_end, chunk_rows, min_snap)
+        scan = cgstream.scan(src, t_start, t_end, chunk_rows, workers=min_snap)
     except snapshots.Unsorted:
         src = src.sorted_in_memory()
-        scan = cgstream.scan(src, t_start, t_end, chunk_rows, min_snap)
+        scan = cgstream.scan(src, t_start, t_end, chunk_rows, workers=min_snap)
     steps, times = scan["steps"], scan["times"]
     nsnap = len(steps)
 
@@ -282,33 +282,27 @@ def coarse_grain(
     sphere_exact = weighting == "volume" and kernel == "heaviside"
 
     # the sums, chunk by chunk: (n_snap, nz, 18) linear fields, m_tot per snapshot; the
-    # per-particle quantities go to one buffer, reused (the chunks differ by a frame or so)
+    # per-particle quantities are formed in the kernel (cg.particle_field_sums), whose
+    # working memory is reused from chunk to chunk (`scratch`)
     sums = np.empty((nsnap, grid.nz, len(LINEAR)))
     m_tot = np.empty(nsnap)
     names = [c for c in cgstream.CG_COLUMNS if c != "step"] + (VIRIAL_COLUMNS if stress == "virial" else [])
     window = steps if scan["windowed"] else None
-    buf = np.empty(0)
+    scratch: dict = {}
     s0 = 0
     for ch in src.chunks(names, steps=window, chunk_rows=chunk_rows, min_snapshots=min_snap):
         col = ch.cols
         n = len(ch.steps)
         frozen = col["frozen"].astype(bool, copy=False)
-        diam = col["diameter"].astype(float, copy=False)
         virial = [col[c] for c in VIRIAL_COLUMNS] if stress == "virial" else None
-        width_f = cg.N_PARTICLE_FIELDS + (6 if virial is not None else 0)
-        if buf.size < ch.rows * width_f:
-            buf = np.empty(int(1.25 * ch.rows) * width_f)
-        vals = cg.particle_fields(col["mass"], frozen, diam, col["vx"], col["vy"], col["vz"], virial,
-                                  out=buf[:ch.rows * width_f].reshape(ch.rows, width_f))
-        m = vals[:, 0]
-        z = col["z"]
-        part = cg.particle_sums(grid.z0, grid.dz, grid.nz, kern.kind, kp, ch.offsets, z, 0.5 * diam, vals, qn, qw,
-                                sphere_exact)
+        part = cg.particle_field_sums(grid.z0, grid.dz, grid.nz, kern.kind, kp, ch.offsets, col["z"], col["mass"],
+                                      frozen, col["diameter"], col["vx"], col["vy"], col["vz"], virial, qn, qw,
+                                      sphere_exact, scratch)
         nf = part.shape[2]
         sums[s0:s0 + n, :, :nf] = part
         if stress == "contact":
             sums[s0:s0 + n, :, nf:] = cgstream.contact_stress(csrc, ch, CONTACT_COLUMNS, grid, kern, kp, scan["d_all"])
-        m_tot[s0:s0 + n] = cgstream.mass_per_snapshot(ch.offsets, m)  # flowing mass per snapshot
+        m_tot[s0:s0 + n] = cgstream.mass_per_snapshot(ch.offsets, col["mass"], frozen)  # flowing mass
         s0 += n
     if s0 != nsnap:
         raise InputError(f"{src.what}: {s0} snapshots on the second read, {nsnap} on the first (file changed?)")
@@ -385,7 +379,7 @@ def write_profiles(ds, path: str | Path) -> None:
     """Write profiles.nc (netCDF4, CF-1.11 attributes from granflow.cf; `ds` is not changed)."""
     out = cf.profiles(ds.copy())
     with atomic_path(path) as tmp:
-        out.to_netcdf(tmp, engine="netcdf4", encoding=cf.encoding(out))
+        netcdf.write(out, tmp, encoding=cf.encoding(out))
 
 
 # --------------------------------------------------------------------------------- CLI

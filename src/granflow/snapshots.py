@@ -5,11 +5,12 @@ run of *whole* snapshots, sorted by (step, id), holding only the columns asked f
 parquet file is read row group by row group; a frame that straddles two row groups (the
 parser closes a group after ~128k rows, not on a frame boundary) is carried over to the
 next chunk, so memory holds about `chunk_rows` rows (and at least `min_snapshots` frames)
-whatever the number of snapshots.
+whatever the number of snapshots. Only that carried frame is copied (joined to the first
+frames of the next group, `_split`); the rest of a group goes out as views of its columns.
 
 Sorting: `dump_modify sort id` writes each frame sorted by id and the parser keeps the
-frames in step order, so nothing is re-sorted. Each chunk is checked (one `np.diff` on
-step and id): ids out of order inside a frame are sorted within that chunk; steps out of
+frames in step order, so nothing is re-sorted. Each chunk is checked (one numba pass over
+step and id, `_frames`, which also finds the frames): ids out of order inside a frame are sorted within that chunk; steps out of
 order across the file (a hand-made table, concatenated files) raise `Unsorted`, and
 `ParticleSource.sorted_in_memory` is the fallback, which holds the whole table.
 
@@ -25,12 +26,14 @@ release the GIL, so reading overlaps the sums; memory holds one chunk more.
 from __future__ import annotations
 
 import json
+import threading
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator
 
 import numpy as np
+from numba import njit
 
 from granflow.errors import InputError
 
@@ -106,6 +109,7 @@ class ParticleSource:
             import pyarrow.parquet as pq
 
             self.what = str(data)
+            self._path = data
             self._pf = pq.ParquetFile(data)
             self.columns = list(self._pf.schema_arrow.names)
         else:
@@ -130,6 +134,49 @@ class ParticleSource:
                 part = self._df.iloc[a:a + chunk_rows]
                 yield {c: part[c].to_numpy() for c in columns}
 
+    def map_groups(self, columns: list[str], fn, *, chunk_rows: int = CHUNK_ROWS, workers: int = 2) -> list:
+        """[fn(part) for each row group], on `workers` threads, in file order.
+
+        A part is a `Chunk` of one row group's rows (a table: `chunk_rows` rows) whose first
+        and last frames may be cut by its edges: for reductions that combine (min, max,
+        sums) across a frame's pieces. Decoding and numba kernels release the GIL, so the
+        groups are read in parallel. Raises Unsorted when a step comes after a larger one."""
+        cols = list(dict.fromkeys(["step", *columns]))
+        if self._pf is not None:
+            import pyarrow.parquet as pq
+
+            n_groups = self._pf.num_row_groups
+            local = threading.local()  # a ParquetFile per thread: one is not safe to share
+
+            def read(g):
+                if not hasattr(local, "pf"):
+                    local.pf = pq.ParquetFile(self._path)
+                tab = local.pf.read_row_group(g, columns=cols, use_threads=False)
+                return {c: tab.column(c).to_numpy() for c in cols}
+        else:
+            n_groups = -(-len(self._df) // chunk_rows)
+
+            def read(g):
+                part = self._df.iloc[g * chunk_rows:(g + 1) * chunk_rows]
+                return {c: part[c].to_numpy() for c in cols}
+
+        def one(g):
+            c = read(g)
+            st = c["step"]
+            starts, steps_sorted, _ = _frames(st, st, False)
+            if not steps_sorted:
+                raise Unsorted(f"{self.what}: steps out of order")
+            offsets = np.concatenate(([0], starts, [len(st)])).astype(np.int64)
+            return (int(st[0]), int(st[-1])) if len(st) else None, fn(Chunk(st[offsets[:-1]], offsets, c))
+
+        with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="granflow-read") as pool:
+            done = [r for r in pool.map(one, range(n_groups)) if r[0] is not None]
+        bounds = [b for b, _ in done]
+        for (_, last), (first, _) in zip(bounds, bounds[1:]):
+            if first < last:
+                raise Unsorted(f"{self.what}: step {first} after step {last}")
+        return [r for _, r in done]
+
     def chunks(self, columns: list[str], *, steps: np.ndarray | None = None, chunk_rows: int = CHUNK_ROWS,
                min_snapshots: int = 1, by_id: bool = True, ahead: bool = True) -> Iterator[Chunk]:
         """Chunks of whole snapshots with `columns` (+ step, id), only those in `steps` if given.
@@ -151,14 +198,12 @@ class ParticleSource:
         def emit(c: dict) -> Chunk:
             nonlocal last
             st = c["step"]
-            new = np.flatnonzero(np.diff(st)) + 1
-            if new.size and np.any(st[new] < st[new - 1]):
+            new, steps_sorted, ids_sorted = _frames(st, c["id"] if by_id else st, by_id)
+            if not steps_sorted:
                 raise Unsorted(f"{self.what}: steps out of order")
             if last is not None and st[0] <= last:
                 raise Unsorted(f"{self.what}: step {int(st[0])} after step {int(last)}")
-            bad = np.diff(c["id"]) <= 0 if by_id else np.zeros(len(st) - 1, dtype=bool)
-            bad[new - 1] = False  # a new snapshot starts: ids restart
-            if bad.any():  # ids out of order inside a frame (not a `sort id` dump): sort this chunk only
+            if not ids_sorted:  # ids out of order inside a frame (not a `sort id` dump): sort this chunk only
                 order = np.lexsort((c["id"], st))
                 c = _take(c, order)
                 st = c["step"]
@@ -179,20 +224,74 @@ class ParticleSource:
             nbuf += n
             if nbuf < chunk_rows:
                 continue
-            c = _concat(buf)
-            st = c["step"]
-            # the last step may go on in the next row group: carry it over
-            cut = int(np.searchsorted(st, st[-1], side="left")) if np.all(np.diff(st) >= 0) else len(st)
-            nsnap = np.count_nonzero(np.diff(st[:cut])) + 1 if cut else 0
-            if cut == 0 or nsnap < min_snapshots:
-                buf, nbuf = [c], len(st)
+            st = np.concatenate([b["step"] for b in buf]) if len(buf) > 1 else buf[0]["step"]
+            starts, steps_sorted, _ = _frames(st, st, False)
+            # the last step may go on in the next row group: carry it over (out of order: emit
+            # it all, for emit to raise Unsorted)
+            cut = (int(starts[-1]) if starts.size else 0) if steps_sorted else len(st)
+            new = starts[starts < cut]  # frame starts after the first
+            if cut == 0 or new.size + 1 < min_snapshots:
                 continue
-            rest = {k: v[cut:].copy() for k, v in c.items()}  # a copy: the chunk can be freed
-            yield emit(_take(c, slice(0, cut)))
-            del c
+            for a, b in _split(new, cut, nbuf - n, min_snapshots):
+                yield emit(_rows(buf, a, b))
+            rest = {k: v.copy() for k, v in _rows(buf, cut, nbuf).items()}  # a copy: the group can be freed
             buf, nbuf = [rest], len(rest["step"])
         if nbuf:
-            yield emit(_concat(buf))
+            yield emit(_rows(buf, 0, nbuf))
+
+
+@njit(cache=True, nogil=True)
+def _frames(st, ids, check_ids):
+    """(rows where a new step starts after row 0, whether no step is followed by a smaller one,
+    whether ids increase within each frame (check_ids; else True)): two passes, no temporaries."""
+    n = st.shape[0]
+    k = 0
+    for p in range(1, n):
+        if st[p] != st[p - 1]:
+            k += 1
+    starts = np.empty(k, np.int64)
+    steps_sorted = True
+    ids_sorted = True
+    k = 0
+    for p in range(1, n):
+        if st[p] != st[p - 1]:
+            starts[k] = p
+            k += 1
+            if st[p] < st[p - 1]:
+                steps_sorted = False
+        elif check_ids and ids[p] <= ids[p - 1]:
+            ids_sorted = False
+    return starts, steps_sorted, ids_sorted
+
+
+def _rows(parts: list[dict], a: int, b: int) -> dict:
+    """Rows a:b of the parts laid end to end: views where they lie in one part, else a copy."""
+    pieces, start = [], 0
+    for p in parts:
+        n = len(p["step"])
+        lo, hi = max(a - start, 0), min(b - start, n)
+        if lo < hi:
+            pieces.append(_take(p, slice(lo, hi)))
+        start += n
+    return _concat(pieces) if pieces else _take(parts[0], slice(0, 0))
+
+
+def _split(new: np.ndarray, cut: int, last_start: int, min_snapshots: int) -> list[tuple[int, int]]:
+    """Row ranges of the chunks for rows 0:cut of the buffered parts (whole frames).
+
+    new: the row where each frame after the first starts; last_start: the first row of the
+    last part (the row group just read). Rows before it (the frame carried over) are
+    copied when joined to it: the chunk is split there, a head of the first frames that
+    reach into the last part and a body inside it (views, no copy), when each holds
+    at least min_snapshots frames; else one chunk."""
+    if last_start == 0:
+        return [(0, cut)]
+    for h in new[new >= last_start]:
+        n_head = np.count_nonzero(new < h) + 1
+        if n_head >= min_snapshots:
+            n_body = np.count_nonzero((new > h) & (new < cut)) + 1
+            return [(0, int(h)), (int(h), cut)] if n_body >= min_snapshots else [(0, cut)]
+    return [(0, cut)]
 
 
 class ContactSource:

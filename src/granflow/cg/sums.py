@@ -17,7 +17,7 @@ from .kernels import _C, _EPS_RZ, _H, _NWIN, Kernel, _sphere_cdf, _windowed_cdf,
 from .lattice import _add_moments, _cell, _cheb_t, _eval_table, lattice_table
 
 __all__ = ["N_QUAD_VOLUME", "STRESS_COMPONENTS", "N_PARTICLE_FIELDS", "Grid", "make_grid", "volume_quadrature",
-           "particle_sums", "contact_sums", "particle_fields"]
+           "particle_sums", "particle_field_sums", "contact_sums", "particle_fields"]
 
 STRESS_COMPONENTS = ("xx", "yy", "zz", "xy", "xz", "yz")
 # (force index a, branch index b) of each stored component, sigma_ab ~ f_a r_b
@@ -69,22 +69,54 @@ def _fill_cdf_lattice(lat, kind, kp, base, dz, m0, m1, shift):
 
 
 
-@njit(cache=True, parallel=True, nogil=True)
-def _particle_sums(z0, dz, nz, kind, kp, offsets, zp, radius, vals, qnodes, qweights, sphere_exact, tab, j0):
-    """Sum_i a_i,f * W(z_k - z_i) per snapshot; returns (n_snap, nz, n_fields).
+@njit(cache=True, nogil=True, inline="always")
+def _fields_of(p, mass, frozen, diameter, vx, vy, vz, s0, s1, s2, s3, s4, s5, row):
+    """row[:] = the per-particle quantities of particle p (see `particle_fields`)."""
+    fl = 0.0 if frozen[p] else 1.0
+    m = mass[p] * fl
+    d = diameter[p]
+    a, b, c = vx[p], vy[p], vz[p]
+    row[0] = m
+    row[1] = math.pi * (d * d * d) / 6.0 * fl
+    row[2] = m * a
+    row[3] = m * b
+    row[4] = m * c
+    row[5] = m * a * a
+    row[6] = m * b * b
+    row[7] = m * c * c
+    row[8] = m * a * b
+    row[9] = m * a * c
+    row[10] = m * b * c
+    row[11] = m * d
+    if row.shape[0] > 12:
+        row[12] = s0[p]
+        row[13] = s1[p]
+        row[14] = s2[p]
+        row[15] = s3[p]
+        row[16] = s4[p]
+        row[17] = s5[p]
 
-    offsets: (n_snap+1,) row ranges of each snapshot; zp: (n,) centres; radius: (n,)
-    radii (used by volume weighting); vals: (n, n_fields) quantities a_i,f;
+
+@njit(cache=True, parallel=True, nogil=True)
+def _particle_sums(z0, dz, nz, kind, kp, offsets, zp, radius, rscale, vals, nf, cols, qnodes, qweights, sphere_exact,
+                   tab, j0, out, work):
+    """Sum_i a_i,f * W(z_k - z_i) per snapshot, into out (n_snap, nz, n_fields).
+
+    offsets: (n_snap+1,) row ranges of each snapshot; zp: (n,) centres; rscale *
+    radius: (n,) radii (used by volume weighting); vals: (n, nf) quantities a_i,f, or
+    (0, 0) with `cols` = (mass, frozen, diameter, vx, vy, vz, sxx .. syz) from which each
+    particle's nf quantities are formed in the loop (`_fields_of`: no (n, nf) table);
     qnodes/qweights: quadrature over the sphere in units of the radius (point
-    weighting: [0.], [1.]); sphere_exact: use the exact sphere slice CDF (delta kernel).
+    weighting: [0.], [1.]); sphere_exact: use the exact sphere slice CDF (delta kernel);
+    work: (n_snap, 2, nd, nz or 0, nf) scratch for the cell moments.
     W is the window-averaged kernel, so sum_k W dz = 1 exactly.
     """
     nsnap = offsets.shape[0] - 1
-    nf = vals.shape[1]
+    given = vals.shape[0] > 0
+    mass, frozen, diameter, vx, vy, vz, s0, s1, s2, s3, s4, s5 = cols
     n = int(kp[_NWIN])
     h = kp[_H]
     reach = kp[_C] + 0.5 * h
-    out = np.zeros((nsnap, nz, nf))
     base = z0 - 0.5 * h  # lattice point m sits at z0 - h/2 + m dz; window k = [m=k, m=k+n]
     ntab = tab.shape[2]
     for s in prange(nsnap):
@@ -93,12 +125,20 @@ def _particle_sums(z0, dz, nz, kind, kp, offsets, zp, radius, vals, qnodes, qwei
         b2 = np.empty(ntab)
         wt = np.empty(ntab)
         vp = np.empty(nf)
+        v0 = np.empty(nf)  # the quantities of particle p
         acc = out[s]
+        acc[:] = 0.0
         nd = tab.shape[1]
         tk = np.empty(nd)
-        moments = np.zeros((2, nd, nz if ntab > 0 else 0, nf))
+        moments = work[s]
+        moments[:] = 0.0
         for p in range(offsets[s], offsets[s + 1]):
-            R = radius[p]
+            if given:
+                for f in range(nf):
+                    v0[f] = vals[p, f]
+            else:
+                _fields_of(p, mass, frozen, diameter, vx, vy, vz, s0, s1, s2, s3, s4, s5, v0)
+            R = rscale * radius[p]
             nq = 1 if sphere_exact else qnodes.shape[0]
             for q in range(nq):
                 if ntab > 0:
@@ -112,7 +152,7 @@ def _particle_sums(z0, dz, nz, kind, kp, offsets, zp, radius, vals, qnodes, qwei
                         _cheb_t(4.0 * (theta - 0.25 - 0.5 * half), tk)
                         wq = qweights[q]
                         for f in range(nf):
-                            vp[f] = wq * vals[p, f]
+                            vp[f] = wq * v0[f]
                         for d in range(nd):
                             td = tk[d]
                             for f in range(nf):
@@ -122,13 +162,11 @@ def _particle_sums(z0, dz, nz, kind, kp, offsets, zp, radius, vals, qnodes, qwei
                     jlo = max(0, -kq)
                     jhi = min(ntab, nz - kq)
                     wq = qweights[q]
-                    for f in range(nf):
-                        vp[f] = vals[p, f]
                     for jj in range(jlo, jhi):
                         wgt = wq * wt[jj]
                         row = acc[kq + jj]
                         for f in range(nf):
-                            row[f] += wgt * vp[f]
+                            row[f] += wgt * v0[f]
                     continue
                 if sphere_exact:
                     zq = zp[p]
@@ -155,7 +193,7 @@ def _particle_sums(z0, dz, nz, kind, kp, offsets, zp, radius, vals, qnodes, qwei
                     wgt = wq * (lat[k + n - klo] - lat[k - klo]) / h
                     if wgt != 0.0:
                         for f in range(nf):
-                            acc[k, f] += wgt * vals[p, f]
+                            acc[k, f] += wgt * v0[f]
         if ntab > 0:
             _add_moments(acc, moments, tab, j0, ntab)
     return out
@@ -338,11 +376,52 @@ def particle_sums(z0, dz, nz, kind, kp, offsets, zp, radius, vals, qnodes, qweig
     weighting: [0.], [1.]); sphere_exact: use the exact sphere slice CDF (delta kernel).
     W is the window-averaged kernel, so sum_k W dz = 1 exactly.
     """
+    vals = np.ascontiguousarray(vals, dtype=np.float64)
+    none = np.zeros(0)
+    cols = (none, np.zeros(0, np.bool_), *[none] * 10)
+    return _sums(z0, dz, nz, kind, kp, offsets, zp, radius, 1.0, vals, vals.shape[1], cols, qnodes, qweights,
+                 sphere_exact, None)
+
+
+def particle_field_sums(z0, dz, nz, kind, kp, offsets, zp, mass, frozen, diameter, vx, vy, vz, virial, qnodes,
+                        qweights, sphere_exact, scratch=None):
+    """`particle_sums` of `particle_fields(mass, frozen, diameter, vx, vy, vz, virial)`, radius d/2.
+
+    The same sums to the last bit, without the (n, 12 or 18) table: each particle's
+    quantities are formed in the kernel's loop. scratch: a dict kept across the calls of
+    one coarse-graining (its chunks): the result and the kernel's working arrays live in
+    it and are reused (no fresh memory, so no page faults, per chunk); the returned array
+    is then valid until the next call with the same scratch.
+    """
+    f8 = lambda a: np.ascontiguousarray(a, dtype=np.float64)  # noqa: E731
+    vir = [f8(v) for v in virial] if virial is not None else [np.zeros(0)] * 6
+    nf = N_PARTICLE_FIELDS + (6 if virial is not None else 0)
+    diameter = f8(diameter)
+    cols = (f8(mass), np.ascontiguousarray(frozen, dtype=np.bool_), diameter, f8(vx), f8(vy), f8(vz), *vir)
+    return _sums(z0, dz, nz, kind, kp, offsets, zp, diameter, 0.5, np.zeros((0, 0)), nf, cols, qnodes, qweights,
+                 sphere_exact, scratch)
+
+
+def _buffer(scratch: dict | None, name: str, shape: tuple) -> np.ndarray:
+    """An uninitialised float64 array of `shape`: scratch[name]'s memory when it is large enough."""
+    size = math.prod(shape)
+    if scratch is None:
+        return np.empty(shape)
+    buf = scratch.get(name)
+    if buf is None or buf.size < size:
+        buf = scratch[name] = np.empty(int(1.25 * size))  # chunks differ by a frame or so
+    return buf[:size].reshape(shape)
+
+
+def _sums(z0, dz, nz, kind, kp, offsets, zp, radius, rscale, vals, nf, cols, qnodes, qweights, sphere_exact, scratch):
     tab, j0 = (np.zeros((2, 1, 0)), 0) if sphere_exact else lattice_table(kind, kp, dz, "weight")
-    return _particle_sums(float(z0), float(dz), int(nz), int(kind), kp, np.asarray(offsets, np.int64),
+    nsnap, nz = len(offsets) - 1, int(nz)
+    out = _buffer(scratch, "out", (nsnap, nz, int(nf)))
+    work = _buffer(scratch, "moments", (nsnap, 2, tab.shape[1], nz if tab.shape[2] > 0 else 0, int(nf)))
+    return _particle_sums(float(z0), float(dz), nz, int(kind), kp, np.asarray(offsets, np.int64),
                           np.ascontiguousarray(zp, dtype=np.float64), np.ascontiguousarray(radius, dtype=np.float64),
-                          np.ascontiguousarray(vals, dtype=np.float64), np.asarray(qnodes, np.float64),
-                          np.asarray(qweights, np.float64), bool(sphere_exact), tab, j0)
+                          float(rscale), vals, int(nf), cols, np.asarray(qnodes, np.float64),
+                          np.asarray(qweights, np.float64), bool(sphere_exact), tab, j0, out, work)
 
 
 def contact_sums(z0, dz, nz, kind, kp, p_offsets, zp, c_offsets, ci, cj, force, branch):
@@ -366,33 +445,8 @@ N_PARTICLE_FIELDS = 12  # rho phi jx jy jz kxx kyy kzz kxy kxz kyz md (before A)
 
 @njit(cache=True, parallel=True, nogil=True)
 def _particle_fields(mass, frozen, diameter, vx, vy, vz, s0, s1, s2, s3, s4, s5, out):
-    n = mass.shape[0]
-    vir = out.shape[1] > 12
-    for p in prange(n):
-        fl = 0.0 if frozen[p] else 1.0
-        m = mass[p] * fl
-        d = diameter[p]
-        a, b, c = vx[p], vy[p], vz[p]
-        row = out[p]
-        row[0] = m
-        row[1] = math.pi * (d * d * d) / 6.0 * fl
-        row[2] = m * a
-        row[3] = m * b
-        row[4] = m * c
-        row[5] = m * a * a
-        row[6] = m * b * b
-        row[7] = m * c * c
-        row[8] = m * a * b
-        row[9] = m * a * c
-        row[10] = m * b * c
-        row[11] = m * d
-        if vir:
-            row[12] = s0[p]
-            row[13] = s1[p]
-            row[14] = s2[p]
-            row[15] = s3[p]
-            row[16] = s4[p]
-            row[17] = s5[p]
+    for p in prange(mass.shape[0]):
+        _fields_of(p, mass, frozen, diameter, vx, vy, vz, s0, s1, s2, s3, s4, s5, out[p])
 
 
 def particle_fields(mass, frozen, diameter, vx, vy, vz, virial=None, out=None) -> np.ndarray:
