@@ -186,8 +186,8 @@ def contact_stress(csrc, ch, columns, grid, kern, kp, d_mean):
             raise InputError(f"contacts: particle {end}={int(c[end][q])} at step {int(c['step'][q])} is not in "
                              "particles.parquet (dump contacts and particles at the same steps)")
         rows[end] = r
-    force = np.ascontiguousarray(np.column_stack([c["fx"], c["fy"], c["fz"]]).astype(float))
-    branch = np.ascontiguousarray(np.column_stack([c["dx"], c["dy"], c["dz"]]).astype(float))
+    force = np.column_stack([c["fx"], c["fy"], c["fz"]]).astype(float, copy=False)
+    branch = np.column_stack([c["dx"], c["dy"], c["dz"]]).astype(float, copy=False)
     ci, cj = rows["i"], rows["j"]
     zp = np.ascontiguousarray(ch.cols["z"], dtype=float)
     # r_z comes from the heights; a contact whose dz disagrees is a data error, not round-off

@@ -340,6 +340,9 @@ class ContactSource:
                     del self._cache[g]
             if not parts:
                 return {c: np.zeros(0, dtype=np.int64 if c in ("step", "i", "j") else float) for c in cols}
+            # only the rows of [lo, hi] of each group in step order (views), then joined
+            parts = [_take(p, slice(*np.searchsorted(p["step"], [lo, hi + 1])))
+                     if p["step"].size and np.all(p["step"][1:] >= p["step"][:-1]) else p for p in parts]
             c = _concat(parts)
         else:
             a, b = np.searchsorted(self._sorted_steps, [lo, hi + 1])
