@@ -33,13 +33,15 @@ CONTACT_SCHEMA = pa.schema(
 
 ROWS_PER_GROUP = 1 << 17  # ~128k rows (~25 MB of arrow data) per parquet row group
 
-# How both files are encoded (docs/interfaces.md, "Encoding"). LZ4 (LZ4_RAW) decodes 1.6x
-# faster than snappy for files no larger (the coarse-graining's reads are bound by it,
-# session 13). Dictionary encoding where a row group holds few distinct values: step,
-# time, type, frozen; id (a frame's ids recur in every frame of the group), diameter and
-# mass (mono- and bidisperse beds); contact ends i, j. A dictionary that outgrows its
-# page limit (1 MB: a polydisperse bed's diameters, frames of 1e5 grains) falls back to
-# plain encoding by itself. Statistics on step only (ContactSource picks row groups by them).
+# How both files are encoded (docs/interfaces.md, "Added in session 13"). LZ4 (pyarrow's
+# `lz4`): the coarse-graining's columns decode 1.5-2x faster than with snappy in files
+# 6-9 % smaller (real runs, session 13; its reads are bound by the decode). Dictionary
+# encoding where a row group holds few distinct values: step, time, type, frozen; id (a
+# frame's ids recur in every frame of the group), diameter and mass (mono- and
+# bidisperse beds; a polydisperse bed's recur from frame to frame); contact ends i, j.
+# A dictionary that outgrows its page limit (1 MB: the ids or polydisperse diameters of
+# frames of more than ~1.3e5 grains) falls back to plain encoding by itself. Statistics
+# on step only (ContactSource picks row groups by them).
 WRITER_OPTIONS = dict(compression="lz4",
                       use_dictionary=["step", "time", "id", "type", "diameter", "mass", "frozen", "i", "j"],
                       write_statistics=["step"], store_schema=False)

@@ -10,9 +10,10 @@ frames of the next group, `_split`); the rest of a group goes out as views of it
 
 Sorting: `dump_modify sort id` writes each frame sorted by id and the parser keeps the
 frames in step order, so nothing is re-sorted. Each chunk is checked (one numba pass over
-step and id, `_frames`, which also finds the frames): ids out of order inside a frame are sorted within that chunk; steps out of
-order across the file (a hand-made table, concatenated files) raise `Unsorted`, and
-`ParticleSource.sorted_in_memory` is the fallback, which holds the whole table.
+step and id, `_frames`, which also finds the frames): ids out of order inside a frame are
+sorted within that chunk; steps out of order across the file (a hand-made table,
+concatenated files) raise `Unsorted`, and `ParticleSource.sorted_in_memory` is the
+fallback, which holds the whole table.
 
 `ContactSource` gives the contacts of a set of steps (contacts.parquet row groups chosen
 by their step statistics), in file order within a step.
@@ -163,11 +164,13 @@ class ParticleSource:
         def one(g):
             c = read(g)
             st = c["step"]
+            if not len(st):
+                return None, None
             starts, steps_sorted, _ = _frames(st, st, False)
             if not steps_sorted:
                 raise Unsorted(f"{self.what}: steps out of order")
             offsets = np.concatenate(([0], starts, [len(st)])).astype(np.int64)
-            return (int(st[0]), int(st[-1])) if len(st) else None, fn(Chunk(st[offsets[:-1]], offsets, c))
+            return (int(st[0]), int(st[-1])), fn(Chunk(st[offsets[:-1]], offsets, c))
 
         with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="granflow-read") as pool:
             done = [r for r in pool.map(one, range(n_groups)) if r[0] is not None]
@@ -286,12 +289,10 @@ def _split(new: np.ndarray, cut: int, last_start: int, min_snapshots: int) -> li
     at least min_snapshots frames; else one chunk."""
     if last_start == 0:
         return [(0, cut)]
-    for h in new[new >= last_start]:
-        n_head = np.count_nonzero(new < h) + 1
-        if n_head >= min_snapshots:
-            n_body = np.count_nonzero((new > h) & (new < cut)) + 1
-            return [(0, int(h)), (int(h), cut)] if n_body >= min_snapshots else [(0, cut)]
-    return [(0, cut)]
+    k = max(int(np.searchsorted(new, last_start)), min_snapshots - 1)  # the head: frames 0..k
+    if k >= new.size or new.size - k < min_snapshots:  # no body of min_snapshots frames after it
+        return [(0, cut)]
+    return [(0, int(new[k])), (int(new[k]), cut)]
 
 
 class ContactSource:
