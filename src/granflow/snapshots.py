@@ -123,17 +123,22 @@ class ParticleSource:
         src = ParticleSource(df.sort_values(["step", "id"], kind="stable"), self.what)
         return src
 
-    def _groups(self, columns: list[str], chunk_rows: int) -> Iterator[dict]:
+    def _n_groups(self, chunk_rows: int) -> int:
+        """Row groups of the file, or `chunk_rows`-row slices of the table."""
+        return self._pf.num_row_groups if self._pf is not None else max(1, -(-len(self._df) // chunk_rows))
+
+    def _group(self, g: int, columns: list[str], chunk_rows: int, pf=None) -> dict:
+        """Row group g's columns as numpy arrays, decoded on one thread (the reader runs
+        beside the kernels' threads); pf: the ParquetFile to read it with (a thread's own)."""
         if self._pf is not None:
-            for g in range(self._pf.num_row_groups):
-                # one decoding thread: the reader runs beside the kernels' threads
-                tab = self._pf.read_row_group(g, columns=columns, use_threads=False)
-                yield {c: tab.column(c).to_numpy() for c in columns}
-        else:
-            n = len(self._df)
-            for a in range(0, max(n, 1), chunk_rows):
-                part = self._df.iloc[a:a + chunk_rows]
-                yield {c: part[c].to_numpy() for c in columns}
+            tab = (pf or self._pf).read_row_group(g, columns=columns, use_threads=False)
+            return {c: tab.column(c).to_numpy() for c in columns}
+        part = self._df.iloc[g * chunk_rows:(g + 1) * chunk_rows]
+        return {c: part[c].to_numpy() for c in columns}
+
+    def _groups(self, columns: list[str], chunk_rows: int) -> Iterator[dict]:
+        for g in range(self._n_groups(chunk_rows)):
+            yield self._group(g, columns, chunk_rows)
 
     def map_groups(self, columns: list[str], fn, *, chunk_rows: int = CHUNK_ROWS, workers: int = 2) -> list:
         """[fn(part) for each row group], on `workers` threads, in file order.
@@ -143,23 +148,14 @@ class ParticleSource:
         sums) across a frame's pieces. Decoding and numba kernels release the GIL, so the
         groups are read in parallel. Raises Unsorted when a step comes after a larger one."""
         cols = list(dict.fromkeys(["step", *columns]))
-        if self._pf is not None:
-            import pyarrow.parquet as pq
+        local = threading.local()  # a ParquetFile per thread: one is not safe to share
 
-            n_groups = self._pf.num_row_groups
-            local = threading.local()  # a ParquetFile per thread: one is not safe to share
+        def read(g):
+            if self._pf is not None and not hasattr(local, "pf"):
+                import pyarrow.parquet as pq
 
-            def read(g):
-                if not hasattr(local, "pf"):
-                    local.pf = pq.ParquetFile(self._path)
-                tab = local.pf.read_row_group(g, columns=cols, use_threads=False)
-                return {c: tab.column(c).to_numpy() for c in cols}
-        else:
-            n_groups = -(-len(self._df) // chunk_rows)
-
-            def read(g):
-                part = self._df.iloc[g * chunk_rows:(g + 1) * chunk_rows]
-                return {c: part[c].to_numpy() for c in cols}
+                local.pf = pq.ParquetFile(self._path)
+            return self._group(g, cols, chunk_rows, getattr(local, "pf", None))
 
         def one(g):
             c = read(g)
@@ -173,7 +169,7 @@ class ParticleSource:
             return (int(st[0]), int(st[-1])), fn(Chunk(st[offsets[:-1]], offsets, c))
 
         with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="granflow-read") as pool:
-            done = [r for r in pool.map(one, range(n_groups)) if r[0] is not None]
+            done = [r for r in pool.map(one, range(self._n_groups(chunk_rows))) if r[0] is not None]
         bounds = [b for b, _ in done]
         for (_, last), (first, _) in zip(bounds, bounds[1:]):
             if first < last:
