@@ -2,12 +2,13 @@
 # box, 35 d deep) on 1 and 2 MPI ranks, beside the same protocol in the default 10 x 8 d box.
 # Short: 1,260 steps (0.016 s: the bed compacts and starts to shear, not steady), 5 snapshots.
 # It measures cost, memory and rank scaling, and checks that the big box's profiles agree
-# with the small box's within noise (docs/scaling.md). Run only the cases' profiles:
+# with the small box's within noise: the noise is the spread of the small box's 10 seeds,
+# scaled to the big box's area (benchmarks/big_steady_compare.py; docs/scaling.md). big and
+# big_1rank share seed 1's packing, so they differ only by MPI's order of sums. Run it:
 #
 #   snakemake --cores 2 --configfile config/big.yaml --config results=/tmp/big/results -- \
-#       /tmp/big/results/runs/big/ranks~1_seed~1/profiles.nc \
-#       /tmp/big/results/runs/big/ranks~2_seed~1/profiles.nc \
-#       /tmp/big/results/runs/small/seed~1/profiles.nc
+#       /tmp/big/results/runs/{big/seed~{1,2,3},big_1rank/seed~1,small/seed~{1..10}}/profiles.nc
+#   .venv/bin/python benchmarks/big_steady_compare.py /tmp/big/results
 #
 # On a cluster: snakemake --profile profiles/slurm --configfile config/big.yaml ... (the
 # simulate rule asks SLURM for `ranks` tasks). A 1e5-grain case needs about 0.5 GB per
@@ -26,13 +27,17 @@ defaults:
   n_snapshots: 5
 
 studies:
-  - name: big
+  - name: big               # 3 seeds on 2 ranks: the big box's own spread
     flow: couette
-    base: {P: 200, V: 0.1}
-    vary: {ranks: [1, 2]}
+    base: {P: 200, V: 0.1, ranks: 2}
+    seeds: [1, 2, 3]
+  - name: big_1rank         # seed 1 on one rank: rank scaling, and MPI changes nothing
+    flow: couette
+    base: {P: 200, V: 0.1, ranks: 1}
   - name: small             # the same protocol in the default box: profiles within noise
     flow: couette
     base: {P: 200, V: 0.1, lx_d: 10, ly_d: 8}
+    seeds: [1, 2, 3, 4, 5, 6, 7, 8, 9, 10]
 
 coarse_grain: {kernel: gaussian, width_d: 1.0, stress: virial, weighting: point, n_blocks: 5}
 

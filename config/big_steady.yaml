@@ -44,14 +44,15 @@ studies:
   - name: big_poly          # session 11: the big beds order (docs/scaling.md, "Order"): the same
     flow: couette           # point with d +- 20 % (as the chutes), which does not crystallise;
     base: {P: 200, V: 0.1, ranks: 2, lx_d: 80, ly_d: 80, polydispersity: 0.2}  # 2.54e10 atom-steps
+    seeds: [1, 2, 3]        # session 14: seeds 2 and 3, the big box's own spread (53 min each)
   - name: medium_poly
     flow: couette
     base: {P: 200, V: 0.1, lx_d: 20, ly_d: 16, polydispersity: 0.2}
     seeds: [1, 2, 3]
-  - name: small_poly
-    flow: couette
+  - name: small_poly        # session 14: 12 seeds (was 3), so that the default box's spread is
+    flow: couette           # known to within x0.71-1.70 (95 %)
     base: {P: 200, V: 0.1, lx_d: 10, ly_d: 8, polydispersity: 0.2}
-    seeds: [1, 2, 3]
+    seeds: [1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12]
   - name: large_poly        # session 12: big_poly's mu is 1.5 % below medium_poly's: does
     flow: couette           # 40 x 32 d sit between them? (yes: 0.3769; 30 min on 2 cores)
     base: {P: 200, V: 0.1, lx_d: 40, ly_d: 32, polydispersity: 0.2}
