@@ -4,6 +4,7 @@ Usage:
     .venv/bin/python benchmarks/big_steady_compare.py results/big_steady [--md FILE] [--figure PNG]
         [--settling] [--order]
     .venv/bin/python benchmarks/big_steady_compare.py results/lateral
+    .venv/bin/python benchmarks/big_steady_compare.py results/wall_spacing --between wall_spacing_d
 
 Each study of the results folder is a group of seeds. Studies whose runs differ only in
 lx_d, ly_d and ranks are one point in different boxes (config/big_steady.yaml: big, large,
@@ -51,11 +52,13 @@ def _load(runs: Path) -> dict[str, list[xr.Dataset]]:
 BOX_KEYS = ("parameters_lx_d", "parameters_ly_d", "parameters_ranks", "parameters_seed")
 
 
-def _point(ds: xr.Dataset) -> tuple:
-    """What makes runs one parameter point: the flow and every parameter but box and seed."""
+def _point(ds: xr.Dataset, between: str | None = None) -> tuple:
+    """What makes runs one parameter point: the flow and every parameter but box and seed
+    (and `between`, the parameter whose values are compared)."""
+    skip = set(BOX_KEYS) | ({f"parameters_{between}"} if between else set())
     return (ds.attrs["flow"],) + tuple(sorted(
         (k, str(v)) for k, v in ds.attrs.items()
-        if k.startswith("parameters_") and k not in BOX_KEYS))
+        if k.startswith("parameters_") and k not in skip))
 
 
 def _area(ds: xr.Dataset) -> float:
@@ -205,28 +208,47 @@ def main(argv: list[str] | None = None) -> int:
                     help="also print each run's bed height and ke_flow per 0.5 s after prepare")
     ap.add_argument("--order", action="store_true",
                     help="also print each run's crystalline fraction over its sampling window")
+    ap.add_argument("--between", metavar="PARAMETER",
+                    help="compare groups of the same box that differ in this parameter (its "
+                         "larger value against its smaller) instead of boxes")
     args = ap.parse_args(argv)
     groups = _load(args.results / "runs")
     if not groups:
         raise SystemExit(f"big_steady_compare: no profiles.nc under {args.results / 'runs'}")
     d = float(next(iter(groups.values()))[0].attrs["parameters_d"])
-    lines = ["| study | box | grains | ranks | seeds | mu | phi | log10 I | T (m^2/s^2) | steady test |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| study | box | wall spacing | grains | ranks | seeds | mu | phi | log10 I | T (m^2/s^2) "
+             "| steady test |", "|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, runs in groups.items():
         a = runs[0].attrs
         m = bulk_means(runs, d)
         verdicts = ", ".join(_steady(r) for r in runs)
-        lines.append(f"| {name} | {a['parameters_lx_d']:g} x {a['parameters_ly_d']:g} d | "
+        walls = (f"{a['derived_geometry_base_dx'] / d:.4g} x {a['derived_geometry_base_dy'] / d:.4g} d"
+                 if "derived_geometry_base_dx" in a else "-")
+        lines.append(f"| {name} | {a['parameters_lx_d']:g} x {a['parameters_ly_d']:g} d | {walls} | "
                      f"{int(a['derived_n_particles']):,} | {int(a['parameters_ranks'])} | {len(runs)} | "
                      f"{m['mu']:.4f} | {m['phi']:.4f} | {m['log10_I']:.3f} | {m['T']:.3g} | {verdicts} |")
     def box(g: str) -> tuple[float, int]:
         return _area(groups[g][0]), int(groups[g][0].attrs["parameters_ranks"])
 
-    by_box = sorted(groups, key=lambda g: tuple(-x for x in box(g)))
-    # a larger box against a smaller one, or the same box on more MPI ranks against fewer
-    pairs = [(a, r) for i, a in enumerate(by_box) for r in by_box[i + 1:]
-             if _point(groups[a][0]) == _point(groups[r][0]) and len(groups[r]) >= 2
-             and box(a) != box(r)]
+    if args.between:
+        key = f"parameters_{args.between}"
+        missing = [g for g in groups if key not in groups[g][0].attrs]
+        if missing:
+            raise SystemExit(f"big_steady_compare: --between {args.between}: no attribute {key} "
+                             f"in the profiles of {', '.join(missing)}")
+        def value(g: str) -> float:
+            return float(groups[g][0].attrs[key])
+        by_value = sorted(groups, key=lambda g: -value(g))
+        # the same box and point, the parameter's larger value against its smaller
+        pairs = [(a, r) for i, a in enumerate(by_value) for r in by_value[i + 1:]
+                 if _point(groups[a][0], args.between) == _point(groups[r][0], args.between)
+                 and len(groups[r]) >= 2 and box(a) == box(r) and value(a) != value(r)]
+    else:
+        by_box = sorted(groups, key=lambda g: tuple(-x for x in box(g)))
+        # a larger box against a smaller one, or the same box on more MPI ranks against fewer
+        pairs = [(a, r) for i, a in enumerate(by_box) for r in by_box[i + 1:]
+                 if _point(groups[a][0]) == _point(groups[r][0]) and len(groups[r]) >= 2
+                 and box(a) != box(r)]
     for a, r in pairs:
         lines += ["", f"### {a} against {r} (mean of {len(groups[a])} against {len(groups[r])} seeds)",
                   "", f"| variable | {a} bulk | {r} bulk (sd of seeds) | rms z | mean z |",

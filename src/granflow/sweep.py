@@ -133,7 +133,9 @@ def geometry(flow: str, p: dict[str, Any]) -> dict[str, Any]:
     count divides the periodic lengths exactly, jittered by less than (a - d_max)/2 in
     each direction, so no two grains overlap, across the periodic boundary included.
     The base (and the plate) is one square layer of grains of diameter d, spacing
-    >= d, jittered in z by +-roughness*d; the chute's base is amorphous instead, a
+    L / floor(L / (wall_spacing_d d)) >= wall_spacing_d d along each periodic length L (so
+    it depends on the box: (1.056, 1.131) d in the polydisperse 10 x 8 d box, 1.0065 d in
+    80 x 80 d), jittered in z by +-roughness*d; the chute's base is amorphous instead, a
     saturated random sequential adsorption layer in the same z range
     (granflow.basepack: a square lattice orders the monodisperse bed into layers that
     slide and accelerate).
@@ -145,7 +147,8 @@ def geometry(flow: str, p: dict[str, Any]) -> dict[str, Any]:
     nx = max(2, round(p["lx_d"] * d / a))
     ny = max(2, round(p["ly_d"] * d / a))
     lx, ly = nx * a, ny * a
-    nbx, nby = max(1, math.floor(lx / d)), max(1, math.floor(ly / d))
+    wall = p["wall_spacing_d"] * d
+    nbx, nby = max(1, math.floor(lx / wall)), max(1, math.floor(ly / wall))
     v_small = math.pi * d**3 / 6.0
     if flow == "bidisperse_shear":
         f = p["fraction_large"]

@@ -1,0 +1,34 @@
+# Is the lateral "box effect" of the polydisperse couette bed (docs/scaling.md) the box, or
+# the walls? The base and plate are square layers whose spacing is L / floor(L / d) along each
+# periodic length L, so it moves with the box: (1.056, 1.131) d in the default 10 x 8 d
+# polydisperse box, 1.0065 d in 80 x 80 d. Here one box, 9.24 x 9.24 d (7 x 7 lattice
+# columns), with its walls packed as densely as they go (wall_spacing_d 1.0: 1.0267 d) and
+# sparser (1.1: 1.155 d), 6 seeds each, the big_steady protocol (config/big_steady.yaml):
+#
+#   snakemake --cores 2 --configfile config/wall_spacing.yaml -- \
+#       results/wall_spacing/runs/{dense,sparse}/seed~{1,2,3,4,5,6}/profiles.nc
+#   .venv/bin/python benchmarks/big_steady_compare.py results/wall_spacing --between wall_spacing_d
+results: results/wall_spacing
+
+defaults:
+  kappa: 2000
+  steps_per_collision: 10
+  h_d: 14
+  t_prepare: 0.04
+  t_steady: 1.0
+  t_sample: 1.0
+  n_snapshots: 100
+
+studies:
+  - name: dense
+    flow: couette
+    base: {P: 200, V: 0.1, lx_d: 9.24, ly_d: 9.24, polydispersity: 0.2, wall_spacing_d: 1.0}
+    seeds: [1, 2, 3, 4, 5, 6]
+  - name: sparse
+    flow: couette
+    base: {P: 200, V: 0.1, lx_d: 9.24, ly_d: 9.24, polydispersity: 0.2, wall_spacing_d: 1.1}
+    seeds: [1, 2, 3, 4, 5, 6]
+
+coarse_grain: {kernel: gaussian, width_d: 1.0, stress: virial, weighting: point, n_blocks: 5}
+
+resolution_study: false
