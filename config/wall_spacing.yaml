@@ -1,13 +1,19 @@
 # Is the lateral "box effect" of the polydisperse couette bed (docs/scaling.md) the box, or
 # the walls? The base and plate are square layers whose spacing is L / floor(L / d) along each
 # periodic length L, so it moves with the box: (1.056, 1.131) d in the default 10 x 8 d
-# polydisperse box, 1.0065 d in 80 x 80 d. Here one box, 9.24 x 9.24 d (7 x 7 lattice
-# columns), with its walls packed as densely as they go (wall_spacing_d 1.0: 1.0267 d) and
-# sparser (1.1: 1.155 d), 6 seeds each, the big_steady protocol (config/big_steady.yaml):
+# polydisperse box, 1.0065 d in 80 x 80 d. Here (session 14):
+# - dense and sparse: one box, 9.24 x 9.24 d (7 x 7 lattice columns), with walls of spacing
+#   1.0267 d (wall_spacing_d 1.02) and 1.155 d (1.1), 6 seeds each;
+# - big_dense: 83.16 x 83.16 d (63 x 63 columns, 121,000 grains, 2 MPI ranks), whose walls
+#   with wall_spacing_d 1.02 are dense's exactly (81 x 81 wall grains): the big box against
+#   the small one with nothing but the box changed (issue 14.3).
+# The big_steady protocol (config/big_steady.yaml):
 #
 #   snakemake --cores 2 --configfile config/wall_spacing.yaml -- \
-#       results/wall_spacing/runs/{dense,sparse}/seed~{1,2,3,4,5,6}/profiles.nc
+#       results/wall_spacing/runs/{dense,sparse}/seed~{1,2,3,4,5,6}/profiles.nc \
+#       results/wall_spacing/runs/big_dense/seed~1/profiles.nc
 #   .venv/bin/python benchmarks/big_steady_compare.py results/wall_spacing --between wall_spacing_d
+#   .venv/bin/python benchmarks/big_steady_compare.py results/wall_spacing
 results: results/wall_spacing
 
 defaults:
@@ -22,13 +28,18 @@ defaults:
 studies:
   - name: dense
     flow: couette
-    base: {P: 200, V: 0.1, lx_d: 9.24, ly_d: 9.24, polydispersity: 0.2, wall_spacing_d: 1.0}
+    base: {P: 200, V: 0.1, lx_d: 9.24, ly_d: 9.24, polydispersity: 0.2, wall_spacing_d: 1.02}
     seeds: [1, 2, 3, 4, 5, 6]
   - name: sparse
     flow: couette
     base: {P: 200, V: 0.1, lx_d: 9.24, ly_d: 9.24, polydispersity: 0.2, wall_spacing_d: 1.1}
     seeds: [1, 2, 3, 4, 5, 6]
+  - name: big_dense
+    flow: couette
+    base: {P: 200, V: 0.1, lx_d: 83.16, ly_d: 83.16, polydispersity: 0.2, wall_spacing_d: 1.02,
+           ranks: 2}
 
 coarse_grain: {kernel: gaussian, width_d: 1.0, stress: virial, weighting: point, n_blocks: 5}
 
 resolution_study: false
+max_atom_steps: 3.0e+10          # big_dense: 2.7e10 atom-steps (about 56 min on 2 ranks)
