@@ -21,6 +21,9 @@ ranks) with at least 2 seeds, it prints, per variable, over the bulk of the bed:
   independent values stand behind each rms;
 * ``mean z``: the same for the bulk-averaged profile (one number per run, the sharper test
   of an offset).
+* ``mu at I`` (R with at least 3 seeds): A's bulk mu against the mu that a line through R's
+  seeds' (bulk log10 I, bulk mu) predicts at A's bulk I: the rheology rather than the state,
+  since walls that let the bed slip more lower the bulk I and mu with it.
 
 The bulk: where the reference mean phi exceeds half its maximum, less 3 d at each edge
 (the walls' layering and the kernel's reach). Profiles are interpolated onto R's z grid.
@@ -100,7 +103,31 @@ def compare(a: list[xr.Dataset], ref: list[xr.Dataset], d: float) -> list[dict]:
             "rms_z": float(np.sqrt(np.nanmean(zscore ** 2))),
             "mean_z": float((v.mean() - bulk_r.mean()) / noise_bulk),
         })
+    if n_r >= 3:
+        rows.append(_mu_at_i(a, ref, zb, area_ratio))
     return rows
+
+
+def _mu_at_i(a: list[xr.Dataset], ref: list[xr.Dataset], zb: np.ndarray,
+             area_ratio: float) -> dict:
+    """The rheology rather than the state: is A's bulk mu the one R's seeds give at A's bulk
+    I? R's seeds differ in the I their walls let the flow take, and their bulk mu follows it;
+    a least-squares line mu = c0 + c1 log10 I through R's seeds predicts mu at A's mean
+    log10 I. Noise: the line's prediction error at that I and the residual scatter scaled to
+    A's area and seeds (a row "mu at I" with ref_sd the residual sd, no rms z)."""
+    def bulk(runs: list[xr.Dataset], var: str) -> np.ndarray:
+        vals = np.array([_on(x, var, zb) for x in runs])
+        return np.nanmean(np.log10(vals) if var == "I" else vals, axis=1)
+    x_r, y_r = bulk(ref, "I"), bulk(ref, "mu")
+    c1, c0 = np.polyfit(x_r, y_r, 1)
+    resid = y_r - (c0 + c1 * x_r)
+    s = float(np.sqrt(np.sum(resid ** 2) / (len(ref) - 2)))
+    x_a, y_a = float(bulk(a, "I").mean()), float(bulk(a, "mu").mean())
+    sxx = float(np.sum((x_r - x_r.mean()) ** 2))
+    se = s * math.sqrt(1 / len(ref) + (x_a - x_r.mean()) ** 2 / sxx + area_ratio / len(a))
+    pred = c0 + c1 * x_a
+    return {"var": f"mu at I (slope {c1:.3f} per decade)", "a": y_a, "ref": float(pred),
+            "ref_sd": s, "rms_z": float("nan"), "mean_z": (y_a - pred) / se}
 
 
 def bulk_means(runs: list[xr.Dataset], d: float) -> dict[str, float]:

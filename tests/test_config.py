@@ -114,3 +114,33 @@ def test_packing_has_no_overlap_by_construction():
         d_max = case.parameters["d"] * case.parameters.get("size_ratio", 1.0)
         assert g["lattice_spacing"] - 2 * g["jitter"] > d_max
         assert g["lx"] == pytest.approx(g["nx"] * g["lattice_spacing"])
+
+
+def _walls(**base) -> dict:
+    cfg = {"studies": [{"name": "w", "flow": "couette", "base": {"P": 200, "V": 0.1, **base}}],
+           "max_atom_steps": 1e13}  # geometry only: nothing runs
+    return expand(cfg)[0].derived["geometry"]
+
+
+def test_wall_spacing_sets_the_wall_lattice_and_matches_boxes():
+    """The base and plate hold floor(L / (wall_spacing_d d)) grains along each periodic
+    length L, so their spacing is L / that count. The default box's walls are what they
+    were before the parameter (1.1 d: one wall grain per lattice column of 1.1 d); two boxes
+    of 7 and 63 lattice columns (1.32 d, d +- 20 %) get the same walls with 1.02."""
+    mono = _walls(lx_d=10, ly_d=8)
+    assert (mono["base_nx"], mono["base_ny"]) == (9, 7)        # 9.9 d and 7.7 d long
+    assert mono["base_dx"] == pytest.approx(1.1e-3) and mono["base_dy"] == pytest.approx(1.1e-3)
+    poly = _walls(lx_d=10, ly_d=8, polydispersity=0.2)        # 10.56 x 7.92 d
+    assert poly["base_dx"] == pytest.approx(10.56e-3 / 10) and poly["base_dy"] == pytest.approx(7.92e-3 / 7)
+    small = _walls(lx_d=9.24, ly_d=9.24, polydispersity=0.2, wall_spacing_d=1.02)
+    big = _walls(lx_d=83.16, ly_d=83.16, polydispersity=0.2, wall_spacing_d=1.02)
+    assert (small["nx"], big["nx"], small["base_nx"], big["base_nx"]) == (7, 63, 9, 81)
+    assert big["base_dx"] == pytest.approx(small["base_dx"], rel=1e-12) == pytest.approx(9.24e-3 / 9)
+    sparse = _walls(lx_d=9.24, ly_d=9.24, polydispersity=0.2, wall_spacing_d=1.1)
+    assert sparse["base_nx"] == 8 and sparse["base_dx"] == pytest.approx(1.155e-3)
+    assert sparse["n_base"] == sparse["n_plate"] == 64
+
+
+def test_wall_spacing_below_touching_is_refused():
+    msg = _bad(lambda c: c["studies"][0]["base"].update(wall_spacing_d=0.9))
+    assert "wall_spacing_d" in msg and "0.9" in msg
