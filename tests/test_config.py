@@ -141,6 +141,9 @@ def test_wall_spacing_sets_the_wall_lattice_and_matches_boxes():
     assert sparse["n_base"] == sparse["n_plate"] == 64
 
 
-def test_wall_spacing_below_touching_is_refused():
+def test_wall_spacing_below_touching_or_on_a_chute_is_refused():
     msg = _bad(lambda c: c["studies"][0]["base"].update(wall_spacing_d=0.9))
     assert "wall_spacing_d" in msg and "0.9" in msg
+    chute = [i for i, s in enumerate(tiny_config()["studies"]) if s["flow"] == "chute"][0]
+    msg = _bad(lambda c: c["studies"][chute]["base"].update(wall_spacing_d=1.1))
+    assert "wall_spacing_d" in msg and "does not apply to flow 'chute'" in msg

@@ -42,16 +42,16 @@ PHI_0 = 0.6  # volume fraction assumed for the chute's basal pressure scale
 
 # the parameter defaults are the schema's (workflow/schemas/config.schema.yaml, the one
 # owner); a flow takes those of the parameters that apply to it
-_FLOW_KEYS = {"V", "P", "g", "theta", "v_start", "size_ratio", "fraction_large"}
+_FLOW_KEYS = {"V", "P", "g", "theta", "v_start", "size_ratio", "fraction_large", "wall_spacing_d"}
 _PARAMETER_DEFAULTS = settings.defaults("parameters")
 COMMON_DEFAULTS: dict[str, Any] = {k: v for k, v in _PARAMETER_DEFAULTS.items()
                                    if k not in _FLOW_KEYS}
 FLOW_DEFAULTS: dict[str, dict[str, Any]] = {
-    "couette": {k: _PARAMETER_DEFAULTS[k] for k in ("V", "P")},
-    "gravity_shear": {k: _PARAMETER_DEFAULTS[k] for k in ("V", "P", "g")},
+    "couette": {k: _PARAMETER_DEFAULTS[k] for k in ("V", "P", "wall_spacing_d")},
+    "gravity_shear": {k: _PARAMETER_DEFAULTS[k] for k in ("V", "P", "g", "wall_spacing_d")},
     "chute": {k: _PARAMETER_DEFAULTS[k] for k in ("theta", "v_start", "g")},
     "bidisperse_shear": {k: _PARAMETER_DEFAULTS[k]
-                         for k in ("V", "P", "g", "size_ratio", "fraction_large")},
+                         for k in ("V", "P", "g", "size_ratio", "fraction_large", "wall_spacing_d")},
 }
 
 STEPS_PER_COLLISION_MIN = 10.0
@@ -73,7 +73,7 @@ Case = caserecord.Case
 def applicable_parameters(flow: str) -> set[str]:
     keys = set(COMMON_DEFAULTS)
     if flow in PLATE_FLOWS:
-        keys |= {"V", "P"}
+        keys |= {"V", "P", "wall_spacing_d"}
     if flow in GRAVITY_FLOWS:
         keys |= {"g"}
     if flow == "chute":
@@ -147,7 +147,7 @@ def geometry(flow: str, p: dict[str, Any]) -> dict[str, Any]:
     nx = max(2, round(p["lx_d"] * d / a))
     ny = max(2, round(p["ly_d"] * d / a))
     lx, ly = nx * a, ny * a
-    wall = p["wall_spacing_d"] * d
+    wall = p["wall_spacing_d"] * d if flow in PLATE_FLOWS else d  # the chute's is amorphous
     nbx, nby = max(1, math.floor(lx / wall)), max(1, math.floor(ly / wall))
     v_small = math.pi * d**3 / 6.0
     if flow == "bidisperse_shear":
