@@ -15,7 +15,7 @@ import pandas as pd
 
 from granflow import cg
 from granflow.profiles import (CONTACT_COLUMNS, LINEAR, PARTICLE_COLUMNS, VARIABLES, VIRIAL_COLUMNS,
-                               _check_columns, _flatten, _momentum_residual, derive)
+                               _check_columns, _flatten, _momentum_residual, add_snapshot_agitation, derive)
 
 
 def coarse_grain_in_memory(
@@ -114,6 +114,7 @@ def coarse_grain_in_memory(
     lin_snap = {name: sums[:, :, i] for i, name in enumerate(LINEAR[:12])}
     for i, c in enumerate(cg.STRESS_COMPONENTS):
         lin_snap[f"sc_{c}"] = sc[:, :, i]
+    add_snapshot_agitation(lin_snap)
 
     # checks per snapshot
     # flowing mass per snapshot (bincount, not reduceat: an empty snapshot sums to 0)

@@ -409,6 +409,34 @@ def test_time_average_of_linear_fields_first_and_block_sem():
     assert ds.attrs["n_snapshots"] == 6 and ds.attrs["t_start"] == 0.0 and ds.attrs["t_end"] == 5.0
 
 
+def test_t_local_leaves_out_the_mean_flow_swings_that_t_keeps():
+    """Every snapshot moves as one body at u_s (mass m_s): about each snapshot's own mean
+    velocity there is no agitation (T_local = 0), while T about the window's mean velocity
+    V = sum m u / sum m is the mass-weighted variance of u_s over 3."""
+    z = np.linspace(2, 8, 30)
+    us = np.array([1.0, -2.0, 3.0, 0.5, 4.0, -1.0])
+    ms = np.array([1.0, 2.0, 1.0, 3.0, 1.0, 2.0])
+    snaps = [particle_table(z, step=s, v=np.column_stack([np.full(30, us[s]), np.zeros(30), np.zeros(30)]), m=ms[s])
+             for s in range(6)]
+    ds = profiles.coarse_grain(pd.concat(snaps), meta(), kernel="lucy", width_d=1.0, n_blocks=3)
+    inside = ds.rho.values > 1e-6 * ds.rho.max().item()
+    V = (ms * us).sum() / ms.sum()
+    T = ((ms * us ** 2).sum() / ms.sum() - V ** 2) / 3
+    np.testing.assert_allclose(ds["T"].values[inside], T, rtol=1e-9)
+    assert np.nanmax(np.abs(ds["T_local"].values)) < 1e-12 * T
+    assert np.nanmax(np.abs(ds["T_local_sem"].values)) < 1e-12 * T
+    # agitation within each snapshot: half the grains at u_s + w, half at u_s - w, at the
+    # same heights: T_local = w^2 / 3, and T adds the swings of u_s
+    w = 0.7
+    zz = np.repeat(z, 2)
+    snaps = [particle_table(zz, step=s, v=np.column_stack([us[s] + w * np.tile([1.0, -1.0], 30),
+                                                          np.zeros(60), np.zeros(60)]), m=ms[s])
+             for s in range(6)]
+    ds = profiles.coarse_grain(pd.concat(snaps), meta(), kernel="lucy", width_d=1.0, n_blocks=3)
+    np.testing.assert_allclose(ds["T_local"].values[inside], w ** 2 / 3, rtol=1e-9)
+    np.testing.assert_allclose(ds["T"].values[inside], T + w ** 2 / 3, rtol=1e-9)
+
+
 def test_no_material_gives_nan_not_inf_and_no_warnings():
     P, C, M = _periodic_case(0.0)
     with warnings.catch_warnings():

@@ -26,7 +26,8 @@ Time averaging: the linear fields rho, phi, j, k, md, sigma^c are averaged over 
 snapshots first; then V = j/rho, sigma^k = -(k - rho V V), sigma = sigma^c + sigma^k,
 p = -tr(sigma)/3, tau = |sigma_xz|, mu = tau/p, gamma_dot = dV_x/dz (centred differences),
 I = |gamma_dot| d_mean / sqrt(p/rho_p), T = tr(k - rho V V)/(3 rho), d_mean = md/rho
-(mass-weighted mean diameter). Where rho <= 1e-10 max(rho) (no material), V, T, d_mean,
+(mass-weighted mean diameter). T_local = <tr(k_s - j_s j_s / rho_s)>/(3 rho): the same
+about each snapshot's own mean velocity, without the mean flow's swings over the window. Where rho <= 1e-10 max(rho) (no material), V, T, d_mean,
 mu, I and gamma_dot are NaN; mu and I are NaN where p <= 0. SEM: the snapshots are split
 into `n_blocks` contiguous blocks, every derived field is computed per block from the
 block-averaged linear fields, SEM = std(blocks, ddof=1)/sqrt(n_blocks). Blocks are honest
@@ -81,6 +82,21 @@ LINEAR = ["rho", "phi", "jx", "jy", "jz", "kxx", "kyy", "kzz", "kxy", "kxz", "ky
     f"sc_{c}" for c in cg.STRESS_COMPONENTS
 ]
 RHO_EPS = 1e-10
+
+
+def add_snapshot_agitation(lin_snap: dict[str, np.ndarray]) -> None:
+    """Add the linear field "kth" (n_snap, nz) to per-snapshot sums: tr(k - j j / rho) of
+    each snapshot, the kinetic trace about that snapshot's own mean velocity at each
+    height (0 where the snapshot has no material). Averaged over the snapshots it gives
+    T_local = <kth> / (3 <rho>), which leaves out what T keeps: the swings of the mean flow
+    itself over the window (T - T_local = tr(<j j / rho> - <j><j>/<rho>) / (3 <rho>) >= 0)."""
+    rho = lin_snap["rho"]
+    peak = np.max(rho, axis=-1, keepdims=True) if rho.size else 0.0
+    has = rho > RHO_EPS * peak
+    safe = np.where(has, rho, 1.0)
+    jj = lin_snap["jx"] ** 2 + lin_snap["jy"] ** 2 + lin_snap["jz"] ** 2
+    k = lin_snap["kxx"] + lin_snap["kyy"] + lin_snap["kzz"]
+    lin_snap["kth"] = np.where(has, k - jj / safe, 0.0)
 
 VARIABLES = cf.FIELDS  # name: (units, long_name); granflow.cf owns the table
 
@@ -146,6 +162,7 @@ def derive(lin: dict[str, np.ndarray], z: np.ndarray, rho_p: float) -> dict[str,
         out["d_mean"] = np.where(mask, lin["md"] / safe, np.nan)
         out["I"] = np.where(ok, np.abs(out["gamma_dot"]) * out["d_mean"] / np.sqrt(psafe / rho_p), np.nan)
         out["T"] = np.where(mask, tr / (3.0 * safe), np.nan)
+        out["T_local"] = np.where(mask, lin["kth"] / (3.0 * safe), np.nan)
     return out
 
 
@@ -308,6 +325,7 @@ def coarse_grain(
         raise InputError(f"{src.what}: {s0} snapshots on the second read, {nsnap} on the first (file changed?)")
     sums /= area
     lin_snap = {name: sums[:, :, i] for i, name in enumerate(LINEAR)}
+    add_snapshot_agitation(lin_snap)
 
     # checks per snapshot
     has_mass = m_tot > 0
