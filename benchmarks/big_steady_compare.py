@@ -39,7 +39,7 @@ import numpy as np
 import xarray as xr
 import yaml
 
-VARIABLES = ("vx", "phi", "mu", "sigma_zz", "tau", "I", "T")
+VARIABLES = ("vx", "phi", "mu", "sigma_zz", "tau", "I", "T", "T_local")  # T_local: session 14 on
 
 
 def _load(runs: Path) -> dict[str, list[xr.Dataset]]:
@@ -87,6 +87,8 @@ def compare(a: list[xr.Dataset], ref: list[xr.Dataset], d: float) -> list[dict]:
     area_ratio = _area(ref[0]) / _area(a[0])
     rows = []
     for var in VARIABLES:
+        if not all(var in x for x in a + ref):   # runs coarse-grained before the field existed
+            continue
         r = np.array([_on(x, var, zb) for x in ref])
         v = np.array([_on(x, var, zb) for x in a])
         if var == "I":                      # I spans decades: compare log10 I
@@ -138,6 +140,8 @@ def bulk_means(runs: list[xr.Dataset], d: float) -> dict[str, float]:
     zb = z[(z >= mat.min() + 3 * d) & (z <= mat.max() - 3 * d)]
     out = {}
     for var in VARIABLES:
+        if not all(var in r for r in runs):
+            continue
         v = np.array([_on(r, var, zb) for r in runs])
         out["log10_I" if var == "I" else var] = float(np.mean(np.log10(v) if var == "I" else v))
     return out
