@@ -780,7 +780,8 @@ def test_netcdf_write_gives_the_file_that_to_netcdf_gives(real_run, tmp_path):
                       v.filters(), np.ma.filled(v[...], np.nan).tobytes()) for n, v in f.variables.items()])
 
     want = contents(tmp_path / "xarray.nc")
-    assert len(want[3]) == 39 and any(k == "_FillValue" for k, _ in want[3][0][3])
+    # every field and its SEM, and z, time, time_bnds
+    assert len(want[3]) == 2 * len(cf.FIELDS) + 3 and any(k == "_FillValue" for k, _ in want[3][0][3])
     assert contents(tmp_path / "fast.nc") == want
 
 
