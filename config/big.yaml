@@ -1,10 +1,12 @@
 # A big case through the chain (issue 14): plane Couette shear of 1.04e5 grains (a 50 x 50 d
 # box, 35 d deep) on 1 and 2 MPI ranks, beside the same protocol in the default 10 x 8 d box.
 # Short: 1,260 steps (0.016 s: the bed compacts and starts to shear, not steady), 5 snapshots.
-# It measures cost, memory and rank scaling, and checks that the big box's profiles agree
-# with the small box's within noise: the noise is the spread of the small box's 10 seeds,
-# scaled to the big box's area (benchmarks/big_steady_compare.py; docs/scaling.md). big and
-# big_1rank share seed 1's packing, so they differ only by MPI's order of sums. Run it:
+# It measures cost, memory and rank scaling, and compares the boxes' profiles with the
+# spread of the small box's 10 seeds as the noise (benchmarks/big_steady_compare.py). They
+# are not within noise: after 0.016 s the bed is still its initial fill, and the boxes'
+# walls differ (docs/scaling.md, session 14). The physics comparison at steady state, with
+# the same walls, is config/wall_spacing.yaml. big and big_1rank share seed 1's packing, so
+# they differ only by MPI's order of sums. Run it:
 #
 #   snakemake --cores 2 --configfile config/big.yaml --config results=/tmp/big/results -- \
 #       /tmp/big/results/runs/{big/seed~{1,2,3},big_1rank/seed~1,small/seed~{1..10}}/profiles.nc
@@ -34,7 +36,7 @@ studies:
   - name: big_1rank         # seed 1 on one rank: rank scaling, and MPI changes nothing
     flow: couette
     base: {P: 200, V: 0.1, ranks: 1}
-  - name: small             # the same protocol in the default box: profiles within noise
+  - name: small             # the same protocol in the default box
     flow: couette
     base: {P: 200, V: 0.1, lx_d: 10, ly_d: 8}
     seeds: [1, 2, 3, 4, 5, 6, 7, 8, 9, 10]

@@ -44,7 +44,6 @@ studies:
   - name: big_poly          # session 11: the big beds order (docs/scaling.md, "Order"): the same
     flow: couette           # point with d +- 20 % (as the chutes), which does not crystallise;
     base: {P: 200, V: 0.1, ranks: 2, lx_d: 80, ly_d: 80, polydispersity: 0.2}  # 2.54e10 atom-steps
-    seeds: [1, 2, 3]        # session 14: seeds 2 and 3, the big box's own spread (53 min each)
   - name: medium_poly
     flow: couette
     base: {P: 200, V: 0.1, lx_d: 20, ly_d: 16, polydispersity: 0.2}

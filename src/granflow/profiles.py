@@ -27,8 +27,9 @@ snapshots first; then V = j/rho, sigma^k = -(k - rho V V), sigma = sigma^c + sig
 p = -tr(sigma)/3, tau = |sigma_xz|, mu = tau/p, gamma_dot = dV_x/dz (centred differences),
 I = |gamma_dot| d_mean / sqrt(p/rho_p), T = tr(k - rho V V)/(3 rho), d_mean = md/rho
 (mass-weighted mean diameter). T_local = <tr(k_s - j_s j_s / rho_s)>/(3 rho): the same
-about each snapshot's own mean velocity, without the mean flow's swings over the window. Where rho <= 1e-10 max(rho) (no material), V, T, d_mean,
-mu, I and gamma_dot are NaN; mu and I are NaN where p <= 0. SEM: the snapshots are split
+about each snapshot's own mean velocity, without the mean flow's swings over the window.
+Where rho <= 1e-10 max(rho) (no material), V, T, T_local, d_mean, mu, I and gamma_dot are
+NaN; mu and I are NaN where p <= 0. SEM: the snapshots are split
 into `n_blocks` contiguous blocks, every derived field is computed per block from the
 block-averaged linear fields, SEM = std(blocks, ddof=1)/sqrt(n_blocks). Blocks are honest
 when at least two integrated autocorrelation times long: attributes tau_int_s,
@@ -97,6 +98,7 @@ def add_snapshot_agitation(lin_snap: dict[str, np.ndarray]) -> None:
     jj = lin_snap["jx"] ** 2 + lin_snap["jy"] ** 2 + lin_snap["jz"] ** 2
     k = lin_snap["kxx"] + lin_snap["kyy"] + lin_snap["kzz"]
     lin_snap["kth"] = np.where(has, k - jj / safe, 0.0)
+
 
 VARIABLES = cf.FIELDS  # name: (units, long_name); granflow.cf owns the table
 
