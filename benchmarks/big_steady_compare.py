@@ -86,6 +86,7 @@ def compare(a: list[xr.Dataset], ref: list[xr.Dataset], d: float) -> list[dict]:
     n_r, n_a = len(ref), len(a)
     area_ratio = _area(ref[0]) / _area(a[0])
     rows = []
+    per_run = {}  # var: (R's and A's per-run bulk means)
     for var in VARIABLES:
         if not all(var in x for x in a + ref):   # runs coarse-grained before the field existed
             continue
@@ -98,6 +99,7 @@ def compare(a: list[xr.Dataset], ref: list[xr.Dataset], d: float) -> list[dict]:
         noise = sd_r * np.sqrt(1 / n_r + area_ratio / n_a)
         zscore = (mean_a - mean_r) / noise
         bulk_r = r.mean(axis=1)
+        per_run[var] = (bulk_r, v.mean(axis=1))
         noise_bulk = bulk_r.std(ddof=1) * math.sqrt(1 / n_r + area_ratio / n_a)
         rows.append({
             "var": "log10_I" if var == "I" else var,
@@ -106,27 +108,25 @@ def compare(a: list[xr.Dataset], ref: list[xr.Dataset], d: float) -> list[dict]:
             "mean_z": float((v.mean() - bulk_r.mean()) / noise_bulk),
         })
     if n_r >= 3:
-        rows.append(_mu_at_i(a, ref, zb, area_ratio))
+        rows.append(_mu_at_i(*per_run["I"], *per_run["mu"], area_ratio))
     return rows
 
 
-def _mu_at_i(a: list[xr.Dataset], ref: list[xr.Dataset], zb: np.ndarray,
+def _mu_at_i(x_r: np.ndarray, x_a: np.ndarray, y_r: np.ndarray, y_a: np.ndarray,
              area_ratio: float) -> dict:
     """The rheology rather than the state: is A's bulk mu the one R's seeds give at A's bulk
     I? R's seeds differ in the I their walls let the flow take, and their bulk mu follows it;
     a least-squares line mu = c0 + c1 log10 I through R's seeds predicts mu at A's mean
-    log10 I. Noise: the line's prediction error at that I and the residual scatter scaled to
-    A's area and seeds (a row "mu at I" with ref_sd the residual sd, no rms z)."""
-    def bulk(runs: list[xr.Dataset], var: str) -> np.ndarray:
-        vals = np.array([_on(x, var, zb) for x in runs])
-        return np.nanmean(np.log10(vals) if var == "I" else vals, axis=1)
-    x_r, y_r = bulk(ref, "I"), bulk(ref, "mu")
+    log10 I. x: per-run bulk log10 I, y: per-run bulk mu (compare's). Noise: the line's
+    prediction error at that I and the residual scatter scaled to A's area and seeds (a row
+    "mu at I" with ref_sd the residual sd, no rms z)."""
+    n_r, n_a = len(x_r), len(x_a)
     c1, c0 = np.polyfit(x_r, y_r, 1)
     resid = y_r - (c0 + c1 * x_r)
-    s = float(np.sqrt(np.sum(resid ** 2) / (len(ref) - 2)))
-    x_a, y_a = float(bulk(a, "I").mean()), float(bulk(a, "mu").mean())
+    s = float(np.sqrt(np.sum(resid ** 2) / (n_r - 2)))
+    x_a, y_a = float(x_a.mean()), float(y_a.mean())
     sxx = float(np.sum((x_r - x_r.mean()) ** 2))
-    se = s * math.sqrt(1 / len(ref) + (x_a - x_r.mean()) ** 2 / sxx + area_ratio / len(a))
+    se = s * math.sqrt(1 / n_r + (x_a - x_r.mean()) ** 2 / sxx + area_ratio / n_a)
     pred = c0 + c1 * x_a
     return {"var": f"mu at I (slope {c1:.3f} per decade)", "a": y_a, "ref": float(pred),
             "ref_sd": s, "rms_z": float("nan"), "mean_z": (y_a - pred) / se}
@@ -269,17 +269,18 @@ def main(argv: list[str] | None = None) -> int:
                              f"in the profiles of {', '.join(missing)}")
         def value(g: str) -> float:
             return float(groups[g][0].attrs[key])
-        by_value = sorted(groups, key=lambda g: -value(g))
         # the same box and point, the parameter's larger value against its smaller
-        pairs = [(a, r) for i, a in enumerate(by_value) for r in by_value[i + 1:]
-                 if _point(groups[a][0], args.between) == _point(groups[r][0], args.between)
-                 and len(groups[r]) >= 2 and box(a) == box(r) and value(a) != value(r)]
+        ordered = sorted(groups, key=lambda g: -value(g))
+        def differ(a: str, r: str) -> bool:
+            return box(a) == box(r) and value(a) != value(r)
     else:
-        by_box = sorted(groups, key=lambda g: tuple(-x for x in box(g)))
         # a larger box against a smaller one, or the same box on more MPI ranks against fewer
-        pairs = [(a, r) for i, a in enumerate(by_box) for r in by_box[i + 1:]
-                 if _point(groups[a][0]) == _point(groups[r][0]) and len(groups[r]) >= 2
-                 and box(a) != box(r)]
+        ordered = sorted(groups, key=lambda g: tuple(-x for x in box(g)))
+        def differ(a: str, r: str) -> bool:
+            return box(a) != box(r)
+    pairs = [(a, r) for i, a in enumerate(ordered) for r in ordered[i + 1:]
+             if _point(groups[a][0], args.between) == _point(groups[r][0], args.between)
+             and len(groups[r]) >= 2 and differ(a, r)]
     for a, r in pairs:
         lines += ["", f"### {a} against {r} (mean of {len(groups[a])} against {len(groups[r])} seeds)",
                   "", f"| variable | {a} bulk | {r} bulk (sd of seeds) | rms z | mean z |",
