@@ -2,7 +2,7 @@
 
 Usage:
     .venv/bin/python benchmarks/big_steady_compare.py results/big_steady [--md FILE] [--figure PNG]
-        [--settling] [--order]
+        [--settling] [--order] [--lateral] [--lateral-figure PNG]
     .venv/bin/python benchmarks/big_steady_compare.py results/lateral
     .venv/bin/python benchmarks/big_steady_compare.py results/wall_spacing --between wall_spacing_d
 
@@ -24,6 +24,12 @@ ranks) with at least 2 seeds, it prints, per variable, over the bulk of the bed:
 * ``mu at I`` (R with at least 3 seeds): A's bulk mu against the mu that a line through R's
   seeds' (bulk log10 I, bulk mu) predicts at A's bulk I: the rheology rather than the state,
   since walls that let the bed slip more lower the bulk I and mu with it.
+
+``--lateral`` reads each run's particles.parquet over the profiles' window and prints the
+bulk's granular temperature about the mean velocity of n x n lateral cells (T_n, each
+frame; T_time_n, the window; granflow.agitation) at cell sides that divide the boxes, and
+each larger box against each smaller one at the cell sides both hold: a box's T keeps the
+agitation of every wavelength its box holds, T_n only that shorter than a cell.
 
 The bulk: where the reference mean phi exceeds half its maximum, less 3 d at each edge
 (the walls' layering and the kernel's reach). Profiles are interpolated onto R's z grid.
@@ -230,6 +236,98 @@ def order(runs: Path, frames: int = 5) -> list[str]:
     return lines
 
 
+SCALE_TOL = 0.02  # cells of two boxes are one scale when their sides agree this closely
+
+
+def lateral_runs(runs: Path, groups: dict[str, list[xr.Dataset]], d: float, divisions=(1, 2, 4, 8),
+                 slab_d: float = 1.0) -> dict[str, list[dict]]:
+    """Per group, per run: the bulk's granular temperature at lateral scales
+    (granflow.agitation). The scales: each group's box side divided by `divisions`; a run
+    takes those its own side divides into a whole number of cells (within SCALE_TOL). The
+    bulk: slabs of `slab_d` d between 3 d above the lowest and 3 d below the highest
+    flowing centre of the window's first frame; the frames: the profiles' window."""
+    from granflow import agitation, snapshots
+
+    sides = sorted({float(g[0].attrs["parameters_lx_d"]) / n for g in groups.values() for n in divisions})
+    out: dict[str, list[dict]] = {}
+    for name, runs_of in groups.items():
+        for ds in runs_of:
+            a = ds.attrs
+            path = runs / name / f"seed~{int(a['parameters_seed'])}" / "particles.parquet"
+            if not path.exists():
+                continue
+            meta = snapshots.read_meta(path)
+            box = np.asarray(meta["box"], dtype=float)
+            lx, ly = box[0, 1] - box[0, 0], box[1, 1] - box[1, 0]
+            cells, scale = [], {}
+            for side in sides:
+                n = int(round(lx / (side * d)))
+                if n >= 1 and abs(lx / (n * side * d) - 1) < SCALE_TOL and abs(ly / (n * side * d) - 1) < SCALE_TOL \
+                        and n not in cells:
+                    cells.append(n)
+                    scale[n] = lx / n / d
+            acc = None
+            src = snapshots.ParticleSource(path)
+            cols = ["time", "x", "y", "z", "vx", "vy", "vz", "mass", "frozen"]
+            for ch in src.chunks(cols, by_id=False):
+                c = ch.cols
+                for f in range(len(ch.steps)):
+                    sl = slice(int(ch.offsets[f]), int(ch.offsets[f + 1]))
+                    t = float(c["time"][sl][0])
+                    if t < a["t_start"] - 1e-12 or t > a["t_end"] + 1e-12:
+                        continue
+                    flowing = ~c["frozen"][sl].astype(bool)
+                    z = c["z"][sl][flowing]
+                    if acc is None:
+                        lo, hi = z.min() + 3 * d, z.max() - 3 * d
+                        edges = lo + slab_d * d * np.arange(int((hi - lo) / (slab_d * d)) + 1)
+                        acc = agitation.LateralAgitation(cells, (lx, ly), (box[0, 0], box[1, 0]), edges)
+                    acc.add(*(c[k][sl][flowing] for k in ("x", "y")), z,
+                            *(c[k][sl][flowing] for k in ("vx", "vy", "vz", "mass")))
+            if acc is None:
+                continue
+            out.setdefault(name, []).append({"scale": scale, "T": acc.bulk(), "T_time": acc.bulk_time(),
+                                             "sem": acc.bulk_sem(), "frames": acc.frames, "area": lx * ly / d**2})
+    return out
+
+
+def lateral(res: dict[str, list[dict]]) -> list[str]:
+    """Tables of `lateral_runs`' results: each group's bulk T_n (about cell means in each
+    frame) and T_time_n (about cell means over the window) by cell side; then each larger
+    box against each smaller one at the scales both hold, with noise from the smaller box's
+    seeds as in `compare`."""
+    lines = ["| study | runs | frames | cell side (d) | T_n (m^2/s^2) | sd of runs (or block SEM) "
+             "| T_time_n | T_n / T_1 |", "|---|---|---|---|---|---|---|---|"]
+    for name, rs in res.items():
+        for n in sorted(rs[0]["scale"]):
+            v = np.array([r["T"][n] for r in rs])
+            spread = np.std(v, ddof=1) if len(v) >= 2 else rs[0]["sem"][n]
+            tt = np.mean([r["T_time"][n] for r in rs])
+            t1 = np.mean([r["T"][1] for r in rs])
+            lines.append(f"| {name} | {len(rs)} | {rs[0]['frames']} | {rs[0]['scale'][n]:.4g} | {v.mean():.4g} "
+                         f"| {spread:.2g} | {tt:.4g} | {v.mean() / t1:.4f} |")
+    names = sorted(res, key=lambda g: -res[g][0]["area"])
+    for i, a in enumerate(names):
+        for r in names[i + 1:]:
+            ra, rr = res[a], res[r]
+            if len(rr) < 2 or ra[0]["area"] <= rr[0]["area"]:
+                continue
+            lines += ["", f"### {a} against {r}: bulk T_n at the same cell side", "",
+                      "| cell side (d) | T_n " + a + " | T_n " + r + " (sd of seeds) | ratio | mean z |",
+                      "|---|---|---|---|---|"]
+            for na, side in sorted(ra[0]["scale"].items(), key=lambda kv: kv[1]):
+                nr = [n for n, s in rr[0]["scale"].items() if abs(s / side - 1) < SCALE_TOL]
+                if not nr:
+                    continue
+                va = np.array([x["T"][na] for x in ra])
+                vr = np.array([x["T"][nr[0]] for x in rr])
+                sd = np.std(vr, ddof=1)
+                noise = sd * np.sqrt(1 / len(vr) + (rr[0]["area"] / ra[0]["area"]) / len(va))
+                lines.append(f"| {side:.4g} | {va.mean():.4g} | {vr.mean():.4g} ({sd:.2g}) | "
+                             f"{va.mean() / vr.mean():.4f} | {(va.mean() - vr.mean()) / noise:+.2f} |")
+    return lines
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("results", type=Path)
@@ -239,6 +337,11 @@ def main(argv: list[str] | None = None) -> int:
                     help="also print each run's bed height and ke_flow per 0.5 s after prepare")
     ap.add_argument("--order", action="store_true",
                     help="also print each run's crystalline fraction over its sampling window")
+    ap.add_argument("--lateral", action="store_true",
+                    help="also print the bulk's granular temperature about cell means at lateral "
+                         "scales (granflow.agitation), and each larger box against each smaller one")
+    ap.add_argument("--lateral-figure", type=Path, metavar="PNG",
+                    help="also draw --lateral's T_n and T_time_n against the cell side")
     ap.add_argument("--between", metavar="PARAMETER",
                     help="compare groups of the same box that differ in this parameter (its "
                          "larger value against its smaller) instead of boxes")
@@ -294,6 +397,13 @@ def main(argv: list[str] | None = None) -> int:
     if args.order:
         lines += ["", "### Order: the bulk's crystalline fraction (ten Wolde-Frenkel) and mean q6 "
                   "over the sampling window (granflow.structure)", ""] + order(args.results / "runs")
+    if args.lateral or args.lateral_figure:
+        res = lateral_runs(args.results / "runs", groups, d)
+        lines += ["", "### Lateral scales: the bulk's granular temperature about the mean of n x n "
+                  "cells in each frame (T_n) and over the window (T_time_n; granflow.agitation)", ""] + \
+            lateral(res)
+        if args.lateral_figure:
+            _lateral_figure(res, args.lateral_figure)
     text = "\n".join(lines)
     print(text)
     if args.md:
@@ -334,6 +444,32 @@ def _figure(groups: dict[str, list[xr.Dataset]], path: Path) -> None:
         row[0].set_ylabel(f"z / d ({groups[members[0]][0].attrs['flow']})")
         row[0].legend(fontsize=7, loc="upper left")
     fig.suptitle("lateral box size: each box's mean profiles over its seeds (+- sd)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
+def _lateral_figure(res: dict[str, list[dict]], path: Path) -> None:
+    """Bulk T_n (solid, +- the runs' sd or the block SEM) and T_time_n (dashed) against the
+    cell side, one line per group."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.4))
+    for name, rs in sorted(res.items(), key=lambda kv: -kv[1][0]["area"]):
+        ns = sorted(rs[0]["scale"], key=lambda n: rs[0]["scale"][n])
+        side = np.array([rs[0]["scale"][n] for n in ns])
+        v = np.array([[r["T"][n] for n in ns] for r in rs])
+        err = v.std(axis=0, ddof=1) if len(rs) >= 2 else np.array([rs[0]["sem"][n] for n in ns])
+        line = ax.errorbar(side, v.mean(axis=0), yerr=err, marker="o", capsize=3,
+                           label=f"{name}: T_n ({len(rs)} run(s))")[0]
+        ax.plot(side, np.mean([[r["T_time"][n] for n in ns] for r in rs], axis=0), ls="--",
+                color=line.get_color(), label=f"{name}: T_time_n")
+    ax.set_xscale("log")
+    ax.set_xlabel("cell side (d)")
+    ax.set_ylabel("bulk granular temperature (m$^2$/s$^2$)")
+    ax.set_title("agitation about cell means, by cell side")
+    ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
 
