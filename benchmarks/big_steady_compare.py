@@ -240,9 +240,10 @@ SCALE_TOL = 0.02  # cells of two boxes are one scale when their sides agree this
 
 
 def lateral_runs(runs: Path, groups: dict[str, list[xr.Dataset]], d: float, divisions=(1, 2, 4, 8),
-                 slab_d: float = 1.0) -> dict[str, list[dict]]:
-    """Per group, per run: the bulk's granular temperature at lateral scales
-    (granflow.agitation). The scales: each group's box side divided by `divisions`; a run
+                 slab_d: float = 1.0, grid_d: float = 0.5) -> dict[str, list[dict]]:
+    """Per group, per run: the bulk's granular temperature at lateral scales and the
+    correlation C(r) of its velocity fluctuations on a grid of `grid_d` d, in bins of
+    `grid_d` d (granflow.agitation). The scales: each group's box side divided by `divisions`; a run
     takes those its own side divides into a whole number of cells (within SCALE_TOL). The
     bulk: slabs of `slab_d` d between 3 d above the lowest and 3 d below the highest
     flowing centre of the window's first frame; the frames: the profiles' window."""
@@ -282,12 +283,19 @@ def lateral_runs(runs: Path, groups: dict[str, list[xr.Dataset]], d: float, divi
                         lo, hi = z.min() + 3 * d, z.max() - 3 * d
                         edges = lo + slab_d * d * np.arange(int((hi - lo) / (slab_d * d)) + 1)
                         acc = agitation.LateralAgitation(cells, (lx, ly), (box[0, 0], box[1, 0]), edges)
-                    acc.add(*(c[k][sl][flowing] for k in ("x", "y")), z,
-                            *(c[k][sl][flowing] for k in ("vx", "vy", "vz", "mass")))
+                        corr = agitation.LateralCorrelation((lx, ly), (box[0, 0], box[1, 0]), edges,
+                                                            grid_side=grid_d * d)
+                    grains = (c["x"][sl][flowing], c["y"][sl][flowing], z,
+                              *(c[k][sl][flowing] for k in ("vx", "vy", "vz", "mass")))
+                    acc.add(*grains)
+                    corr.add(*grains)
             if acc is None:
                 continue
+            r_edges = grid_d * d * (np.arange(int(min(lx, ly) / 2 / (grid_d * d)) + 1) + 0.5)
+            r, cr = corr.correlation(r_edges)
             out.setdefault(name, []).append({"scale": scale, "T": acc.bulk(), "T_time": acc.bulk_time(),
-                                             "sem": acc.bulk_sem(), "frames": acc.frames, "area": lx * ly / d**2})
+                                             "sem": acc.bulk_sem(), "frames": acc.frames, "area": lx * ly / d**2,
+                                             "r": r / d, "C": cr})
     return out
 
 
@@ -306,6 +314,22 @@ def lateral(res: dict[str, list[dict]]) -> list[str]:
             t1 = np.mean([r["T"][1] for r in rs])
             lines.append(f"| {name} | {len(rs)} | {rs[0]['frames']} | {rs[0]['scale'][n]:.4g} | {v.mean():.4g} "
                          f"| {spread:.2g} | {tt:.4g} | {v.mean() / t1:.4f} |")
+    show = np.array([0.5, 1, 1.5, 2, 3, 4, 6, 8, 12, 20, 40])
+    lines += ["", "The correlation C(r) / C(0) of the velocity fluctuations about each slab's plane "
+              "mean, at lateral separation r (granflow.agitation.LateralCorrelation; runs' mean "
+              "+- sd):", "", "| study | " + " | ".join(f"r = {x:g} d" for x in show) + " |",
+              "|---|" + "---|" * len(show)]
+    for name, rs in res.items():
+        r = rs[0]["r"]
+        cells = []
+        for x in show:
+            i = int(np.nanargmin(np.abs(r - x)))
+            if abs(r[i] - x) > 0.3:
+                cells.append("")
+                continue
+            v = np.array([q["C"][i] for q in rs])
+            cells.append(f"{v.mean():.3f}" + (f" +- {v.std(ddof=1):.3f}" if len(v) >= 2 else ""))
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
     names = sorted(res, key=lambda g: -res[g][0]["area"])
     for i, a in enumerate(names):
         for r in names[i + 1:]:
@@ -449,13 +473,14 @@ def _figure(groups: dict[str, list[xr.Dataset]], path: Path) -> None:
 
 
 def _lateral_figure(res: dict[str, list[dict]], path: Path) -> None:
-    """Bulk T_n (solid, +- the runs' sd or the block SEM) and T_time_n (dashed) against the
-    cell side, one line per group."""
+    """Left: bulk T_n (solid, +- the runs' sd or the block SEM) and T_time_n (dashed)
+    against the cell side; right: C(r) / C(0) (the runs' mean); one colour per group."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import NullFormatter, ScalarFormatter
 
-    fig, ax = plt.subplots(figsize=(6.4, 4.4))
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(12, 4.4))
     for name, rs in sorted(res.items(), key=lambda kv: -kv[1][0]["area"]):
         ns = sorted(rs[0]["scale"], key=lambda n: rs[0]["scale"][n])
         side = np.array([rs[0]["scale"][n] for n in ns])
@@ -465,11 +490,25 @@ def _lateral_figure(res: dict[str, list[dict]], path: Path) -> None:
                            label=f"{name}: T_n ({len(rs)} run(s))")[0]
         ax.plot(side, np.mean([[r["T_time"][n] for n in ns] for r in rs], axis=0), ls="--",
                 color=line.get_color(), label=f"{name}: T_time_n")
+        bx.plot(rs[0]["r"], np.mean([r["C"] for r in rs], axis=0), marker=".", color=line.get_color(),
+                label=name)
     ax.set_xscale("log")
+    ax.set_xticks([1, 2, 5, 10, 20, 50, 100])
+    ax.xaxis.set_major_formatter(ScalarFormatter())
+    ax.xaxis.set_minor_formatter(NullFormatter())
     ax.set_xlabel("cell side (d)")
     ax.set_ylabel("bulk granular temperature (m$^2$/s$^2$)")
     ax.set_title("agitation about cell means, by cell side")
     ax.legend(fontsize=7)
+    bx.axhline(0, color="k", lw=0.5)
+    bx.set_xscale("log")
+    bx.set_xticks([0.5, 1, 2, 5, 10, 20, 50])
+    bx.xaxis.set_major_formatter(ScalarFormatter())
+    bx.xaxis.set_minor_formatter(NullFormatter())
+    bx.set_xlabel("lateral separation r (d)")
+    bx.set_ylabel("C(r) / C(0)")
+    bx.set_title("correlation of the velocity fluctuations")
+    bx.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
 

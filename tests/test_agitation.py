@@ -103,3 +103,57 @@ def test_bad_cells_and_edges_are_refused():
         LateralAgitation([0], L, ORIGIN, EDGES)
     with pytest.raises(ValueError, match="increasing"):
         LateralAgitation([1], L, ORIGIN, np.array([1.0, 0.0]))
+
+
+def test_correlation_sums_match_a_pair_loop():
+    """Independent computation: every pair's m_i m_j dv_i . dv_j by its grid-cell lag."""
+    from granflow.agitation import LateralCorrelation
+
+    rng = np.random.default_rng(11)
+    x, y, z, m = _grains(rng, 300)
+    v = rng.normal(size=(3, len(x)))
+    acc = LateralCorrelation(L, ORIGIN, EDGES, grid_side=0.5)
+    acc.add(x, y, z, *v, m)
+    nx, ny = acc.shape
+    assert (nx, ny) == (8, 4)
+    inside = (z >= 0) & (z < 2)
+    k = np.floor(z[inside]).astype(int)
+    mm, vv = m[inside], v[:, inside]
+    dv = vv.copy()
+    for s in range(2):
+        w = k == s
+        dv[:, w] -= (vv[:, w] * mm[w]).sum(axis=1, keepdims=True) / mm[w].sum()
+    gx = np.floor((x[inside] - ORIGIN[0]) / L[0] * nx).astype(int)
+    gy = np.floor((y[inside] - ORIGIN[1]) / L[1] * ny).astype(int)
+    num = np.zeros((nx, ny))
+    den = np.zeros((nx, ny))
+    for i in range(len(mm)):
+        same = k == k[i]
+        lx_, ly_ = (gx[same] - gx[i]) % nx, (gy[same] - gy[i]) % ny
+        np.add.at(num, (lx_, ly_), mm[i] * mm[same] * (dv[:, [i]] * dv[:, same]).sum(axis=0))
+        np.add.at(den, (lx_, ly_), mm[i] * mm[same])
+    np.testing.assert_allclose(acc.num, num, rtol=1e-9, atol=1e-9 * np.abs(num).max())
+    np.testing.assert_allclose(acc.den, den, rtol=1e-9)
+    assert acc.self_den == pytest.approx(np.sum(mm**2), rel=1e-12)
+
+
+def test_correlation_of_a_wave_and_of_noise():
+    """vx = cos(2 pi x / lx) in a strip one cell wide: C(r) = cos(2 pi r / lx) times the
+    cells' blur sinc^2(pi h / lx); independent grains: C(r > 0) = 0 within their noise."""
+    from granflow.agitation import LateralCorrelation
+
+    rng = np.random.default_rng(13)
+    n, lx, h = 40000, 20.0, 0.5
+    x, y, z = rng.uniform(0, lx, n), rng.uniform(0, h, n), rng.uniform(0, 1, n)
+    m = np.ones(n)
+    wave = LateralCorrelation((lx, h), (0.0, 0.0), np.array([0.0, 1.0]), grid_side=h)
+    wave.add(x, y, z, np.cos(2 * np.pi * x / lx), 0 * x, 0 * x, m)
+    edges = np.arange(0.5, lx / 2, h) + 0.25  # one lag per bin: r = 1, 1.5, ..., 9.5
+    r, c = wave.correlation(edges)
+    blur = np.sinc(h / lx) ** 2  # numpy's sinc(u) = sin(pi u) / (pi u)
+    np.testing.assert_allclose(r, np.arange(1.0, lx / 2, h)[:len(r)])
+    np.testing.assert_allclose(c, np.cos(2 * np.pi * r / lx) * blur, atol=0.02)
+    noise = LateralCorrelation((lx, lx), (0.0, 0.0), np.array([0.0, 1.0]), grid_side=h)
+    noise.add(rng.uniform(0, lx, n), rng.uniform(0, lx, n), z, *rng.normal(size=(3, n)), m)
+    r, c = noise.correlation(np.array([0.2, 1.0, 2.0, 5.0, 10.0]))
+    assert np.all(np.abs(c) < 0.01), c

@@ -24,15 +24,26 @@ about each cell's mean over all snapshots,
 adds the swings of the cells' mean velocities over the window; with n = 1 it is the
 profiles' T.
 
-`LateralAgitation` accumulates these over the frames of a run, one frame at a time
-(memory: its cells, not its frames).
+The correlation of the fluctuations themselves (`LateralCorrelation`): with dv the
+velocity about the slab's plane mean in each frame, and the plane cut into a fine grid of
+cells (side h) carrying each cell's mass M and fluctuation momentum P = sum m dv,
+
+    C(r) = sum_(pairs i != j, same slab, lateral separation r) m_i m_j dv_i . dv_j
+           / sum_(same pairs) m_i m_j
+
+(periodic separations, from the grid's FFT autocorrelations of P and M less each grain's
+own term at zero lag), normalised by the mass-weighted <|dv|^2>. C(r) on the grid's lags
+carries the cell's blur of h; its decay says over how far the grains move together.
+
+Both accumulate over the frames of a run, one frame at a time (memory: their cells, not
+the frames).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["LateralAgitation"]
+__all__ = ["LateralAgitation", "LateralCorrelation"]
 
 
 class LateralAgitation:
@@ -117,3 +128,83 @@ def _about_mean(s: np.ndarray) -> np.ndarray:
     has = m > 0
     jj = s[1] ** 2 + s[2] ** 2 + s[3] ** 2
     return np.where(has, s[4] - jj / np.where(has, m, 1.0), 0.0)
+
+
+class LateralCorrelation:
+    """C(r) of the velocity fluctuations about each slab's plane mean, over frames.
+
+    lengths, origin: the periodic plane (lx, ly) and its lower corner; z_edges: the slabs;
+    grid_side: the target side of the grid's cells (each length holds a whole number)."""
+
+    def __init__(self, lengths: tuple[float, float], origin: tuple[float, float], z_edges: np.ndarray,
+                 grid_side: float):
+        self.lengths = (float(lengths[0]), float(lengths[1]))
+        self.origin = (float(origin[0]), float(origin[1]))
+        self.z_edges = np.asarray(z_edges, dtype=float)
+        if self.z_edges.ndim != 1 or len(self.z_edges) < 2 or np.any(np.diff(self.z_edges) <= 0):
+            raise ValueError("z_edges must be increasing, at least two of them")
+        if not grid_side > 0:
+            raise ValueError(f"grid_side must be positive, got {grid_side}")
+        self.nslab = len(self.z_edges) - 1
+        self.shape = tuple(max(1, int(round(length / grid_side))) for length in self.lengths)
+        self.num = np.zeros(self.shape)   # sum over lags of P . P autocorrelation
+        self.den = np.zeros(self.shape)   # the same for M
+        self.self_num = 0.0               # sum m^2 |dv|^2 (each grain with itself, zero lag)
+        self.self_den = 0.0               # sum m^2
+        self.var_num = 0.0                # sum m |dv|^2
+        self.var_den = 0.0                # sum m
+        self.frames = 0
+
+    def add(self, x, y, z, vx, vy, vz, m) -> None:
+        """One frame's grains (those outside the slabs are ignored)."""
+        x, y, z, vx, vy, vz, m = (np.asarray(a, dtype=float) for a in (x, y, z, vx, vy, vz, m))
+        k = np.searchsorted(self.z_edges, z, side="right") - 1
+        keep = (k >= 0) & (k < self.nslab)
+        k, x, y, m = k[keep], x[keep], y[keep], m[keep]
+        v = np.stack([vx[keep], vy[keep], vz[keep]])
+        mass = np.bincount(k, weights=m, minlength=self.nslab)
+        mean = np.stack([np.bincount(k, weights=m * c, minlength=self.nslab) for c in v]) / np.where(
+            mass > 0, mass, 1.0)
+        dv = v - mean[:, k]
+        nx, ny = self.shape
+        gx = np.minimum((np.mod((x - self.origin[0]) / self.lengths[0], 1.0) * nx).astype(np.intp), nx - 1)
+        gy = np.minimum((np.mod((y - self.origin[1]) / self.lengths[1], 1.0) * ny).astype(np.intp), ny - 1)
+        cell = (k * nx + gx) * ny + gy
+        size = self.nslab * nx * ny
+        grid_m = np.bincount(cell, weights=m, minlength=size).reshape(self.nslab, nx, ny)
+        f = np.fft.rfft2(grid_m)
+        den = np.abs(f) ** 2
+        num = np.zeros_like(den)
+        for c in dv:
+            f = np.fft.rfft2(np.bincount(cell, weights=m * c, minlength=size).reshape(self.nslab, nx, ny))
+            num += np.abs(f) ** 2
+        self.num += np.fft.irfft2(num.sum(axis=0), s=self.shape)
+        self.den += np.fft.irfft2(den.sum(axis=0), s=self.shape)
+        e = (dv**2).sum(axis=0)
+        self.self_num += float(np.sum(m * m * e))
+        self.self_den += float(np.sum(m * m))
+        self.var_num += float(np.sum(m * e))
+        self.var_den += float(np.sum(m))
+        self.frames += 1
+
+    def correlation(self, r_edges: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(r, C(r) / C(0)) in the bins r_edges of the periodic lateral separation (the
+        bins' pair-weighted mean separation; NaN where a bin holds no lag). C(0) is the
+        mass-weighted <|dv|^2>; lags up to half of each length."""
+        nx, ny = self.shape
+        ix = np.minimum(np.arange(nx), nx - np.arange(nx)) * self.lengths[0] / nx
+        iy = np.minimum(np.arange(ny), ny - np.arange(ny)) * self.lengths[1] / ny
+        r = np.hypot(ix[:, None], iy[None, :])
+        num, den = self.num.copy(), self.den.copy()
+        num[0, 0] -= self.self_num
+        den[0, 0] -= self.self_den
+        b = np.digitize(r.ravel(), r_edges) - 1
+        ok = (b >= 0) & (b < len(r_edges) - 1)
+        nb = len(r_edges) - 1
+        sn = np.bincount(b[ok], weights=num.ravel()[ok], minlength=nb)
+        sd = np.bincount(b[ok], weights=den.ravel()[ok], minlength=nb)
+        sr = np.bincount(b[ok], weights=(den * r).ravel()[ok], minlength=nb)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            c = np.where(sd > 0, sn / sd, np.nan) / (self.var_num / self.var_den)
+            rm = np.where(sd > 0, sr / sd, np.nan)
+        return rm, c
