@@ -27,9 +27,10 @@ ranks) with at least 2 seeds, it prints, per variable, over the bulk of the bed:
 
 ``--lateral`` reads each run's particles.parquet over the profiles' window and prints the
 bulk's granular temperature about the mean velocity of n x n lateral cells (T_n, each
-frame; T_time_n, the window; granflow.agitation) at cell sides that divide the boxes, and
-each larger box against each smaller one at the cell sides both hold: a box's T keeps the
-agitation of every wavelength its box holds, T_n only that shorter than a cell.
+frame; T_time_n, the window; granflow.agitation) at cell sides that divide the boxes, the
+correlation C(r) of the velocity fluctuations, and each larger box against each smaller
+one of the same point at the cell sides both hold: a box's T keeps the agitation of every
+wavelength its box holds, T_n only that shorter than a cell.
 
 The bulk: where the reference mean phi exceeds half its maximum, less 3 d at each edge
 (the walls' layering and the kernel's reach). Profiles are interpolated onto R's z grid.
@@ -295,15 +296,15 @@ def lateral_runs(runs: Path, groups: dict[str, list[xr.Dataset]], d: float, divi
             r, cr = corr.correlation(r_edges)
             out.setdefault(name, []).append({"scale": scale, "T": acc.bulk(), "T_time": acc.bulk_time(),
                                              "sem": acc.bulk_sem(), "frames": acc.frames, "area": lx * ly / d**2,
-                                             "r": r / d, "C": cr})
+                                             "r": r / d, "C": cr, "point": _point(ds)})
     return out
 
 
 def lateral(res: dict[str, list[dict]]) -> list[str]:
     """Tables of `lateral_runs`' results: each group's bulk T_n (about cell means in each
-    frame) and T_time_n (about cell means over the window) by cell side; then each larger
-    box against each smaller one at the scales both hold, with noise from the smaller box's
-    seeds as in `compare`."""
+    frame) and T_time_n (about cell means over the window) by cell side, and C(r); then each
+    larger box against each smaller one of the same point at the scales both hold, with
+    noise from the smaller box's seeds as in `compare`."""
     lines = ["| study | runs | frames | cell side (d) | T_n (m^2/s^2) | sd of runs (or block SEM) "
              "| T_time_n | T_n / T_1 |", "|---|---|---|---|---|---|---|---|"]
     for name, rs in res.items():
@@ -334,7 +335,7 @@ def lateral(res: dict[str, list[dict]]) -> list[str]:
     for i, a in enumerate(names):
         for r in names[i + 1:]:
             ra, rr = res[a], res[r]
-            if len(rr) < 2 or ra[0]["area"] <= rr[0]["area"]:
+            if len(rr) < 2 or ra[0]["area"] <= rr[0]["area"] or ra[0]["point"] != rr[0]["point"]:
                 continue
             lines += ["", f"### {a} against {r}: bulk T_n at the same cell side", "",
                       "| cell side (d) | T_n " + a + " | T_n " + r + " (sd of seeds) | ratio | mean z |",

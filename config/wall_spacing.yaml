@@ -14,6 +14,8 @@
 #       results/wall_spacing/runs/big_dense/seed~1/profiles.nc
 #   .venv/bin/python benchmarks/big_steady_compare.py results/wall_spacing --between wall_spacing_d
 #   .venv/bin/python benchmarks/big_steady_compare.py results/wall_spacing
+#   .venv/bin/python benchmarks/big_steady_compare.py results/wall_spacing --lateral \
+#       --lateral-figure docs/img/lateral_temperature.png   # T at lateral scales (session 15)
 results: results/wall_spacing
 
 defaults:
