@@ -337,19 +337,22 @@ def lateral(res: dict[str, list[dict]]) -> list[str]:
             ra, rr = res[a], res[r]
             if len(rr) < 2 or ra[0]["area"] <= rr[0]["area"] or ra[0]["point"] != rr[0]["point"]:
                 continue
-            lines += ["", f"### {a} against {r}: bulk T_n at the same cell side", "",
-                      "| cell side (d) | T_n " + a + " | T_n " + r + " (sd of seeds) | ratio | mean z |",
-                      "|---|---|---|---|---|"]
+            lines += ["", f"### {a} against {r}: bulk T_n and T_time_n at the same cell side", "",
+                      f"| cell side (d) | T_n {a} | T_n {r} (sd of seeds) | ratio | mean z "
+                      f"| T_time_n {a} | T_time_n {r} (sd) | ratio | mean z |", "|---|---|---|---|---|---|---|---|---|"]
             for na, side in sorted(ra[0]["scale"].items(), key=lambda kv: kv[1]):
                 nr = [n for n, s in rr[0]["scale"].items() if abs(s / side - 1) < SCALE_TOL]
                 if not nr:
                     continue
-                va = np.array([x["T"][na] for x in ra])
-                vr = np.array([x["T"][nr[0]] for x in rr])
-                sd = np.std(vr, ddof=1)
-                noise = sd * np.sqrt(1 / len(vr) + (rr[0]["area"] / ra[0]["area"]) / len(va))
-                lines.append(f"| {side:.4g} | {va.mean():.4g} | {vr.mean():.4g} ({sd:.2g}) | "
-                             f"{va.mean() / vr.mean():.4f} | {(va.mean() - vr.mean()) / noise:+.2f} |")
+                row = f"| {side:.4g} "
+                for key in ("T", "T_time"):
+                    va = np.array([x[key][na] for x in ra])
+                    vr = np.array([x[key][nr[0]] for x in rr])
+                    sd = np.std(vr, ddof=1)
+                    noise = sd * np.sqrt(1 / len(vr) + (rr[0]["area"] / ra[0]["area"]) / len(va))
+                    row += (f"| {va.mean():.4g} | {vr.mean():.4g} ({sd:.2g}) | {va.mean() / vr.mean():.4f} "
+                            f"| {(va.mean() - vr.mean()) / noise:+.2f} ")
+                lines.append(row + "|")
     return lines
 
 
