@@ -12,6 +12,7 @@
 #   snakemake --cores 2 --configfile config/wall_spacing.yaml -- \
 #       results/wall_spacing/runs/{dense,sparse}/seed~{1,2,3,4,5,6}/profiles.nc \
 #       results/wall_spacing/runs/big_dense/seed~1/profiles.nc
+#   (session 15: big_mono/seed~1 and small_mono/seed~{1..6} the same way)
 #   .venv/bin/python benchmarks/big_steady_compare.py results/wall_spacing --between wall_spacing_d
 #   .venv/bin/python benchmarks/big_steady_compare.py results/wall_spacing
 #   .venv/bin/python benchmarks/big_steady_compare.py results/wall_spacing --lateral \
@@ -40,6 +41,16 @@ studies:
     flow: couette
     base: {P: 200, V: 0.1, lx_d: 83.16, ly_d: 83.16, polydispersity: 0.2, wall_spacing_d: 1.02,
            ranks: 2}
+  # session 15: the monodisperse 80 x 80 d bed (config/big_steady.yaml `big`: walls at 1.004 d,
+  # mu 12 % below the 10 x 8 d box's, crystallising over its window) with the small box's
+  # 1.1 d walls. Does a nearly touching square base template the crystal?
+  - name: big_mono
+    flow: couette
+    base: {P: 200, V: 0.1, lx_d: 80, ly_d: 80, wall_spacing_d: 1.1, ranks: 2}   # 1.9e10 atom-steps
+  - name: small_mono
+    flow: couette
+    base: {P: 200, V: 0.1, lx_d: 10, ly_d: 8, wall_spacing_d: 1.1}
+    seeds: [1, 2, 3, 4, 5, 6]
 
 coarse_grain: {kernel: gaussian, width_d: 1.0, stress: virial, weighting: point, n_blocks: 5}
 
