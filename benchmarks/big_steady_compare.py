@@ -186,7 +186,7 @@ def settling(runs: Path, bin_s: float = 0.5) -> list[str]:
 def order(runs: Path, frames: int = 5) -> list[str]:
     """Is a bed ordering? Per run: the bulk's crystalline fraction and mean q6
     (granflow.structure.bulk_order) at `frames` snapshots spread evenly over the sampling
-    window of particles.parquet, read one row group at a time, and the frame's bulk stress
+    window of particles.parquet (whole frames, streamed), and the frame's bulk stress
     ratio |sum sxz / sum szz| over the same grains (stress/atom; one frame, so noisier than
     a profile's mean). The bulk: flowing grains more than 3 d from the lowest and highest
     flowing centre."""
@@ -194,7 +194,7 @@ def order(runs: Path, frames: int = 5) -> list[str]:
 
     import pyarrow.parquet as pq
 
-    from granflow import structure
+    from granflow import snapshots, structure
 
     lines = []
     for path in sorted(runs.glob("*/*/particles.parquet")):
@@ -208,16 +208,17 @@ def order(runs: Path, frames: int = 5) -> list[str]:
         stress = {"sxz", "szz"} <= set(f.schema_arrow.names)  # virial runs only
         cols = ["step", "time", "x", "y", "z", "diameter", "frozen"] + (["sxz", "szz"] if stress else [])
         res = {}
-        for rg in range(f.metadata.num_row_groups):
-            t = f.read_row_group(rg, columns=cols).to_pandas()
-            for step, fr in t[t["step"].isin(want)].groupby("step"):
-                flowing = ~fr["frozen"].to_numpy(dtype=bool)
-                d = float(fr["diameter"].to_numpy()[flowing].mean())
-                o = structure.bulk_order(fr[["x", "y", "z"]].to_numpy(), lengths, d, flowing)
-                bulk = structure.bulk_mask(fr["z"].to_numpy(), flowing, d)
-                o["mu"] = (float(abs(fr["sxz"].to_numpy()[bulk].sum() / fr["szz"].to_numpy()[bulk].sum()))
-                           if stress else float("nan"))
-                res[int(step)] = (float(fr["time"].iloc[0]), o)
+        # whole frames (a frame can straddle two row groups), only the steps wanted
+        for ch in snapshots.ParticleSource(path).chunks([c for c in cols if c != "step"], steps=want,
+                                                         by_id=False):
+            for k, step in enumerate(ch.steps):
+                fr = {c: v[int(ch.offsets[k]):int(ch.offsets[k + 1])] for c, v in ch.cols.items()}
+                flowing = ~fr["frozen"].astype(bool)
+                d = float(fr["diameter"][flowing].mean())
+                o = structure.bulk_order(np.column_stack([fr["x"], fr["y"], fr["z"]]), lengths, d, flowing)
+                bulk = structure.bulk_mask(fr["z"], flowing, d)
+                o["mu"] = (float(abs(fr["sxz"][bulk].sum() / fr["szz"][bulk].sum())) if stress else float("nan"))
+                res[int(step)] = (float(fr["time"][0]), o)
         if not res:
             continue
         keys = sorted(res)
