@@ -245,60 +245,67 @@ def lateral_runs(runs: Path, groups: dict[str, list[xr.Dataset]], d: float, divi
                  slab_d: float = 1.0, grid_d: float = 0.5) -> dict[str, list[dict]]:
     """Per group, per run: the bulk's granular temperature at lateral scales and the
     correlation C(r) of its velocity fluctuations on a grid of `grid_d` d, in bins of
-    `grid_d` d (granflow.agitation). The scales: each group's box side divided by `divisions`; a run
-    takes those its own side divides into a whole number of cells (within SCALE_TOL). The
-    bulk: slabs of `slab_d` d between 3 d above the lowest and 3 d below the highest
-    flowing centre of the window's first frame; the frames: the profiles' window."""
+    `grid_d` d (granflow.agitation). The scales: every run's box lengths divided by
+    `divisions`; a run takes the sides that its own lengths divide into whole numbers of
+    cells nx, ny (within SCALE_TOL), and always its whole plane (1, 1). The bulk: slabs of
+    `slab_d` d between 3 d above the lowest and 3 d below the highest flowing centre of the
+    window's first frame; the frames: the profiles' window."""
     from granflow import agitation, snapshots
 
-    sides = sorted({float(g[0].attrs["parameters_lx_d"]) / n for g in groups.values() for n in divisions})
-    out: dict[str, list[dict]] = {}
+    found = []
     for name, runs_of in groups.items():
         for ds in runs_of:
-            a = ds.attrs
-            path = runs / name / f"seed~{int(a['parameters_seed'])}" / "particles.parquet"
-            if not path.exists():
-                continue
-            meta = snapshots.read_meta(path)
-            box = np.asarray(meta["box"], dtype=float)
-            lx, ly = box[0, 1] - box[0, 0], box[1, 1] - box[1, 0]
-            cells, scale = [], {}
-            for side in sides:
-                n = int(round(lx / (side * d)))
-                if n >= 1 and abs(lx / (n * side * d) - 1) < SCALE_TOL and abs(ly / (n * side * d) - 1) < SCALE_TOL \
-                        and n not in cells:
-                    cells.append(n)
-                    scale[n] = lx / n / d
-            acc = None
-            src = snapshots.ParticleSource(path)
-            cols = ["time", "x", "y", "z", "vx", "vy", "vz", "mass", "frozen"]
-            for ch in src.chunks(cols, by_id=False):
-                c = ch.cols
-                for f in range(len(ch.steps)):
-                    sl = slice(int(ch.offsets[f]), int(ch.offsets[f + 1]))
-                    t = float(c["time"][sl][0])
-                    if t < a["t_start"] - 1e-12 or t > a["t_end"] + 1e-12:
-                        continue
-                    flowing = ~c["frozen"][sl].astype(bool)
-                    z = c["z"][sl][flowing]
-                    if acc is None:
-                        lo, hi = z.min() + 3 * d, z.max() - 3 * d
-                        edges = lo + slab_d * d * np.arange(int((hi - lo) / (slab_d * d)) + 1)
-                        acc = agitation.LateralAgitation(cells, (lx, ly), (box[0, 0], box[1, 0]), edges)
-                        corr = agitation.LateralCorrelation((lx, ly), (box[0, 0], box[1, 0]), edges,
-                                                            grid_side=grid_d * d)
-                    grains = (c["x"][sl][flowing], c["y"][sl][flowing], z,
-                              *(c[k][sl][flowing] for k in ("vx", "vy", "vz", "mass")))
-                    acc.add(*grains)
-                    corr.add(*grains)
-            if acc is None:
-                continue
-            r_edges = grid_d * d * (np.arange(int(min(lx, ly) / 2 / (grid_d * d)) + 1) + 0.5)
-            r, cr = corr.correlation(r_edges)
-            out.setdefault(name, []).append({"scale": scale, "T": acc.bulk(), "T_time": acc.bulk_time(),
-                                             "sem": acc.bulk_sem(), "frames": acc.frames, "area": lx * ly / d**2,
-                                             "r": r / d, "C": cr, "point": _point(ds)})
+            path = runs / name / f"seed~{int(ds.attrs['parameters_seed'])}" / "particles.parquet"
+            if path.exists():
+                box = np.asarray(snapshots.read_meta(path)["box"], dtype=float)
+                found.append((name, ds, path, box))
+    sides = sorted({float(b[k, 1] - b[k, 0]) / n for *_, b in found for k in (0, 1) for n in divisions})
+    out: dict[str, list[dict]] = {}
+    for name, ds, path, box in found:
+        a = ds.attrs
+        lx, ly = box[0, 1] - box[0, 0], box[1, 1] - box[1, 0]
+        scale = {(1, 1): (lx / d, ly / d)}
+        for side in sides:
+            nx, ny = int(round(lx / side)), int(round(ly / side))
+            if min(nx, ny) >= 1 and abs(lx / (nx * side) - 1) < SCALE_TOL and abs(ly / (ny * side) - 1) < SCALE_TOL:
+                scale.setdefault((nx, ny), (lx / nx / d, ly / ny / d))
+        acc = corr = None
+        cols = ["time", "x", "y", "z", "vx", "vy", "vz", "mass", "frozen"]
+        for ch in snapshots.ParticleSource(path).chunks(cols, by_id=False):
+            c = ch.cols
+            for f in range(len(ch.steps)):
+                sl = slice(int(ch.offsets[f]), int(ch.offsets[f + 1]))
+                t = float(c["time"][sl][0])
+                if t < a["t_start"] - 1e-12 or t > a["t_end"] + 1e-12:
+                    continue
+                flowing = ~c["frozen"][sl].astype(bool)
+                z = c["z"][sl][flowing]
+                if acc is None:
+                    lo, hi = z.min() + 3 * d, z.max() - 3 * d
+                    edges = lo + slab_d * d * np.arange(int((hi - lo) / (slab_d * d)) + 1)
+                    acc = agitation.LateralAgitation(list(scale), (lx, ly), (box[0, 0], box[1, 0]), edges)
+                    corr = agitation.LateralCorrelation((lx, ly), (box[0, 0], box[1, 0]), edges,
+                                                        grid_side=grid_d * d)
+                grains = (c["x"][sl][flowing], c["y"][sl][flowing], z,
+                          *(c[k][sl][flowing] for k in ("vx", "vy", "vz", "mass")))
+                acc.add(*grains)
+                corr.add(*grains)
+        if acc is None:
+            continue
+        r_edges = grid_d * d * (np.arange(int(min(lx, ly) / 2 / (grid_d * d)) + 1) + 0.5)
+        r, cr = corr.correlation(r_edges)
+        out.setdefault(name, []).append({"scale": scale, "T": acc.bulk(), "T_time": acc.bulk_time(),
+                                         "sem": acc.bulk_sem(), "frames": acc.frames, "area": lx * ly / d**2,
+                                         "r": r / d, "C": cr, "point": _point(ds)})
     return out
+
+
+def _side(s: tuple[float, float]) -> str:
+    return f"{s[0]:.4g}" if abs(s[0] / s[1] - 1) < SCALE_TOL else f"{s[0]:.4g} x {s[1]:.4g}"
+
+
+def _same_side(s: tuple[float, float], t: tuple[float, float]) -> bool:
+    return abs(s[0] / t[0] - 1) < SCALE_TOL and abs(s[1] / t[1] - 1) < SCALE_TOL
 
 
 def lateral(res: dict[str, list[dict]]) -> list[str]:
@@ -309,12 +316,12 @@ def lateral(res: dict[str, list[dict]]) -> list[str]:
     lines = ["| study | runs | frames | cell side (d) | T_n (m^2/s^2) | sd of runs (or block SEM) "
              "| T_time_n | T_n / T_1 |", "|---|---|---|---|---|---|---|---|"]
     for name, rs in res.items():
-        for n in sorted(rs[0]["scale"]):
+        t1 = np.mean([r["T"][(1, 1)] for r in rs])
+        for n in sorted(rs[0]["scale"], key=lambda n: -rs[0]["scale"][n][0]):
             v = np.array([r["T"][n] for r in rs])
             spread = np.std(v, ddof=1) if len(v) >= 2 else rs[0]["sem"][n]
             tt = np.mean([r["T_time"][n] for r in rs])
-            t1 = np.mean([r["T"][1] for r in rs])
-            lines.append(f"| {name} | {len(rs)} | {rs[0]['frames']} | {rs[0]['scale'][n]:.4g} | {v.mean():.4g} "
+            lines.append(f"| {name} | {len(rs)} | {rs[0]['frames']} | {_side(rs[0]['scale'][n])} | {v.mean():.4g} "
                          f"| {spread:.2g} | {tt:.4g} | {v.mean() / t1:.4f} |")
     show = np.array([0.5, 1, 1.5, 2, 3, 4, 6, 8, 12, 20, 40])
     lines += ["", "The correlation C(r) / C(0) of the velocity fluctuations about each slab's plane "
@@ -341,11 +348,11 @@ def lateral(res: dict[str, list[dict]]) -> list[str]:
             lines += ["", f"### {a} against {r}: bulk T_n and T_time_n at the same cell side", "",
                       f"| cell side (d) | T_n {a} | T_n {r} (sd of seeds) | ratio | mean z "
                       f"| T_time_n {a} | T_time_n {r} (sd) | ratio | mean z |", "|---|---|---|---|---|---|---|---|---|"]
-            for na, side in sorted(ra[0]["scale"].items(), key=lambda kv: kv[1]):
-                nr = [n for n, s in rr[0]["scale"].items() if abs(s / side - 1) < SCALE_TOL]
+            for na, side in sorted(ra[0]["scale"].items(), key=lambda kv: kv[1][0]):
+                nr = [n for n, s in rr[0]["scale"].items() if _same_side(s, side)]
                 if not nr:
                     continue
-                row = f"| {side:.4g} "
+                row = f"| {_side(side)} "
                 for key in ("T", "T_time"):
                     va = np.array([x[key][na] for x in ra])
                     vr = np.array([x[key][nr[0]] for x in rr])
@@ -487,8 +494,8 @@ def _lateral_figure(res: dict[str, list[dict]], path: Path) -> None:
 
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(12, 4.4))
     for name, rs in sorted(res.items(), key=lambda kv: -kv[1][0]["area"]):
-        ns = sorted(rs[0]["scale"], key=lambda n: rs[0]["scale"][n])
-        side = np.array([rs[0]["scale"][n] for n in ns])
+        ns = sorted(rs[0]["scale"], key=lambda n: rs[0]["scale"][n][0])
+        side = np.array([np.sqrt(rs[0]["scale"][n][0] * rs[0]["scale"][n][1]) for n in ns])
         v = np.array([[r["T"][n] for n in ns] for r in rs])
         err = v.std(axis=0, ddof=1) if len(rs) >= 2 else np.array([rs[0]["sem"][n] for n in ns])
         line = ax.errorbar(side, v.mean(axis=0), yerr=err, marker="o", capsize=3,
@@ -501,7 +508,7 @@ def _lateral_figure(res: dict[str, list[dict]], path: Path) -> None:
     ax.set_xticks([1, 2, 5, 10, 20, 50, 100])
     ax.xaxis.set_major_formatter(ScalarFormatter())
     ax.xaxis.set_minor_formatter(NullFormatter())
-    ax.set_xlabel("cell side (d)")
+    ax.set_xlabel("cell side (d; a rectangle's geometric mean)")
     ax.set_ylabel("bulk granular temperature (m$^2$/s$^2$)")
     ax.set_title("agitation about cell means, by cell side")
     ax.legend(fontsize=7)

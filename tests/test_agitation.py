@@ -47,6 +47,24 @@ def test_matches_a_groupby_of_the_same_frames():
     assert acc.frames == 3
 
 
+def test_rectangular_cells_match_a_groupby():
+    """(nx, ny) = (3, 2) cells: the same independent computation, keyed by the pair."""
+    rng = np.random.default_rng(4)
+    x, y, z, m = _grains(rng)
+    v = rng.normal(size=(3, len(x)))
+    acc = LateralAgitation([(3, 2), 1], L, ORIGIN, EDGES)
+    acc.add(x, y, z, *v, m)
+    inside = (z >= 0) & (z < 2)
+    df = pd.DataFrame({"k": np.floor(z).astype(int), "c": np.floor((x - ORIGIN[0]) / L[0] * 3).astype(int) * 2
+                       + np.floor((y - ORIGIN[1]) / L[1] * 2).astype(int), "m": m,
+                       "e": m * (v**2).sum(axis=0), "jx": m * v[0], "jy": m * v[1], "jz": m * v[2]})[inside]
+    g = df.groupby(["k", "c"]).sum()
+    kth = (g["e"] - (g["jx"] ** 2 + g["jy"] ** 2 + g["jz"] ** 2) / g["m"]).groupby(level="k").sum()
+    mass = df.groupby("k")["m"].sum()
+    np.testing.assert_allclose(acc.temperature()[(3, 2)], (kth / (3 * mass)).to_numpy(), rtol=1e-12)
+    assert set(acc.temperature()) == {(3, 2), 1}
+
+
 def test_rigid_cells_have_no_temperature_at_their_scale():
     """Each of 2 x 2 cells moves rigidly: T_2 = 0, and T_1 is the mass-weighted variance of
     the cells' velocities over 3."""
@@ -101,6 +119,8 @@ def test_periodic_images_and_block_errors():
 def test_bad_cells_and_edges_are_refused():
     with pytest.raises(ValueError, match="at least 1"):
         LateralAgitation([0], L, ORIGIN, EDGES)
+    with pytest.raises(ValueError, match="at least 1"):
+        LateralAgitation([(2, 0)], L, ORIGIN, EDGES)
     with pytest.raises(ValueError, match="increasing"):
         LateralAgitation([1], L, ORIGIN, np.array([1.0, 0.0]))
 

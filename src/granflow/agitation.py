@@ -8,7 +8,8 @@ shorter than the box, so a larger box, which holds longer modes, is agitated mor
 the same local physics, and no small box can reproduce a big one's T unless the
 fluctuations are correlated over much less than the small box (issue 14.3).
 
-Here the plane is cut into n x n cells of side (lx / n, ly / n) and slabs of thickness h;
+Here the plane is cut into n x n cells of side (lx / n, ly / n) (or nx x ny) and slabs of
+thickness h;
 per snapshot s and cell c of slab k (mass m, momentum j, kinetic trace e = sum m |v|^2):
 
     kth_n(k, s) = sum_c [ e_c - |j_c|^2 / m_c ]        (cells with m_c > 0)
@@ -47,16 +48,19 @@ __all__ = ["LateralAgitation", "LateralCorrelation"]
 
 
 class LateralAgitation:
-    """Sums for T_n and T_time_n over frames, for cell counts `cells` (n per periodic
-    direction) on slabs [z_edges[k], z_edges[k+1]).
+    """Sums for T_n and T_time_n over frames, for the cell counts `cells` on slabs
+    [z_edges[k], z_edges[k+1]).
 
-    lengths: the periodic lengths (lx, ly); origin: the box's lower corner (x, y)."""
+    cells: each entry n (n x n cells) or (nx, ny) (nx along x, ny along y); the results
+    are keyed by the entries as given. lengths: the periodic lengths (lx, ly); origin: the
+    box's lower corner (x, y)."""
 
-    def __init__(self, cells: list[int], lengths: tuple[float, float], origin: tuple[float, float],
+    def __init__(self, cells: list, lengths: tuple[float, float], origin: tuple[float, float],
                  z_edges: np.ndarray):
-        if any(int(n) < 1 for n in cells):
+        self._shape = {n: (tuple(int(k) for k in n) if isinstance(n, tuple) else (int(n), int(n))) for n in cells}
+        if any(min(sh) < 1 or len(sh) != 2 for sh in self._shape.values()):
             raise ValueError(f"cell counts must be at least 1, got {list(cells)}")
-        self.cells = [int(n) for n in cells]
+        self.cells = list(self._shape)
         self.lengths = (float(lengths[0]), float(lengths[1]))
         self.origin = (float(origin[0]), float(origin[1]))
         self.z_edges = np.asarray(z_edges, dtype=float)
@@ -66,7 +70,7 @@ class LateralAgitation:
         self.kth: dict[int, list[np.ndarray]] = {n: [] for n in self.cells}  # per frame (nslab,)
         self.mass: list[np.ndarray] = []                                      # per frame (nslab,)
         # time sums per cell: (5, nslab * n * n): m, jx, jy, jz, e
-        self.cell_sums = {n: np.zeros((5, self.nslab * n * n)) for n in self.cells}
+        self.cell_sums = {n: np.zeros((5, self.nslab * nx * ny)) for n, (nx, ny) in self._shape.items()}
 
     def add(self, x, y, z, vx, vy, vz, m) -> None:
         """One frame's grains (those outside the slabs are ignored)."""
@@ -78,14 +82,14 @@ class LateralAgitation:
         fy = np.mod((y - self.origin[1]) / self.lengths[1], 1.0)
         weights = (m, m * vx, m * vy, m * vz, m * (vx * vx + vy * vy + vz * vz))
         self.mass.append(np.bincount(k, weights=m, minlength=self.nslab))
-        for n in self.cells:
-            cx = np.minimum((fx * n).astype(np.intp), n - 1)
-            cy = np.minimum((fy * n).astype(np.intp), n - 1)
-            cell = (k * n + cx) * n + cy
-            size = self.nslab * n * n
+        for n, (nx, ny) in self._shape.items():
+            cx = np.minimum((fx * nx).astype(np.intp), nx - 1)
+            cy = np.minimum((fy * ny).astype(np.intp), ny - 1)
+            cell = (k * nx + cx) * ny + cy
+            size = self.nslab * nx * ny
             s = np.stack([np.bincount(cell, weights=w, minlength=size) for w in weights])
             self.cell_sums[n] += s
-            self.kth[n].append(_about_mean(s).reshape(self.nslab, n * n).sum(axis=1))
+            self.kth[n].append(_about_mean(s).reshape(self.nslab, nx * ny).sum(axis=1))
 
     @property
     def frames(self) -> int:
@@ -100,7 +104,7 @@ class LateralAgitation:
     def temperature_time(self) -> dict[int, np.ndarray]:
         """T_time_n per slab (n -> (nslab,)): about each cell's mean over all frames."""
         mass = np.asarray(self.mass).sum(axis=0)
-        return {n: _about_mean(self.cell_sums[n]).reshape(self.nslab, n * n).sum(axis=1) / (3.0 * mass)
+        return {n: _about_mean(self.cell_sums[n]).reshape(self.nslab, -1).sum(axis=1) / (3.0 * mass)
                 for n in self.cells}
 
     def bulk(self, frames: slice | np.ndarray | None = None) -> dict[int, float]:
