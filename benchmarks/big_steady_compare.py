@@ -345,9 +345,7 @@ def lateral(res: dict[str, list[dict]]) -> list[str]:
             ra, rr = res[a], res[r]
             if len(rr) < 2 or ra[0]["area"] <= rr[0]["area"] or ra[0]["point"] != rr[0]["point"]:
                 continue
-            lines += ["", f"### {a} against {r}: bulk T_n and T_time_n at the same cell side", "",
-                      f"| cell side (d) | T_n {a} | T_n {r} (sd of seeds) | ratio | mean z "
-                      f"| T_time_n {a} | T_time_n {r} (sd) | ratio | mean z |", "|---|---|---|---|---|---|---|---|---|"]
+            rows = []
             for na, side in sorted(ra[0]["scale"].items(), key=lambda kv: kv[1][0]):
                 nr = [n for n, s in rr[0]["scale"].items() if _same_side(s, side)]
                 if not nr:
@@ -360,7 +358,12 @@ def lateral(res: dict[str, list[dict]]) -> list[str]:
                     noise = sd * np.sqrt(1 / len(vr) + (rr[0]["area"] / ra[0]["area"]) / len(va))
                     row += (f"| {va.mean():.4g} | {vr.mean():.4g} ({sd:.2g}) | {va.mean() / vr.mean():.4f} "
                             f"| {(va.mean() - vr.mean()) / noise:+.2f} ")
-                lines.append(row + "|")
+                rows.append(row + "|")
+            lines += ["", f"### {a} against {r}: bulk T_n and T_time_n at the same cell side", ""]
+            lines += ([f"| cell side (d) | T_n {a} | T_n {r} (sd of seeds) | ratio | mean z "
+                       f"| T_time_n {a} | T_time_n {r} (sd) | ratio | mean z |",
+                       "|---|---|---|---|---|---|---|---|---|"] + rows if rows else
+                      ["No cell side in common (both boxes' lengths over 1, 2, 4, 8, within 2 %)."])
     return lines
 
 
