@@ -8,9 +8,9 @@ shorter than the box, so a larger box, which holds longer modes, is agitated mor
 the same local physics, and no small box can reproduce a big one's T unless the
 fluctuations are correlated over much less than the small box (issue 14.3).
 
-Here the plane is cut into n x n cells of side (lx / n, ly / n) (or nx x ny) and slabs of
-thickness h;
-per snapshot s and cell c of slab k (mass m, momentum j, kinetic trace e = sum m |v|^2):
+Here the plane is cut into n x n cells of side (lx / n, ly / n) (or nx x ny) and the
+height into slabs; per snapshot s and cell c of slab k (mass m, momentum j, kinetic trace
+e = sum m |v|^2):
 
     kth_n(k, s) = sum_c [ e_c - |j_c|^2 / m_c ]        (cells with m_c > 0)
     T_n(k)      = < kth_n(k, s) >_s / (3 < m(k, s) >_s)
@@ -67,9 +67,9 @@ class LateralAgitation:
         if self.z_edges.ndim != 1 or len(self.z_edges) < 2 or np.any(np.diff(self.z_edges) <= 0):
             raise ValueError("z_edges must be increasing, at least two of them")
         self.nslab = len(self.z_edges) - 1
-        self.kth: dict[int, list[np.ndarray]] = {n: [] for n in self.cells}  # per frame (nslab,)
+        self.kth: dict = {n: [] for n in self.cells}  # per entry of cells, per frame (nslab,)
         self.mass: list[np.ndarray] = []                                      # per frame (nslab,)
-        # time sums per cell: (5, nslab * n * n): m, jx, jy, jz, e
+        # time sums per cell: (5, nslab * nx * ny): m, jx, jy, jz, e
         self.cell_sums = {n: np.zeros((5, self.nslab * nx * ny)) for n, (nx, ny) in self._shape.items()}
 
     def add(self, x, y, z, vx, vy, vz, m) -> None:
