@@ -13,6 +13,9 @@
 # ranks, 8.1e6 atom-steps/s): it does not order, and its mu is 0.5 % below 40 x 32 d's
 # (large_poly, within noise), 1.5 % below 20 x 16 d's and 2.2 % below 10 x 8 d's
 # (monodisperse: 15.7 %); docs/scaling.md "The polydisperse 80 x 80 d bed".
+# Session 15: that monodisperse effect was the walls (80 x 80 grains at 1.004 d, a template
+# for the crystal). With wall_spacing_d 1.1 the 80 x 80 d bed stays amorphous and its mu is
+# the 10 x 8 d box's within 0.7 % (config/wall_spacing.yaml big_mono; docs/scaling.md).
 #   snakemake --cores 2 --configfile config/big_steady.yaml --until coarse_grain
 #   snakemake --profile profiles/slurm --configfile config/big_steady.yaml --until coarse_grain
 results: results/big_steady
