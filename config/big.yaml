@@ -2,10 +2,11 @@
 # box, 35 d deep) on 1 and 2 MPI ranks, beside the same protocol in the default 10 x 8 d box.
 # Short: 1,260 steps (0.016 s: the bed compacts and starts to shear, not steady), 5 snapshots.
 # It measures cost, memory and rank scaling, and compares the boxes' profiles with the
-# spread of the small box's 10 seeds as the noise (benchmarks/big_steady_compare.py). They
-# are not within noise: after 0.016 s the bed is still its initial fill, and the boxes'
-# walls differ (docs/scaling.md, session 14). The physics comparison at steady state, with
-# the same walls, is config/wall_spacing.yaml. big and big_1rank share seed 1's packing, so
+# spread of the small box's 10 seeds as the noise (benchmarks/big_steady_compare.py). With
+# the same walls (wall_spacing_d 1.1, session 15) vx, phi, sigma_zz and I are within noise;
+# tau and mu are not: after 0.016 s the bed is still a loose fill (phi 0.41) that has only
+# begun to shear (docs/scaling.md). The physics comparison at steady state, with the same
+# walls, is config/wall_spacing.yaml. big and big_1rank share seed 1's packing, so
 # they differ only by MPI's order of sums. Run it:
 #
 #   snakemake --cores 2 --configfile config/big.yaml --config results=/tmp/big/results -- \
@@ -27,6 +28,7 @@ defaults:
   t_steady: 0.004
   t_sample: 0.004
   n_snapshots: 5
+  wall_spacing_d: 1.1       # session 15: 1.1 d walls in both boxes (1.0 gave 1.010 d in 50 x 50 d)
 
 studies:
   - name: big               # 3 seeds on 2 ranks: the big box's own spread
