@@ -507,23 +507,18 @@ def _lateral_figure(res: dict[str, list[dict]], path: Path) -> None:
                 color=line.get_color(), label=f"{name}: T_time_n")
         bx.plot(rs[0]["r"], np.mean([r["C"] for r in rs], axis=0), marker=".", color=line.get_color(),
                 label=name)
-    ax.set_xscale("log")
-    ax.set_xticks([1, 2, 5, 10, 20, 50, 100])
-    ax.xaxis.set_major_formatter(ScalarFormatter())
-    ax.xaxis.set_minor_formatter(NullFormatter())
-    ax.set_xlabel("cell side (d; a rectangle's geometric mean)")
-    ax.set_ylabel("bulk granular temperature (m$^2$/s$^2$)")
-    ax.set_title("agitation about cell means, by cell side")
-    ax.legend(fontsize=7)
     bx.axhline(0, color="k", lw=0.5)
-    bx.set_xscale("log")
-    bx.set_xticks([0.5, 1, 2, 5, 10, 20, 50])
-    bx.xaxis.set_major_formatter(ScalarFormatter())
-    bx.xaxis.set_minor_formatter(NullFormatter())
-    bx.set_xlabel("lateral separation r (d)")
-    bx.set_ylabel("C(r) / C(0)")
-    bx.set_title("correlation of the velocity fluctuations")
-    bx.legend(fontsize=7)
+    for axis, ticks, xlabel, ylabel, title in (
+            (ax, [1, 2, 5, 10, 20, 50, 100], "cell side (d; a rectangle's geometric mean)",
+             "bulk granular temperature (m$^2$/s$^2$)", "agitation about cell means, by cell side"),
+            (bx, [0.5, 1, 2, 5, 10, 20, 50], "lateral separation r (d)", "C(r) / C(0)",
+             "correlation of the velocity fluctuations")):
+        axis.set_xscale("log")
+        axis.set_xticks(ticks)
+        axis.xaxis.set_major_formatter(ScalarFormatter())
+        axis.xaxis.set_minor_formatter(NullFormatter())
+        axis.set(xlabel=xlabel, ylabel=ylabel, title=title)
+        axis.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
 
