@@ -183,6 +183,16 @@ def settling(runs: Path, bin_s: float = 0.5) -> list[str]:
     return lines
 
 
+def _frames(path: Path, columns: list[str], steps: np.ndarray | None = None):
+    """(step, {column: array}) for each whole frame of particles.parquet (only `steps`, if
+    given), streamed: a frame that straddles two row groups comes out whole."""
+    from granflow import snapshots
+
+    for ch in snapshots.ParticleSource(path).chunks(columns, steps=steps, by_id=False):
+        for k, step in enumerate(ch.steps):
+            yield int(step), {c: v[int(ch.offsets[k]):int(ch.offsets[k + 1])] for c, v in ch.cols.items()}
+
+
 def order(runs: Path, frames: int = 5) -> list[str]:
     """Is a bed ordering? Per run: the bulk's crystalline fraction and mean q6
     (granflow.structure.bulk_order) at `frames` snapshots spread evenly over the sampling
@@ -194,7 +204,7 @@ def order(runs: Path, frames: int = 5) -> list[str]:
 
     import pyarrow.parquet as pq
 
-    from granflow import snapshots, structure
+    from granflow import structure
 
     lines = []
     for path in sorted(runs.glob("*/*/particles.parquet")):
@@ -209,16 +219,13 @@ def order(runs: Path, frames: int = 5) -> list[str]:
         cols = ["step", "time", "x", "y", "z", "diameter", "frozen"] + (["sxz", "szz"] if stress else [])
         res = {}
         # whole frames (a frame can straddle two row groups), only the steps wanted
-        for ch in snapshots.ParticleSource(path).chunks([c for c in cols if c != "step"], steps=want,
-                                                         by_id=False):
-            for k, step in enumerate(ch.steps):
-                fr = {c: v[int(ch.offsets[k]):int(ch.offsets[k + 1])] for c, v in ch.cols.items()}
-                flowing = ~fr["frozen"].astype(bool)
-                d = float(fr["diameter"][flowing].mean())
-                o = structure.bulk_order(np.column_stack([fr["x"], fr["y"], fr["z"]]), lengths, d, flowing)
-                bulk = structure.bulk_mask(fr["z"], flowing, d)
-                o["mu"] = (float(abs(fr["sxz"][bulk].sum() / fr["szz"][bulk].sum())) if stress else float("nan"))
-                res[int(step)] = (float(fr["time"][0]), o)
+        for step, fr in _frames(path, [c for c in cols if c != "step"], steps=want):
+            flowing = ~fr["frozen"].astype(bool)
+            d = float(fr["diameter"][flowing].mean())
+            o = structure.bulk_order(np.column_stack([fr["x"], fr["y"], fr["z"]]), lengths, d, flowing)
+            bulk = structure.bulk_mask(fr["z"], flowing, d)
+            o["mu"] = (float(abs(fr["sxz"][bulk].sum() / fr["szz"][bulk].sum())) if stress else float("nan"))
+            res[step] = (float(fr["time"][0]), o)
         if not res:
             continue
         keys = sorted(res)
@@ -271,25 +278,21 @@ def lateral_runs(runs: Path, groups: dict[str, list[xr.Dataset]], d: float, divi
                 scale.setdefault((nx, ny), (lx / nx / d, ly / ny / d))
         acc = corr = None
         cols = ["time", "x", "y", "z", "vx", "vy", "vz", "mass", "frozen"]
-        for ch in snapshots.ParticleSource(path).chunks(cols, by_id=False):
-            c = ch.cols
-            for f in range(len(ch.steps)):
-                sl = slice(int(ch.offsets[f]), int(ch.offsets[f + 1]))
-                t = float(c["time"][sl][0])
-                if t < a["t_start"] - 1e-12 or t > a["t_end"] + 1e-12:
-                    continue
-                flowing = ~c["frozen"][sl].astype(bool)
-                z = c["z"][sl][flowing]
-                if acc is None:
-                    lo, hi = z.min() + 3 * d, z.max() - 3 * d
-                    edges = lo + slab_d * d * np.arange(int((hi - lo) / (slab_d * d)) + 1)
-                    acc = agitation.LateralAgitation(list(scale), (lx, ly), (box[0, 0], box[1, 0]), edges)
-                    corr = agitation.LateralCorrelation((lx, ly), (box[0, 0], box[1, 0]), edges,
-                                                        grid_side=grid_d * d)
-                grains = (c["x"][sl][flowing], c["y"][sl][flowing], z,
-                          *(c[k][sl][flowing] for k in ("vx", "vy", "vz", "mass")))
-                acc.add(*grains)
-                corr.add(*grains)
+        for _, fr in _frames(path, cols):
+            t = float(fr["time"][0])
+            if t < a["t_start"] - 1e-12 or t > a["t_end"] + 1e-12:
+                continue
+            flowing = ~fr["frozen"].astype(bool)
+            grains = tuple(fr[k][flowing] for k in ("x", "y", "z", "vx", "vy", "vz", "mass"))
+            if acc is None:
+                z = grains[2]
+                lo, hi = z.min() + 3 * d, z.max() - 3 * d
+                edges = lo + slab_d * d * np.arange(int((hi - lo) / (slab_d * d)) + 1)
+                acc = agitation.LateralAgitation(list(scale), (lx, ly), (box[0, 0], box[1, 0]), edges)
+                corr = agitation.LateralCorrelation((lx, ly), (box[0, 0], box[1, 0]), edges,
+                                                    grid_side=grid_d * d)
+            acc.add(*grains)
+            corr.add(*grains)
         if acc is None:
             continue
         r_edges = grid_d * d * (np.arange(int(min(lx, ly) / 2 / (grid_d * d)) + 1) + 0.5)
