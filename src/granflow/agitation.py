@@ -47,7 +47,37 @@ import numpy as np
 __all__ = ["LateralAgitation", "LateralCorrelation"]
 
 
-class LateralAgitation:
+class _Plane:
+    """The periodic plane (lengths, lower corner) and the slabs [z_edges[k], z_edges[k+1])
+    that both accumulators cut a frame into."""
+
+    def __init__(self, lengths: tuple[float, float], origin: tuple[float, float], z_edges: np.ndarray):
+        self.lengths = (float(lengths[0]), float(lengths[1]))
+        self.origin = (float(origin[0]), float(origin[1]))
+        self.z_edges = np.asarray(z_edges, dtype=float)
+        if self.z_edges.ndim != 1 or len(self.z_edges) < 2 or np.any(np.diff(self.z_edges) <= 0):
+            raise ValueError("z_edges must be increasing, at least two of them")
+        self.nslab = len(self.z_edges) - 1
+
+    def _grains(self, x, y, z, vx, vy, vz, m):
+        """The grains inside the slabs: slab index k, fractional lateral position (fx, fy)
+        in [0, 1), velocity (3, n) and mass."""
+        x, y, z, vx, vy, vz, m = (np.asarray(a, dtype=float) for a in (x, y, z, vx, vy, vz, m))
+        k = np.searchsorted(self.z_edges, z, side="right") - 1
+        keep = (k >= 0) & (k < self.nslab)
+        fx = np.mod((x[keep] - self.origin[0]) / self.lengths[0], 1.0)
+        fy = np.mod((y[keep] - self.origin[1]) / self.lengths[1], 1.0)
+        return k[keep], fx, fy, np.stack([vx[keep], vy[keep], vz[keep]]), m[keep]
+
+    @staticmethod
+    def _cell(k, fx, fy, nx: int, ny: int) -> np.ndarray:
+        """Flat index (slab, cell x, cell y) of each grain on nx x ny cells."""
+        cx = np.minimum((fx * nx).astype(np.intp), nx - 1)
+        cy = np.minimum((fy * ny).astype(np.intp), ny - 1)
+        return (k * nx + cx) * ny + cy
+
+
+class LateralAgitation(_Plane):
     """Sums for T_n and T_time_n over frames, for the cell counts `cells` on slabs
     [z_edges[k], z_edges[k+1]).
 
@@ -60,34 +90,21 @@ class LateralAgitation:
         self._shape = {n: (tuple(int(k) for k in n) if isinstance(n, tuple) else (int(n), int(n))) for n in cells}
         if any(min(sh) < 1 or len(sh) != 2 for sh in self._shape.values()):
             raise ValueError(f"cell counts must be at least 1, got {list(cells)}")
+        super().__init__(lengths, origin, z_edges)
         self.cells = list(self._shape)
-        self.lengths = (float(lengths[0]), float(lengths[1]))
-        self.origin = (float(origin[0]), float(origin[1]))
-        self.z_edges = np.asarray(z_edges, dtype=float)
-        if self.z_edges.ndim != 1 or len(self.z_edges) < 2 or np.any(np.diff(self.z_edges) <= 0):
-            raise ValueError("z_edges must be increasing, at least two of them")
-        self.nslab = len(self.z_edges) - 1
         self.kth: dict = {n: [] for n in self.cells}  # per entry of cells, per frame (nslab,)
-        self.mass: list[np.ndarray] = []                                      # per frame (nslab,)
+        self.mass: list[np.ndarray] = []              # per frame (nslab,)
         # time sums per cell: (5, nslab * nx * ny): m, jx, jy, jz, e
         self.cell_sums = {n: np.zeros((5, self.nslab * nx * ny)) for n, (nx, ny) in self._shape.items()}
 
     def add(self, x, y, z, vx, vy, vz, m) -> None:
         """One frame's grains (those outside the slabs are ignored)."""
-        x, y, z, vx, vy, vz, m = (np.asarray(a, dtype=float) for a in (x, y, z, vx, vy, vz, m))
-        k = np.searchsorted(self.z_edges, z, side="right") - 1
-        keep = (k >= 0) & (k < self.nslab)
-        k, x, y, vx, vy, vz, m = k[keep], x[keep], y[keep], vx[keep], vy[keep], vz[keep], m[keep]
-        fx = np.mod((x - self.origin[0]) / self.lengths[0], 1.0)
-        fy = np.mod((y - self.origin[1]) / self.lengths[1], 1.0)
-        weights = (m, m * vx, m * vy, m * vz, m * (vx * vx + vy * vy + vz * vz))
+        k, fx, fy, v, m = self._grains(x, y, z, vx, vy, vz, m)
+        weights = (m, m * v[0], m * v[1], m * v[2], m * (v * v).sum(axis=0))
         self.mass.append(np.bincount(k, weights=m, minlength=self.nslab))
         for n, (nx, ny) in self._shape.items():
-            cx = np.minimum((fx * nx).astype(np.intp), nx - 1)
-            cy = np.minimum((fy * ny).astype(np.intp), ny - 1)
-            cell = (k * nx + cx) * ny + cy
-            size = self.nslab * nx * ny
-            s = np.stack([np.bincount(cell, weights=w, minlength=size) for w in weights])
+            cell = self._cell(k, fx, fy, nx, ny)
+            s = np.stack([np.bincount(cell, weights=w, minlength=self.nslab * nx * ny) for w in weights])
             self.cell_sums[n] += s
             self.kth[n].append(_about_mean(s).reshape(self.nslab, nx * ny).sum(axis=1))
 
@@ -95,30 +112,38 @@ class LateralAgitation:
     def frames(self) -> int:
         return len(self.mass)
 
-    def temperature(self, frames: slice | np.ndarray | None = None) -> dict[int, np.ndarray]:
-        """T_n per slab (n -> (nslab,)) over all frames, or those `frames` select."""
+    def _frame_ratio(self, frames, axis) -> dict:
+        """<kth_n> / (3 <m>) over the frames selected, per slab (axis 0) or all together (None)."""
         sel = slice(None) if frames is None else frames
-        mass = np.asarray(self.mass)[sel].sum(axis=0)
-        return {n: np.asarray(self.kth[n])[sel].sum(axis=0) / (3.0 * mass) for n in self.cells}
+        mass = np.asarray(self.mass)[sel].sum(axis=axis)
+        return {n: np.asarray(self.kth[n])[sel].sum(axis=axis) / (3.0 * mass) for n in self.cells}
 
-    def temperature_time(self) -> dict[int, np.ndarray]:
-        """T_time_n per slab (n -> (nslab,)): about each cell's mean over all frames."""
+    def _time_ratio(self, per_slab: bool) -> dict:
+        """T_time_n per slab or all slabs together."""
         mass = np.asarray(self.mass).sum(axis=0)
-        return {n: _about_mean(self.cell_sums[n]).reshape(self.nslab, -1).sum(axis=1) / (3.0 * mass)
-                for n in self.cells}
+        out = {}
+        for n in self.cells:
+            about = _about_mean(self.cell_sums[n]).reshape(self.nslab, -1).sum(axis=1)
+            out[n] = about / (3.0 * mass) if per_slab else float(about.sum() / (3.0 * mass.sum()))
+        return out
 
-    def bulk(self, frames: slice | np.ndarray | None = None) -> dict[int, float]:
+    def temperature(self, frames: slice | np.ndarray | None = None) -> dict:
+        """T_n per slab (n -> (nslab,)) over all frames, or those `frames` select."""
+        return self._frame_ratio(frames, axis=0)
+
+    def temperature_time(self) -> dict:
+        """T_time_n per slab (n -> (nslab,)): about each cell's mean over all frames."""
+        return self._time_ratio(per_slab=True)
+
+    def bulk(self, frames: slice | np.ndarray | None = None) -> dict:
         """T_n over all slabs together (mass-weighted)."""
-        sel = slice(None) if frames is None else frames
-        mass = np.asarray(self.mass)[sel].sum()
-        return {n: float(np.asarray(self.kth[n])[sel].sum() / (3.0 * mass)) for n in self.cells}
+        return {n: float(v) for n, v in self._frame_ratio(frames, axis=None).items()}
 
-    def bulk_time(self) -> dict[int, float]:
+    def bulk_time(self) -> dict:
         """T_time_n over all slabs together (mass-weighted)."""
-        mass = np.asarray(self.mass).sum()
-        return {n: float(_about_mean(self.cell_sums[n]).sum() / (3.0 * mass)) for n in self.cells}
+        return self._time_ratio(per_slab=False)
 
-    def bulk_sem(self, blocks: int = 5) -> dict[int, float]:
+    def bulk_sem(self, blocks: int = 5) -> dict:
         """The standard error of `bulk` from `blocks` consecutive blocks of frames."""
         if self.frames < 2 * blocks:
             return {n: float("nan") for n in self.cells}
@@ -134,7 +159,7 @@ def _about_mean(s: np.ndarray) -> np.ndarray:
     return np.where(has, s[4] - jj / np.where(has, m, 1.0), 0.0)
 
 
-class LateralCorrelation:
+class LateralCorrelation(_Plane):
     """C(r) of the velocity fluctuations about each slab's plane mean, over frames.
 
     lengths, origin: the periodic plane (lx, ly) and its lower corner; z_edges: the slabs;
@@ -142,14 +167,9 @@ class LateralCorrelation:
 
     def __init__(self, lengths: tuple[float, float], origin: tuple[float, float], z_edges: np.ndarray,
                  grid_side: float):
-        self.lengths = (float(lengths[0]), float(lengths[1]))
-        self.origin = (float(origin[0]), float(origin[1]))
-        self.z_edges = np.asarray(z_edges, dtype=float)
-        if self.z_edges.ndim != 1 or len(self.z_edges) < 2 or np.any(np.diff(self.z_edges) <= 0):
-            raise ValueError("z_edges must be increasing, at least two of them")
+        super().__init__(lengths, origin, z_edges)
         if not grid_side > 0:
             raise ValueError(f"grid_side must be positive, got {grid_side}")
-        self.nslab = len(self.z_edges) - 1
         self.shape = tuple(max(1, int(round(length / grid_side))) for length in self.lengths)
         self.num = np.zeros(self.shape)   # sum over lags of P . P autocorrelation
         self.den = np.zeros(self.shape)   # the same for M
@@ -161,19 +181,13 @@ class LateralCorrelation:
 
     def add(self, x, y, z, vx, vy, vz, m) -> None:
         """One frame's grains (those outside the slabs are ignored)."""
-        x, y, z, vx, vy, vz, m = (np.asarray(a, dtype=float) for a in (x, y, z, vx, vy, vz, m))
-        k = np.searchsorted(self.z_edges, z, side="right") - 1
-        keep = (k >= 0) & (k < self.nslab)
-        k, x, y, m = k[keep], x[keep], y[keep], m[keep]
-        v = np.stack([vx[keep], vy[keep], vz[keep]])
+        k, fx, fy, v, m = self._grains(x, y, z, vx, vy, vz, m)
         mass = np.bincount(k, weights=m, minlength=self.nslab)
         mean = np.stack([np.bincount(k, weights=m * c, minlength=self.nslab) for c in v]) / np.where(
             mass > 0, mass, 1.0)
         dv = v - mean[:, k]
         nx, ny = self.shape
-        gx = np.minimum((np.mod((x - self.origin[0]) / self.lengths[0], 1.0) * nx).astype(np.intp), nx - 1)
-        gy = np.minimum((np.mod((y - self.origin[1]) / self.lengths[1], 1.0) * ny).astype(np.intp), ny - 1)
-        cell = (k * nx + gx) * ny + gy
+        cell = self._cell(k, fx, fy, nx, ny)
         size = self.nslab * nx * ny
         grid_m = np.bincount(cell, weights=m, minlength=size).reshape(self.nslab, nx, ny)
         f = np.fft.rfft2(grid_m)
