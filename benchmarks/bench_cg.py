@@ -28,9 +28,12 @@ per second, for
     the per-particle quantities formed in the kernel), contact_stress, derivation +
     blocks + checks, NetCDF), and the reading alone (the chunks without the sums; the
     parquet decode of the same columns; the file's bytes),
+  * with `--lateral-cell-d D`, the streamed end to end with T_cell about lateral cells of
+    side D d, interleaved with the rest (its "speed-up now over" line is T_cell's cost),
 and the numpy twin (tests/cg_numpy_twin.py) on a few snapshots, scaled.
 Prints figures, no pass/fail. Run: NUMBA_NUM_THREADS=2 .venv/bin/python benchmarks/bench_cg.py
 [--baseline REV] [--fresh] [--stages] [--snapshots 100] [--stress virial,contact] [--e2e-only] [--repeats 5]
+[--lateral-cell-d D]
 """
 
 from __future__ import annotations
@@ -369,6 +372,8 @@ def end_to_end(stress, e2e, e2e_in_memory, before, nps, nth, kernels, args, path
         print(f"  {stress}: profiles now vs git {args.baseline}: max |diff| / max |before| = "
               f"{max_rel_diff(now, ref):.2e}")
     fns["in memory (pre-streaming twin)"] = e2e_in_memory
+    if args.lateral_cell_d:
+        fns[f"streamed (now), T_cell {args.lateral_cell_d:g} d"] = lambda: e2e(lateral_cell_d=args.lateral_cell_d)
     la0 = loadavg()
     res = interleaved(fns, repeats=args.repeats)
     print(f"  end to end, parquet -> NetCDF ({stress}; median of {args.repeats}, interleaved; load average "
@@ -413,6 +418,8 @@ def main():
     ap.add_argument("--stress", default="virial,contact", help="stress methods (default virial,contact)")
     ap.add_argument("--e2e-only", action="store_true", help="skip the kernel-only and numpy-twin timings")
     ap.add_argument("--repeats", type=int, default=5, help="interleaved end-to-end repeats (default 5)")
+    ap.add_argument("--lateral-cell-d", type=float, default=None,
+                    help="also end to end with T_cell about lateral cells of this side (in d), interleaved")
     ap.add_argument("--fresh", action="store_true",
                     help="also end to end in fresh processes, now and --baseline interleaved (3 x 3 runs each)")
     args = ap.parse_args()
@@ -448,9 +455,9 @@ def main():
     for stress in args.stress.split(","):
         nc = Path(tmp) / f"{stress}.nc"
 
-        def e2e(mod=profiles, stress=stress, nc=nc, paths=(ppath, cpath)):
+        def e2e(mod=profiles, stress=stress, nc=nc, paths=(ppath, cpath), **extra):
             ds = mod.coarse_grain(paths[0], None, paths[1] if stress == "contact" else None, kernel="gaussian",
-                                  width_d=1.0, stress=stress)
+                                  width_d=1.0, stress=stress, **extra)
             mod.write_profiles(ds, nc)
             return ds
 

@@ -46,7 +46,8 @@ import numpy as np
 import xarray as xr
 import yaml
 
-VARIABLES = ("vx", "phi", "mu", "sigma_zz", "tau", "I", "T", "T_local")  # T_local: session 14 on
+# T_local: session 14 on; T_cell: runs coarse-grained with coarse_grain.lateral_cell_d (session 16)
+VARIABLES = ("vx", "phi", "mu", "sigma_zz", "tau", "I", "T", "T_local", "T_cell")
 
 
 def _load(runs: Path) -> dict[str, list[xr.Dataset]]:
@@ -109,7 +110,7 @@ def compare(a: list[xr.Dataset], ref: list[xr.Dataset], d: float) -> list[dict]:
         per_run[var] = (bulk_r, v.mean(axis=1))
         noise_bulk = bulk_r.std(ddof=1) * math.sqrt(1 / n_r + area_ratio / n_a)
         rows.append({
-            "var": "log10_I" if var == "I" else var,
+            "var": _label(var, a, ref),
             "a": float(v.mean()), "ref": float(bulk_r.mean()), "ref_sd": float(bulk_r.std(ddof=1)),
             "rms_z": float(np.sqrt(np.nanmean(zscore ** 2))),
             "mean_z": float((v.mean() - bulk_r.mean()) / noise_bulk),
@@ -117,6 +118,17 @@ def compare(a: list[xr.Dataset], ref: list[xr.Dataset], d: float) -> list[dict]:
     if n_r >= 3:
         rows.append(_mu_at_i(*per_run["I"], *per_run["mu"], area_ratio))
     return rows
+
+
+def _label(var: str, a: list[xr.Dataset], ref: list[xr.Dataset]) -> str:
+    """The row's name: log10_I for I; T_cell with both groups' cell sides (in d_ref)."""
+    if var == "I":
+        return "log10_I"
+    if var != "T_cell":
+        return var
+    side = lambda g: np.mean([math.sqrt(x.attrs["cell_dx"] * x.attrs["cell_dy"]) / x.attrs["d_ref"]  # noqa: E731
+                              for x in g])
+    return f"T_cell ({side(a):.3g} / {side(ref):.3g} d)"
 
 
 def _mu_at_i(x_r: np.ndarray, x_a: np.ndarray, y_r: np.ndarray, y_a: np.ndarray,

@@ -43,6 +43,9 @@ studies:
     base: {P: 200, V: 0.1, lx_d: 10, ly_d: 8}
     seeds: [1, 2, 3, 4, 5, 6, 7, 8, 9, 10]
 
-coarse_grain: {kernel: gaussian, width_d: 1.0, stress: virial, weighting: point, n_blocks: 5}
+# lateral_cell_d (session 16): profiles.nc's T_cell about cells of about 2.5 d in both boxes
+# (20 x 20 cells of 49.5 d, 4 x 3 of 9.9 x 7.7 d), a temperature that does not depend on the box
+coarse_grain: {kernel: gaussian, width_d: 1.0, stress: virial, weighting: point, n_blocks: 5,
+               lateral_cell_d: 2.5}
 
 resolution_study: false

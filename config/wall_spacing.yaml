@@ -32,26 +32,34 @@ studies:
   - name: dense
     flow: couette
     base: {P: 200, V: 0.1, lx_d: 9.24, ly_d: 9.24, polydispersity: 0.2, wall_spacing_d: 1.02}
+    coarse_grain: {lateral_cell_d: 2.31}
     seeds: [1, 2, 3, 4, 5, 6]
   - name: sparse
     flow: couette
     base: {P: 200, V: 0.1, lx_d: 9.24, ly_d: 9.24, polydispersity: 0.2, wall_spacing_d: 1.1}
+    coarse_grain: {lateral_cell_d: 2.31}
     seeds: [1, 2, 3, 4, 5, 6]
   - name: big_dense
     flow: couette
     base: {P: 200, V: 0.1, lx_d: 83.16, ly_d: 83.16, polydispersity: 0.2, wall_spacing_d: 1.02,
            ranks: 2}
+    coarse_grain: {lateral_cell_d: 2.31}
   # session 15: the monodisperse 80 x 80 d bed (config/big_steady.yaml `big`: walls at 1.004 d,
   # mu 12 % below the 10 x 8 d box's, crystallising over its window) with the small box's
   # 1.1 d walls. Does a nearly touching square base template the crystal?
   - name: big_mono
     flow: couette
     base: {P: 200, V: 0.1, lx_d: 80, ly_d: 80, wall_spacing_d: 1.1, ranks: 2}   # 1.9e10 atom-steps
+    coarse_grain: {lateral_cell_d: 2.5}
   - name: small_mono
     flow: couette
     base: {P: 200, V: 0.1, lx_d: 10, ly_d: 8, wall_spacing_d: 1.1}
+    coarse_grain: {lateral_cell_d: 2.5}
     seeds: [1, 2, 3, 4, 5, 6]
 
+# session 16: each study's coarse_grain sets lateral_cell_d, profiles.nc's T_cell about
+# lateral cells of 2.31 d in the polydisperse boxes (4 x 4 cells of 9.24 d, 36 x 36 of
+# 83.16 d) and 2.5 d in the monodisperse ones (4 x 3 of 9.9 x 7.7 d, 32 x 32 of 80.3 d)
 coarse_grain: {kernel: gaussian, width_d: 1.0, stress: virial, weighting: point, n_blocks: 5}
 
 resolution_study: false

@@ -143,6 +143,8 @@ def coarse_grain_in_memory(
 
     ds = xr.Dataset(coords={"z": ("z", zg, {"units": "m", "long_name": "height (window centre)"})})
     for name, (units, long_name) in VARIABLES.items():
+        if name not in fields:  # T_cell: the twin has no lateral cells
+            continue
         ds[name] = ("z", fields[name], {"units": units, "long_name": long_name})
         ds[f"{name}_sem"] = ("z", sem[name], {"units": units, "long_name": f"standard error of {name} ({nb} blocks)"})
     at = dict(_flatten(attrs or {}))

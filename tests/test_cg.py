@@ -12,6 +12,7 @@ import pytest
 import cg_numpy_twin as twin
 from cg_pairwise_reference import contact_sums_pairwise
 from granflow import cg, profiles
+from granflow.errors import InputError
 
 KERNELS = ["gaussian", "lucy", "heaviside"]
 
@@ -345,7 +346,8 @@ def test_shift_by_half_box_and_rewrap_changes_nothing(stress):
     out = []
     for shift in (0.0, 1.5):
         P, C, M = _periodic_case(shift)
-        out.append(profiles.coarse_grain(P, M, C, kernel="gaussian", width_d=0.8, stress=stress))
+        # two lateral cells along the shift: half a box swaps them
+        out.append(profiles.coarse_grain(P, M, C, kernel="gaussian", width_d=0.8, stress=stress, lateral_cell_d=1.5))
     for name in profiles.VARIABLES:
         a, b = out[0][name].values, out[1][name].values
         ok = np.isfinite(b)
@@ -437,6 +439,83 @@ def test_t_local_leaves_out_the_mean_flow_swings_that_t_keeps():
     np.testing.assert_allclose(ds["T"].values[inside], T + w ** 2 / 3, rtol=1e-9)
 
 
+def _wave_bed(rng, L, n, U, snaps=2):
+    """n grains a snapshot, uniform in an L x L x 8 slab, moving at vx = U cos(2 pi x / L)."""
+    out = []
+    for s in range(snaps):
+        x, y, z = rng.uniform(0, L, n), rng.uniform(0, L, n), rng.uniform(1, 9, n)
+        v = np.column_stack([U * np.cos(2 * np.pi * x / L), np.zeros(n), np.zeros(n)])
+        t = particle_table(z, step=s, x=x, v=v)
+        t["y"] = y
+        out.append(t)
+    return pd.concat(out)
+
+
+def test_t_cell_about_lateral_cells_of_a_wave():
+    """A standing wave vx = U cos(2 pi x / L) without noise: about each cell of side w the
+    mean of cos is sinc(w / L) cos(x_c), so T_cell = U^2/6 (1 - sinc^2(w / L)) for n >= 3
+    cells along the wave (the mean of cos^2 over n >= 3 equally spaced centres is 1/2), less
+    the sampling bias of a cell's variance, about 1 / (grains in a cell's kernel) (0.4 % at
+    8 x 8 cells). One cell is T_local, to rounding; the cells follow the periodic images."""
+    L, U = 16.0, 0.3
+    P = _wave_bed(np.random.default_rng(1), L, 30000, U)
+    M = meta(L=(L, L), H=10.0)
+    got = {}
+    for n in (1, 3, 4, 8):
+        ds = profiles.coarse_grain(P, M, kernel="gaussian", width_d=1.0, n_blocks=2, lateral_cell_d=L / n)
+        assert (ds.attrs["cell_nx"], ds.attrs["cell_ny"]) == (n, n)
+        assert ds.attrs["cell_dx"] == pytest.approx(L / n) and ds.attrs["lateral_cell_d"] == pytest.approx(L / n)
+        bulk = (ds.z.values > 3) & (ds.z.values < 7)
+        got[n] = ds.T_cell.values[bulk].mean()
+        assert got[n] == pytest.approx(U ** 2 / 6 * (1 - np.sinc(1 / n) ** 2), rel=0.015), n
+        assert np.nanmin(ds.T_cell.values) >= -1e-15 and "T_cell_sem" in ds
+        if n == 1:
+            ok = np.isfinite(ds.T_local.values)
+            np.testing.assert_allclose(ds.T_cell.values[ok], ds.T_local.values[ok], rtol=1e-10, atol=0)
+    # the same grains, each moved by whole box lengths (-1 to 2): counted in its image's cell
+    images = np.random.default_rng(3).integers(-1, 3, size=(len(P), 2))
+    Q = P.assign(x=P["x"] + L * images[:, 0], y=P["y"] + L * images[:, 1])
+    a = profiles.coarse_grain(P, M, kernel="gaussian", width_d=1.0, n_blocks=2, lateral_cell_d=L / 4)
+    b = profiles.coarse_grain(Q, M, kernel="gaussian", width_d=1.0, n_blocks=2, lateral_cell_d=L / 4)
+    np.testing.assert_allclose(b.T_cell.values, a.T_cell.values, rtol=1e-12, equal_nan=True)
+
+
+@pytest.mark.parametrize("kw", [dict(kernel="lucy", width_d=1.5), dict(kernel="heaviside", width_d=1.5,
+                                                                    weighting="volume"),
+                                dict(kernel="gaussian", width_d=1.0, weighting="volume", dz_d=0.37)])
+def test_t_cell_is_zero_for_rigid_cells_and_off_by_default(kw):
+    """Every lateral cell moves as one body (its own velocity, changing with the snapshot):
+    there is no agitation about the cells' means (T_cell = 0), while T_local keeps the
+    spread of the cells' velocities; one cell is T_local. Each weight path of the kernels
+    (table, exact sphere, direct). Without lateral_cell_d there is no T_cell."""
+    rng = np.random.default_rng(2)
+    L, n, nc = 6.0, 3000, 3
+    snaps = []
+    for s in range(4):
+        x, y, z = rng.uniform(-L, 2 * L, n), rng.uniform(0, L, n), rng.uniform(1, 9, n)
+        cell = (np.floor(np.mod(x, L) / (L / nc)) * nc + np.floor(y / (L / nc))).astype(int)
+        u = rng.normal(size=(nc * nc, 3))
+        t = particle_table(z, step=s, x=x, v=u[cell], m=rng.uniform(0.5, 2.0, n), d=rng.uniform(0.8, 1.2, n))
+        t["y"] = y
+        snaps.append(t)
+    P = pd.concat(snaps)
+    M = meta(L=(L, L))
+    ds = profiles.coarse_grain(P, M, n_blocks=2, lateral_cell_d=2.0, **kw)
+    assert (ds.attrs["cell_nx"], ds.attrs["cell_ny"]) == (nc, nc)
+    bulk = (ds.z.values > 3) & (ds.z.values < 7)
+    T_local = ds.T_local.values[bulk]
+    assert T_local.min() > 0.1
+    assert np.nanmax(np.abs(ds.T_cell.values)) < 1e-12 * T_local.max()
+    one = profiles.coarse_grain(P, M, n_blocks=2, lateral_cell_d=10.0, **kw)
+    ok = np.isfinite(one.T_local.values)
+    np.testing.assert_allclose(one.T_cell.values[ok], one.T_local.values[ok], rtol=1e-9, atol=1e-12 * T_local.max())
+    off = profiles.coarse_grain(P, M, n_blocks=2, **kw)
+    assert "T_cell" not in off and "T_cell_sem" not in off and "cell_nx" not in off.attrs
+    np.testing.assert_array_equal(off.T_local.values, ds.T_local.values)
+    with pytest.raises(InputError, match="lateral_cell_d"):
+        profiles.coarse_grain(P, M, lateral_cell_d=0.0)
+
+
 def test_no_material_gives_nan_not_inf_and_no_warnings():
     P, C, M = _periodic_case(0.0)
     with warnings.catch_warnings():
@@ -492,11 +571,12 @@ def test_profiles_netcdf_roundtrip_plot_and_cli(tmp_path):
     out, png = tmp_path / "profiles.nc", tmp_path / "profiles.png"
     rc = profiles.main([str(ppath), "-o", str(out), "--contacts", str(cpath), "--case", str(case), "--kernel", "lucy",
                         "--width-d", "1.2", "--stress", "contact", "--weighting", "volume", "--n-blocks", "2",
-                        "--plot", str(png)])
+                        "--lateral-cell-d", "1.0", "--plot", str(png)])
     assert rc == 0
     ds = xr.open_dataset(out)
     ref = profiles.coarse_grain(pd.concat([P, P.assign(step=10, time=1.0)]), M, pd.concat([C, C.assign(step=10)]),
-                                kernel="lucy", width_d=1.2, stress="contact", weighting="volume", n_blocks=2)
+                                kernel="lucy", width_d=1.2, stress="contact", weighting="volume", n_blocks=2,
+                                lateral_cell_d=1.0)
     for name in profiles.VARIABLES:
         assert ds[name].attrs["units"] and ds[name].attrs["long_name"]
         np.testing.assert_array_equal(ds[name].values, ref[name].values)
@@ -506,6 +586,7 @@ def test_profiles_netcdf_roundtrip_plot_and_cli(tmp_path):
     assert a["cutoff"] == 1.0 and abs(a["width"] - 1.2) < 1e-12 and a["n_snapshots"] == 2
     assert a["case"] == "couette/V~1" and a["parameters_mu"] == 0.5 and list(a["derived_frozen_types"]) == [3, 4]
     assert a["mass_error"] < 1e-12 and "momentum_residual" in a
+    assert (a["cell_nx"], a["cell_ny"], a["lateral_cell_d"]) == (3, 3, 1.0)
     assert png.stat().st_size > 10_000
     # bad input speaks: contact stress without contacts
     assert profiles.main([str(ppath), "-o", str(out), "--stress", "contact"]) == 2
@@ -687,6 +768,23 @@ def test_streaming_equals_in_memory_twin_on_a_real_run(real_run, stress, weighti
     _assert_same_profiles(got, ref)
 
 
+@pytest.mark.parametrize("weighting", ["point", "volume"])
+def test_t_cell_streams_frame_by_frame_on_a_real_run(real_run, weighting):
+    """T_cell of a LAMMPS bed does not depend on how its frames are chunked; it lies between
+    0 and T_local (a cell's variance is at most the plane's), and one cell is T_local."""
+    kw = dict(kernel="gaussian", width_d=1.0, weighting=weighting, n_blocks=3)
+    path = real_run / "p_small_groups.parquet"
+    ref = profiles.coarse_grain(path, chunk_rows=10**6, lateral_cell_d=2.0, **kw)
+    _assert_same_profiles(profiles.coarse_grain(path, chunk_rows=300, lateral_cell_d=2.0, **kw), ref)
+    ok = np.isfinite(ref.T_local.values)
+    assert ref.attrs["cell_nx"] * ref.attrs["cell_ny"] > 1
+    assert np.all(ref.T_cell.values[ok] >= 0) and np.all(ref.T_cell.values[ok] <= ref.T_local.values[ok] * (1 + 1e-12))
+    assert np.mean(ref.T_cell.values[ok]) < np.mean(ref.T_local.values[ok])
+    box = max(ref.attrs["area"] ** 0.5 / ref.attrs["d_ref"], 1.0) * 2  # wider than the box: one cell
+    one = profiles.coarse_grain(path, chunk_rows=300, lateral_cell_d=box, **kw)
+    np.testing.assert_allclose(one.T_cell.values[ok], one.T_local.values[ok], rtol=1e-10)
+
+
 def test_streaming_reads_sorted_dumps_without_sorting(real_run, monkeypatch):
     """A `sort id` dump goes through the stream as it is: no fallback, no per-chunk sort."""
     from granflow import snapshots
@@ -767,7 +865,8 @@ def test_netcdf_write_gives_the_file_that_to_netcdf_gives(real_run, tmp_path):
 
     from granflow import cf, netcdf
 
-    ds = profiles.coarse_grain(real_run / "p.parquet", attrs={"parameters": {"V": 0.1, "L": [6, 5]}, "seed": 3})
+    ds = profiles.coarse_grain(real_run / "p.parquet", attrs={"parameters": {"V": 0.1, "L": [6, 5]}, "seed": 3},
+                               lateral_cell_d=2.0)
     out = cf.profiles(ds.copy())
     out.to_netcdf(tmp_path / "xarray.nc", engine="netcdf4", encoding=cf.encoding(out))
     netcdf.write(out, tmp_path / "fast.nc", encoding=cf.encoding(out))

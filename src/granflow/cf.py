@@ -47,6 +47,8 @@ FIELDS = {
     "I": ("1", "inertial number |gamma_dot| d_mean / sqrt(p/rho_p)"),
     "T": ("m2 s-2", "granular temperature tr(k - rho V V)/(3 rho)"),
     "T_local": ("m2 s-2", "granular temperature about each snapshot's mean velocity <tr(k - j j/rho)>/(3 rho)"),
+    "T_cell": ("m2 s-2", "granular temperature about each snapshot's mean velocity in lateral cells of side "
+                         "cell_dx x cell_dy (profiles.nc attributes)"),
     "d_mean": ("m", "mass-weighted mean diameter"),
 }
 # fields dataset.nc adds (dimensionless unless listed)

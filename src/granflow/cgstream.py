@@ -14,7 +14,9 @@ are joined afterwards.
 `kernel_threads` starts numba's worker threads so that they sleep, not spin, between
 the kernels of two chunks. Second pass (the particle loop in coarse_grain): `contact_stress` gives the contact
 method's raw stress sums of a chunk, matching its contacts to particle rows;
-`mass_per_snapshot` the flowing mass that the mass check compares with.
+`mass_per_snapshot` the flowing mass that the mass check compares with;
+`cell_momentum` the lateral cells' sum of |J_c|^2 / M_c that T_cell takes away from k
+(coarse_grain's `lateral_cell_d`).
 """
 
 from __future__ import annotations
@@ -29,11 +31,13 @@ from numba import njit
 from granflow import cg
 from granflow.errors import InputError
 
-__all__ = ["CG_COLUMNS", "SCAN_COLUMNS", "kernel_threads", "scan", "contact_stress", "mass_per_snapshot"]
+__all__ = ["CG_COLUMNS", "SCAN_COLUMNS", "CELL_COLUMNS", "kernel_threads", "scan", "contact_stress",
+           "mass_per_snapshot", "lateral_cells", "cell_momentum"]
 
 # columns of particles.parquet the coarse-graining reads (+ the six virial ones for stress='virial')
 CG_COLUMNS = ["step", "z", "vx", "vy", "vz", "diameter", "mass", "frozen"]
 SCAN_COLUMNS = ["time", "z", "diameter", "frozen"]
+CELL_COLUMNS = ["x", "y"]  # read as well when T_cell is asked for (lateral_cell_d)
 
 
 def kernel_threads() -> int:
@@ -199,3 +203,32 @@ def contact_stress(csrc, ch, columns, grid, kern, kp, d_mean):
                          f"{branch[q, 2]:.6g} m but z_i - z_j = {zp[ci[q]] - zp[cj[q]]:.6g} m; dz must be r_i - r_j "
                          "(z is not periodic)")
     return cg.contact_sums(grid.z0, grid.dz, grid.nz, kern.kind, kp, off, zp, coff, ci, cj, force, branch)
+
+
+def lateral_cells(box, d_ref: float, cell_d: float) -> tuple[int, int, float, float]:
+    """(nx, ny, dx, dy): cells of side about cell_d * d_ref tiling the periodic plane of
+    `box` ((3, 2) bounds), n = max(1, round(L / (cell_d d_ref))) along each length L."""
+    if not (cell_d > 0 and math.isfinite(cell_d)):
+        raise InputError(f"lateral_cell_d must be a positive number of diameters, got {cell_d!r}")
+    out = []
+    for a in (0, 1):
+        length = float(box[a][1] - box[a][0])
+        out.append(max(1, round(length / (cell_d * d_ref))))
+    nx, ny = out
+    return nx, ny, float(box[0][1] - box[0][0]) / nx, float(box[1][1] - box[1][0]) / ny
+
+
+def cell_momentum(ch, box, cells: tuple[int, int], grid, kern, kp, qnodes, qweights, sphere_exact) -> np.ndarray:
+    """sum_c |J_c(z)|^2 / M_c(z) of each snapshot of chunk `ch`: (n_snap, nz), raw (not / A).
+
+    The plane of `box` is cut into cells[0] x cells[1] lateral cells; M_c and J_c are the
+    kernel sums of the flowing grains' m and m v in cell c, with the profiles' kernel and
+    grid (granflow.cg.cell_momentum_sums). k - (this) / A is the kinetic trace about each
+    cell's own mean velocity: with one cell it is T_local's, to rounding.
+    """
+    c = ch.cols
+    lo = (float(box[0][0]), float(box[1][0]))
+    lengths = (float(box[0][1] - box[0][0]), float(box[1][1] - box[1][0]))
+    return cg.cell_momentum_sums(grid.z0, grid.dz, grid.nz, kern.kind, kp, ch.offsets, c["x"], c["y"], c["z"],
+                                 c["mass"], c["frozen"], c["diameter"], c["vx"], c["vy"], c["vz"], lo, lengths,
+                                 cells, qnodes, qweights, sphere_exact)

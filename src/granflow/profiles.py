@@ -28,7 +28,13 @@ p = -tr(sigma)/3, tau = |sigma_xz|, mu = tau/p, gamma_dot = dV_x/dz (centred dif
 I = |gamma_dot| d_mean / sqrt(p/rho_p), T = tr(k - rho V V)/(3 rho), d_mean = md/rho
 (mass-weighted mean diameter). T_local = <tr(k_s - j_s j_s / rho_s)>/(3 rho): the same
 about each snapshot's own mean velocity, without the mean flow's swings over the window.
-Where rho <= 1e-10 max(rho) (no material), V, T, T_local, d_mean, mu, I and gamma_dot are
+T_cell (only with `lateral_cell_d`): <tr(k_s) - sum_c |J_c,s|^2 / (M_c,s A)>/(3 rho), the
+same about the mean velocity of each lateral cell c of about lateral_cell_d mean diameters
+a side (nx x ny cells tiling the periodic plane; M_c, J_c: the kernel sums of m and m v in
+the cell, granflow.cgstream.cell_momentum). T_local is T_cell with one cell; T and
+T_local depend on the box (waves as long as it is), T_cell at a set side does not
+(docs/scaling.md "The temperature at a lateral scale").
+Where rho <= 1e-10 max(rho) (no material), V, T, T_local, T_cell, d_mean, mu, I and gamma_dot are
 NaN; mu and I are NaN where p <= 0. SEM: the snapshots are split
 into `n_blocks` contiguous blocks, every derived field is computed per block from the
 block-averaged linear fields, SEM = std(blocks, ddof=1)/sqrt(n_blocks). Blocks are honest
@@ -100,6 +106,17 @@ def add_snapshot_agitation(lin_snap: dict[str, np.ndarray]) -> None:
     lin_snap["kth"] = np.where(has, k - jj / safe, 0.0)
 
 
+def add_cell_agitation(lin_snap: dict[str, np.ndarray], cell_jj: np.ndarray) -> None:
+    """Add the linear field "kth_cell" (n_snap, nz): tr(k) - cell_jj, the kinetic trace
+    about the mean velocity of each lateral cell (cell_jj = sum_c |J_c|^2 / (M_c A), from
+    granflow.cgstream.cell_momentum divided by the area; 0 where the snapshot has no
+    material). T_cell = <kth_cell> / (3 <rho>)."""
+    rho = lin_snap["rho"]
+    peak = np.max(rho, axis=-1, keepdims=True) if rho.size else 0.0
+    k = lin_snap["kxx"] + lin_snap["kyy"] + lin_snap["kzz"]
+    lin_snap["kth_cell"] = np.where(rho > RHO_EPS * peak, k - cell_jj, 0.0)
+
+
 VARIABLES = cf.FIELDS  # name: (units, long_name); granflow.cf owns the table
 
 
@@ -165,6 +182,8 @@ def derive(lin: dict[str, np.ndarray], z: np.ndarray, rho_p: float) -> dict[str,
         out["I"] = np.where(ok, np.abs(out["gamma_dot"]) * out["d_mean"] / np.sqrt(psafe / rho_p), np.nan)
         out["T"] = np.where(mask, tr / (3.0 * safe), np.nan)
         out["T_local"] = np.where(mask, lin["kth"] / (3.0 * safe), np.nan)
+        if "kth_cell" in lin:
+            out["T_cell"] = np.where(mask, lin["kth_cell"] / (3.0 * safe), np.nan)
     return out
 
 
@@ -226,6 +245,7 @@ def coarse_grain(
     stress: str = _CG["stress"],
     weighting: str = _CG["weighting"],
     n_blocks: int = _CG["n_blocks"],
+    lateral_cell_d: float | None = _CG["lateral_cell_d"],
     dz_d: float | None = None,
     grid_refine: int = 1,
     cutoff: float | None = None,
@@ -240,7 +260,8 @@ def coarse_grain(
     independent of the number of snapshots) or its table (DataFrame); meta: its `granflow`
     metadata (box, gravity, rho_p; read from the file when None); contacts:
     contacts.parquet (path) or its table (required for stress='contact'); width_d: kernel
-    width in mean flowing diameters; dz_d: grid spacing in diameters (default per kernel,
+    width in mean flowing diameters; lateral_cell_d: also T_cell, about the mean velocity
+    of lateral cells of about this side (in mean flowing diameters; None: not); dz_d: grid spacing in diameters (default per kernel,
     see granflow.cg.make_kernel); grid_refine: the default spacing divided by this
     (the resolution study: a finer grid at the same width); cutoff: gaussian cutoff in widths (default 3);
     t_start/t_end: steady window (inclusive, s); attrs: extra attributes (case params);
@@ -299,6 +320,7 @@ def coarse_grain(
     else:
         qn, qw = np.zeros(1), np.ones(1)
     sphere_exact = weighting == "volume" and kernel == "heaviside"
+    cells = None if lateral_cell_d is None else cgstream.lateral_cells(box, d_ref, float(lateral_cell_d))
 
     # the sums, chunk by chunk: (n_snap, nz, 18) linear fields, m_tot per snapshot; the
     # per-particle quantities are formed in the kernel (cg.particle_field_sums), whose
@@ -306,6 +328,9 @@ def coarse_grain(
     sums = np.empty((nsnap, grid.nz, len(LINEAR)))
     m_tot = np.empty(nsnap)
     names = [c for c in cgstream.CG_COLUMNS if c != "step"] + (VIRIAL_COLUMNS if stress == "virial" else [])
+    if cells is not None:
+        names += cgstream.CELL_COLUMNS
+        cell_jj = np.empty((nsnap, grid.nz))
     window = steps if scan["windowed"] else None
     scratch: dict = {}
     s0 = 0
@@ -322,12 +347,16 @@ def coarse_grain(
         if stress == "contact":
             sums[s0:s0 + n, :, nf:] = cgstream.contact_stress(csrc, ch, CONTACT_COLUMNS, grid, kern, kp, scan["d_all"])
         m_tot[s0:s0 + n] = cgstream.mass_per_snapshot(ch.offsets, col["mass"], frozen)  # flowing mass
+        if cells is not None:
+            cell_jj[s0:s0 + n] = cgstream.cell_momentum(ch, box, cells[:2], grid, kern, kp, qn, qw, sphere_exact)
         s0 += n
     if s0 != nsnap:
         raise InputError(f"{src.what}: {s0} snapshots on the second read, {nsnap} on the first (file changed?)")
     sums /= area
     lin_snap = {name: sums[:, :, i] for i, name in enumerate(LINEAR)}
     add_snapshot_agitation(lin_snap)
+    if cells is not None:
+        add_cell_agitation(lin_snap, cell_jj / area)
 
     # checks per snapshot
     has_mass = m_tot > 0
@@ -354,6 +383,8 @@ def coarse_grain(
 
     data = {}
     for name, (units, long_name) in VARIABLES.items():
+        if name not in fields:  # T_cell without lateral_cell_d
+            continue
         data[name] = ("z", fields[name], {"units": units, "long_name": long_name})
         data[f"{name}_sem"] = ("z", sem[name], {"units": units, "long_name": f"standard error of {name} ({nb} blocks)"})
     ds = xr.Dataset(data, coords={"z": ("z", zg, {"units": "m", "long_name": "height (window centre)"})})
@@ -368,6 +399,9 @@ def coarse_grain(
                      "(virial, transpose for off-diagonals); values are kernel fields averaged over "
                      "the window [z-window/2, z+window/2]; d_mean mass-weighted"),
     )
+    if cells is not None:
+        at.update(lateral_cell_d=float(lateral_cell_d), cell_nx=int(cells[0]), cell_ny=int(cells[1]),
+                  cell_dx=cells[2], cell_dy=cells[3])
     ds.attrs = at
     return ds
 
@@ -423,6 +457,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--stress", default=_CG["stress"], choices=["virial", "contact"])
     ap.add_argument("--weighting", default=_CG["weighting"], choices=["point", "volume"])
     ap.add_argument("--n-blocks", type=int, default=_CG["n_blocks"])
+    ap.add_argument("--lateral-cell-d", type=float, default=_CG["lateral_cell_d"],
+                    help="also T_cell: the temperature about the mean velocity of lateral cells of about "
+                         "this side, in mean diameters (default: not computed)")
     ap.add_argument("--t-start", type=float, default=None, help="start of the steady window (s)")
     ap.add_argument("--t-end", type=float, default=None, help="end of the steady window (s)")
     ap.add_argument("--plot", help="profiles.png to draw")
@@ -457,7 +494,8 @@ def main(argv: list[str] | None = None) -> int:
         if meta.get("lammps_version"):  # the lmp that ran (run.yaml, via the parquet)
             attrs["lammps_version"] = str(meta["lammps_version"])
         ds = coarse_grain(particles, meta, contacts, kernel=args.kernel, width_d=args.width_d, stress=args.stress,
-                          weighting=args.weighting, n_blocks=args.n_blocks, dz_d=args.dz_d,
+                          weighting=args.weighting, n_blocks=args.n_blocks,
+                          lateral_cell_d=args.lateral_cell_d, dz_d=args.dz_d,
                           grid_refine=args.grid_refine, t_start=args.t_start,
                           t_end=args.t_end, attrs=attrs)
     except OSError as exc:

@@ -347,7 +347,11 @@ def expand(config: dict) -> list[Case]:
                     raise ConfigError(f"{where}: the case name occurs twice")
                 names.add(name)
                 settings.check_parameters(params, where, lambda k: origin.get(k, k))
-                cg = settings.merge(cg_top, study.get("coarse_grain") or {})
+                # a key left null (lateral_cell_d) is not written: the case.yaml of a config
+                # that does not use it stays the one from before the key existed (its params
+                # rerun the case's jobs, simulate included)
+                cg = {k: v for k, v in settings.merge(cg_top, study.get("coarse_grain") or {}).items()
+                      if v is not None}
                 try:  # raises ConfigError on unsafe settings, before any job
                     dv = derive(study["flow"], params, where=f"case {name}")
                 except ConfigError as exc:

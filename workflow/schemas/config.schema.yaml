@@ -183,6 +183,7 @@ $defs:
       stress: {enum: [virial, contact], default: virial}
       weighting: {enum: [point, volume], default: point}
       n_blocks: {type: integer, minimum: 2, default: 5}
+      lateral_cell_d: {type: [number, "null"], exclusiveMinimum: 0, default: null, description: "also T_cell in profiles.nc: the temperature about the mean velocity of lateral cells of about this side, in mean diameters (granflow.profiles); null: not computed"}
   parameters:
     type: object
     additionalProperties: false

@@ -34,6 +34,8 @@ Three orthogonal pieces
      z): exact for `heaviside` (the sphere's cumulative volume is a cubic), Gauss-Legendre
      quadrature (`N_QUAD_VOLUME` nodes, weights (3/4)(1-x^2) g_n that sum to 1, so mass
      stays exact) for the smooth kernels.
+   * `cell_momentum_sums`: sum_c |J_c|^2 / M_c over lateral cells c of the plane (J_c, M_c:
+     the same weights' sums of m v and m of the grains in cell c), for T_cell.
    * `contact_sums`: the closed-form line integral along each branch vector,
          sigma^c_ab(z) = -(1/A) sum_pairs f_a r_b psi(z),  r_z psi = Phi(z-z_j) - Phi(z-z_i),
      window-averaged with Phi2; for b = x, y and |r_z| < 1e-3 (kernel scale) the expansion
@@ -63,9 +65,9 @@ Modules: `granflow.cg.kernels` (the kernel registry, its numba functions, `Kerne
 
 from .kernels import KERNELS, REGISTRY, SMALL_RZ, Kernel, KernelSpec, kernel_cdf, kernel_cdf2, kernel_dpdf, make_kernel
 from .lattice import TABLE_DEGREE, lattice_table
-from .sums import (N_PARTICLE_FIELDS, N_QUAD_VOLUME, STRESS_COMPONENTS, _COMP_AB, Grid, contact_sums, make_grid,
-                   particle_field_sums, particle_fields, particle_sums, volume_quadrature)
+from .sums import (N_PARTICLE_FIELDS, N_QUAD_VOLUME, STRESS_COMPONENTS, _COMP_AB, Grid, cell_momentum_sums,
+                   contact_sums, make_grid, particle_field_sums, particle_fields, particle_sums, volume_quadrature)
 
 __all__ = ["KERNELS", "REGISTRY", "KernelSpec", "N_QUAD_VOLUME", "N_PARTICLE_FIELDS", "STRESS_COMPONENTS", "SMALL_RZ",
            "TABLE_DEGREE", "Grid", "Kernel", "make_kernel", "make_grid", "volume_quadrature", "particle_sums",
-           "particle_field_sums", "contact_sums", "particle_fields", "lattice_table", "kernel_cdf", "kernel_cdf2", "kernel_dpdf", "_COMP_AB"]
+           "particle_field_sums", "cell_momentum_sums", "contact_sums", "particle_fields", "lattice_table", "kernel_cdf", "kernel_cdf2", "kernel_dpdf", "_COMP_AB"]

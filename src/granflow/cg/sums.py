@@ -17,7 +17,7 @@ from .kernels import _C, _EPS_RZ, _H, _NWIN, Kernel, _sphere_cdf, _windowed_cdf,
 from .lattice import _add_moments, _cell, _cheb_t, _eval_table, lattice_table
 
 __all__ = ["N_QUAD_VOLUME", "STRESS_COMPONENTS", "N_PARTICLE_FIELDS", "Grid", "make_grid", "volume_quadrature",
-           "particle_sums", "particle_field_sums", "contact_sums", "particle_fields"]
+           "particle_sums", "particle_field_sums", "cell_momentum_sums", "contact_sums", "particle_fields"]
 
 STRESS_COMPONENTS = ("xx", "yy", "zz", "xy", "xz", "yz")
 # (force index a, branch index b) of each stored component, sigma_ab ~ f_a r_b
@@ -198,6 +198,85 @@ def _particle_sums(z0, dz, nz, kind, kp, offsets, zp, radius, rscale, vals, nf, 
             _add_moments(acc, moments, tab, j0, ntab)
     return out
 
+
+
+@njit(cache=True, parallel=True, nogil=True)
+def _cell_sums(z0, dz, nz, kind, kp, offsets, xp, yp, zp, radius, mass, frozen, vx, vy, vz, x0, lx, y0, ly, ncx,
+               ncy, qnodes, qweights, sphere_exact, tab, j0, out):
+    """out[s, k] = sum_c |J_c(z_k)|^2 / M_c(z_k) over the ncx x ncy lateral cells (see
+    `cell_momentum_sums`); the weights are `_particle_sums`' (its table or direct path)."""
+    nsnap = offsets.shape[0] - 1
+    n = int(kp[_NWIN])
+    h = kp[_H]
+    reach = kp[_C] + 0.5 * h
+    base = z0 - 0.5 * h
+    ntab = tab.shape[2]
+    ncell = ncx * ncy
+    for s in prange(nsnap):
+        lat = np.empty(nz + n + 2)
+        b1 = np.empty(ntab)
+        b2 = np.empty(ntab)
+        wt = np.empty(ntab)
+        acc = np.zeros((ncell, nz, 4))
+        res = out[s]
+        res[:] = 0.0
+        for p in range(offsets[s], offsets[s + 1]):
+            if frozen[p]:
+                continue
+            ix = int(math.floor((xp[p] - x0) / lx * ncx)) % ncx
+            iy = int(math.floor((yp[p] - y0) / ly * ncy)) % ncy
+            if ix < 0:
+                ix += ncx
+            if iy < 0:
+                iy += ncy
+            cell = acc[ix * ncy + iy]
+            m = mass[p]
+            a0, a1, a2, a3 = m, m * vx[p], m * vy[p], m * vz[p]
+            R = radius[p]
+            nq = 1 if sphere_exact else qnodes.shape[0]
+            for q in range(nq):
+                if ntab > 0:
+                    t = (zp[p] + qnodes[q] * R - z0) / dz
+                    kq = _eval_table(tab, t, b1, b2, wt) + j0
+                    for jj in range(max(0, -kq), min(ntab, nz - kq)):
+                        wgt = qweights[q] * wt[jj]
+                        row = cell[kq + jj]
+                        row[0] += wgt * a0
+                        row[1] += wgt * a1
+                        row[2] += wgt * a2
+                        row[3] += wgt * a3
+                    continue
+                if sphere_exact:
+                    zq = zp[p]
+                    wq = 1.0
+                    ext = reach + R
+                else:
+                    zq = zp[p] + qnodes[q] * R
+                    wq = qweights[q]
+                    ext = reach
+                klo = max(0, int(math.floor((zq - ext - z0) / dz)) - 1)
+                khi = min(nz - 1, int(math.ceil((zq + ext - z0) / dz)) + 1)
+                if khi < klo:
+                    continue
+                if sphere_exact:
+                    for mm in range(klo, khi + n + 1):
+                        lat[mm - klo] = _sphere_cdf(base + mm * dz - zq, R)
+                else:
+                    _fill_cdf_lattice(lat, kind, kp, base, dz, klo, khi + n, zq)
+                for k in range(klo, khi + 1):
+                    wgt = wq * (lat[k + n - klo] - lat[k - klo]) / h
+                    if wgt != 0.0:
+                        row = cell[k]
+                        row[0] += wgt * a0
+                        row[1] += wgt * a1
+                        row[2] += wgt * a2
+                        row[3] += wgt * a3
+        for c in range(ncell):
+            for k in range(nz):
+                M = acc[c, k, 0]
+                if M > 0.0:
+                    res[k] += (acc[c, k, 1] ** 2 + acc[c, k, 2] ** 2 + acc[c, k, 3] ** 2) / M
+    return out
 
 
 @njit(cache=True, parallel=True, nogil=True)
@@ -400,6 +479,27 @@ def particle_field_sums(z0, dz, nz, kind, kp, offsets, zp, mass, frozen, diamete
     cols = (f8(mass), np.ascontiguousarray(frozen, dtype=np.bool_), diameter, f8(vx), f8(vy), f8(vz), *vir)
     return _sums(z0, dz, nz, kind, kp, offsets, zp, diameter, 0.5, np.zeros((0, 0)), nf, cols, qnodes, qweights,
                  sphere_exact, scratch)
+
+
+def cell_momentum_sums(z0, dz, nz, kind, kp, offsets, x, y, zp, mass, frozen, diameter, vx, vy, vz, lo, lengths,
+                       cells, qnodes, qweights, sphere_exact):
+    """sum_c |J_c(z_k)|^2 / M_c(z_k) per snapshot; returns (n_snap, nz), raw (not / A).
+
+    The periodic plane [lo[0], lo[0] + lengths[0]) x [lo[1], ...) is cut into cells[0] x
+    cells[1] equal cells (a centre outside it counts in its image's cell); M_c and J_c are
+    the kernel sums of m and m v of the flowing grains (frozen left out) whose centres lie
+    in cell c, with the weights of `particle_field_sums` (radius d/2, the same quadrature).
+    Cells where M_c = 0 add nothing. Memory: (cells, nz, 4) per snapshot being summed.
+    """
+    f8 = lambda a: np.ascontiguousarray(a, dtype=np.float64)  # noqa: E731
+    tab, j0 = (np.zeros((2, 1, 0)), 0) if sphere_exact else lattice_table(kind, kp, dz, "weight")
+    nsnap, nz = len(offsets) - 1, int(nz)
+    out = np.empty((nsnap, nz))
+    return _cell_sums(float(z0), float(dz), nz, int(kind), kp, np.asarray(offsets, np.int64), f8(x), f8(y), f8(zp),
+                      0.5 * f8(diameter), f8(mass), np.ascontiguousarray(frozen, dtype=np.bool_), f8(vx), f8(vy),
+                      f8(vz), float(lo[0]), float(lengths[0]), float(lo[1]), float(lengths[1]), int(cells[0]),
+                      int(cells[1]), np.asarray(qnodes, np.float64), np.asarray(qweights, np.float64),
+                      bool(sphere_exact), tab, j0, out)
 
 
 def _buffer(scratch: dict | None, name: str, shape: tuple) -> np.ndarray:
