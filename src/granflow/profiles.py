@@ -261,8 +261,8 @@ def coarse_grain(
     metadata (box, gravity, rho_p; read from the file when None); contacts:
     contacts.parquet (path) or its table (required for stress='contact'); width_d: kernel
     width in mean flowing diameters; lateral_cell_d: also T_cell, about the mean velocity
-    of lateral cells of about this side (in mean flowing diameters; None: not); dz_d: grid spacing in diameters (default per kernel,
-    see granflow.cg.make_kernel); grid_refine: the default spacing divided by this
+    of lateral cells of about this side (in mean flowing diameters; None: not); dz_d: grid
+    spacing in diameters (default per kernel, see granflow.cg.make_kernel); grid_refine: the default spacing divided by this
     (the resolution study: a finer grid at the same width); cutoff: gaussian cutoff in widths (default 3);
     t_start/t_end: steady window (inclusive, s); attrs: extra attributes (case params);
     chunk_rows: particle rows per streamed chunk (whole snapshots, at least one per numba
