@@ -105,7 +105,8 @@ def compare(a: list[xr.Dataset], ref: list[xr.Dataset], d: float) -> list[dict]:
         mean_r, sd_r = r.mean(axis=0), r.std(axis=0, ddof=1)
         mean_a = v.mean(axis=0)
         noise = sd_r * np.sqrt(1 / n_r + area_ratio / n_a)
-        zscore = (mean_a - mean_r) / noise
+        with np.errstate(invalid="ignore", divide="ignore"):   # seeds identical at a point
+            zscore = (mean_a - mean_r) / noise
         bulk_r = r.mean(axis=1)
         per_run[var] = (bulk_r, v.mean(axis=1))
         noise_bulk = bulk_r.std(ddof=1) * math.sqrt(1 / n_r + area_ratio / n_a)
@@ -443,8 +444,9 @@ def main(argv: list[str] | None = None) -> int:
                   "", f"| variable | {a} bulk | {r} bulk (sd of seeds) | rms z | mean z |",
                   "|---|---|---|---|---|"]
         for row in compare(groups[a], groups[r], d):
+            rms = "" if math.isnan(row["rms_z"]) else f"{row['rms_z']:.2f}"   # mu at I: one number
             lines.append(f"| {row['var']} | {row['a']:.4g} | {row['ref']:.4g} ({row['ref_sd']:.2g}) "
-                         f"| {row['rms_z']:.2f} | {row['mean_z']:+.2f} |")
+                         f"| {rms} | {row['mean_z']:+.2f} |")
     if args.settling:
         lines += ["", "### Settling: bed height and ke_flow per 0.5 s from the start of the "
                   "steady phase, against the last 0.5 s", ""] + settling(args.results / "runs")

@@ -55,6 +55,37 @@ def test_second_run_has_nothing_to_do(smoke):
     assert "Nothing to be done" in proc.stdout + proc.stderr
 
 
+def _planned(proc) -> dict[str, int]:
+    """The job counts of a dry run's "Job stats" table."""
+    lines = (proc.stdout + proc.stderr).splitlines()
+    start = lines.index("Job stats:") + 3   # the header and its rule
+    jobs = {}
+    for line in lines[start:]:
+        parts = line.split()
+        if len(parts) != 2 or parts[0] == "total":
+            break
+        jobs[parts[0]] = int(parts[1])
+    return jobs
+
+
+@pytest.mark.parametrize("change, reruns_simulation", [
+    ({"width_d": 1.3, "lateral_cell_d": 2.0}, False),   # read by the coarse-graining only
+    ({"stress": "contact"}, True),                      # the dump's columns depend on it
+])
+def test_a_coarse_graining_setting_reruns_only_what_reads_it(smoke, tmp_path, change,
+                                                             reruns_simulation):
+    cfg = yaml.safe_load((ROOT / "config" / "smoke.yaml").read_text())
+    cfg["coarse_grain"] = {**(cfg.get("coarse_grain") or {}), **change}
+    path = tmp_path / "changed.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    jobs = _planned(snakemake(smoke, path, "-n"))   # a dry run: the smoke run is unchanged
+    n_runs = len(list((smoke / "results" / "runs").glob("*/*/case.yaml")))
+    assert sum(n for rule, n in jobs.items() if rule.startswith("coarse_grain")) >= n_runs, jobs
+    simulation = {rule for rule in jobs if rule in ("case_yaml", "parse")
+                  or rule.startswith("simulate")}
+    assert bool(simulation) == reruns_simulation, jobs
+
+
 def test_report_holds_every_figure(smoke):
     snakemake(smoke, ROOT / "config" / "smoke.yaml", "--report", str(smoke / "report.zip"))
     import zipfile

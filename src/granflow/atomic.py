@@ -13,6 +13,15 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
+_UMASK = os.umask(0)   # read once, at import (os.umask is the only portable reader)
+os.umask(_UMASK)
+
+
+def publish(tmp: str | os.PathLike, final: str | os.PathLike) -> None:
+    """Give the finished temporary file `tmp` an ordinary file's mode and rename it to `final`."""
+    os.chmod(tmp, 0o666 & ~_UMASK)
+    os.replace(tmp, final)
+
 
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
@@ -30,7 +39,7 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     tmp_path = Path(tmp)
     try:
         yield tmp_path
-        os.replace(tmp_path, final)
+        publish(tmp_path, final)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             tmp_path.unlink()

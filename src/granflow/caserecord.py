@@ -9,15 +9,16 @@ mapping or one that lacks a required key with one InputError naming the file (an
 key). The derived block is read as written, never recomputed: the file is the one
 source of the facts that parquet metadata and NetCDF attributes repeat.
 
-case.yaml (docs/interfaces.md): `case` (the name), `study`, `flow`, `seed`, `varied`,
-`parameters`, `derived`, `coarse_grain`, in that order; an ensemble's record
+case.yaml (docs/interfaces.md) is a simulation's record, `Case.simulation()`: `case` (the
+name), `study`, `flow`, `seed`, `varied`, `parameters`, `derived`, `coarse_grain` (only the
+settings the simulation depends on, SIMULATED_CG), in that order; an ensemble's record
 (granflow.ensemble) has no `seed` and adds `n_seeds`, `seeds`, `members` and `steady`,
 kept in `extra` in the order written.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +31,11 @@ REQUIRED = ("case", "study", "flow", "seed", "parameters", "derived")
 MAPPINGS = ("parameters", "derived", "varied", "coarse_grain")
 # the keys of the record itself; any other key of a case.yaml is kept in `extra`
 KEYS = ("case", "study", "flow", "seed", "varied", "parameters", "derived", "coarse_grain")
+# the coarse-graining settings a simulation depends on: the stress method picks the dump's
+# columns and the contact dump (granflow.render, granflow.parse). The others only the
+# coarse-graining reads (its rule's params; profiles.nc records them), so case.yaml leaves
+# them out: changing one reruns the coarse-graining, not case.yaml, lmp and the parse.
+SIMULATED_CG = ("stress",)
 
 
 @dataclass(frozen=True)
@@ -46,6 +52,11 @@ class Case:
     coarse_grain: dict[str, Any]
     derived: dict[str, Any]
     extra: dict[str, Any] = field(default_factory=dict)  # an ensemble's n_seeds, seeds, ...
+
+    def simulation(self) -> "Case":
+        """The record case.yaml holds: this case with `coarse_grain` cut to SIMULATED_CG."""
+        return replace(self, coarse_grain={k: v for k, v in self.coarse_grain.items()
+                                           if k in SIMULATED_CG})
 
     def to_yaml_dict(self) -> dict[str, Any]:
         doc: dict[str, Any] = {"case": self.name, "study": self.study, "flow": self.flow}

@@ -17,6 +17,8 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from granflow.atomic import publish
+
 FLOAT_COLUMNS = (
     "x", "y", "z", "vx", "vy", "vz", "omegax", "omegay", "omegaz",
     "diameter", "mass", "fx", "fy", "fz", "sxx", "syy", "szz", "sxy", "sxz", "syz",
@@ -120,7 +122,7 @@ class AtomicParquet:
         self.pool.shutdown()
         self.writer.add_key_value_metadata({"granflow": json.dumps(meta)})
         self.writer.close()
-        os.replace(self.tmp, self.out)
+        publish(self.tmp, self.out)
 
     def abort(self):
         try:

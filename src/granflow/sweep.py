@@ -410,8 +410,8 @@ def resolve(path: str | Path, *, default_config: bool = True) -> dict:
 
 
 def write_case_yaml(case: Case, path: str | Path) -> None:
-    """case.yaml of `case` (= case.to_yaml(path))."""
-    case.to_yaml(path)
+    """case.yaml of `case` (= case.simulation().to_yaml(path), as the case_yaml rule writes)."""
+    case.simulation().to_yaml(path)
 
 
 def main(argv: list[str]) -> int:
@@ -437,7 +437,7 @@ def main(argv: list[str]) -> int:
         print(f"granflow cases: {exc}", file=sys.stderr)
         return exc.exit_code
     if args.case:
-        print(yaml.safe_dump(match[0].to_yaml_dict(), sort_keys=False))
+        print(yaml.safe_dump(match[0].simulation().to_yaml_dict(), sort_keys=False))
         return 0
     for c in cases:
         dv = c.derived

@@ -36,8 +36,10 @@ def case_of(wildcards):
 
 
 def case_record(wildcards):
-    """The resolved case as plain data: a params entry, so a changed config reruns it."""
-    return CASES[wildcards.case].to_yaml_dict()
+    """case.yaml's record as plain data: a params entry, so a changed config reruns it (a
+    coarse-graining setting other than the stress method is not in it: the coarse_grain
+    rule's params carry those, and only that rule reruns)."""
+    return CASES[wildcards.case].simulation().to_yaml_dict()
 
 
 def templates_of(wildcards):
