@@ -347,9 +347,8 @@ def expand(config: dict) -> list[Case]:
                     raise ConfigError(f"{where}: the case name occurs twice")
                 names.add(name)
                 settings.check_parameters(params, where, lambda k: origin.get(k, k))
-                # a key left null (lateral_cell_d) is not written: the case.yaml of a config
-                # that does not use it stays the one from before the key existed (its params
-                # rerun the case's jobs, simulate included)
+                # a key left null (lateral_cell_d) is left out: the coarse_grain rule's params
+                # of a config that does not use it stay those from before the key existed
                 cg = {k: v for k, v in settings.merge(cg_top, study.get("coarse_grain") or {}).items()
                       if v is not None}
                 try:  # raises ConfigError on unsafe settings, before any job
