@@ -32,8 +32,8 @@ T_cell (only with `lateral_cell_d`): <tr(k_s) - sum_c |J_c,s|^2 / (M_c,s A)>/(3 
 same about the mean velocity of each lateral cell c of about lateral_cell_d mean diameters
 a side (nx x ny cells tiling the periodic plane; M_c, J_c: the kernel sums of m and m v in
 the cell, granflow.cgstream.cell_momentum). T_local is T_cell with one cell; T and
-T_local depend on the box (waves as long as it is), T_cell at a set side does not
-(docs/scaling.md "The temperature at a lateral scale").
+T_local hold waves as long as the box, T_cell at a set side does not (measured across
+boxes in docs/scaling.md "The temperature at a set cell side in every profile").
 Where rho <= 1e-10 max(rho) (no material), V, T, T_local, T_cell, d_mean, mu, I and gamma_dot are
 NaN; mu and I are NaN where p <= 0. SEM: the snapshots are split
 into `n_blocks` contiguous blocks, every derived field is computed per block from the
