@@ -12,7 +12,8 @@
 #   snakemake --cores 2 --configfile config/wall_spacing.yaml -- \
 #       results/wall_spacing/runs/{dense,sparse}/seed~{1,2,3,4,5,6}/profiles.nc \
 #       results/wall_spacing/runs/big_dense/seed~1/profiles.nc
-#   (session 15: big_mono/seed~1 and small_mono/seed~{1..6} the same way)
+#   (session 15: big_mono/seed~1 and small_mono/seed~{1..6} the same way; session 16:
+#   mid_dense/seed~{1,2} and dense/seed~{1..6} with T_cell)
 #   .venv/bin/python benchmarks/big_steady_compare.py results/wall_spacing --between wall_spacing_d
 #   .venv/bin/python benchmarks/big_steady_compare.py results/wall_spacing
 #   .venv/bin/python benchmarks/big_steady_compare.py results/wall_spacing --lateral \
@@ -44,6 +45,14 @@ studies:
     base: {P: 200, V: 0.1, lx_d: 83.16, ly_d: 83.16, polydispersity: 0.2, wall_spacing_d: 1.02,
            ranks: 2}
     coarse_grain: {lateral_cell_d: 2.31}
+  # session 16: 3 x dense's sides (21 x 21 lattice columns, 13,365 grains), dense's walls and
+  # cells (12 x 12 of 2.31 d): T_cell of a box between dense and big_dense (9 min a seed)
+  - name: mid_dense
+    flow: couette
+    base: {P: 200, V: 0.1, lx_d: 27.72, ly_d: 27.72, polydispersity: 0.2, wall_spacing_d: 1.02,
+           ranks: 2}
+    coarse_grain: {lateral_cell_d: 2.31}
+    seeds: [1, 2]
   # session 15: the monodisperse 80 x 80 d bed (config/big_steady.yaml `big`: walls at 1.004 d,
   # mu 12 % below the 10 x 8 d box's, crystallising over its window) with the small box's
   # 1.1 d walls. Does a nearly touching square base template the crystal?
