@@ -68,6 +68,36 @@ def _fill_cdf_lattice(lat, kind, kp, base, dz, m0, m1, shift):
         lat[m - m0] = kernel_cdf(kind, base + m * dz - shift, kp)
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _add_direct(acc, v, nf, zc, R, xq, wq, sphere_exact, kind, kp, reach, base, z0, dz, nz, n, h, lat):
+    """acc[k, f] += w_k v[f] over the grid windows k of one quadrature node, by the direct path:
+    the window-averaged kernel from its CDF on the lattice (lat: scratch of nz + n + 2).
+
+    zc, R: the particle's centre and radius; xq, wq: the node (units of R) and its weight,
+    both unused for the exact sphere slice (sphere_exact), whose reach grows by R.
+    """
+    if sphere_exact:
+        zq = zc
+        wq = 1.0
+        ext = reach + R
+    else:
+        zq = zc + xq * R
+        ext = reach
+    klo = max(0, int(math.floor((zq - ext - z0) / dz)) - 1)
+    khi = min(nz - 1, int(math.ceil((zq + ext - z0) / dz)) + 1)
+    if khi < klo:
+        return
+    if sphere_exact:
+        for m in range(klo, khi + n + 1):
+            lat[m - klo] = _sphere_cdf(base + m * dz - zq, R)
+    else:
+        _fill_cdf_lattice(lat, kind, kp, base, dz, klo, khi + n, zq)
+    for k in range(klo, khi + 1):
+        wgt = wq * (lat[k + n - klo] - lat[k - klo]) / h
+        if wgt != 0.0:
+            for f in range(nf):
+                acc[k, f] += wgt * v[f]
+
 
 @njit(cache=True, nogil=True, inline="always")
 def _fields_of(p, mass, frozen, diameter, vx, vy, vz, s0, s1, s2, s3, s4, s5, row):
@@ -168,32 +198,8 @@ def _particle_sums(z0, dz, nz, kind, kp, offsets, zp, radius, rscale, vals, nf, 
                         for f in range(nf):
                             row[f] += wgt * v0[f]
                     continue
-                if sphere_exact:
-                    zq = zp[p]
-                    wq = 1.0
-                    ext = reach + R
-                else:
-                    zq = zp[p] + qnodes[q] * R
-                    wq = qweights[q]
-                    ext = reach
-                klo = int(math.floor((zq - ext - z0) / dz)) - 1
-                khi = int(math.ceil((zq + ext - z0) / dz)) + 1
-                if klo < 0:
-                    klo = 0
-                if khi > nz - 1:
-                    khi = nz - 1
-                if khi < klo:
-                    continue
-                if sphere_exact:
-                    for m in range(klo, khi + n + 1):
-                        lat[m - klo] = _sphere_cdf(base + m * dz - zq, R)
-                else:
-                    _fill_cdf_lattice(lat, kind, kp, base, dz, klo, khi + n, zq)
-                for k in range(klo, khi + 1):
-                    wgt = wq * (lat[k + n - klo] - lat[k - klo]) / h
-                    if wgt != 0.0:
-                        for f in range(nf):
-                            acc[k, f] += wgt * v0[f]
+                _add_direct(acc, v0, nf, zp[p], R, qnodes[q], qweights[q], sphere_exact, kind, kp, reach, base, z0,
+                            dz, nz, n, h, lat)
         if ntab > 0:
             _add_moments(acc, moments, tab, j0, ntab)
     return out
@@ -218,6 +224,7 @@ def _cell_sums(z0, dz, nz, kind, kp, offsets, xp, yp, zp, radius, mass, frozen, 
         b2 = np.empty(ntab)
         wt = np.empty(ntab)
         acc = np.zeros((ncell, nz, 4))
+        v4 = np.empty(4)  # m, m vx, m vy, m vz of particle p
         res = out[s]
         res[:] = 0.0
         for p in range(offsets[s], offsets[s + 1]):
@@ -231,7 +238,7 @@ def _cell_sums(z0, dz, nz, kind, kp, offsets, xp, yp, zp, radius, mass, frozen, 
                 iy += ncy
             cell = acc[ix * ncy + iy]
             m = mass[p]
-            a0, a1, a2, a3 = m, m * vx[p], m * vy[p], m * vz[p]
+            v4[0], v4[1], v4[2], v4[3] = m, m * vx[p], m * vy[p], m * vz[p]
             R = radius[p]
             nq = 1 if sphere_exact else qnodes.shape[0]
             for q in range(nq):
@@ -241,36 +248,11 @@ def _cell_sums(z0, dz, nz, kind, kp, offsets, xp, yp, zp, radius, mass, frozen, 
                     for jj in range(max(0, -kq), min(ntab, nz - kq)):
                         wgt = qweights[q] * wt[jj]
                         row = cell[kq + jj]
-                        row[0] += wgt * a0
-                        row[1] += wgt * a1
-                        row[2] += wgt * a2
-                        row[3] += wgt * a3
+                        for f in range(4):
+                            row[f] += wgt * v4[f]
                     continue
-                if sphere_exact:
-                    zq = zp[p]
-                    wq = 1.0
-                    ext = reach + R
-                else:
-                    zq = zp[p] + qnodes[q] * R
-                    wq = qweights[q]
-                    ext = reach
-                klo = max(0, int(math.floor((zq - ext - z0) / dz)) - 1)
-                khi = min(nz - 1, int(math.ceil((zq + ext - z0) / dz)) + 1)
-                if khi < klo:
-                    continue
-                if sphere_exact:
-                    for mm in range(klo, khi + n + 1):
-                        lat[mm - klo] = _sphere_cdf(base + mm * dz - zq, R)
-                else:
-                    _fill_cdf_lattice(lat, kind, kp, base, dz, klo, khi + n, zq)
-                for k in range(klo, khi + 1):
-                    wgt = wq * (lat[k + n - klo] - lat[k - klo]) / h
-                    if wgt != 0.0:
-                        row = cell[k]
-                        row[0] += wgt * a0
-                        row[1] += wgt * a1
-                        row[2] += wgt * a2
-                        row[3] += wgt * a3
+                _add_direct(cell, v4, 4, zp[p], R, qnodes[q], qweights[q], sphere_exact, kind, kp, reach, base, z0,
+                            dz, nz, n, h, lat)
         for c in range(ncell):
             for k in range(nz):
                 M = acc[c, k, 0]
