@@ -30,6 +30,7 @@ per second, for
     parquet decode of the same columns; the file's bytes),
   * with `--lateral-cell-d D`, the streamed end to end with T_cell about lateral cells of
     side D d, interleaved with the rest (its "speed-up now over" line is T_cell's cost),
+    and at `--baseline` too where that revision has T_cell (its profiles compared),
 and the numpy twin (tests/cg_numpy_twin.py) on a few snapshots, scaled.
 Prints figures, no pass/fail. Run: NUMBA_NUM_THREADS=2 .venv/bin/python benchmarks/bench_cg.py
 [--baseline REV] [--fresh] [--stages] [--snapshots 100] [--stress virial,contact] [--e2e-only] [--repeats 5]
@@ -38,6 +39,7 @@ Prints figures, no pass/fail. Run: NUMBA_NUM_THREADS=2 .venv/bin/python benchmar
 
 from __future__ import annotations
 
+import inspect
 import os
 import sys
 import time
@@ -373,7 +375,14 @@ def end_to_end(stress, e2e, e2e_in_memory, before, nps, nth, kernels, args, path
               f"{max_rel_diff(now, ref):.2e}")
     fns["in memory (pre-streaming twin)"] = e2e_in_memory
     if args.lateral_cell_d:
-        fns[f"streamed (now), T_cell {args.lateral_cell_d:g} d"] = lambda: e2e(lateral_cell_d=args.lateral_cell_d)
+        cell = args.lateral_cell_d
+        fns[f"streamed (now), T_cell {cell:g} d"] = lambda: e2e(lateral_cell_d=cell)
+        if before is not None and "lateral_cell_d" in inspect.signature(before.coarse_grain).parameters:
+            tc_now, tc_ref = e2e(lateral_cell_d=cell), e2e(before, paths=before_paths, lateral_cell_d=cell)
+            print(f"  {stress}: T_cell now vs git {args.baseline}: max |diff| / max |before| = "
+                  f"{max_rel_diff(tc_now, tc_ref):.2e}")
+            fns[f"streamed (git {args.baseline}), T_cell {cell:g} d"] = (
+                lambda: e2e(before, paths=before_paths, lateral_cell_d=cell))
     la0 = loadavg()
     res = interleaved(fns, repeats=args.repeats)
     print(f"  end to end, parquet -> NetCDF ({stress}; median of {args.repeats}, interleaved; load average "
@@ -388,6 +397,10 @@ def end_to_end(stress, e2e, e2e_in_memory, before, nps, nth, kernels, args, path
     for name, (t_e, t_ec) in res.items():
         if name != "streamed (now)":
             print(f"    speed-up now over {name:26s} wall x{t_e / t_now[0]:5.2f}, CPU x{t_ec / t_now[1]:5.2f}")
+    cells = [name for name in res if "T_cell" in name]
+    if len(cells) == 2:  # T_cell now, T_cell at --baseline
+        (a, ac), (b, bc) = res[cells[0]], res[cells[1]]
+        print(f"    T_cell: speed-up now over git {args.baseline:12s} wall x{b / a:5.2f}, CPU x{bc / ac:5.2f}")
     ppath, cpath, tmp = paths
     if args.fresh and before is not None:
         contact = stress == "contact"
