@@ -13,7 +13,10 @@
 #       results/wall_spacing/runs/{dense,sparse}/seed~{1,2,3,4,5,6}/profiles.nc \
 #       results/wall_spacing/runs/big_dense/seed~1/profiles.nc
 #   (session 15: big_mono/seed~1 and small_mono/seed~{1..6} the same way; session 16:
-#   mid_dense/seed~{1,2} and dense/seed~{1..6} with T_cell)
+#   mid_dense/seed~{1,2} and dense/seed~{1..6} with T_cell; session 17: big_dense/seed~1
+#   with T_cell, then every run's particles.parquet coarse-grained again with
+#   `granflow coarse-grain --lateral-cell-d 9.24` (8.92 for big_mono, 9.9 for small_mono)
+#   for T_cell at the small box's side, and benchmarks/column_shear.py)
 #   .venv/bin/python benchmarks/big_steady_compare.py results/wall_spacing --between wall_spacing_d
 #   .venv/bin/python benchmarks/big_steady_compare.py results/wall_spacing
 #   .venv/bin/python benchmarks/big_steady_compare.py results/wall_spacing --lateral \
