@@ -14,9 +14,10 @@ per study and side: <gdot>, its coefficient of variation over columns and snapsh
 first study's runs (their sample sd). Figures only, no pass or fail.
 
 Run: .venv/bin/python benchmarks/column_shear.py --side 2.31,4.62,9.24 \
-    dense=results/wall_spacing/runs/dense/seed~*/particles.parquet \
-    big_dense=results/wall_spacing/runs/big_dense/seed~1/particles.parquet
-(each argument label=glob; the first label is the reference).
+    'dense=results/wall_spacing/runs/dense/seed~*/particles.parquet' \
+    'big_dense=results/wall_spacing/runs/big_dense/seed~1/particles.parquet'
+(each argument label=glob, quoted so that the script expands it; the first label is the
+reference). It reads the tables whole into pandas: 3.9 GB for big_dense with dense.
 """
 
 from __future__ import annotations
