@@ -88,7 +88,8 @@ def make_case(s: float):
     base = dict(CONTACT)
     base.update({k: round(v * s, 3) for k, v in BASE.items()})
     base.update(t_prepare=1e-4, t_steady=1e-4, t_sample=1e-4, n_snapshots=2)
-    cfg = {"studies": [{"name": "scale", "flow": "couette", "base": base}]}
+    # the sizes are the benchmark's to choose: the config's guard on the case size is lifted
+    cfg = {"max_particles": 10**8, "studies": [{"name": "scale", "flow": "couette", "base": base}]}
     return expand(cfg)[0]
 
 
@@ -96,7 +97,9 @@ def shorten(text: str, settle: int, sample: int, frames: int) -> str:
     """Rewrite the run lengths, thermo/halt intervals and the dump interval."""
     runs = [0, settle, settle, sample]
     count = iter(runs)
-    text, n = re.subn(r"^run\s+\d+\s*$", lambda m: f"run             {next(count)}", text, flags=re.M)
+    # the template's runs end at set steps (`run N upto`, for restarts); these are counts
+    text, n = re.subn(r"^run\s+\d+(\s+upto)?\s*$", lambda m: f"run             {next(count)}", text,
+                      flags=re.M)
     assert n == 4, f"expected 4 run lines, found {n}"
     text = re.sub(r"^thermo\s+\d+\s*$", f"thermo          {MONITOR_EVERY}", text, flags=re.M)
     text = re.sub(r"^(fix\s+halt_\w+\s+all\s+halt\s+)\d+", rf"\g<1>{MONITOR_EVERY}", text, flags=re.M)

@@ -36,8 +36,9 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "2")
 ROOT = Path(__file__).resolve().parents[1]
 
 CONTRACT_FLOATS = "x y z vx vy vz omegax omegay omegaz diameter mass fx fy fz sxx syy szz sxy sxz syz".split()
-DUMP_COLUMNS = ("id type x y z vx vy vz omegax omegay omegaz diameter mass fx fy fz "
-                "c_sa[1] c_sa[2] c_sa[3] c_sa[4] c_sa[5] c_sa[6] i_frozen")
+# the dump's column name of each contract column (the per-atom stress is c_sa[1..6])
+DUMP_NAMES = {**{c: c for c in ["id", "type", *CONTRACT_FLOATS[:14]]},
+              **{c: f"c_sa[{k}]" for k, c in enumerate(CONTRACT_FLOATS[14:], 1)}, "frozen": "i_frozen"}
 
 
 def load():
@@ -111,19 +112,23 @@ def write_dump(path, cols, meta, nsnap, dt=1e-6):
     import numpy as np
 
     n = len(cols["id"])
-    names = ["id", "type", *CONTRACT_FLOATS, "frozen"]
+    # a column the frame's own dump did not write (NaN in particles.parquet: the workflow's
+    # dump has no omega) is left out here too, as LAMMPS would; the parser refuses NaN
+    floats = [c for c in CONTRACT_FLOATS if np.isfinite(cols[c]).any()]
+    names = ["id", "type", *floats, "frozen"]
     buf = io.StringIO()
     table = np.column_stack([cols[c].astype(float) for c in names])
-    fmt = ["%d", "%d"] + ["%.9g"] * len(CONTRACT_FLOATS) + ["%d"]
+    fmt = ["%d", "%d"] + ["%.9g"] * len(floats) + ["%d"]
     np.savetxt(buf, table, fmt=fmt)
     body = buf.getvalue().encode()
+    header = " ".join(DUMP_NAMES[c] for c in names)
     b = meta["box"]
     with open(path, "wb") as fh:
         for s in range(nsnap):
             step = 1000 * (s + 1)
             fh.write((f"ITEM: TIME\n{step * dt!r}\nITEM: TIMESTEP\n{step}\nITEM: NUMBER OF ATOMS\n{n}\n"
                       f"ITEM: BOX BOUNDS pp pp fm\n{b[0][0]!r} {b[0][1]!r}\n{b[1][0]!r} {b[1][1]!r}\n"
-                      f"{b[2][0]!r} {b[2][1]!r}\nITEM: ATOMS {DUMP_COLUMNS}\n").encode())
+                      f"{b[2][0]!r} {b[2][1]!r}\nITEM: ATOMS {header}\n").encode())
             fh.write(body)
 
 

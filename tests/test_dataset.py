@@ -157,6 +157,43 @@ def test_build_dataset_wall_cut_and_fields(tmp_path):
     assert ds["param_mu_top"].dtype == float
 
 
+def test_T_local_and_T_cell_reach_the_dataset_and_a_missing_one_is_refused(tmp_path, capsys):
+    """T_local and T_cell (profiles.nc) reach dataset.nc with their rho_p T / p forms and
+    T_cell's cells along case; a case coarse-grained without lateral_cell_d has NaN there,
+    and a closure input that is NaN over a whole case is refused with its name."""
+    from granflow import train
+
+    profs, yamls = write_sweep(tmp_path)
+    with_cells = profs[:-1]  # the last couette point was coarse-grained without T_cell
+    for i, path in enumerate(profs):
+        ds = xr.load_dataset(path)
+        ds["T_local"], ds["T_local_sem"] = 0.8 * ds["T"], 0.8 * ds["T_sem"]
+        if path in with_cells:
+            ds["T_cell"], ds["T_cell_sem"] = 0.5 * ds["T"], 0.5 * ds["T_sem"]
+            ds.attrs.update(lateral_cell_d=2.5, cell_dx=2.5e-3 + 1e-4 * i, cell_dy=2.4e-3)
+        ds.to_netcdf(path)
+    ds = gd.build_dataset(profs, yamls, {"n_xi": 16, "wall_layer_d": 2.0, "split": RULES, "seed": 0})
+    # linear interpolation keeps a constant ratio: T_local_star = 0.8 T_star, T_cell_star = 0.5 T_star
+    np.testing.assert_allclose(ds["T_local_star"].values, 0.8 * ds["T_star"].values, rtol=1e-12)
+    np.testing.assert_allclose(ds["T_cell_star"].values[:-1], 0.5 * ds["T_star"].values[:-1], rtol=1e-12)
+    np.testing.assert_allclose(ds["T_cell_sem"].values[:-1], 0.5 * ds["T_sem"].values[:-1], rtol=1e-12)
+    assert np.isnan(ds["T_cell"].values[-1]).all() and np.isnan(ds["T_cell_star"].values[-1]).all()
+    np.testing.assert_allclose(ds["lateral_cell_d"].values[:-1], 2.5)
+    np.testing.assert_allclose(ds["cell_dx"].values[:-1], 2.5e-3 + 1e-4 * np.arange(len(profs) - 1))
+    assert np.isnan(ds["lateral_cell_d"].values[-1]) and np.isnan(ds["cell_dy"].values[-1])
+    assert ds["T_cell_star"].attrs["units"] == "1" and ds["cell_dx"].attrs["units"] == "m"
+    out = tmp_path / "dataset.nc"
+    ds.to_netcdf(out)
+    last = str(ds["case_name"].values[-1])
+    split = str(ds["split"].values[-1])
+    assert split != "excluded"
+    inputs = ["p_star", "T_cell_star"]
+    rc = train.run(str(out), str(tmp_path / "model"), {"inputs": inputs, "outputs": ["log10_I"]})
+    err = capsys.readouterr().err
+    assert rc == 2 and "'T_cell_star'" in err and last in err and "lateral_cell_d" in err
+    assert len(err.strip().splitlines()) == 1 and not (tmp_path / "model" / "metrics.json").exists()
+
+
 def test_wall_layer_too_thick_is_an_error(tmp_path):
     profs, yamls = write_sweep(tmp_path, cases=sweep_cases()[-1:])
     with pytest.raises(ValueError, match="too thin"):

@@ -58,6 +58,11 @@ DATASET_FIELDS = {
     "log10_I": ("1", "log10(max(I, I_floor))"),
     "p_rel": ("1", "pressure over the case's largest pressure"),
     "T_star": ("1", "dimensionless granular temperature rho_p T / p"),
+    "T_local_star": ("1", "dimensionless granular temperature rho_p T_local / p"),
+    "T_cell_star": ("1", "dimensionless granular temperature rho_p T_cell / p (cells: cell_dx, cell_dy)"),
+    "lateral_cell_d": ("1", "asked side of T_cell's lateral cells in mean diameters (NaN: no T_cell)"),
+    "cell_dx": ("m", "x side of T_cell's lateral cells (NaN: no T_cell)"),
+    "cell_dy": ("m", "y side of T_cell's lateral cells (NaN: no T_cell)"),
     "z_xi": ("m", "height of each xi grid point"),
 }
 # per-case geometry of dataset.nc (granflow.dataset.resample_profile)

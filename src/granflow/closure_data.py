@@ -50,6 +50,23 @@ def field(ds: xr.Dataset, name: str) -> np.ndarray:
     raise InputError(f"field {name!r} is not in the dataset (variables: {sorted(ds.data_vars)})")
 
 
+def check_inputs(ds: xr.Dataset, names: list[str], use: np.ndarray) -> None:
+    """Refuse an input that is NaN over the whole xi grid of a case in ``use`` (a field the
+    profile does not have, e.g. T_cell_star without coarse_grain.lateral_cell_d): it would
+    become a constant 0 after normalising and the model would learn from nothing."""
+    names_ = np.asarray(ds["case_name"].values).astype(str) if "case_name" in ds else None
+    for name in names:
+        x = field(ds, name)
+        empty = use & ~np.isfinite(x).any(axis=1)
+        if empty.any():
+            which = (names_[empty] if names_ is not None else np.flatnonzero(empty)).tolist()
+            hint = (" (T_cell needs coarse_grain.lateral_cell_d in the config)"
+                    if "T_cell" in name else "")
+            raise InputError(f"closure input {name!r} is NaN over the whole profile of "
+                             f"{int(empty.sum())} case(s): {', '.join(map(str, which[:5]))}"
+                             f"{' ...' if len(which) > 5 else ''}{hint}")
+
+
 def stack(ds: xr.Dataset, names: list[str]) -> np.ndarray:
     return np.stack([field(ds, n) for n in names], axis=1)  # (case, C, xi)
 

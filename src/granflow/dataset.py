@@ -38,7 +38,14 @@ a creeping layer with a time-averaged shear rate at or below the noise has I ~ 0
 ``p_rel = p / max_xi p`` (pressure shape, 1 for couette), ``H_d`` (layer thickness
 z_hi - z_lo in diameters, along ``case``), ``T_star = rho_p T / p`` (granular temperature
 over the pressure scale; the fluctuation state that kinetic theory and fluidity models
-carry; not a default input: see granflow.train).
+carry; not a default input: see granflow.train), and the same for the profiles'
+``T_local`` and ``T_cell``: ``T_local_star``, ``T_cell_star``. T and T_local hold
+fluctuations as long as the box (the whole plane's swings), T_cell only those inside
+lateral cells of about ``coarse_grain.lateral_cell_d`` diameters, so T_cell_star is the
+one of the three that a wider box does not change (docs/scaling.md). T_cell is NaN where a
+profile has none (coarse_grain.lateral_cell_d null); ``lateral_cell_d``, ``cell_dx`` and
+``cell_dy`` (case) give its cells (NaN there). An input that is NaN over a whole case is
+refused by granflow.train.
 
 Per-case parameters
 -------------------
@@ -132,8 +139,10 @@ EXCLUDED = "excluded"  # split of an arrested case (see "Arrested cases")
 PROFILE_VARS = (
     "phi", "rho", "vx", "vy", "vz",
     "sigma_xx", "sigma_yy", "sigma_zz", "sigma_xy", "sigma_xz", "sigma_yz",
-    "p", "tau", "mu", "gamma_dot", "I", "T", "d_mean",
+    "p", "tau", "mu", "gamma_dot", "I", "T", "T_local", "T_cell", "d_mean",
 )
+# the lateral cells of T_cell (profiles.nc attributes; NaN along case where it has none)
+CELL_ATTRS = ("lateral_cell_d", "cell_dx", "cell_dy")  # units and long names: granflow.cf
 
 # the defaults are the config schema's (workflow/schemas/config.schema.yaml, their one owner)
 DEFAULT_CONFIG = _settings.defaults("dataset")
@@ -350,11 +359,12 @@ def build_dataset(profile_paths: list[str], case_yaml_paths: list[str], settings
             f["log10_I"] = np.where(np.isfinite(f["I"]), np.log10(np.maximum(f["I"], I_floor)), np.nan)
             f["p_rel"] = f["p"] / np.nanmax(f["p"])
             rho_p = _scalar(case.parameters.get("rho_p"))
-            f["T_star"] = f["T"] * rho_p / f["p"] if rho_p else np.full_like(f["p"], np.nan)
+            for t in ("T", "T_local", "T_cell"):
+                f[f"{t}_star"] = f[t] * rho_p / f["p"] if rho_p else np.full_like(f["p"], np.nan)
         cases.append(case)
         windows.append((float(prof.attrs.get("t_start", np.nan)), float(prof.attrs.get("t_end", np.nan))))
         fields.append(f)
-        geom.append(res)
+        geom.append({**res, **{k: float(prof.attrs.get(k, np.nan)) for k in CELL_ATTRS}})
         steady.append(case_steady(Path(cpath).parent, case) or {})
 
     ds = xr.Dataset(coords={"case": np.arange(len(cases)), "xi": xi})
@@ -365,6 +375,8 @@ def build_dataset(profile_paths: list[str], case_yaml_paths: list[str], settings
     ds["study"] = ("case", np.array([c.study for c in cases], dtype=object))
     for key in ("z_bot", "z_top", "z_lo", "z_hi", "d"):
         ds[key if key != "d" else "d_ref"] = ("case", np.array([g[key] for g in geom]), {"units": "m"})
+    for key in CELL_ATTRS:
+        ds[key] = ("case", np.array([g[key] for g in geom]))
     ds["H_d"] = ("case", (ds["z_hi"] - ds["z_lo"]).values / ds["d_ref"].values,
                  {"units": "1", "long_name": "cut flowing-layer thickness in diameters"})
     for section, prefix in (("parameters", "param_"), ("derived", "derived_")):

@@ -60,15 +60,15 @@ from granflow import baselines as bl
 from granflow.closure_config import (DEFAULT_CONFIG, INFORMATION, POST_HOC_CHOICES, TASKS,  # noqa: F401
                                      resolve_config)
 from granflow.closure_cv import cross_validate, cv_folds, grid_points, select_by_cv  # noqa: F401
-from granflow.closure_data import Normaliser, field, prepare_inputs, resolved, stack  # noqa: F401
+from granflow.closure_data import Normaliser, check_inputs, field, prepare_inputs, resolved, stack  # noqa: F401
 from granflow.closure_fit import (fit_baselines, fit_operator, fit_predict, masked_rel_l2,  # noqa: F401
                                   predict, set_determinism)
-from granflow.closure_hybrid import ngf_channel
+from granflow.closure_hybrid import CHANNEL, ngf_channel
 from granflow.closure_io import load_model, save, save_model  # noqa: F401
 from granflow.closure_metrics import (CREEP_I, RESOLVED_SNR, goal_summary, split_metrics,  # noqa: F401
                                       zone_metrics)
 from granflow.closure_plots import plot_all  # noqa: F401
-from granflow.errors import report
+from granflow.errors import InputError, report
 from granflow.fno import count_parameters
 
 
@@ -88,6 +88,8 @@ def train(dataset: xr.Dataset, cfg: dict | None = None, *, fine_dataset: xr.Data
     tr, va = split == "train", split == "val"
     if not tr.any():
         raise ValueError("the dataset has no case in split 'train'; check the dataset split rules")
+    hyb = ngf_channel(cfg["inputs"])  # a hybrid's NGF channel is formed in fit_predict
+    check_inputs(ds, [n for n in cfg["inputs"] if hyb is None or n != CHANNEL[hyb]], split != "excluded")
     cv_table, cv_seconds = None, 0.0
     if cfg["cv_folds"] and cfg["cv_grid"]:
         t0 = time.perf_counter()
@@ -209,7 +211,10 @@ def run(dataset: str, output: str, settings: dict | None, *, fine_dataset: str |
         fine = xr.load_dataset(fine_dataset) if fine_dataset else None
     except (OSError, ValueError, KeyError) as exc:  # bad input: exit 2, one line
         return report("granflow train", exc)
-    model, metrics, history = train(ds, cfg, fine_dataset=fine)
+    try:
+        model, metrics, history = train(ds, cfg, fine_dataset=fine)
+    except InputError as exc:  # an input the dataset cannot give (check_inputs, field)
+        return report("granflow train", exc)
     extra = resolve_config(cfg)["extra_tasks"] if resolve_config(cfg)["direction"] in ("inverse", "state") else []
     metrics["tasks"] = {metrics["task"]["direction"]: {"see": "top level"}}
     for task in extra:
