@@ -472,6 +472,18 @@ def test_t_cell_about_lateral_cells_of_a_wave():
         if n == 1:
             ok = np.isfinite(ds.T_local.values)
             np.testing.assert_allclose(ds.T_cell.values[ok], ds.T_local.values[ok], rtol=1e-10, atol=0)
+    # cells with two sides: the wave runs along x, so 4 x 1 cells see it as 4 x 4 do, and
+    # 1 x 4 cells (each as long as the box along x) hold the whole wave: T_local's value
+    for sides, n_x, n_y in (((L / 4, L), 4, 1), ((L, L / 4), 1, 4)):
+        ds = profiles.coarse_grain(P, M, kernel="gaussian", width_d=1.0, n_blocks=2, lateral_cell_d=sides)
+        assert (ds.attrs["cell_nx"], ds.attrs["cell_ny"]) == (n_x, n_y)
+        assert list(ds.attrs["lateral_cell_d"]) == pytest.approx(list(sides))
+        bulk = (ds.z.values > 3) & (ds.z.values < 7)
+        assert ds.T_cell.values[bulk].mean() == pytest.approx(U ** 2 / 6 * (1 - np.sinc(1 / n_x) ** 2), rel=0.015)
+    assert got[1] == pytest.approx(U ** 2 / 6, rel=0.015)
+    for bad in ((1.0, 2.0, 3.0), (1.0, -1.0), "wide"):
+        with pytest.raises(InputError, match=r"lateral_cell_d .*pair"):
+            profiles.coarse_grain(P, M, kernel="gaussian", width_d=1.0, n_blocks=2, lateral_cell_d=bad)
     # the same grains, each moved by whole box lengths (-1 to 2): counted in its image's cell
     images = np.random.default_rng(3).integers(-1, 3, size=(len(P), 2))
     Q = P.assign(x=P["x"] + L * images[:, 0], y=P["y"] + L * images[:, 1])
@@ -587,6 +599,12 @@ def test_profiles_netcdf_roundtrip_plot_and_cli(tmp_path):
     assert a["case"] == "couette/V~1" and a["parameters_mu"] == 0.5 and list(a["derived_frozen_types"]) == [3, 4]
     assert a["mass_error"] < 1e-12 and "momentum_residual" in a
     assert (a["cell_nx"], a["cell_ny"], a["lateral_cell_d"]) == (3, 3, 1.0)
+    # two sides, x then y; three are refused in one line
+    rc = profiles.main([str(ppath), "-o", str(out), "--n-blocks", "2", "--lateral-cell-d", "1.0", "3.0"])
+    assert rc == 0
+    a = xr.open_dataset(out).attrs
+    assert (a["cell_nx"], a["cell_ny"], list(a["lateral_cell_d"])) == (3, 1, [1.0, 3.0])
+    assert profiles.main([str(ppath), "-o", str(out), "--lateral-cell-d", "1", "2", "3"]) == 2
     assert png.stat().st_size > 10_000
     # bad input speaks: contact stress without contacts
     assert profiles.main([str(ppath), "-o", str(out), "--stress", "contact"]) == 2

@@ -178,9 +178,9 @@ def test_T_local_and_T_cell_reach_the_dataset_and_a_missing_one_is_refused(tmp_p
     np.testing.assert_allclose(ds["T_cell_star"].values[:-1], 0.5 * ds["T_star"].values[:-1], rtol=1e-12)
     np.testing.assert_allclose(ds["T_cell_sem"].values[:-1], 0.5 * ds["T_sem"].values[:-1], rtol=1e-12)
     assert np.isnan(ds["T_cell"].values[-1]).all() and np.isnan(ds["T_cell_star"].values[-1]).all()
-    np.testing.assert_allclose(ds["lateral_cell_d"].values[:-1], 2.5)
     np.testing.assert_allclose(ds["cell_dx"].values[:-1], 2.5e-3 + 1e-4 * np.arange(len(profs) - 1))
-    assert np.isnan(ds["lateral_cell_d"].values[-1]) and np.isnan(ds["cell_dy"].values[-1])
+    np.testing.assert_allclose(ds["cell_dy"].values[:-1], 2.4e-3)
+    assert np.isnan(ds["cell_dx"].values[-1]) and np.isnan(ds["cell_dy"].values[-1])
     assert ds["T_cell_star"].attrs["units"] == "1" and ds["cell_dx"].attrs["units"] == "m"
     out = tmp_path / "dataset.nc"
     ds.to_netcdf(out)

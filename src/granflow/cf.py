@@ -60,7 +60,6 @@ DATASET_FIELDS = {
     "T_star": ("1", "dimensionless granular temperature rho_p T / p"),
     "T_local_star": ("1", "dimensionless granular temperature rho_p T_local / p"),
     "T_cell_star": ("1", "dimensionless granular temperature rho_p T_cell / p (cells: cell_dx, cell_dy)"),
-    "lateral_cell_d": ("1", "asked side of T_cell's lateral cells in mean diameters (NaN: no T_cell)"),
     "cell_dx": ("m", "x side of T_cell's lateral cells (NaN: no T_cell)"),
     "cell_dy": ("m", "y side of T_cell's lateral cells (NaN: no T_cell)"),
     "z_xi": ("m", "height of each xi grid point"),

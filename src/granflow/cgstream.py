@@ -205,15 +205,28 @@ def contact_stress(csrc, ch, columns, grid, kern, kp, d_mean):
     return cg.contact_sums(grid.z0, grid.dz, grid.nz, kern.kind, kp, off, zp, coff, ci, cj, force, branch)
 
 
-def lateral_cells(box, d_ref: float, cell_d: float) -> tuple[int, int, float, float]:
-    """(nx, ny, dx, dy): cells of side about cell_d * d_ref tiling the periodic plane of
-    `box` ((3, 2) bounds), n = max(1, round(L / (cell_d d_ref))) along each length L."""
-    if not (cell_d > 0 and math.isfinite(cell_d)):
-        raise InputError(f"lateral_cell_d must be a positive number of diameters, got {cell_d!r}")
+def cell_sides(cell_d) -> tuple[float, float]:
+    """(x, y) sides in diameters of `lateral_cell_d`: one number (square cells) or a pair
+    [x, y] (a non-square small box's own cells). Refuses anything else, naming the key."""
+    sides = list(cell_d) if isinstance(cell_d, (list, tuple, np.ndarray)) else [cell_d]
+    try:
+        vals = [float(v) for v in sides]
+    except (TypeError, ValueError):
+        vals = []
+    if len(vals) not in (1, 2) or not all(v > 0 and math.isfinite(v) for v in vals):
+        raise InputError("lateral_cell_d must be a positive number of diameters or a pair "
+                         f"[x, y] of them, got {cell_d!r}")
+    return (vals[0], vals[-1])
+
+
+def lateral_cells(box, d_ref: float, cell_d) -> tuple[int, int, float, float]:
+    """(nx, ny, dx, dy): cells of sides about cell_d * d_ref tiling the periodic plane of
+    `box` ((3, 2) bounds), n = max(1, round(L / (side d_ref))) along each length L;
+    cell_d: one side for both or (x, y) sides, in diameters (cell_sides)."""
     out = []
-    for a in (0, 1):
+    for a, side in enumerate(cell_sides(cell_d)):
         length = float(box[a][1] - box[a][0])
-        out.append(max(1, round(length / (cell_d * d_ref))))
+        out.append(max(1, round(length / (side * d_ref))))
     nx, ny = out
     return nx, ny, float(box[0][1] - box[0][0]) / nx, float(box[1][1] - box[1][0]) / ny
 

@@ -43,8 +43,8 @@ carry; not a default input: see granflow.train), and the same for the profiles'
 fluctuations as long as the box (the whole plane's swings), T_cell only those inside
 lateral cells of about ``coarse_grain.lateral_cell_d`` diameters, so T_cell_star is the
 one of the three that a wider box does not change (docs/scaling.md). T_cell is NaN where a
-profile has none (coarse_grain.lateral_cell_d null); ``lateral_cell_d``, ``cell_dx`` and
-``cell_dy`` (case) give its cells (NaN there). An input that is NaN over a whole case is
+profile has none (coarse_grain.lateral_cell_d null); ``cell_dx`` and ``cell_dy`` (case,
+m) give its cells (NaN there). An input that is NaN over a whole case is
 refused by granflow.train.
 
 Per-case parameters
@@ -142,7 +142,7 @@ PROFILE_VARS = (
     "p", "tau", "mu", "gamma_dot", "I", "T", "T_local", "T_cell", "d_mean",
 )
 # the lateral cells of T_cell (profiles.nc attributes; NaN along case where it has none)
-CELL_ATTRS = ("lateral_cell_d", "cell_dx", "cell_dy")  # units and long names: granflow.cf
+CELL_ATTRS = ("cell_dx", "cell_dy")  # units and long names: granflow.cf
 
 # the defaults are the config schema's (workflow/schemas/config.schema.yaml, their one owner)
 DEFAULT_CONFIG = _settings.defaults("dataset")

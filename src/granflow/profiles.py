@@ -245,7 +245,7 @@ def coarse_grain(
     stress: str = _CG["stress"],
     weighting: str = _CG["weighting"],
     n_blocks: int = _CG["n_blocks"],
-    lateral_cell_d: float | None = _CG["lateral_cell_d"],
+    lateral_cell_d: float | tuple[float, float] | None = _CG["lateral_cell_d"],
     dz_d: float | None = None,
     grid_refine: int = 1,
     cutoff: float | None = None,
@@ -261,7 +261,8 @@ def coarse_grain(
     metadata (box, gravity, rho_p; read from the file when None); contacts:
     contacts.parquet (path) or its table (required for stress='contact'); width_d: kernel
     width in mean flowing diameters; lateral_cell_d: also T_cell, about the mean velocity
-    of lateral cells of about this side (in mean flowing diameters; None: not); dz_d: grid
+    of lateral cells of about this side (in mean flowing diameters; a pair: the x and y
+    sides; None: not); dz_d: grid
     spacing in diameters (default per kernel, see granflow.cg.make_kernel); grid_refine: the default spacing divided by this
     (the resolution study: a finer grid at the same width); cutoff: gaussian cutoff in widths (default 3);
     t_start/t_end: steady window (inclusive, s); attrs: extra attributes (case params);
@@ -320,7 +321,7 @@ def coarse_grain(
     else:
         qn, qw = np.zeros(1), np.ones(1)
     sphere_exact = weighting == "volume" and kernel == "heaviside"
-    cells = None if lateral_cell_d is None else cgstream.lateral_cells(box, d_ref, float(lateral_cell_d))
+    cells = None if lateral_cell_d is None else cgstream.lateral_cells(box, d_ref, lateral_cell_d)
 
     # the sums, chunk by chunk: (n_snap, nz, 18) linear fields, m_tot per snapshot; the
     # per-particle quantities are formed in the kernel (cg.particle_field_sums), whose
@@ -400,7 +401,8 @@ def coarse_grain(
                      "the window [z-window/2, z+window/2]; d_mean mass-weighted"),
     )
     if cells is not None:
-        at.update(lateral_cell_d=float(lateral_cell_d), cell_nx=int(cells[0]), cell_ny=int(cells[1]),
+        sides = cgstream.cell_sides(lateral_cell_d)
+        at.update(lateral_cell_d=sides[0] if sides[0] == sides[1] else list(sides), cell_nx=int(cells[0]), cell_ny=int(cells[1]),
                   cell_dx=cells[2], cell_dy=cells[3])
     ds.attrs = at
     return ds
@@ -442,6 +444,14 @@ def write_profiles(ds, path: str | Path) -> None:
 MOMENTUM_RESIDUAL_WARN = 0.05
 
 
+def _one_or_pair(values):
+    """--lateral-cell-d's values: None, one side, or the (x, y) pair (cgstream.cell_sides
+    refuses any other count)."""
+    if values is None or isinstance(values, (int, float)):
+        return values
+    return values[0] if len(values) == 1 else tuple(values)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="granflow coarse-grain", description="particles.parquet -> profiles.nc")
     ap.add_argument("particles", help="particles.parquet")
@@ -457,9 +467,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--stress", default=_CG["stress"], choices=["virial", "contact"])
     ap.add_argument("--weighting", default=_CG["weighting"], choices=["point", "volume"])
     ap.add_argument("--n-blocks", type=int, default=_CG["n_blocks"])
-    ap.add_argument("--lateral-cell-d", type=float, default=_CG["lateral_cell_d"],
-                    help="also T_cell: the temperature about the mean velocity of lateral cells of about "
-                         "this side, in mean diameters (default: not computed)")
+    ap.add_argument("--lateral-cell-d", type=float, nargs="+", default=_CG["lateral_cell_d"],
+                    metavar="D", help="also T_cell: the temperature about the mean velocity of lateral cells "
+                    "of about this side, in mean diameters; two values: the x and y sides (default: not computed)")
     ap.add_argument("--t-start", type=float, default=None, help="start of the steady window (s)")
     ap.add_argument("--t-end", type=float, default=None, help="end of the steady window (s)")
     ap.add_argument("--plot", help="profiles.png to draw")
@@ -495,7 +505,7 @@ def main(argv: list[str] | None = None) -> int:
             attrs["lammps_version"] = str(meta["lammps_version"])
         ds = coarse_grain(particles, meta, contacts, kernel=args.kernel, width_d=args.width_d, stress=args.stress,
                           weighting=args.weighting, n_blocks=args.n_blocks,
-                          lateral_cell_d=args.lateral_cell_d, dz_d=args.dz_d,
+                          lateral_cell_d=_one_or_pair(args.lateral_cell_d), dz_d=args.dz_d,
                           grid_refine=args.grid_refine, t_start=args.t_start,
                           t_end=args.t_end, attrs=attrs)
     except OSError as exc:

@@ -183,7 +183,7 @@ $defs:
       stress: {enum: [virial, contact], default: virial}
       weighting: {enum: [point, volume], default: point}
       n_blocks: {type: integer, minimum: 2, default: 5}
-      lateral_cell_d: {type: [number, "null"], exclusiveMinimum: 0, default: null, description: "also T_cell in profiles.nc: the temperature about the mean velocity of lateral cells of about this side, in mean diameters (granflow.profiles); null: not computed"}
+      lateral_cell_d: {type: [number, array, "null"], exclusiveMinimum: 0, items: {type: number, exclusiveMinimum: 0}, minItems: 2, maxItems: 2, default: null, description: "also T_cell in profiles.nc: the temperature about the mean velocity of lateral cells of about this side, in mean diameters, or [x, y] sides (a non-square small box's own cells) (granflow.profiles); null: not computed"}
   parameters:
     type: object
     additionalProperties: false

@@ -8,8 +8,9 @@ argv = [snakemake.input.particles, "-o", snakemake.output.profiles,
         "--width-d", str(cg["width_d"]), "--stress", cg["stress"],
         "--weighting", cg["weighting"], "--n-blocks", str(cg["n_blocks"]),
         "--plot", snakemake.output.plot]
-if cg.get("lateral_cell_d") is not None:
-    argv += ["--lateral-cell-d", str(cg["lateral_cell_d"])]
+side = cg.get("lateral_cell_d")
+if side is not None:  # one side, or the x and y sides
+    argv += ["--lateral-cell-d", *map(str, side if isinstance(side, (list, tuple)) else [side])]
 refine = int(snakemake.params.grid_refine)
 if refine != 1:  # the resolution study: same kernel width, a grid `refine` times finer
     argv += ["--grid-refine", str(refine)]
