@@ -402,8 +402,8 @@ def coarse_grain(
     )
     if cells is not None:
         sides = cgstream.cell_sides(lateral_cell_d)
-        at.update(lateral_cell_d=sides[0] if sides[0] == sides[1] else list(sides), cell_nx=int(cells[0]), cell_ny=int(cells[1]),
-                  cell_dx=cells[2], cell_dy=cells[3])
+        at.update(lateral_cell_d=sides[0] if sides[0] == sides[1] else list(sides),  # as asked
+                  cell_nx=int(cells[0]), cell_ny=int(cells[1]), cell_dx=cells[2], cell_dy=cells[3])
     ds.attrs = at
     return ds
 
