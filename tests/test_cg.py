@@ -949,3 +949,29 @@ def test_streamed_contact_naming_a_particle_not_in_the_snapshot_is_refused(real_
                                          "particles.parquet"):
         profiles.coarse_grain(real_run / "p_small_groups.parquet", None, tmp_path / "c.parquet", stress="contact",
                               chunk_rows=300)
+
+
+def test_streamed_contact_whose_dz_disagrees_with_the_heights_is_refused(real_run, tmp_path):
+    """A contact whose branch dz is not z_i - z_j (here off by 1 % of a diameter, ten times
+    the tolerance): InputError naming its step and pair, whichever chunk it falls in."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from granflow.errors import InputError
+
+    tab = pq.read_table(real_run / "c.parquet")
+    steps, dz = tab.column("step").to_numpy(), tab.column("dz").to_numpy().copy()
+    d = float(pq.read_table(real_run / "p.parquet", columns=["diameter"]).column(0).to_numpy().mean())
+    q = int(np.flatnonzero(steps == np.unique(steps)[4])[5])  # a contact of the 5th snapshot
+    dz[q] += 0.01 * d
+    bad = tab.set_column(tab.schema.get_field_index("dz"), "dz", pa.array(dz))
+    pq.write_table(bad, tmp_path / "c.parquet", row_group_size=40)
+    i, j = int(tab.column("i")[q].as_py()), int(tab.column("j")[q].as_py())
+    for chunk_rows in (300, 10**6):
+        with pytest.raises(InputError, match=rf"contacts: step {int(steps[q])} pair i={i} j={j}: dz="):
+            profiles.coarse_grain(real_run / "p_small_groups.parquet", None, tmp_path / "c.parquet",
+                                  stress="contact", chunk_rows=chunk_rows)
+    # the file as written (dz = z_i - z_j to round-off) passes the same check
+    pq.write_table(tab, tmp_path / "c.parquet", row_group_size=40)
+    profiles.coarse_grain(real_run / "p_small_groups.parquet", None, tmp_path / "c.parquet", stress="contact",
+                          chunk_rows=300)

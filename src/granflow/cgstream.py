@@ -171,11 +171,26 @@ def _contact_rows(p_off, ids, c_off, cid, K):
     return out
 
 
-def contact_stress(csrc, ch, columns, grid, kern, kp, d_mean):
+@njit(cache=True, nogil=True)
+def _pair_vectors(fx, fy, fz, bx, by, bz, zp, ci, cj, force, branch):
+    """force, branch (n, 3) from the contact columns, in one pass; returns (q, m) of the
+    largest |z_i - z_j - dz| (q = -1 without contacts): the dz check without temporaries."""
+    worst, q_worst = -1.0, -1
+    for q in range(fx.shape[0]):
+        force[q, 0], force[q, 1], force[q, 2] = fx[q], fy[q], fz[q]
+        branch[q, 0], branch[q, 1], branch[q, 2] = bx[q], by[q], bz[q]
+        m = abs(zp[ci[q]] - zp[cj[q]] - bz[q])
+        if m > worst:
+            worst, q_worst = m, q
+    return q_worst, worst
+
+
+def contact_stress(csrc, ch, columns, grid, kern, kp, d_mean, scratch: dict | None = None):
     """Raw contact-stress sums (n_snap, nz, 6) for the snapshots of chunk `ch` (sorted by step, id).
 
     csrc: a snapshots.ContactSource; columns: the contact columns to read (step, i, j,
-    fx, fy, fz, dx, dy, dz); d_mean: mean diameter (the tolerance of the dz check)."""
+    fx, fy, fz, dx, dy, dz); d_mean: mean diameter (the tolerance of the dz check);
+    scratch: a dict kept across a coarse-graining's chunks (the pair vectors' buffers)."""
     c = csrc.for_steps(ch.steps, columns)
     ids, off = ch.cols["id"], ch.offsets
     cs = c["step"]
@@ -190,15 +205,16 @@ def contact_stress(csrc, ch, columns, grid, kern, kp, d_mean):
             raise InputError(f"contacts: particle {end}={int(c[end][q])} at step {int(c['step'][q])} is not in "
                              "particles.parquet (dump contacts and particles at the same steps)")
         rows[end] = r
-    force = np.column_stack([c["fx"], c["fy"], c["fz"]]).astype(float, copy=False)
-    branch = np.column_stack([c["dx"], c["dy"], c["dz"]]).astype(float, copy=False)
+    n = len(cs)
+    force = cg.scratch_buffer(scratch, "contact_force", (n, 3))
+    branch = cg.scratch_buffer(scratch, "contact_branch", (n, 3))
     ci, cj = rows["i"], rows["j"]
     zp = np.ascontiguousarray(ch.cols["z"], dtype=float)
+    f8 = lambda a: np.asarray(a, dtype=np.float64)  # noqa: E731
     # r_z comes from the heights; a contact whose dz disagrees is a data error, not round-off
-    mismatch = np.abs(zp[ci] - zp[cj] - branch[:, 2])
-    tol = 1e-3 * d_mean
-    if mismatch.size and mismatch.max() > tol:
-        q = int(mismatch.argmax())
+    q, worst = _pair_vectors(f8(c["fx"]), f8(c["fy"]), f8(c["fz"]), f8(c["dx"]), f8(c["dy"]), f8(c["dz"]),
+                             zp, ci, cj, force, branch)
+    if q >= 0 and worst > 1e-3 * d_mean:
         raise InputError(f"contacts: step {int(cs[q])} pair i={int(c['i'][q])} j={int(c['j'][q])}: dz="
                          f"{branch[q, 2]:.6g} m but z_i - z_j = {zp[ci[q]] - zp[cj[q]]:.6g} m; dz must be r_i - r_j "
                          "(z is not periodic)")

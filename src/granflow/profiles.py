@@ -346,7 +346,8 @@ def coarse_grain(
         nf = part.shape[2]
         sums[s0:s0 + n, :, :nf] = part
         if stress == "contact":
-            sums[s0:s0 + n, :, nf:] = cgstream.contact_stress(csrc, ch, CONTACT_COLUMNS, grid, kern, kp, scan["d_all"])
+            sums[s0:s0 + n, :, nf:] = cgstream.contact_stress(csrc, ch, CONTACT_COLUMNS, grid, kern, kp,
+                                                              scan["d_all"], scratch)
         m_tot[s0:s0 + n] = cgstream.mass_per_snapshot(ch.offsets, col["mass"], frozen)  # flowing mass
         if cells is not None:
             cell_jj[s0:s0 + n] = cgstream.cell_momentum(ch, box, cells[:2], grid, kern, kp, qn, qw, sphere_exact)

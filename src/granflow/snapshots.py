@@ -77,6 +77,24 @@ def _concat(parts: list[dict]) -> dict:
     return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
 
 
+def _concat_into(parts: list[dict], bufs: dict) -> dict:
+    """`_concat` into the arrays of `bufs` (name -> 1-d array, grown as needed and kept
+    there): the result is views, valid until the next call with the same `bufs`. A chunk's
+    join then writes into memory that earlier chunks already touched (a fresh array of
+    hundreds of MB costs more in page faults than the copy itself)."""
+    if len(parts) == 1:
+        return parts[0]
+    n = sum(len(next(iter(p.values()))) for p in parts)
+    out = {}
+    for k in parts[0]:
+        dtype = np.result_type(*[p[k].dtype for p in parts])
+        buf = bufs.get(k)
+        if buf is None or buf.shape[0] < n or buf.dtype != dtype:
+            buf = bufs[k] = np.empty(max(n, int(1.25 * n)), dtype)
+        out[k] = np.concatenate([p[k] for p in parts], out=buf[:n])
+    return out
+
+
 def _take(cols: dict, sl) -> dict:
     return {k: v[sl] for k, v in cols.items()}
 
@@ -311,6 +329,7 @@ class ContactSource:
                     s = self._pf.read_row_group(g, columns=["step"]).column(0).to_numpy()
                     self._ranges.append((s.min(), s.max()) if s.size else (1, 0))
             self._cache: dict[int, dict] = {}
+            self._join: dict[str, np.ndarray] = {}  # the join's buffers, reused chunk to chunk
         else:
             self.what = "contacts"
             self.columns = list(data.columns)
@@ -321,7 +340,8 @@ class ContactSource:
             self._sorted_steps = data["step"].to_numpy()[order]
 
     def for_steps(self, steps: np.ndarray, columns: list[str]) -> dict:
-        """Contacts at `steps` (sorted), as name -> array, sorted by step (stable)."""
+        """Contacts at `steps` (sorted), as name -> array, sorted by step (stable). The arrays
+        may be views of buffers that the next call reuses: use them before asking again."""
         cols = list(dict.fromkeys(["step", *columns]))
         lo, hi = int(steps[0]), int(steps[-1])
         if self._pf is not None:
@@ -340,7 +360,7 @@ class ContactSource:
             # only the rows of [lo, hi] of each group in step order (views), then joined
             parts = [_take(p, slice(*np.searchsorted(p["step"], [lo, hi + 1])))
                      if p["step"].size and np.all(p["step"][1:] >= p["step"][:-1]) else p for p in parts]
-            c = _concat(parts)
+            c = _concat_into(parts, self._join)
         else:
             a, b = np.searchsorted(self._sorted_steps, [lo, hi + 1])
             idx = self._order[a:b]

@@ -66,8 +66,9 @@ Modules: `granflow.cg.kernels` (the kernel registry, its numba functions, `Kerne
 from .kernels import KERNELS, REGISTRY, SMALL_RZ, Kernel, KernelSpec, kernel_cdf, kernel_cdf2, kernel_dpdf, make_kernel
 from .lattice import TABLE_DEGREE, lattice_table
 from .sums import (N_PARTICLE_FIELDS, N_QUAD_VOLUME, STRESS_COMPONENTS, _COMP_AB, Grid, cell_momentum_sums,
-                   contact_sums, make_grid, particle_field_sums, particle_fields, particle_sums, volume_quadrature)
+                   contact_sums, make_grid, particle_field_sums, particle_fields, particle_sums, scratch_buffer,
+                   volume_quadrature)
 
 __all__ = ["KERNELS", "REGISTRY", "KernelSpec", "N_QUAD_VOLUME", "N_PARTICLE_FIELDS", "STRESS_COMPONENTS", "SMALL_RZ",
            "TABLE_DEGREE", "Grid", "Kernel", "make_kernel", "make_grid", "volume_quadrature", "particle_sums",
-           "particle_field_sums", "cell_momentum_sums", "contact_sums", "particle_fields", "lattice_table", "kernel_cdf", "kernel_cdf2", "kernel_dpdf", "_COMP_AB"]
+           "particle_field_sums", "cell_momentum_sums", "contact_sums", "scratch_buffer", "particle_fields", "lattice_table", "kernel_cdf", "kernel_cdf2", "kernel_dpdf", "_COMP_AB"]

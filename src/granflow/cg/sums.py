@@ -484,8 +484,9 @@ def cell_momentum_sums(z0, dz, nz, kind, kp, offsets, x, y, zp, mass, frozen, di
                       bool(sphere_exact), tab, j0, out)
 
 
-def _buffer(scratch: dict | None, name: str, shape: tuple) -> np.ndarray:
-    """An uninitialised float64 array of `shape`: scratch[name]'s memory when it is large enough."""
+def scratch_buffer(scratch: dict | None, name: str, shape: tuple) -> np.ndarray:
+    """An uninitialised float64 array of `shape`: scratch[name]'s memory when it is large
+    enough (a dict kept across a coarse-graining's chunks; None: a new array)."""
     size = math.prod(shape)
     if scratch is None:
         return np.empty(shape)
@@ -498,8 +499,8 @@ def _buffer(scratch: dict | None, name: str, shape: tuple) -> np.ndarray:
 def _sums(z0, dz, nz, kind, kp, offsets, zp, radius, rscale, vals, nf, cols, qnodes, qweights, sphere_exact, scratch):
     tab, j0 = (np.zeros((2, 1, 0)), 0) if sphere_exact else lattice_table(kind, kp, dz, "weight")
     nsnap, nz = len(offsets) - 1, int(nz)
-    out = _buffer(scratch, "out", (nsnap, nz, int(nf)))
-    work = _buffer(scratch, "moments", (nsnap, 2, tab.shape[1], nz if tab.shape[2] > 0 else 0, int(nf)))
+    out = scratch_buffer(scratch, "out", (nsnap, nz, int(nf)))
+    work = scratch_buffer(scratch, "moments", (nsnap, 2, tab.shape[1], nz if tab.shape[2] > 0 else 0, int(nf)))
     return _particle_sums(float(z0), float(dz), nz, int(kind), kp, np.asarray(offsets, np.int64),
                           np.ascontiguousarray(zp, dtype=np.float64), np.ascontiguousarray(radius, dtype=np.float64),
                           float(rscale), vals, int(nf), cols, np.asarray(qnodes, np.float64),
