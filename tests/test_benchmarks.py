@@ -1,0 +1,68 @@
+"""The benchmarks still run on today's templates and dumps (both had rotted: session 18).
+
+benchmarks/ are run by hand and print figures; nothing else runs them, so a template or
+dump change can break one silently. Each test runs a benchmark's real path on the
+smallest input it takes and checks what the input fixes: bench_scale's rewritten LAMMPS
+input runs exactly the steps and frames it asks for; bench_stream's text dump of a
+workflow frame (no omega columns) parses back to the frame's values.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import subprocess
+import sys
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from conftest import ROOT
+
+pytestmark = pytest.mark.workflow
+BENCH = ROOT / "benchmarks"
+
+
+def test_bench_scale_runs_the_steps_and_frames_it_asks_for(tmp_path, lmp_available):
+    out = tmp_path / "scale.json"
+    settle, sample, frames = 20, 40, 2
+    proc = subprocess.run([sys.executable, str(BENCH / "bench_scale.py"), "--sizes", "1e3", "--repeats", "1",
+                           "--settle", str(settle), "--sample", str(sample), "--frames", str(frames),
+                           "--dry-run-cases", "0", "--json", str(out), "--workdir", str(tmp_path / "work")],
+                          capture_output=True, text=True, timeout=300,
+                          env=dict(os.environ, PYTHONPATH=str(ROOT / "src")))
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    (rec,) = json.loads(out.read_text())["sizes"]
+    assert 800 <= rec["n"] <= 1250
+    assert rec["steps"] == 2 * settle + sample
+    assert rec["frames"] == frames + 1 and rec["rows"] == rec["n"] * (frames + 1)
+    log = (tmp_path / "work" / "n1e+03" / "log.lammps").read_text()
+    loops = [int(s) for s in re.findall(r"^Loop time of \S+ on \d+ procs for (\d+) steps", log, re.M)]
+    assert loops == [0, settle, settle, sample]
+
+
+def test_bench_stream_text_dump_of_a_workflow_frame_parses_back(smoke_run, tmp_path):
+    """The workflow's particles.parquet has NaN omega (its dump writes none): the text dump
+    bench_stream makes of it leaves those columns out, and parse reads back the frame."""
+    sys.path.insert(0, str(BENCH))
+    try:
+        import bench_stream
+    finally:
+        sys.path.remove(str(BENCH))
+    from granflow.parse import parse_particles
+
+    frame = next((smoke_run / "results" / "runs").glob("couette/*/particles.parquet"))
+    assert np.isnan(pq.read_table(frame, columns=["omegax"]).column(0).to_numpy()).all()
+    cols, meta = bench_stream.tiled_frame(frame, 1)
+    dump, parsed = tmp_path / "p.dump", tmp_path / "p.parquet"
+    bench_stream.write_dump(dump, cols, meta, 2)
+    parse_particles(dump, parsed, metadata={"gravity": [0, 0, 0], "rho_p": 2500.0})
+    got = pq.read_table(parsed).to_pandas()
+    assert got.step.nunique() == 2 and len(got) == 2 * len(cols["id"])
+    first = got[got.step == got.step.min()].sort_values("id")
+    for c in ("x", "z", "vx", "diameter", "mass", "sxz"):
+        np.testing.assert_allclose(first[c].to_numpy(), cols[c], rtol=1e-8, atol=0, err_msg=c)
+    assert np.isnan(first["omegax"].to_numpy()).all()
+    np.testing.assert_array_equal(first["frozen"].to_numpy(), cols["frozen"].astype(bool))
