@@ -48,7 +48,10 @@ studies:
     vary: {size_ratio: [1.25, 1.5, 2.0], fraction_large: [0.25, 0.5, 0.75]}
     seeds: [1, 2, 3]
 
-coarse_grain: {kernel: gaussian, width_d: 1.0, stress: virial, weighting: point, n_blocks: 5}
+# lateral_cell_d 4: T_cell about cells of about 4 d (2 x 2 cells in the 10 x 8 d boxes, each
+# cell-slab ~20 grains), the fluctuations without the whole plane's swings (session 18)
+coarse_grain: {kernel: gaussian, width_d: 1.0, stress: virial, weighting: point, n_blocks: 5,
+               lateral_cell_d: 4.0}
 
 dataset:
   n_xi: 32
