@@ -54,7 +54,9 @@ import pandas as pd  # noqa: E402
 
 import cg_numpy_twin as twin  # noqa: E402
 from cg_pairwise_reference import contact_sums_pairwise  # noqa: E402
-from granflow import cg, cgstream, profiles  # noqa: E402
+from granflow import cg
+from granflow.cg import stream as cgstream
+from granflow.cg import profiles  # noqa: E402
 from profiles_inmemory_twin import coarse_grain_in_memory  # noqa: E402
 
 
@@ -72,7 +74,7 @@ def write_parquet(P, C, meta, folder, options):
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from granflow.parquetout import ROWS_PER_GROUP
+    from granflow.io.parquet import ROWS_PER_GROUP
 
     Path(folder).mkdir(parents=True, exist_ok=True)
     paths = []
@@ -278,7 +280,8 @@ def stages(ppath, cpath, stress, nc, nps):
     """Where one end-to-end run of the current code spends its time (wall; the reader thread overlaps)."""
     import pyarrow.parquet as pq
 
-    from granflow import cgstream, snapshots
+    from granflow.cg import stream as cgstream
+    from granflow.io import snapshots
 
     spent = {}
     in_scan = [False]
@@ -436,7 +439,7 @@ def main():
     ap.add_argument("--fresh", action="store_true",
                     help="also end to end in fresh processes, now and --baseline interleaved (3 x 3 runs each)")
     args = ap.parse_args()
-    from granflow.parquetout import WRITER_OPTIONS
+    from granflow.io.parquet import WRITER_OPTIONS
 
     before, before_options = baseline_granflow(args.baseline) if args.baseline else (None, None)
     print(f"end to end before = src/granflow at git {args.baseline}" if before is not None

@@ -51,7 +51,9 @@ sys.path.insert(0, str(ROOT / "src"))
 
 import jinja2  # noqa: E402
 
-from granflow import lammps, render, sweep  # noqa: E402
+from granflow.lammps import runner as lammps
+from granflow.lammps import render
+from granflow.config import sweep  # noqa: E402
 
 SHORT = {"kappa": 2000, "steps_per_collision": 10, "lx_d": 10, "ly_d": 8, "h_d": 12, "n_snapshots": 100,
          "t_prepare": 0.02, "t_steady": 0.02, "t_sample": 0.1}

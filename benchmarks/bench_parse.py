@@ -28,7 +28,7 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.csv as pacsv
 
-from granflow.parse import parse_particles
+from granflow.io.parse import parse_particles
 
 OUT = Path(__file__).resolve().parent / "out"
 TARGET_MB = 110

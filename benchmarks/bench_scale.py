@@ -55,9 +55,10 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "2")
 import numpy as np  # noqa: E402
 import yaml  # noqa: E402
 
-from granflow import parse, profiles  # noqa: E402
-from granflow.render import render  # noqa: E402
-from granflow.sweep import expand, geometry, COMMON_DEFAULTS, FLOW_DEFAULTS  # noqa: E402
+from granflow.io import parse
+from granflow.cg import profiles  # noqa: E402
+from granflow.lammps.render import render  # noqa: E402
+from granflow.config.sweep import expand, geometry, COMMON_DEFAULTS, FLOW_DEFAULTS  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 BASE = {"lx_d": 10.0, "ly_d": 8.0, "h_d": 12.0}

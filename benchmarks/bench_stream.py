@@ -90,7 +90,7 @@ def write_parquet(path, cols, meta, nsnap, dt=1e-6):
                        metadata={"granflow": json.dumps(meta)})
     n = len(cols["id"])
     per_group = max(1, (1 << 17) // n)
-    from granflow.parquetout import WRITER_OPTIONS
+    from granflow.io.parquet import WRITER_OPTIONS
 
     with pq.ParquetWriter(path, schema, **{**WRITER_OPTIONS, "store_schema": True}) as w:
         batch = []
@@ -135,7 +135,7 @@ def write_dump(path, cols, meta, nsnap, dt=1e-6):
 def child(args):
     """One measurement in this (fresh) process: prints a JSON line."""
     sys.path.insert(0, str(ROOT / "tests"))
-    from granflow import profiles
+    from granflow.cg import profiles
 
     out = {}
     if args.what in ("cg", "twin"):
@@ -153,7 +153,7 @@ def child(args):
         profiles.write_profiles(ds, Path(args.child).with_suffix(f".{args.what}.nc"))
         out["rows"] = int(ds.attrs["n_snapshots"]) * args.n
     else:
-        from granflow import parse
+        from granflow.io import parse
 
         rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
         t, c = time.perf_counter(), time.process_time()

@@ -199,7 +199,7 @@ def settling(runs: Path, bin_s: float = 0.5) -> list[str]:
 def _frames(path: Path, columns: list[str], steps: np.ndarray | None = None):
     """(step, {column: array}) for each whole frame of particles.parquet (only `steps`, if
     given), streamed: a frame that straddles two row groups comes out whole."""
-    from granflow import snapshots
+    from granflow.io import snapshots
 
     for ch in snapshots.ParticleSource(path).chunks(columns, steps=steps, by_id=False):
         for k, step in enumerate(ch.steps):
@@ -217,7 +217,7 @@ def order(runs: Path, frames: int = 5) -> list[str]:
 
     import pyarrow.parquet as pq
 
-    from granflow import structure
+    from granflow.analysis import structure
 
     lines = []
     for path in sorted(runs.glob("*/*/particles.parquet")):
@@ -270,7 +270,8 @@ def lateral_runs(runs: Path, groups: dict[str, list[xr.Dataset]], d: float, divi
     cells nx, ny (within SCALE_TOL), and always its whole plane (1, 1). The bulk: slabs of
     `slab_d` d between 3 d above the lowest and 3 d below the highest flowing centre of the
     window's first frame; the frames: the profiles' window."""
-    from granflow import agitation, snapshots
+    from granflow.analysis import agitation
+    from granflow.io import snapshots
 
     found = []
     for name, runs_of in groups.items():

@@ -34,8 +34,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import closure_study as cs  # noqa: E402
 
-from granflow import train as gt  # noqa: E402
-from granflow.closure_hybrid import HYBRID_TASKS  # noqa: E402
+from granflow.closure import train as gt  # noqa: E402
+from granflow.closure.hybrid import HYBRID_TASKS  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 HYBRID_BEGIN, HYBRID_END = "<!-- hybrid: benchmarks/closure_hybrid.py -->", "<!-- /hybrid -->"

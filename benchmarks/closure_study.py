@@ -29,9 +29,9 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
-from granflow import dataset as gd
-from granflow.caserecord import Case
-from granflow import train as gt
+from granflow.dataset import build as gd
+from granflow.config.case import Case
+from granflow.closure import train as gt
 
 ROOT = Path(__file__).resolve().parents[1]
 

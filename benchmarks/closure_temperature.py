@@ -42,8 +42,8 @@ def one(dataset: str, train_cfg: dict, task: str, variant: str) -> dict:
     """Train one (task, variant) in this process; the figures of its metrics."""
     import xarray as xr
 
-    from granflow import train as gt
-    from granflow.closure_config import TASKS
+    from granflow.closure import train as gt
+    from granflow.closure.config import TASKS
 
     ds = xr.load_dataset(dataset)
     inputs = list(TASKS[task][0]) + ([VARIANTS[variant]] if VARIANTS[variant] else [])

@@ -40,8 +40,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from granflow import rheology, settings, stationarity as st, sweep
-from granflow.caserecord import Case
+from granflow import rheology
+from granflow.config import schema as settings
+from granflow.analysis import stationarity as st
+from granflow.config import sweep
+from granflow.config.case import Case
 
 
 def ou_series(rng: np.random.Generator, n: int, dt: float, T: float, white: float) -> np.ndarray:

@@ -43,10 +43,10 @@ import numpy as np
 import xarray as xr
 import yaml
 
-from granflow.ensemble import point_of, pool, seed_of
+from granflow.dataset.ensemble import point_of, pool, seed_of
 from granflow.errors import GranflowError, InputError
-from granflow.stationarity import drift_resolution, tau_floor
-from granflow.sweep import PLATE_FLOWS
+from granflow.analysis.stationarity import drift_resolution, tau_floor
+from granflow.config.sweep import PLATE_FLOWS
 
 I_FLOOR = 1e-6
 FLOOR_VARS = ("vx", "phi", "log10_I")
@@ -134,7 +134,7 @@ def read_cases(results: Path, config: str | None) -> list[dict]:
     """One record per case: name, study, flow, point, seed, varied, run (bool), steady."""
     expected = {}
     if config:
-        from granflow import sweep
+        from granflow.config import sweep
         for c in sweep.expand(sweep.resolve(config)):
             expected[c.name] = {"case": c.name, "study": c.study, "flow": c.flow,
                                 "varied": dict(c.varied), "h_d": c.parameters.get("h_d"),

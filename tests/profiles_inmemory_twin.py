@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 
 from granflow import cg
-from granflow.profiles import (CONTACT_COLUMNS, LINEAR, PARTICLE_COLUMNS, VARIABLES, VIRIAL_COLUMNS,
+from granflow.cg.profiles import (CONTACT_COLUMNS, LINEAR, PARTICLE_COLUMNS, VARIABLES, VIRIAL_COLUMNS,
                                _check_columns, _flatten, _momentum_residual, add_snapshot_agitation, derive)
 
 

@@ -4,7 +4,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from granflow.agitation import LateralAgitation
+from granflow.analysis.agitation import LateralAgitation
 
 L = (4.0, 2.0)
 ORIGIN = (-1.0, 0.5)
@@ -127,7 +127,7 @@ def test_bad_cells_and_edges_are_refused():
 
 def test_correlation_sums_match_a_pair_loop():
     """Independent computation: every pair's m_i m_j dv_i . dv_j by its grid-cell lag."""
-    from granflow.agitation import LateralCorrelation
+    from granflow.analysis.agitation import LateralCorrelation
 
     rng = np.random.default_rng(11)
     x, y, z, m = _grains(rng, 300)
@@ -160,7 +160,7 @@ def test_correlation_sums_match_a_pair_loop():
 def test_correlation_of_a_wave_and_of_noise():
     """vx = cos(2 pi x / lx) in a strip one cell wide: C(r) = cos(2 pi r / lx) times the
     cells' blur sinc^2(pi h / lx); independent grains: C(r > 0) = 0 within their noise."""
-    from granflow.agitation import LateralCorrelation
+    from granflow.analysis.agitation import LateralCorrelation
 
     rng = np.random.default_rng(13)
     n, lx, h = 40000, 20.0, 0.5

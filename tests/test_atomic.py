@@ -20,7 +20,7 @@ def _mode(path) -> int:
 
 def test_outputs_have_the_umasks_mode(tmp_path):
     from granflow.atomic import atomic_path, write_text
-    from granflow.parquetout import AtomicParquet
+    from granflow.io.parquet import AtomicParquet
 
     umask = os.umask(0)
     os.umask(umask)

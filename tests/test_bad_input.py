@@ -24,7 +24,9 @@ import xarray as xr
 import yaml
 
 from conftest import ROOT
-from granflow import cli, settings, sweep
+from granflow import cli
+from granflow.config import schema as settings
+from granflow.config import sweep
 from test_parse import LMP_INPUT, N_FRAMES, frame_starts
 
 PY = str(ROOT / ".venv" / "bin" / "python")
@@ -219,7 +221,9 @@ def test_granflow_cases_resolves_like_snakemake(tmp_path):
 
 
 def test_every_default_has_one_owner():
-    from granflow import dataset, profiles, train
+    from granflow.dataset import build as dataset
+    from granflow.cg import profiles
+    from granflow.closure import train
 
     assert train.DEFAULT_CONFIG == settings.defaults("train")
     assert dataset.DEFAULT_CONFIG == settings.defaults("dataset")

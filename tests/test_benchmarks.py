@@ -51,7 +51,7 @@ def test_bench_stream_text_dump_of_a_workflow_frame_parses_back(smoke_run, tmp_p
         import bench_stream
     finally:
         sys.path.remove(str(BENCH))
-    from granflow.parse import parse_particles
+    from granflow.io.parse import parse_particles
 
     frame = next((smoke_run / "results" / "runs").glob("couette/*/particles.parquet"))
     assert np.isnan(pq.read_table(frame, columns=["omegax"]).column(0).to_numpy()).all()

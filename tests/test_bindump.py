@@ -20,9 +20,11 @@ import pyarrow.parquet as pq
 import pytest
 import yaml
 
-from granflow import bindump, cli, lammps
-from granflow.render import render
-from granflow.sweep import expand, write_case_yaml
+from granflow import cli
+from granflow.io import bindump
+from granflow.lammps import runner as lammps
+from granflow.lammps.render import render
+from granflow.config.sweep import expand, write_case_yaml
 from conftest import tiny_config
 
 pytestmark = pytest.mark.lammps

@@ -13,8 +13,10 @@ import pytest
 import yaml
 
 from conftest import tiny_config
-from granflow import cli, lammps, sweep
-from granflow.caserecord import REQUIRED, Case
+from granflow import cli
+from granflow.lammps import runner as lammps
+from granflow.config import sweep
+from granflow.config.case import REQUIRED, Case
 from granflow.errors import InputError
 
 

@@ -11,7 +11,8 @@ import pytest
 
 import cg_numpy_twin as twin
 from cg_pairwise_reference import contact_sums_pairwise
-from granflow import cg, profiles
+from granflow import cg
+from granflow.cg import profiles
 from granflow.errors import InputError
 
 KERNELS = ["gaussian", "lucy", "heaviside"]
@@ -724,7 +725,7 @@ def real_run(tmp_path_factory):
 
     import pyarrow.parquet as pq
 
-    from granflow.parse import parse_contacts, parse_particles
+    from granflow.io.parse import parse_contacts, parse_particles
     from test_parse import LMP_INPUT
 
     if shutil.which("lmp") is None:
@@ -805,7 +806,7 @@ def test_t_cell_streams_frame_by_frame_on_a_real_run(real_run, weighting):
 
 def test_streaming_reads_sorted_dumps_without_sorting(real_run, monkeypatch):
     """A `sort id` dump goes through the stream as it is: no fallback, no per-chunk sort."""
-    from granflow import snapshots
+    from granflow.io import snapshots
 
     def no_sort(self):
         raise AssertionError("sorted particles.parquet was re-sorted")
@@ -826,7 +827,7 @@ def test_chunks_are_whole_frames_and_copy_only_the_carried_frame(tmp_path, group
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from granflow import snapshots
+    from granflow.io import snapshots
 
     nframe, per = 40, 10
     step = np.repeat(np.arange(nframe) * 5, per)
@@ -855,7 +856,7 @@ def test_chunks_sort_ids_within_a_frame_and_refuse_a_twin(tmp_path):
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from granflow import snapshots
+    from granflow.io import snapshots
     from granflow.errors import InputError
 
     nframe, per = 6, 10
@@ -881,7 +882,8 @@ def test_netcdf_write_gives_the_file_that_to_netcdf_gives(real_run, tmp_path):
     and `coordinates` included), storage and data."""
     import netCDF4
 
-    from granflow import cf, netcdf
+    from granflow.io import cf
+    from granflow.io import netcdf
 
     ds = profiles.coarse_grain(real_run / "p.parquet", attrs={"parameters": {"V": 0.1, "L": [6, 5]}, "seed": 3},
                                lateral_cell_d=2.0)
@@ -907,7 +909,7 @@ def test_read_ahead_produces_the_next_chunk_while_the_caller_holds_this_one():
     before it is asked for, and a producer's error raised at the item where it occurred."""
     import threading
 
-    from granflow.snapshots import read_ahead
+    from granflow.io.snapshots import read_ahead
 
     assert list(read_ahead(iter(range(7)))) == list(range(7))
     started = [threading.Event() for _ in range(3)]

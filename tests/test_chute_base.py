@@ -6,8 +6,9 @@ import math
 import numpy as np
 import pytest
 
-from granflow import basepack, simulate
-from granflow.sweep import expand, write_case_yaml
+from granflow.lammps import basepack
+from granflow.lammps import simulate
+from granflow.config.sweep import expand, write_case_yaml
 from conftest import tiny_config
 from test_simulate import _dump_frames
 
@@ -88,7 +89,7 @@ def test_polydisperse_chute_grains_and_base(tmp_path, lmp_available):
 
 
 def test_polydispersity_is_refused_for_the_bidisperse_flow():
-    from granflow.settings import ConfigError
+    from granflow.config.schema import ConfigError
     cfg = tiny_config(polydispersity=0.1)
     cfg["studies"] = [s for s in cfg["studies"] if s["name"] == "bidisperse"]
     with pytest.raises(ConfigError, match=r"bidisperse/seed~1: polydispersity = 0.1 is for monodisperse"):

@@ -10,10 +10,10 @@ import pytest
 import torch
 import xarray as xr
 
-from granflow import baselines as bl
-from granflow import dataset as gd
-from granflow import train as gt
-from granflow.fno import FNO1d, SpectralConv1d, count_parameters
+from granflow.closure import baselines as bl
+from granflow.dataset import build as gd
+from granflow.closure import train as gt
+from granflow.closure.fno import FNO1d, SpectralConv1d, count_parameters
 from test_dataset import RULES, TRUE, mu_law, write_sweep
 
 torch.set_num_threads(2)
@@ -285,7 +285,7 @@ def test_baselines_on_the_dataset(synthetic_dataset):
 def test_hybrid_with_zero_residual_is_ngf_bc(synthetic_dataset):
     """The NGF channel of `stress_ngf` is ngf_bc's own solution (A fitted on train), and a
     hybrid whose residual net is zero (its initial state) predicts exactly that solution."""
-    from granflow import closure_hybrid as ch
+    from granflow.closure import hybrid as ch
     ds, _ = synthetic_dataset
     split = ds["split"].values.astype(str)
     cfg = gt.resolve_config({**SMALL, "direction": "stress_ngf", "extra_tasks": []})

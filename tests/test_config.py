@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from granflow.sweep import ConfigError, collision_time, expand, gamma_n_for_restitution
+from granflow.config.sweep import ConfigError, collision_time, expand, gamma_n_for_restitution
 from conftest import tiny_config
 
 

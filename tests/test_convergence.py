@@ -13,7 +13,7 @@ import xarray as xr
 import yaml
 
 from granflow import convergence as cv
-from granflow import sweep
+from granflow.config import sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 D = 1e-3  # grain diameter, m
@@ -282,7 +282,7 @@ def test_plan_reads_every_file_where_the_caller_says():
 
 
 def test_interp_finite_skips_gaps_and_never_extrapolates():
-    from granflow.profilemath import interp_finite
+    from granflow.cg.profilemath import interp_finite
 
     z = np.array([0.0, 1.0, np.nan, 3.0, 4.0])
     f = np.array([np.nan, 2.0, 5.0, 6.0, 8.0])        # f = 2 z on its finite points

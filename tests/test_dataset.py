@@ -17,7 +17,7 @@ import xarray as xr
 import yaml
 from scipy.special import erf
 
-from granflow import dataset as gd
+from granflow.dataset import build as gd
 
 TRUE = {"mu_s": 0.32, "mu_2": 0.60, "I_0": 0.30}
 D = 1e-3         # m
@@ -161,7 +161,7 @@ def test_T_local_and_T_cell_reach_the_dataset_and_a_missing_one_is_refused(tmp_p
     """T_local and T_cell (profiles.nc) reach dataset.nc with their rho_p T / p forms and
     T_cell's cells along case; a case coarse-grained without lateral_cell_d has NaN there,
     and a closure input that is NaN over a whole case is refused with its name."""
-    from granflow import train
+    from granflow.closure import train
 
     profs, yamls = write_sweep(tmp_path)
     with_cells = profs[:-1]  # the last couette point was coarse-grained without T_cell

@@ -11,9 +11,9 @@ import xarray as xr
 import yaml
 
 from conftest import ROOT, tiny_config
-from granflow import ensemble
+from granflow.dataset import ensemble
 from granflow.errors import InputError
-from granflow.stationarity import case_steady
+from granflow.analysis.stationarity import case_steady
 
 pytestmark = pytest.mark.workflow
 POINTS = ("couette/V~0.1", "couette/V~0.2")

@@ -46,10 +46,14 @@ import yaml
 import cg_numpy_twin as twin
 from conftest import tiny_config
 
-from granflow import cg, integration, parse, profiles, simulate
-from granflow.render import render
-from granflow.simulate import SimulationError, run_case
-from granflow.sweep import ConfigError, expand, write_case_yaml
+from granflow import cg
+from granflow.lammps import collision as integration
+from granflow.io import parse
+from granflow.cg import profiles
+from granflow.lammps import simulate
+from granflow.lammps.render import render
+from granflow.lammps.simulate import SimulationError, run_case
+from granflow.config.sweep import ConfigError, expand, write_case_yaml
 from test_cg import meta, particle_table
 
 pytestmark = pytest.mark.lammps

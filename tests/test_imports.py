@@ -92,8 +92,8 @@ def _cycle(graph: dict[str, set[str]]) -> list[str] | None:
 def test_graph_is_read():
     graph = _graph()
     # known edges, so that an empty graph (a broken walker) cannot pass
-    assert "lammps" in graph["simulate"] and "lammps" in graph["integration"]
-    assert "render" in graph["integration"] and "errors" in graph["lammps"]
+    assert "lammps.runner" in graph["lammps.simulate"] and "lammps.runner" in graph["lammps.collision"]
+    assert "lammps.render" in graph["lammps.collision"] and "errors" in graph["lammps.runner"]
     assert "convergence.settings" in graph["convergence.plan"]  # a subpackage's siblings
 
 
@@ -108,8 +108,8 @@ def test_no_import_cycle():
 
 
 def test_lammps_is_ground_floor():
-    assert _graph()["lammps"] <= {"errors", "atomic"}
-    assert "simulate" not in _graph()["integration"]
+    assert _graph()["lammps.runner"] <= {"errors", "atomic"}
+    assert "lammps.simulate" not in _graph()["lammps.collision"]
 
 
 def _script_imports(path: Path) -> set[str]:

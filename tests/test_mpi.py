@@ -14,10 +14,13 @@ import pandas as pd
 import pytest
 import yaml
 
-from granflow import lammps, parse, profiles, simulate
-from granflow.bindump import load_frames
-from granflow.render import phase_ends, restart_every
-from granflow.sweep import expand, write_case_yaml
+from granflow.lammps import runner as lammps
+from granflow.io import parse
+from granflow.cg import profiles
+from granflow.lammps import simulate
+from granflow.io.bindump import load_frames
+from granflow.lammps.render import phase_ends, restart_every
+from granflow.config.sweep import expand, write_case_yaml
 from conftest import tiny_config
 
 pytestmark = pytest.mark.lammps

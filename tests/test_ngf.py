@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from granflow import ngf
+from granflow.closure import ngf
 from granflow import rheology as rh
 
 D, RHO, MU_S, B = 1e-3, 2500.0, 0.367, 0.543

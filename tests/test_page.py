@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from granflow import page
+from granflow.report import page
 
 pytestmark = pytest.mark.workflow
 

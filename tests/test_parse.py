@@ -23,7 +23,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from granflow.parse import DumpFormatError, main, parse_contacts, parse_particles
+from granflow.io.parse import DumpFormatError, main, parse_contacts, parse_particles
 
 G = 9.81
 A = 0.00099  # lattice spacing (m)
@@ -199,7 +199,7 @@ def test_gz_gives_identical_output(run_dir, particles, tmp_path):
 @pytest.mark.parametrize("chunk", [997, 4096])
 def test_frames_across_read_chunks(run_dir, particles, tmp_path, monkeypatch, chunk):
     """Tiny read chunks: frame headers and atom lines split across chunk boundaries."""
-    import granflow.parse as parse
+    import granflow.io.parse as parse
 
     monkeypatch.setattr(parse, "CHUNK", chunk)
     monkeypatch.setattr(parse, "ROWS_PER_GROUP", 300)
@@ -479,7 +479,7 @@ def test_line_counts_that_compensate_within_a_batch(run_dir, tmp_path):
 
 @pytest.mark.parametrize("batch", [1, 1 << 30])
 def test_batch_size_does_not_change_output(run_dir, particles, tmp_path, monkeypatch, batch):
-    import granflow.parse as parse
+    import granflow.io.parse as parse
 
     monkeypatch.setattr(parse, "BATCH", batch)
     parse_particles(run_dir / "p.dump", tmp_path / "b.parquet", metadata={"gravity": [0, 0, -G]})

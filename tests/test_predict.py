@@ -11,9 +11,9 @@ import pytest
 import torch
 import xarray as xr
 
-from granflow import dataset as gd
-from granflow import predict as gp
-from granflow import train as gt
+from granflow.dataset import build as gd
+from granflow.closure import predict as gp
+from granflow.closure import train as gt
 from test_dataset import RULES, write_sweep
 
 torch.set_num_threads(1)

@@ -5,9 +5,9 @@ import re
 
 import pytest
 
-from granflow.render import render
+from granflow.lammps.render import render
 from granflow.rheology import CHUTE_MEAN_OVER_SURFACE
-from granflow.sweep import expand
+from granflow.config.sweep import expand
 from conftest import tiny_config
 
 
@@ -78,7 +78,7 @@ def test_no_rank_layout_for_one_rank(inputs):
 
 
 def test_template_files_follow_inheritance():
-    from granflow.render import template_files
+    from granflow.lammps.render import template_files
 
     names = {f: [p.name for p in template_files(f)]
              for f in ("couette", "gravity_shear", "chute", "bidisperse_shear")}
@@ -90,7 +90,7 @@ def test_template_files_follow_inheritance():
 def test_dump_holds_only_what_the_stress_method_reads(inputs):
     """No forces (nothing reads them); stress/atom only for the virial method; the overlap
     monitor on every OVERLAP_EVERY_ROWS-th thermo row, outside thermo_style."""
-    from granflow.render import OVERLAP_EVERY_ROWS
+    from granflow.lammps.render import OVERLAP_EVERY_ROWS
 
     for name, text in inputs.items():
         dump = re.search(r"^dump\s+particles all custom .*$", text, re.M).group(0)
@@ -114,7 +114,7 @@ def test_chute_starts_at_the_measured_speed():
     must give back the steady mean speeds it was fitted to (rheology.py's table, U /
     CHUTE_MEAN_OVER_SURFACE = v_surface, h_d 20, d 1 mm) within 2 %; a case's `v_start`
     replaces it in the input."""
-    from granflow.sweep import bagnold_guess
+    from granflow.config.sweep import bagnold_guess
     for theta, U in ((22, 0.221), (23, 0.329), (24, 0.455), (25, 0.621)):
         g = bagnold_guess({"theta": theta, "h_d": 20, "d": 1e-3, "g": 9.81})
         assert g["source"] == "CHUTE_START"

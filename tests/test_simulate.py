@@ -8,11 +8,11 @@ import pandas as pd
 import pytest
 import yaml
 
-from granflow import simulate
-from granflow.bindump import load_frames
-from granflow.simulate import SimulationError, parse_thermo, run_case
-from granflow.render import render
-from granflow.sweep import expand, write_case_yaml
+from granflow.lammps import simulate
+from granflow.io.bindump import load_frames
+from granflow.lammps.simulate import SimulationError, parse_thermo, run_case
+from granflow.lammps.render import render
+from granflow.config.sweep import expand, write_case_yaml
 from conftest import tiny_config
 
 pytestmark = pytest.mark.lammps
@@ -181,7 +181,7 @@ def test_overlap_monitor_rows_equal_the_every_row_monitor(tmp_path, lmp_availabl
     """The coarse monitor's values are the overlap LAMMPS computes on those steps: the same
     input with the overlaps also as thermo columns (evaluated on every row, the monitor
     before issue 14) gives the same numbers on the monitor's steps (two lists: bidisperse)."""
-    from granflow.render import context
+    from granflow.lammps.render import context
 
     case = [c for c in expand(tiny_config()) if c.study == "bidisperse"][0]
     every = context(case)["overlap_every"]
@@ -207,7 +207,7 @@ def test_overlap_monitor_rows_equal_the_every_row_monitor(tmp_path, lmp_availabl
 
 def test_thermo_overlap_only_on_monitor_rows(tiny_runs):
     """thermo.parquet of a real run: overlap_max_d on the monitor's steps, NaN between."""
-    from granflow.render import OVERLAP_EVERY_ROWS, context
+    from granflow.lammps.render import OVERLAP_EVERY_ROWS, context
 
     for study, (case, folder, thermo) in tiny_runs.items():
         ctx = context(case)
@@ -220,7 +220,7 @@ def test_thermo_overlap_only_on_monitor_rows(tiny_runs):
 
 def test_overlap_guard_halts_on_a_monitor_row(tmp_path, lmp_available):
     """The guard still stops the run with the overlap cause, on a step of the monitor."""
-    from granflow.render import context
+    from granflow.lammps.render import context
 
     case = [c for c in expand(tiny_config()) if c.study == "couette"][0]
     every = context(case)["overlap_every"]
@@ -285,7 +285,7 @@ def test_progress_in_a_log_is_one_line_per_phase(tiny_runs):
     log = (folder / "log.lammps").read_text()
     import io
 
-    from granflow.lammps import Watcher
+    from granflow.lammps.runner import Watcher
 
     out = io.StringIO()
     w = Watcher(case.name, case.derived["steps"]["sample"] * 10, stream=out, tty=False)
@@ -362,7 +362,7 @@ def test_segments_join_without_missing_or_repeated_frames(tmp_path, suffix):
     one's (from step 20, whose first frame repeats step 20) join into frames 0..40 once."""
     import gzip
 
-    from granflow import lammps
+    from granflow.lammps import runner as lammps
 
     killed = "".join(_frame(s) for s in (0, 10, 20, 30)) + _frame(40)[:57]
     resumed = "".join(_frame(s) for s in (20, 30, 40))
@@ -386,8 +386,8 @@ def test_steady_phase_grows_in_chunks_until_steady(tmp_path, lmp_available):
     """t_steady_max: the steady phase goes on in chunks of t_sample (restart-based) until
     assess_case on its last t_sample says steady (or the cap); each decision is the one
     assess_case gives on those rows of thermo.parquet, and sampling starts after it."""
-    from granflow.render import phase_ends
-    from granflow.stationarity import assess_case
+    from granflow.lammps.render import phase_ends
+    from granflow.analysis.stationarity import assess_case
 
     cfg = tiny_config(t_steady=0.01, t_sample=0.02, n_snapshots=4, lx_d=7, ly_d=6,
                       restart_every_s=0.004, t_steady_max=0.2)
@@ -451,7 +451,8 @@ def test_contact_method_run_needs_no_stress_atom(tmp_path, lmp_available):
     import pyarrow.parquet as pq
     import xarray as xr
 
-    from granflow import parse, profiles
+    from granflow.io import parse
+    from granflow.cg import profiles
 
     cfg = tiny_config()
     cfg["coarse_grain"] = {"stress": "contact"}

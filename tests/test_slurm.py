@@ -374,8 +374,8 @@ def test_time_limit_then_retry_resumes(slurm, timeout_workflow, tmp_path):
     (timeout_workflow: the time-limit test's job sleeps out its minute beside this one.)"""
     sys.path.insert(0, str(REPO / "tests"))
     from conftest import tiny_config
-    from granflow.render import restart_every
-    from granflow.sweep import expand, write_case_yaml
+    from granflow.lammps.render import restart_every
+    from granflow.config.sweep import expand, write_case_yaml
 
     # about 2.5 min of lmp alone on a quiet machine (74 s for t_steady 7.5 s, which a quiet
     # CI machine finished inside the time limit's 60-90 s), several minutes under load;
@@ -403,7 +403,7 @@ def test_time_limit_then_retry_resumes(slurm, timeout_workflow, tmp_path):
     assert second["start_step"] > 0 and second["restart"] == f"restart.{second['start_step']}"
     assert first["last_step"] - second["start_step"] <= every
     assert run["steps"] <= run["steps_computed"] <= run["steps"] + every  # a lower bound: see simulate
-    from granflow.bindump import load_frames
+    from granflow.io.bindump import load_frames
 
     assert len(load_frames(tmp_path / "case" / "particles.bin")) == case.parameters["n_snapshots"]
     assert not (tmp_path / "case" / "checkpoint").exists()

@@ -6,9 +6,9 @@ import math
 import numpy as np
 import pytest
 
-from granflow.render import render
-from granflow.simulate import SimulationError, run_case
-from granflow.sweep import collision_time, expand
+from granflow.lammps.render import render
+from granflow.lammps.simulate import SimulationError, run_case
+from granflow.config.sweep import collision_time, expand
 from conftest import tiny_config
 
 pytestmark = pytest.mark.lammps
@@ -64,7 +64,7 @@ def _energy_drift(tmp_path, steps_per_collision: float, n_tc: float = 1000.0) ->
     text = text.replace("velocity        all scale 1.0",
                         f"velocity        all scale {m * 0.1**2 / 1.380649e-23 / 3:.6g}")
     (folder / "in.lmp").write_text(text)
-    from granflow import lammps
+    from granflow.lammps import runner as lammps
     rc, log, _, _ = lammps.launch(lammps.command(1), folder, "log.lammps")
     assert lammps.failure_cause(log, rc, done_marker="Total wall time") is None, log[-2000:]
     ke = _thermo_ke(log)

@@ -6,7 +6,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from granflow import stationarity as st
+from granflow.analysis import stationarity as st
 from granflow.errors import InputError
 
 

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from granflow import structure
+from granflow.analysis import structure
 
 
 def fcc(n: int, a: float = 1.0) -> np.ndarray:

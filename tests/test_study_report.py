@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from granflow.ensemble import pool
+from granflow.dataset.ensemble import pool
 
 ROOT = Path(__file__).resolve().parents[1]
 _spec = importlib.util.spec_from_file_location("study_report", ROOT / "benchmarks" / "study_report.py")

@@ -128,7 +128,7 @@ def test_checks_report_only_the_cases_they_are_given(smoke, tmp_path):
 
     import pandas as pd
 
-    from granflow import checks
+    from granflow.analysis import checks
     runs = tmp_path / "runs"
     shutil.copytree(smoke / "results" / "runs", runs)
     cases = sorted(runs.glob("*/*/case.yaml"))

@@ -1,19 +1,19 @@
 """granflow: grain-scale simulations (LAMMPS DEM) to continuum closure models.
 
-Modules, one concept each:
-  sweep     config validation, sweep expansion, case names, derived contact quantities
-  render    Jinja rendering of the LAMMPS input for one case
-  simulate  running lmp, thermo output, failure detection
-  parse     LAMMPS text dumps -> parquet
-  cg        coarse-graining kernels (numba) -> depth profiles
-  profiles  time averaging, block SEM, checks, profiles.nc
-  dataset   aggregation of profiles into the training dataset
-  fno       the Fourier neural operator (torch)
-  baselines local mu(I), pointwise MLP, mean profile
-  train     fitting, evaluation, metrics
-  cf        CF-1.11 attributes of every NetCDF output
-  figures   run-history (thermo.png) and closure parity figures
-  page      results/index.html, the page to open first
+Packages, one concept each, each layer importing only those below it:
+  errors, atomic, rheology  the ground floor: exit codes, atomic writes, the mu(I) rheology
+  config       the config schema and its defaults, the sweep of cases, the case record
+  lammps       rendering the LAMMPS input, running lmp, the collision check, the chute base
+  io           text and binary dumps, their checks, parquet, snapshots, NetCDF, CF metadata
+  cg           coarse-graining kernels (numba), streamed sums, profiles.nc
+  analysis     stationarity, physics checks, structure, agitation
+  dataset      dataset.nc from every case's profiles, seed ensembles
+  closure      FNO, baselines, nonlocal granular fluidity, fitting, training, prediction
+  convergence  what every DEM choice costs and changes
+  report       figures and results/index.html
+  cli          the `granflow` command (each command's options in cli/<command>.py)
 """
 
 __version__ = "0.1.0"
+__all__ = ["errors", "atomic", "rheology", "config", "lammps", "io", "cg", "analysis", "dataset", "closure",
+           "convergence", "report", "cli", "__version__"]

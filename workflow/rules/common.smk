@@ -1,9 +1,9 @@
 # Helpers that turn the config into cases, wildcards and inputs.
 import re
 
-from granflow import settings
-from granflow.render import template_files, templates_dir, wants_contacts
-from granflow.sweep import ConfigError, expand as expand_cases
+from granflow.config import schema as settings
+from granflow.lammps.render import template_files, templates_dir, wants_contacts
+from granflow.config.sweep import ConfigError, expand as expand_cases
 
 
 # every check of the config (each expanded case included) runs here, before any job;

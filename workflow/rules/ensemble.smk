@@ -1,5 +1,5 @@
 # Points run with several seeds -> one ensemble profile each (granflow.ensemble).
-from granflow.ensemble import points as ensemble_points
+from granflow.dataset.ensemble import points as ensemble_points
 
 ENSEMBLES = ensemble_points(CASE_NAMES)  # {point: [member cases]}, points with >= 2 seeds
 ENSEMBLE_POINTS = list(ENSEMBLES)

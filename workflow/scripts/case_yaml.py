@@ -2,7 +2,7 @@
 (granflow.caserecord: the record the rule's params carry, written atomically)."""
 from pathlib import Path
 
-from granflow.caserecord import Case
+from granflow.config.case import Case
 
 out = Path(snakemake.output[0])
 Case.from_dict(snakemake.params.record, f"rule case_yaml ({snakemake.wildcards.case})").to_yaml(out)

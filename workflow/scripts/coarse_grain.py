@@ -1,5 +1,5 @@
 """Coarse-grain one case into profiles.nc and its plot (granflow coarse-grain)."""
-from granflow import profiles
+from granflow.cg import profiles
 from granflow.cli import run_logged
 
 cg = snakemake.params.cg

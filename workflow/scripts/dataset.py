@@ -1,6 +1,6 @@
 """Aggregate profiles into the training dataset (granflow.dataset.run, the rule's params
 passed straight to it)."""
-from granflow import dataset
+from granflow.dataset import build as dataset
 from granflow.cli import run_logged
 
 run_logged(snakemake.log[0], dataset.run, list(snakemake.input.profiles), list(snakemake.input.cases),

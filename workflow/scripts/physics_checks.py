@@ -7,7 +7,7 @@ case of this config); nothing here rebuilds a path from them.
 import sys
 from pathlib import Path
 
-from granflow import checks
+from granflow.analysis import checks
 from granflow.atomic import atomic_path
 from granflow.cli import run_logged
 

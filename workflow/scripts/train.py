@@ -1,6 +1,6 @@
 """Train the FNO and evaluate the baselines (granflow.train.run, the rule's params passed
 straight to it)."""
-from granflow import train
+from granflow.closure import train
 from granflow.cli import run_logged
 
 fine = snakemake.input.fine if "fine" in snakemake.input.keys() else None

@@ -61,13 +61,17 @@ tests/cg_numpy_twin.py agree to 1e-12.
 Modules: `granflow.cg.kernels` (the kernel registry, its numba functions, `Kernel`,
 `make_kernel`), `granflow.cg.lattice` (the Chebyshev lattice tables), `granflow.cg.sums`
 (the grid, the particle and contact sums). This package re-exports their public names.
+The coarse-graining stage built on them: `granflow.cg.stream` (the streamed passes over
+snapshots), `granflow.cg.profiles` (particles.parquet -> profiles.nc) and
+`granflow.cg.profilemath` (the shared vocabulary of depth profiles); import those
+modules themselves.
 """
 
-from .kernels import KERNELS, REGISTRY, SMALL_RZ, Kernel, KernelSpec, kernel_cdf, kernel_cdf2, kernel_dpdf, make_kernel
-from .lattice import TABLE_DEGREE, lattice_table
-from .sums import (N_PARTICLE_FIELDS, N_QUAD_VOLUME, STRESS_COMPONENTS, _COMP_AB, Grid, cell_momentum_sums,
-                   contact_sums, make_grid, particle_field_sums, particle_fields, particle_sums, scratch_buffer,
-                   volume_quadrature)
+from granflow.cg.kernels import KERNELS, REGISTRY, SMALL_RZ, Kernel, KernelSpec, kernel_cdf, kernel_cdf2, kernel_dpdf, make_kernel
+from granflow.cg.lattice import TABLE_DEGREE, lattice_table
+from granflow.cg.sums import (N_PARTICLE_FIELDS, N_QUAD_VOLUME, STRESS_COMPONENTS, _COMP_AB, Grid, cell_momentum_sums,
+                             contact_sums, make_grid, particle_field_sums, particle_fields, particle_sums, scratch_buffer,
+                             volume_quadrature)
 
 __all__ = ["KERNELS", "REGISTRY", "KernelSpec", "N_QUAD_VOLUME", "N_PARTICLE_FIELDS", "STRESS_COMPONENTS", "SMALL_RZ",
            "TABLE_DEGREE", "Grid", "Kernel", "make_kernel", "make_grid", "volume_quadrature", "particle_sums",

@@ -13,8 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, prange
 
-from .kernels import _C, _EPS_RZ, _H, _NWIN, Kernel, _sphere_cdf, _windowed_cdf, kernel_cdf, kernel_dpdf
-from .lattice import _add_moments, _cell, _cheb_t, _eval_table, lattice_table
+from granflow.cg.kernels import _C, _EPS_RZ, _H, _NWIN, Kernel, _sphere_cdf, _windowed_cdf, kernel_cdf, kernel_dpdf
+from granflow.cg.lattice import _add_moments, _cell, _cheb_t, _eval_table, lattice_table
 
 __all__ = ["N_QUAD_VOLUME", "STRESS_COMPONENTS", "N_PARTICLE_FIELDS", "Grid", "make_grid", "volume_quadrature",
            "particle_sums", "particle_field_sums", "cell_momentum_sums", "contact_sums", "particle_fields"]

@@ -96,7 +96,7 @@ from granflow.convergence.report import (build_table, main, plot_pareto, plot_sc
 from granflow.convergence.settings import (CHOICES, DEFAULT_SETTINGS, ERROR_COLUMNS, FIT_PARAMS,
                                            METRIC_COLUMN, PROFILE_FIELDS, REFINED,
                                            SIMULATION_PARAMETERS, ConvergenceError, settings_of)
-from granflow.profilemath import interp_finite
+from granflow.cg.profilemath import interp_finite
 
 __all__ = [
     "CHOICES", "DEFAULT_SETTINGS", "ERROR_COLUMNS", "FIT_PARAMS", "METRIC_COLUMN", "PROFILE_FIELDS",

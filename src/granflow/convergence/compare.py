@@ -11,7 +11,7 @@ import numpy as np
 
 from granflow.convergence.settings import (ERROR_COLUMNS, FIT_PARAMS, METRIC_COLUMN, PROFILE_FIELDS,
                                            ConvergenceError, settings_of)
-from granflow.profilemath import interp_finite
+from granflow.cg.profilemath import interp_finite
 
 def rel_l2(a, b) -> float:
     """||a - b|| / ||b|| over the points where both are finite; NaN if none or ||b|| = 0."""
@@ -109,7 +109,7 @@ def fit_bulk(ds, *, wall_d: float = 2.0, phi_frac: float = 0.5, min_I_span: floa
     if span < min_I_span:
         return {**nan, "fit_status": (f"ill-posed: I spans x{span:.2g} over the bulk (< x{min_I_span:g}); "
                                       "one flow state cannot fix three mu(I) parameters")}
-    from granflow.baselines import fit_mu_I  # imports torch: only when a fit is possible
+    from granflow.closure.baselines import fit_mu_I  # imports torch: only when a fit is possible
 
     try:
         fit = fit_mu_I(mu[ok], I[ok])

@@ -12,7 +12,7 @@ from granflow.convergence.settings import DEFAULT_SETTINGS
 
 def conventional_parameters(flow: str, parameters: dict, conventional: dict | None = None) -> dict:
     """The scene's parameters at the conventional setting kn = 2e5 m g/d, dt = t_c/50."""
-    from granflow.sweep import masses
+    from granflow.config.sweep import masses
 
     conv = {**DEFAULT_SETTINGS["conventional"], **(conventional or {})}
     p = dict(parameters)
@@ -24,7 +24,7 @@ def conventional_parameters(flow: str, parameters: dict, conventional: dict | No
 
 
 def atom_steps_of(flow: str, parameters: dict) -> float:
-    from granflow.sweep import derive
+    from granflow.config.sweep import derive
 
     return float(derive(flow, parameters, where="convergence")["atom_steps"])
 

@@ -346,7 +346,7 @@ def main(argv: list[str] | None = None) -> int:
     """granflow convergence CONFIG: the reports from an existing results folder."""
     import argparse
 
-    from granflow import sweep
+    from granflow.config import sweep
 
     ap = argparse.ArgumentParser(prog="granflow convergence",
                                  description="speed against error of every DEM choice (reports from results/)")

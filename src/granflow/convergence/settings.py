@@ -6,7 +6,7 @@ from __future__ import annotations
 import copy
 from typing import Any
 
-from granflow import settings as _settings
+from granflow.config import schema as _settings
 from granflow.errors import InputError
 
 PROFILE_FIELDS = ("vx", "phi", "mu", "I")

@@ -1,0 +1,7 @@
+"""`python -m granflow.cli`: the `granflow` command."""
+
+import sys
+
+from granflow.cli import main
+
+sys.exit(main())

@@ -1,0 +1,11 @@
+"""What a config means: its schema and defaults, the sweep of cases, one case's record.
+
+Modules:
+  schema  the config schema: the one owner of every default and every check of a config
+  sweep   validation, expansion into cases, case names, derived contact quantities
+  case    the case record: one case's resolved parameters and derived quantities (case.yaml)
+
+Import a module itself (`from granflow.config import schema`); the package imports none of them,
+so that importing one does not load the others."""
+
+__all__ = ["schema", "sweep", "case"]
