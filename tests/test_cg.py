@@ -13,6 +13,7 @@ import cg_numpy_twin as twin
 from cg_pairwise_reference import contact_sums_pairwise
 from granflow import cg
 from granflow.cg import profiles
+from granflow.cli import coarse_grain as profiles_cli
 from granflow.errors import InputError
 
 KERNELS = ["gaussian", "lucy", "heaviside"]
@@ -582,7 +583,7 @@ def test_profiles_netcdf_roundtrip_plot_and_cli(tmp_path):
                                     "parameters": {"d": 1.0, "mu": 0.5},
                                     "derived": {"gravity": [0, 0, 0], "frozen_types": [3, 4], "note": None}}))
     out, png = tmp_path / "profiles.nc", tmp_path / "profiles.png"
-    rc = profiles.main([str(ppath), "-o", str(out), "--contacts", str(cpath), "--case", str(case), "--kernel", "lucy",
+    rc = profiles_cli.main([str(ppath), "-o", str(out), "--contacts", str(cpath), "--case", str(case), "--kernel", "lucy",
                         "--width-d", "1.2", "--stress", "contact", "--weighting", "volume", "--n-blocks", "2",
                         "--lateral-cell-d", "1.0", "--plot", str(png)])
     assert rc == 0
@@ -601,14 +602,14 @@ def test_profiles_netcdf_roundtrip_plot_and_cli(tmp_path):
     assert a["mass_error"] < 1e-12 and "momentum_residual" in a
     assert (a["cell_nx"], a["cell_ny"], a["lateral_cell_d"]) == (3, 3, 1.0)
     # two sides, x then y; three are refused in one line
-    rc = profiles.main([str(ppath), "-o", str(out), "--n-blocks", "2", "--lateral-cell-d", "1.0", "3.0"])
+    rc = profiles_cli.main([str(ppath), "-o", str(out), "--n-blocks", "2", "--lateral-cell-d", "1.0", "3.0"])
     assert rc == 0
     a = xr.open_dataset(out).attrs
     assert (a["cell_nx"], a["cell_ny"], list(a["lateral_cell_d"])) == (3, 1, [1.0, 3.0])
-    assert profiles.main([str(ppath), "-o", str(out), "--lateral-cell-d", "1", "2", "3"]) == 2
+    assert profiles_cli.main([str(ppath), "-o", str(out), "--lateral-cell-d", "1", "2", "3"]) == 2
     assert png.stat().st_size > 10_000
     # bad input speaks: contact stress without contacts
-    assert profiles.main([str(ppath), "-o", str(out), "--stress", "contact"]) == 2
+    assert profiles_cli.main([str(ppath), "-o", str(out), "--stress", "contact"]) == 2
 
 
 def test_momentum_residual_small_for_static_hydrostatic_bed():

@@ -8,6 +8,7 @@ import pytest
 
 from granflow.lammps import basepack
 from granflow.lammps import simulate
+from granflow.cli import simulate as simulate_cli
 from granflow.config.sweep import expand, write_case_yaml
 from conftest import tiny_config
 from test_simulate import _dump_frames
@@ -53,7 +54,7 @@ def test_polydisperse_chute_grains_and_base(tmp_path, lmp_available):
     (case,) = expand(cfg)
     folder = tmp_path / case.name
     write_case_yaml(case, folder / "case.yaml")
-    assert simulate.main([str(folder / "case.yaml")]) == 0
+    assert simulate_cli.main([str(folder / "case.yaml")]) == 0
     cols, rows = _dump_frames(folder / "particles.bin")[-1]
     frozen = rows[:, cols.index("i_frozen")] == 1
     d = rows[:, cols.index("diameter")]

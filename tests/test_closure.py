@@ -13,6 +13,7 @@ import xarray as xr
 from granflow.closure import baselines as bl
 from granflow.dataset import build as gd
 from granflow.closure import train as gt
+from granflow.cli import train as gt_cli
 from granflow.closure.fno import FNO1d, SpectralConv1d, count_parameters
 from test_dataset import RULES, TRUE, mu_law, write_sweep
 
@@ -219,7 +220,7 @@ def test_forward_direction_and_cli(synthetic_dataset, tmp_path):
     ds.to_netcdf(path)
     cfg = tmp_path / "train.json"
     cfg.write_text(json.dumps({**SMALL, "direction": "forward", "epochs": 5, "mlp_epochs": 5}))
-    assert gt.main([str(path), "-o", str(tmp_path / "m"), "--config", str(cfg)]) == 0
+    assert gt_cli.main([str(path), "-o", str(tmp_path / "m"), "--config", str(cfg)]) == 0
     met = json.loads((tmp_path / "m" / "metrics.json").read_text())
     assert met["task"]["inputs"] == ["log10_I", "phi", "xi"] and met["task"]["outputs"] == ["mu"]
     # forward local mu(I) on the flowing points of train is the fitted law itself: small error

@@ -18,6 +18,7 @@ import yaml
 from scipy.special import erf
 
 from granflow.dataset import build as gd
+from granflow.cli import dataset as gd_cli
 
 TRUE = {"mu_s": 0.32, "mu_2": 0.60, "I_0": 0.30}
 D = 1e-3         # m
@@ -259,7 +260,7 @@ def test_cli_main_writes_netcdf(tmp_path):
     for i, p in enumerate(profs):
         runs.append(str(Path(p).parent / "run.yaml"))
         Path(runs[-1]).write_text(yaml.safe_dump({"wall_s": 10.0 + i}))
-    assert gd.main([*profs, "--cases", *yamls, "--runs", *runs, "-o", str(out), "--config", str(cfg)]) == 0
+    assert gd_cli.main([*profs, "--cases", *yamls, "--runs", *runs, "-o", str(out), "--config", str(cfg)]) == 0
     ds = xr.load_dataset(out)
     np.testing.assert_allclose(ds["dem_wall_s"].values, 10.0 + np.arange(len(profs)))
     assert ds.sizes["xi"] == 24 and ds.attrs["wall_layer_d"] == 1.5
@@ -292,7 +293,7 @@ def test_arrested_case_is_excluded_before_the_split(tmp_path, capsys):
     ds["gamma_dot"] = ds["gamma_dot"] * 1e-8
     ds.to_netcdf(stopped)
     out = tmp_path / "dataset.nc"
-    assert gd.main([*profs, "--cases", *yamls, "-o", str(out)]) == 0
+    assert gd_cli.main([*profs, "--cases", *yamls, "-o", str(out)]) == 0
     err = capsys.readouterr().err
     ds = xr.load_dataset(out)
     names = list(ds["case_name"].values.astype(str))
@@ -341,7 +342,7 @@ def test_unsteady_case_is_excluded_with_its_reason(tmp_path, capsys):
         _thermo(20, 375, 0.3 if drifting else 0.0, seed=zlib.crc32(str(Path(y).relative_to(tmp_path)).encode())).to_parquet(
             Path(y).parent / "thermo.parquet")
     out = tmp_path / "dataset.nc"
-    assert gd.main([*profs, "--cases", *yamls, "-o", str(out)]) == 0
+    assert gd_cli.main([*profs, "--cases", *yamls, "-o", str(out)]) == 0
     err = capsys.readouterr().err
     ds = xr.load_dataset(out)
     names = list(ds["case_name"].values.astype(str))

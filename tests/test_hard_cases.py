@@ -51,6 +51,7 @@ from granflow.lammps import collision as integration
 from granflow.io import parse
 from granflow.cg import profiles
 from granflow.lammps import simulate
+from granflow.cli import simulate as simulate_cli
 from granflow.lammps.render import render
 from granflow.lammps.simulate import SimulationError, run_case
 from granflow.config.sweep import ConfigError, expand, write_case_yaml
@@ -118,7 +119,7 @@ def test_forced_t_c_over_5_is_caught_at_run_time(tmp_path, capsys, lmp_available
     folder = tmp_path / case.name
     write_case_yaml(case, folder / "case.yaml")
     (folder / "run.yaml").write_text("stale: true\n")  # an earlier result is not left behind
-    assert simulate.main([str(folder / "case.yaml")]) == 1
+    assert simulate_cli.main([str(folder / "case.yaml")]) == 1
     msg = capsys.readouterr().err
     first = msg.splitlines()[0]
     assert first.startswith(f"granflow simulate: case {case.name}: integration check failed: "
@@ -181,7 +182,7 @@ def test_run_yaml_holds_the_collision_check(tmp_path, lmp_available):
     case = _case("couette")
     folder = tmp_path / case.name
     write_case_yaml(case, folder / "case.yaml")
-    assert simulate.main([str(folder / "case.yaml")]) == 0
+    assert simulate_cli.main([str(folder / "case.yaml")]) == 0
     check = yaml.safe_load((folder / "run.yaml").read_text())["collision_check"]
     assert check["passed"] and check["failure"] is None
     assert check["energy_tol"] == integration.ENERGY_TOL

@@ -16,8 +16,10 @@ import yaml
 
 from granflow.lammps import runner as lammps
 from granflow.io import parse
+from granflow.cli import parse as parse_cli
 from granflow.cg import profiles
 from granflow.lammps import simulate
+from granflow.cli import simulate as simulate_cli
 from granflow.io.bindump import load_frames
 from granflow.lammps.render import phase_ends, restart_every
 from granflow.config.sweep import expand, write_case_yaml
@@ -35,7 +37,7 @@ def _case(ranks: int = 1, **overrides):
 
 
 def _profiles(folder: Path):
-    assert parse.main([str(folder / "particles.bin"), "-o", str(folder / "particles.parquet"),
+    assert parse_cli.main([str(folder / "particles.bin"), "-o", str(folder / "particles.parquet"),
                        "--case", str(folder / "case.yaml")]) == 0
     particles, meta = profiles.read_particles(folder / "particles.parquet")
     return profiles.coarse_grain(particles, meta, kernel="gaussian", width_d=1.0, n_blocks=4)
@@ -45,7 +47,7 @@ def _run(tmp_path, ranks: int, name: str | None = None, **overrides):
     case = _case(ranks, **overrides)
     folder = tmp_path / (name or f"np{ranks}")
     write_case_yaml(case, folder / "case.yaml")
-    assert simulate.main([str(folder / "case.yaml")]) == 0
+    assert simulate_cli.main([str(folder / "case.yaml")]) == 0
     run = yaml.safe_load((folder / "run.yaml").read_text())
     return case, _profiles(folder), run, (folder / "log.lammps").read_text()
 
@@ -133,7 +135,7 @@ def test_killed_run_resumes_from_its_last_restart(tmp_path, uninterrupted, phase
     write_case_yaml(case, folder / "case.yaml")
     killed_at = _kill_at(folder, kill)
     assert killed_at < ends["sample"] and not (folder / "run.yaml").exists()
-    assert simulate.main([str(folder / "case.yaml")]) == 0
+    assert simulate_cli.main([str(folder / "case.yaml")]) == 0
 
     run = yaml.safe_load((folder / "run.yaml").read_text())
     first, second = run["segments"]
@@ -189,7 +191,7 @@ def test_half_written_restart_file_is_dropped(tmp_path, uninterrupted):
     assert len(found) >= 2  # older ones are pruned every poll (0.5 s) while lmp runs
     (older, _), (newest, path) = found[-2:]
     path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
-    assert simulate.main([str(folder / "case.yaml")]) == 0
+    assert simulate_cli.main([str(folder / "case.yaml")]) == 0
     run = yaml.safe_load((folder / "run.yaml").read_text())
     assert [(s["start_step"], s["restart"]) for s in run["segments"]] == [
         (0, None), (older, f"restart.{older}")]
@@ -209,7 +211,7 @@ def test_killed_steady_control_resumes_with_its_decisions(tmp_path, lmp_availabl
     chunk = case.derived["steps"]["sample"]
     start = phase_ends(case, 2 * chunk)["steady"] - chunk  # the third chunk judged
     killed_at = _kill_at(folder, start + chunk // 2, segment=2)
-    assert simulate.main([str(folder / "case.yaml")]) == 0
+    assert simulate_cli.main([str(folder / "case.yaml")]) == 0
     run = yaml.safe_load((folder / "run.yaml").read_text())
     assert [s["start_step"] for s in run["segments"]][:3] == [
         0, phase_ends(case)["steady"], phase_ends(case, chunk)["steady"]]

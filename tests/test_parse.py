@@ -23,7 +23,8 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from granflow.io.parse import DumpFormatError, main, parse_contacts, parse_particles
+from granflow.cli.parse import main
+from granflow.io.parse import DumpFormatError, parse_contacts, parse_particles
 
 G = 9.81
 A = 0.00099  # lattice spacing (m)

@@ -13,6 +13,7 @@ import xarray as xr
 
 from granflow.dataset import build as gd
 from granflow.closure import predict as gp
+from granflow.cli import predict as gp_cli
 from granflow.closure import train as gt
 from test_dataset import RULES, write_sweep
 
@@ -51,7 +52,7 @@ def trained(tmp_path_factory):
 def test_predict_writes_kinematics_of_every_model(trained):
     tmp, ds, profs = trained
     out = tmp / "pred"
-    assert gp.main([str(tmp / "model" / "model.pt"), str(tmp / "dataset.nc"), "-o", str(out),
+    assert gp_cli.main([str(tmp / "model" / "model.pt"), str(tmp / "dataset.nc"), "-o", str(out),
                     "--splits", "test_interp", "test_extrap"]) == 0
     res = json.loads((out / "predict_metrics.json").read_text())
     split = ds["split"].values.astype(str)
@@ -80,8 +81,8 @@ def test_predict_writes_kinematics_of_every_model(trained):
 def test_predict_from_profiles_equals_predict_from_dataset(trained, tmp_path):
     tmp, ds, profs = trained
     model = str(tmp / "model" / "model.pt")
-    gp.main([model, *profs[:2], "-o", str(tmp_path / "a")])
-    gp.main([model, str(tmp / "dataset.nc"), "-o", str(tmp_path / "b")])
+    gp_cli.main([model, *profs[:2], "-o", str(tmp_path / "a")])
+    gp_cli.main([model, str(tmp / "dataset.nc"), "-o", str(tmp_path / "b")])
     a = json.loads((tmp_path / "a" / "predict_metrics.json").read_text())["cases"]
     b = json.loads((tmp_path / "b" / "predict_metrics.json").read_text())["cases"]
     assert len(a) == 2
@@ -116,7 +117,7 @@ def test_hybrid_model_predicts_as_trained(trained, tmp_path):
     both.mkdir()
     shutil.copy(tmp / "model" / "model.pt", both / "model.pt")
     shutil.copy(tmp_path / "model" / "model.pt", both / "model_stress_ngf.pt")
-    assert gp.main([str(both / "model.pt"), str(tmp / "dataset.nc"), "-o", str(tmp_path / "p"),
+    assert gp_cli.main([str(both / "model.pt"), str(tmp / "dataset.nc"), "-o", str(tmp_path / "p"),
                     "--splits", "test_interp"]) == 0
     res = json.loads((tmp_path / "p" / "predict_metrics.json").read_text())
     assert {"fno", "fno_stress_ngf", "mlp_stress_ngf", "ngf_bc"} <= set(res["summary"])

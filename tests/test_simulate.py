@@ -9,6 +9,7 @@ import pytest
 import yaml
 
 from granflow.lammps import simulate
+from granflow.cli import simulate as simulate_cli
 from granflow.io.bindump import load_frames
 from granflow.lammps.simulate import SimulationError, parse_thermo, run_case
 from granflow.lammps.render import render
@@ -21,7 +22,7 @@ pytestmark = pytest.mark.lammps
 def _run(case, tmp_path):
     folder = tmp_path / case.name
     write_case_yaml(case, folder / "case.yaml")
-    rc = simulate.main([str(folder / "case.yaml")])
+    rc = simulate_cli.main([str(folder / "case.yaml")])
     assert rc == 0, (folder / "log.lammps.failed").read_text()[-3000:]
     thermo = pd.read_parquet(folder / "thermo.parquet")
     return folder, thermo
@@ -328,7 +329,7 @@ def test_lmp_named_by_environment(tmp_path, monkeypatch, lmp_available, capsys):
     folder = tmp_path / "case"
     write_case_yaml(case, folder / "case.yaml")
     monkeypatch.setenv("GRANFLOW_LMP", str(fake))
-    assert simulate.main([str(folder / "case.yaml")]) == 1
+    assert simulate_cli.main([str(folder / "case.yaml")]) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0] == (
         f"granflow simulate: case {case.name}: integration check: lmp {fake} (GRANFLOW_LMP) "
@@ -337,7 +338,7 @@ def test_lmp_named_by_environment(tmp_path, monkeypatch, lmp_available, capsys):
     assert not (folder / "run.yaml").exists() and not (folder / "particles.bin").exists()
 
     monkeypatch.setenv("GRANFLOW_LMP", str(tmp_path / "nowhere" / "lmp"))
-    assert simulate.main([str(folder / "case.yaml")]) == 1
+    assert simulate_cli.main([str(folder / "case.yaml")]) == 1
     assert "lmp not found: GRANFLOW_LMP=" in capsys.readouterr().err
 
     wrapper = tmp_path / "site" / "lmp"
@@ -345,7 +346,7 @@ def test_lmp_named_by_environment(tmp_path, monkeypatch, lmp_available, capsys):
     wrapper.write_text(f"#!/bin/sh\nexec {shutil.which('lmp')} \"$@\"\n")
     wrapper.chmod(0o755)
     monkeypatch.setenv("GRANFLOW_LMP", str(wrapper))
-    assert simulate.main([str(folder / "case.yaml")]) == 0
+    assert simulate_cli.main([str(folder / "case.yaml")]) == 0
     run = yaml.safe_load((folder / "run.yaml").read_text())
     assert run["command"].startswith(f"{wrapper} -in ")
 
@@ -452,7 +453,9 @@ def test_contact_method_run_needs_no_stress_atom(tmp_path, lmp_available):
     import xarray as xr
 
     from granflow.io import parse
+    from granflow.cli import parse as parse_cli
     from granflow.cg import profiles
+    from granflow.cli import coarse_grain as profiles_cli
 
     cfg = tiny_config()
     cfg["coarse_grain"] = {"stress": "contact"}
@@ -462,13 +465,13 @@ def test_contact_method_run_needs_no_stress_atom(tmp_path, lmp_available):
     assert not re.search(r"^compute\s+\S+ all stress/atom", text, re.M)
     assert load_frames(folder / "particles.bin")[0].columns == \
         "id type x y z vx vy vz diameter mass i_frozen".split()
-    assert parse.main([str(folder / "particles.bin"), "-o", str(folder / "particles.parquet"),
+    assert parse_cli.main([str(folder / "particles.bin"), "-o", str(folder / "particles.parquet"),
                        "--contacts", str(folder / "contacts.dump"),
                        "--contacts-out", str(folder / "contacts.parquet"),
                        "--case", str(folder / "case.yaml")]) == 0
     meta = json.loads(pq.read_schema(folder / "particles.parquet").metadata[b"granflow"])
     assert meta["missing_columns"] == sorted("fx fy fz omegax omegay omegaz sxx syy szz sxy sxz syz".split())
-    assert profiles.main([str(folder / "particles.parquet"), "--contacts", str(folder / "contacts.parquet"),
+    assert profiles_cli.main([str(folder / "particles.parquet"), "--contacts", str(folder / "contacts.parquet"),
                           "--case", str(folder / "case.yaml"), "--stress", "contact",
                           "-o", str(folder / "profiles.nc")]) == 0
     with xr.open_dataset(folder / "profiles.nc") as ds:

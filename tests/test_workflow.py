@@ -129,12 +129,13 @@ def test_checks_report_only_the_cases_they_are_given(smoke, tmp_path):
     import pandas as pd
 
     from granflow.analysis import checks
+    from granflow.cli import checks as checks_cli
     runs = tmp_path / "runs"
     shutil.copytree(smoke / "results" / "runs", runs)
     cases = sorted(runs.glob("*/*/case.yaml"))
     shutil.copytree(cases[0].parent, runs / "old_study" / "x~1_seed~1")
-    assert checks.main([str(runs), "-o", str(tmp_path / "all.csv")]) == 0
-    assert checks.main([str(runs), "-o", str(tmp_path / "mine.csv"), "--cases", *map(str, cases)]) == 0
+    assert checks_cli.main([str(runs), "-o", str(tmp_path / "all.csv")]) == 0
+    assert checks_cli.main([str(runs), "-o", str(tmp_path / "mine.csv"), "--cases", *map(str, cases)]) == 0
     assert len(pd.read_csv(tmp_path / "all.csv")) == len(cases) + 1
     assert len(pd.read_csv(tmp_path / "mine.csv")) == len(cases)
 

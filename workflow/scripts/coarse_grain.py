@@ -1,5 +1,5 @@
 """Coarse-grain one case into profiles.nc and its plot (granflow coarse-grain)."""
-from granflow.cg import profiles
+from granflow.cli import coarse_grain
 from granflow.cli import run_logged
 
 cg = snakemake.params.cg
@@ -16,4 +16,4 @@ if refine != 1:  # the resolution study: same kernel width, a grid `refine` time
     argv += ["--grid-refine", str(refine)]
 if "contacts" in snakemake.input.keys():
     argv += ["--contacts", snakemake.input.contacts]
-run_logged(snakemake.log[0], profiles.main, argv)
+run_logged(snakemake.log[0], coarse_grain.main, argv)

@@ -1,5 +1,5 @@
 """Pool the seeds of one point into its ensemble profile (granflow ensemble)."""
-from granflow.dataset import ensemble
+from granflow.cli import ensemble
 from granflow.cli import run_logged
 
 run_logged(snakemake.log[0], ensemble.main, list(snakemake.input.profiles)

@@ -1,5 +1,5 @@
 """results/index.html, the page to open first (granflow.page)."""
-from granflow.report import page
+from granflow.cli import page
 from granflow.cli import run_logged
 
 run_logged(snakemake.log[0], page.main,

@@ -1,5 +1,5 @@
 """Predicted against DEM kinematics of the test cases (granflow predict)."""
-from granflow.closure import predict
+from granflow.cli import predict
 from granflow.cli import run_logged
 
 argv = [snakemake.input.model, snakemake.input.dataset, "-o", snakemake.params.outdir,

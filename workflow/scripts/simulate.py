@@ -1,5 +1,5 @@
 """Run lmp for one case (granflow simulate) from its case.yaml."""
-from granflow.lammps import simulate
+from granflow.cli import simulate
 from granflow.cli import run_logged
 
 run_logged(snakemake.log[0], simulate.main, [snakemake.input.case])

@@ -1,5 +1,5 @@
 """A case's run history, KE and plate / mean flow velocity against time (granflow.figures)."""
-from granflow.report import figures
+from granflow.cli import figures
 from granflow.cli import run_logged
 
 run_logged(snakemake.log[0], figures.main,

@@ -29,13 +29,11 @@ contact stress, and of a free surface, the fields are not bulk fields.
 from __future__ import annotations
 
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
 import xarray as xr
 
-from granflow.atomic import atomic_path
 from granflow.config.case import Case
 from granflow.analysis.stationarity import case_steady
 
@@ -134,42 +132,3 @@ def check_case(profile_path: str | Path, case_yaml: str | Path, margin_d: float 
         else:
             out["note"] = f"{out['steady']}: no tan(theta) or Bagnold check"
     return out
-
-
-def main(argv: list[str]) -> int:
-    import argparse
-    import sys
-
-    import pandas as pd
-
-    ap = argparse.ArgumentParser(prog="granflow checks", description=__doc__.split("\n")[0])
-    ap.add_argument("runs", help="results/runs folder")
-    ap.add_argument("-o", "--output", help="CSV to write (one row per case)")
-    ap.add_argument("--profiles", default="profiles.nc", help="profile file name in each case")
-    ap.add_argument("--margin-d", type=float, default=3.5)
-    ap.add_argument("--cases", nargs="*", default=None,
-                    help="check only these case.yaml files (default: every case below runs)")
-    args = ap.parse_args(argv)
-    rows = []
-    listed = [Path(c) for c in args.cases] if args.cases else list(Path(args.runs).glob("*/*/case.yaml"))
-    if not listed:
-        print(f"granflow checks: {args.runs}: no <study>/<case>/case.yaml below it",
-              file=sys.stderr)
-        return 2
-    for case_yaml in sorted(listed):
-        prof = case_yaml.parent / args.profiles
-        if prof.exists():
-            rows.append(check_case(prof, case_yaml, args.margin_d))
-    for row in rows:
-        if row["steady"] in ("unsteady", "arrested"):
-            print(f"WARNING: checks: case {row['case']} is {row['steady']}: {row['steady_reason']}",
-                  file=sys.stderr)
-    table = pd.DataFrame(rows)
-    shown = table.drop(columns=["steady_reason"], errors="ignore")
-    with pd.option_context("display.width", 200, "display.max_columns", 30,
-                           "display.float_format", "{:.4g}".format):
-        print(shown.to_string(index=False))
-    if args.output:
-        with atomic_path(args.output) as tmp:
-            table.to_csv(tmp, index=False)
-    return 0

@@ -1,6 +1,7 @@
 """The `granflow` command: each stage of the workflow, runnable outside Snakemake.
 
-Every subcommand lives in its own module as `main(argv: list[str]) -> int`.
+Every subcommand's options live in its own module, granflow/cli/<command>.py, as
+`main(argv: list[str]) -> int`, apart from the library code it calls.
 """
 
 from __future__ import annotations
@@ -12,17 +13,17 @@ import sys
 from granflow.errors import EXIT_BAD_INPUT, GranflowError
 
 COMMANDS = {
-    "cases": ("granflow.config.sweep", "list the cases of a config (validates it)"),
-    "render": ("granflow.lammps.render", "render the LAMMPS input of one case"),
-    "simulate": ("granflow.lammps.simulate", "run lmp for one case and check the run"),
-    "parse": ("granflow.io.parse", "LAMMPS text dump(s) -> particles.parquet / contacts.parquet"),
-    "coarse-grain": ("granflow.cg.profiles", "particles.parquet -> profiles.nc"),
-    "ensemble": ("granflow.dataset.ensemble", "the seeds of one point -> ensemble profiles.nc"),
-    "dataset": ("granflow.dataset.build", "profiles.nc files -> dataset.nc"),
-    "train": ("granflow.closure.train", "fit the FNO and the baselines on dataset.nc"),
-    "predict": ("granflow.closure.predict", "predicted I, gamma_dot, vx of profiles by a model.pt and its baselines"),
-    "convergence": ("granflow.convergence", "speed against error of every DEM choice (reports)"),
-    "checks": ("granflow.analysis.checks", "physics checks of every case's profiles (table, CSV)"),
+    "cases": ("granflow.cli.cases", "list the cases of a config (validates it)"),
+    "render": ("granflow.cli.render", "render the LAMMPS input of one case"),
+    "simulate": ("granflow.cli.simulate", "run lmp for one case and check the run"),
+    "parse": ("granflow.cli.parse", "LAMMPS text dump(s) -> particles.parquet / contacts.parquet"),
+    "coarse-grain": ("granflow.cli.coarse_grain", "particles.parquet -> profiles.nc"),
+    "ensemble": ("granflow.cli.ensemble", "the seeds of one point -> ensemble profiles.nc"),
+    "dataset": ("granflow.cli.dataset", "profiles.nc files -> dataset.nc"),
+    "train": ("granflow.cli.train", "fit the FNO and the baselines on dataset.nc"),
+    "predict": ("granflow.cli.predict", "predicted I, gamma_dot, vx of profiles by a model.pt and its baselines"),
+    "convergence": ("granflow.cli.convergence", "speed against error of every DEM choice (reports)"),
+    "checks": ("granflow.cli.checks", "physics checks of every case's profiles (table, CSV)"),
 }
 
 

@@ -26,9 +26,7 @@ their relative errors. DIR/velocity_profiles.png: predicted against DEM velocity
 
 from __future__ import annotations
 
-import argparse
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -281,23 +279,3 @@ def run(model_path, profiles: list[str], outdir, splits: list[str] | None = None
     write_text(outdir / "predict_metrics.json", json.dumps(res, indent=2))
     plot(outs, list(preds), outdir / "velocity_profiles.png")
     return res
-
-
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="granflow predict", description=__doc__.split("\n")[0])
-    ap.add_argument("model", help="model.pt of granflow train")
-    ap.add_argument("profiles", nargs="+", help="profiles.nc files (case.yaml beside each) or one dataset.nc")
-    ap.add_argument("-o", "--output", required=True, help="output folder")
-    ap.add_argument("--splits", nargs="*", default=None,
-                    help="with a dataset.nc: only the cases of these splits (e.g. test_interp test_extrap)")
-    a = ap.parse_args(argv)
-    res = run(a.model, a.profiles, a.output, a.splits)
-    s = res["summary"]
-    print("granflow predict: %d profiles -> %s; vx_err_max median %s" % (
-        len(res["cases"]), a.output,
-        ", ".join(f"{k} {v['vx_err_max_median']:.3f}" for k, v in s.items() if v["vx_err_max_median"] is not None)))
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -45,7 +45,6 @@ torch.set_num_threads(num_threads); the batch order comes from a seeded generato
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import time
@@ -177,27 +176,6 @@ def train(dataset: xr.Dataset, cfg: dict | None = None, *, fine_dataset: xr.Data
     return model, metrics, history
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="granflow train", description=__doc__.split("\n")[0])
-    ap.add_argument("dataset")
-    ap.add_argument("-o", "--output", required=True, help="output folder (results/model/)")
-    ap.add_argument("--config", default=None, help="train.json|yaml (keys: %s)" % ", ".join(DEFAULT_CONFIG))
-    ap.add_argument("--fine-dataset", default=None, help="same cases on a 2x finer grid")
-    a = ap.parse_args(argv)
-    try:
-        cfg = {}
-        if a.config:
-            with open(a.config) as fh:
-                if a.config.endswith(".json"):
-                    cfg = json.load(fh)
-                else:
-                    import yaml
-                    cfg = yaml.safe_load(fh) or {}
-    except (OSError, ValueError) as exc:  # bad input: exit 2, one line
-        return report("granflow train", exc)
-    return run(a.dataset, a.output, cfg, fine_dataset=a.fine_dataset)
-
-
 def run(dataset: str, output: str, settings: dict | None, *, fine_dataset: str | None = None) -> int:
     """Fit the closure of `dataset` (its train section `settings` over the schema's defaults)
     and its extra tasks, evaluate the baselines and write model.pt, metrics.json, the
@@ -236,7 +214,3 @@ def run(dataset: str, output: str, settings: dict | None, *, fine_dataset: str |
     print(f"granflow train: {metrics['fno']['n_params']} params, "
           f"{metrics['fno']['train_seconds']:.1f} s; goal {json.dumps(g)} -> {output}")
     return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -33,7 +33,6 @@ import yaml
 from granflow.lammps import basepack
 from granflow.config import case as caserecord
 from granflow.config import schema as settings
-from granflow.errors import InputError
 from granflow.config.schema import ConfigError
 from granflow.rheology import CHUTE_START, I_of_mu
 
@@ -413,35 +412,3 @@ def resolve(path: str | Path, *, default_config: bool = True) -> dict:
 def write_case_yaml(case: Case, path: str | Path) -> None:
     """case.yaml of `case` (= case.simulation().to_yaml(path), as the case_yaml rule writes)."""
     case.simulation().to_yaml(path)
-
-
-def main(argv: list[str]) -> int:
-    import argparse
-    import sys
-
-    ap = argparse.ArgumentParser(prog="granflow cases", description=__doc__.split("\n")[0])
-    ap.add_argument("config", help="config YAML")
-    ap.add_argument("--case", help="print the case.yaml of this case")
-    ap.add_argument("--no-default-config", action="store_true",
-                    help="resolve the file alone; by default it is merged over "
-                         "config/config.yaml, as `snakemake --configfile FILE` does")
-    args = ap.parse_args(argv)
-    try:
-        cases = expand(resolve(args.config, default_config=not args.no_default_config))
-        if args.case:
-            match = [c for c in cases if c.name == args.case]
-            if not match:
-                raise InputError(f"no case {args.case!r} in {args.config} (cases: "
-                                 f"{', '.join(c.name for c in cases[:5])}"
-                                 f"{', ...' if len(cases) > 5 else ''})")
-    except InputError as exc:
-        print(f"granflow cases: {exc}", file=sys.stderr)
-        return exc.exit_code
-    if args.case:
-        print(yaml.safe_dump(match[0].simulation().to_yaml_dict(), sort_keys=False))
-        return 0
-    for c in cases:
-        dv = c.derived
-        print(f"{c.name:50s} N={dv['n_particles']:6d} dt={dv['dt']:.3g}s "
-              f"kappa={dv['kappa']:.3g} atom-steps={dv['atom_steps']:.3g}")
-    return 0

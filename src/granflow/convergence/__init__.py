@@ -90,7 +90,7 @@ from granflow.convergence.compare import (bulk_range, cheap_order, compare, comp
 from granflow.convergence.cost import (atom_steps_of, conventional_atom_steps,
                                        conventional_parameters, member_cost, read_benchmark)
 from granflow.convergence.plan import STAGES, Files, plan, plan_inputs, width_tag
-from granflow.convergence.report import (build_table, main, plot_pareto, plot_scene_profiles,
+from granflow.convergence.report import (build_table, plot_pareto, plot_scene_profiles,
                                          recommendations, recommendations_markdown, report_paths,
                                          underpowered, write_csv, write_reports)
 from granflow.convergence.settings import (CHOICES, DEFAULT_SETTINGS, ERROR_COLUMNS, FIT_PARAMS,
@@ -103,7 +103,7 @@ __all__ = [
     "REFINED", "SIMULATION_PARAMETERS", "STAGES", "ConvergenceError", "Files", "atom_steps_of",
     "build_table", "bulk_range", "cheap_order", "compare", "comparison_mask",
     "conventional_atom_steps", "conventional_parameters", "diameter_of", "fit_bulk", "fit_errors",
-    "interp_finite", "main", "member_cost", "noise_floor", "peak_fraction_extent", "pick_refined",
+    "interp_finite", "member_cost", "noise_floor", "peak_fraction_extent", "pick_refined",
     "plan", "plan_inputs", "plot_pareto", "plot_scene_profiles", "profile_errors", "read_benchmark",
     "recommend", "recommendations", "recommendations_markdown", "rel_err", "rel_l2", "report_paths",
     "settings_of", "threshold", "trimmed_bulk_mask", "underpowered", "width_tag", "within_tolerance",

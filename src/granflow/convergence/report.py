@@ -5,8 +5,6 @@ and `granflow convergence CONFIG`, which writes them again from a finished resul
 from __future__ import annotations
 
 import csv
-import json
-import sys
 from pathlib import Path
 from typing import Any, Iterable
 
@@ -16,10 +14,8 @@ from granflow.atomic import atomic_path, write_text
 from granflow.convergence.compare import (bulk_range, compare, fit_bulk, noise_floor, recommend,
                                           within_tolerance)
 from granflow.convergence.cost import atom_steps_of, member_cost
-from granflow.convergence.plan import Files, fmt, plan, plan_inputs
-from granflow.convergence.settings import (ERROR_COLUMNS, FIT_PARAMS, METRIC_COLUMN, SIMULATION_PARAMETERS,
-                                           ConvergenceError)
-from granflow.errors import InputError
+from granflow.convergence.plan import fmt
+from granflow.convergence.settings import (ERROR_COLUMNS, FIT_PARAMS, METRIC_COLUMN, SIMULATION_PARAMETERS)
 
 def _open(path: str):
     import xarray as xr
@@ -341,41 +337,3 @@ def report_paths(outdir: str | Path, scenes: Iterable[str]) -> dict:
 
 
 # -------------------------------------------------------------------------------- CLI
-
-def main(argv: list[str] | None = None) -> int:
-    """granflow convergence CONFIG: the reports from an existing results folder."""
-    import argparse
-
-    from granflow.config import sweep
-
-    ap = argparse.ArgumentParser(prog="granflow convergence",
-                                 description="speed against error of every DEM choice (reports from results/)")
-    ap.add_argument("config", help="a config with a `convergence:` block (config/convergence.yaml)")
-    ap.add_argument("--results", default=None, help="results folder (default: the config's `results`)")
-    ap.add_argument("--outdir", default=None, help="where the reports go (default RESULTS/reports)")
-    ap.add_argument("--plan", action="store_true", help="print the resolved plan (JSON) and stop")
-    args = ap.parse_args(argv)
-    try:
-        config = sweep.resolve(args.config)  # merged over config/config.yaml, as Snakemake does
-        conv = config.pop("convergence", None)
-        if not conv:
-            raise ConvergenceError(f"{args.config}: no `convergence:` block")
-        results = args.results or config.get("results", "results")
-        cases = sweep.expand(config)
-        p = plan(conv, cases, Files.under(results))
-        if args.plan:
-            print(json.dumps(p, indent=1))
-            return 0
-        missing = [f for f in plan_inputs(p)["profiles"] if not Path(f).exists()]
-        if missing:
-            raise ConvergenceError(f"{len(missing)} profiles.nc missing, e.g. {missing[0]}: run the workflow first")
-        write_reports(p, report_paths(args.outdir or f"{results}/reports", p["scenes"]))
-    except (InputError, OSError) as exc:
-        from granflow.errors import report
-
-        return report("granflow convergence", exc)
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

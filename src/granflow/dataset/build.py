@@ -113,7 +113,6 @@ a single run). Its verdict is the ensemble's (steady when a steady seed was pool
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import sys
@@ -490,29 +489,3 @@ def run(profiles: list[str], cases: list[str], output: str, settings: dict | Non
     counts = {s: int((ds["split"] == s).sum()) for s in SPLITS + (EXCLUDED,)}
     print(f"granflow dataset: {ds.sizes['case']} cases x {ds.sizes['xi']} xi -> {output}; {counts}")
     return 0
-
-
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="granflow dataset", description=__doc__.split("\n")[0])
-    ap.add_argument("profiles", nargs="+", help="profiles.nc files")
-    ap.add_argument("--cases", nargs="+", required=True, help="case.yaml files, same order")
-    ap.add_argument("--benchmarks", "--runs", nargs="*", default=None, dest="benchmarks",
-                    help="run.yaml (wall_s) or Snakemake benchmark tsv of the simulate rule, "
-                         "one per case, same order (optional): dem_wall_s")
-    ap.add_argument("--ensembles", nargs="*", default=[],
-                    help="ensemble profiles.nc (granflow.ensemble, case.yaml beside): each "
-                         "replaces its member seeds")
-    ap.add_argument("-o", "--output", required=True)
-    ap.add_argument("--config", default=None, help="dataset.yaml|json (keys: %s)" % ", ".join(DEFAULT_CONFIG))
-    ap.add_argument("--n-xi", type=int, default=None, help="override n_xi (resolution study)")
-    a = ap.parse_args(argv)
-    try:
-        cfg = load_config(a.config)
-    except (OSError, ValueError) as exc:
-        return report("granflow dataset", exc)
-    return run(a.profiles, a.cases, a.output, cfg, runs=a.benchmarks or None,
-               ensembles=a.ensembles, n_xi=a.n_xi)
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -30,17 +30,14 @@ that of the first member, so the dataset excludes the point with its reason).
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import re
-import sys
 from pathlib import Path
 
 import numpy as np
 import xarray as xr
 
-from granflow.atomic import atomic_path
 from granflow.config.case import Case
 from granflow.errors import InputError
 from granflow.analysis.stationarity import case_steady
@@ -219,30 +216,3 @@ def replace_members(profiles: list[str], case_paths: list[str], ensembles: list[
             if bench is not None:
                 out_b.append(bench[n])
     return out_p, out_c, (out_b if bench is not None else None)
-
-
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="granflow ensemble", description=__doc__.split("\n")[0])
-    ap.add_argument("profiles", nargs="+", help="profiles.nc of every seed of the point "
-                                                "(case.yaml beside each)")
-    ap.add_argument("-o", "--output", required=True, help="ensemble profiles.nc to write")
-    ap.add_argument("--case-out", help="ensemble case.yaml (default: beside --output)")
-    ap.add_argument("--point", help="point name (default: from the first member's case)")
-    a = ap.parse_args(argv)
-    first = Path(a.profiles[0]).parent / "case.yaml"
-    if not first.exists():
-        raise InputError(f"ensemble: no case.yaml beside {a.profiles[0]}")
-    point = a.point or point_of(Case.from_yaml(first).name)
-    ds, rec, warnings = build(a.profiles, point=point)
-    for line in warnings:
-        print(line, file=sys.stderr)
-    with atomic_path(a.output) as tmp:
-        ds.to_netcdf(tmp)
-    rec.to_yaml(a.case_out or Path(a.output).parent / "case.yaml")
-    print(f"granflow ensemble: {point}: {rec.extra['n_seeds']} seeds pooled -> {a.output}; "
-          f"steady: {rec.extra['steady']['verdict']}")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -7,7 +7,7 @@
   velocity (plate flows: `vx_plate`) or the mean flowing velocity (chute: `vx_flow`, no
   plate) against time, from thermo.parquet, with the phases (prepare, steady, sample)
   shaded; the title holds the steady verdict of run.yaml (`steady: {verdict: ...}`) when
-  it has one. `python -m granflow.figures` / rule thermo_plot -> runs/<case>/thermo.png.
+  it has one. `python -m granflow.cli.figures` / rule thermo_plot -> runs/<case>/thermo.png.
 - `plot_parity(predictions, path)`: per model (FNO, local mu(I), MLP, mean) predicted
   against DEM log10 I at every (case, xi) point, test cases filled, the creeping zone
   (DEM I < granflow.train.CREEP_I) shaded; called by granflow.train's plot step -> model/parity.png.
@@ -18,9 +18,7 @@ Matplotlib's Agg canvas, no pyplot global state; the caller owns the paths.
 
 from __future__ import annotations
 
-import argparse
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -202,32 +200,3 @@ def plot_profiles(ds, path: str | Path, *, mu_s: float | None = None) -> None:
     fig.suptitle(f"{a.get('case', '')} {a.get('kernel')} w={a.get('width', float('nan')):.3g} m, "
                  f"{a.get('stress_method')}, {a.get('weighting')}, {a.get('n_snapshots')} snapshots", fontsize="medium")
     _save(fig, path)
-
-
-def main(argv: list[str] | None = None) -> int:
-    import pandas as pd
-    import yaml
-
-    ap = argparse.ArgumentParser(prog="python -m granflow.figures",
-                                 description="thermo.parquet (+ run.yaml) -> KE and velocity against time")
-    ap.add_argument("thermo", help="thermo.parquet")
-    ap.add_argument("-o", "--output", required=True, help="thermo.png to draw")
-    ap.add_argument("--run", help="run.yaml (its steady verdict goes in the title)")
-    ap.add_argument("--case", default="", help="case name for the title")
-    a = ap.parse_args(argv)
-    try:
-        thermo = pd.read_parquet(a.thermo)
-        run = None
-        if a.run:
-            with open(a.run) as fh:
-                run = yaml.safe_load(fh) or {}
-        plot_thermo(thermo, run, a.output, case=a.case)
-    except (OSError, ValueError) as exc:
-        print(f"granflow.figures: {a.thermo}: {exc}", file=sys.stderr)
-        return 2
-    print(f"wrote {a.output}")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

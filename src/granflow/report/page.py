@@ -1,4 +1,4 @@
-"""results/index.html: the one page a person opens first (rule index, `python -m granflow.page`).
+"""results/index.html: the one page a person opens first (rule index, `python -m granflow.cli.page`).
 
 It links every case's figures (profiles.png, thermo.png) and files (profiles.nc,
 case.yaml, run.yaml, thermo.parquet), the closure's figures and files (model/), and the
@@ -11,9 +11,7 @@ also writes `data-images-ok` / `data-images-broken` on <body> (read by tests/tes
 
 from __future__ import annotations
 
-import argparse
 import html
-import sys
 from pathlib import Path
 
 CASE_FIGURES = {
@@ -131,25 +129,3 @@ def write(results: str | Path, cases: list[str], path: str | Path | None = None)
 
     target = Path(path) if path else Path(results) / "index.html"
     return write_text(target, build(results, cases))
-
-
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m granflow.page", description=__doc__.split("\n")[0])
-    ap.add_argument("results", help="the results folder (holds runs/, model/, reports/)")
-    ap.add_argument("--cases", nargs="*", default=None,
-                    help="case names below runs/ (default: every runs/<study>/<case>/case.yaml found)")
-    ap.add_argument("-o", "--output", default=None, help="default: RESULTS/index.html")
-    a = ap.parse_args(argv)
-    root = Path(a.results)
-    if not root.is_dir():
-        print(f"granflow.page: results folder {root} does not exist", file=sys.stderr)
-        return 2
-    cases = a.cases if a.cases is not None else sorted(
-        str(p.parent.relative_to(root / "runs")) for p in (root / "runs").glob("*/*/case.yaml"))
-    path = write(root, cases, a.output)
-    print(f"wrote {path}: {len(cases)} cases")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
