@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from granflow.lammps import basepack
+from granflow.config import basepack
 from granflow.lammps import simulate
 from granflow.cli import simulate as simulate_cli
 from granflow.config.sweep import expand, write_case_yaml

@@ -82,7 +82,7 @@ def plot_all(ds, metrics, history, outdir: Path) -> list[Path]:
     with atomic_path(paths[-1]) as tmp:
         fig.savefig(tmp, dpi=120)
     plt.close(fig)
-    paths.append(figures.plot_parity(pred, outdir / "parity.png"))
+    paths.append(figures.plot_parity(pred, outdir / "parity.png", creep_i=CREEP_I))
     return paths
 
 

@@ -30,7 +30,7 @@ from typing import Any
 
 import yaml
 
-from granflow.lammps import basepack
+from granflow.config import basepack
 from granflow.config import case as caserecord
 from granflow.config import schema as settings
 from granflow.config.schema import ConfigError

@@ -5,9 +5,8 @@ Modules:
   render     Jinja rendering of the LAMMPS input of one case (templates/)
   collision  whether the time step integrates one binary collision accurately
   simulate   running lmp for one case, thermo output, failure detection, the steady control
-  basepack   the chute's amorphous rough base (random sequential adsorption)
 
 Import a module itself (`from granflow.lammps import runner`); the package imports none of them,
 so that importing one does not load the others."""
 
-__all__ = ["runner", "render", "collision", "simulate", "basepack"]
+__all__ = ["runner", "render", "collision", "simulate"]

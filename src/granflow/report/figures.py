@@ -95,11 +95,10 @@ def plot_thermo(thermo, run: dict | None, path: str | Path, case: str = "") -> P
     return _save(fig, path)
 
 
-def plot_parity(pred, path: str | Path, output: str | None = None) -> Path:
+def plot_parity(pred, path: str | Path, output: str | None = None, *, creep_i: float) -> Path:
     """Predicted against DEM `output` per model (default log10_I if predicted, else the first
-    output); for log10_I the creeping zone (I < CREEP_I) is shaded."""
-    from granflow.closure.metrics import CREEP_I  # the closure metrics' creeping zone
-
+    output); for log10_I the creeping zone (I < creep_i, the closure metrics' CREEP_I,
+    passed by the caller) is shaded."""
     outs = [v[:-5] for v in pred.data_vars if v.endswith("_true")]
     if output is None:
         output = "log10_I" if "log10_I" in outs else (outs[0] if outs else None)
@@ -115,12 +114,12 @@ def plot_parity(pred, path: str | Path, output: str | None = None) -> Path:
     lo, hi = (float(finite.min()), float(finite.max())) if finite.size else (-6.0, 0.0)
     pad = 0.05 * (hi - lo or 1.0)
     lo, hi = lo - pad, hi + pad
-    creep = float(np.log10(CREEP_I))
+    creep = float(np.log10(creep_i))
     for ax, m in zip(axes[0], models):
         p = np.asarray(pred[f"{output}_{m}"].values, float)
         ok = np.isfinite(p) & np.isfinite(y)
         if output == "log10_I":
-            ax.axvspan(lo, creep, color="#dbe8f6", lw=0, zorder=0, label=f"creeping (DEM I < {CREEP_I:g})")
+            ax.axvspan(lo, creep, color="#dbe8f6", lw=0, zorder=0, label=f"creeping (DEM I < {creep_i:g})")
         ax.plot([lo, hi], [lo, hi], color="k", lw=0.8, label="y = x")
         ax.scatter(y[ok & ~test], p[ok & ~test], s=6, color="0.55", alpha=0.6, label="train/val")
         ax.scatter(y[ok & test], p[ok & test], s=8, color="C3", alpha=0.8, label="test (interp, extrap)")
