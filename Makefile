@@ -55,8 +55,8 @@ $(STAMP): requirements.txt requirements.lock pyproject.toml
 	touch $(STAMP)
 
 bench: setup
-	$(PY) benchmarks/bench_parse.py
-	$(PY) benchmarks/bench_cg.py
+	$(PY) -m benchmarks.bench_parse
+	$(PY) -m benchmarks.bench_cg
 
 clean:
 	rm -rf results logs .snakemake

@@ -32,7 +32,7 @@ per second, for
     side D d, interleaved with the rest (its "speed-up now over" line is T_cell's cost),
     and at `--baseline` too where that revision has T_cell (its profiles compared),
 and the numpy twin (tests/cg_numpy_twin.py) on a few snapshots, scaled.
-Prints figures, no pass/fail. Run: NUMBA_NUM_THREADS=2 .venv/bin/python benchmarks/bench_cg.py
+Prints figures, no pass/fail. Run: NUMBA_NUM_THREADS=2 .venv/bin/python -m benchmarks.bench_cg
 [--baseline REV] [--fresh] [--stages] [--snapshots 100] [--stress virial,contact] [--e2e-only] [--repeats 5]
 [--lateral-cell-d D]
 """
@@ -45,19 +45,18 @@ import sys
 import time
 from pathlib import Path
 
-os.environ.setdefault("NUMBA_NUM_THREADS", "2")
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+os.environ.setdefault("NUMBA_NUM_THREADS", "2")  # before numba is imported
 
-import numba  # noqa: E402
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
+import numba  # noqa: E402  (after NUMBA_NUM_THREADS is set)
+import numpy as np  # noqa: E402  (after NUMBA_NUM_THREADS is set)
+import pandas as pd  # noqa: E402  (after NUMBA_NUM_THREADS is set)
 
-import cg_numpy_twin as twin  # noqa: E402
-from cg_pairwise_reference import contact_sums_pairwise  # noqa: E402
-from granflow import cg
-from granflow.cg import stream as cgstream
-from granflow.cg import profiles  # noqa: E402
-from profiles_inmemory_twin import coarse_grain_in_memory  # noqa: E402
+from granflow import cg  # noqa: E402  (after NUMBA_NUM_THREADS is set)
+from granflow.cg import profiles  # noqa: E402  (after NUMBA_NUM_THREADS is set)
+from granflow.cg import stream as cgstream  # noqa: E402  (after NUMBA_NUM_THREADS is set)
+from granflow.cg.reference import numpy_twin as twin  # noqa: E402  (after NUMBA_NUM_THREADS is set)
+from granflow.cg.reference.inmemory import coarse_grain_in_memory  # noqa: E402  (after NUMBA_NUM_THREADS is set)
+from granflow.cg.reference.pairwise import contact_sums_pairwise  # noqa: E402  (after NUMBA_NUM_THREADS is set)
 
 
 # how `granflow parse` wrote the parquet files before granflow.parquetout.WRITER_OPTIONS
@@ -186,7 +185,10 @@ def baseline_module(rev):
 
 CHILD = """
 import json, sys, time
-from granflow import profiles
+try:
+    from granflow.cg import profiles
+except ImportError:  # a source tree from before the packages
+    from granflow import profiles
 ppath, cpath, stress, nc, repeats = sys.argv[1], sys.argv[2] or None, sys.argv[3], sys.argv[4], int(sys.argv[5])
 wall, cpu = [], []
 for k in range(repeats + 1):  # the first run loads numba's cache
@@ -223,14 +225,26 @@ def fresh_processes(srcs, stress, nc, rounds=3, repeats=3):
     return {k: (float(np.median(w)), float(np.median(c))) for k, (w, c) in out.items()}
 
 
+def source_tree(module) -> Path:
+    """The folder that holds the `granflow` package a granflow module was imported from."""
+    path = Path(module.__file__).resolve()
+    while path.name != "granflow":
+        path = path.parent
+    return path.parent
+
+
 def baseline_granflow(rev):
     """(granflow.profiles, the parquet writer options of its parse) as of git `rev` (its
     src/granflow and config schema), or (None, None) if unavailable.
 
-    The package is extracted to a temp folder and imported under its own name, then its
-    modules are taken out of sys.modules again and the current ones put back: the old
-    functions keep their own module globals, so both versions run in this process."""
+    The package is extracted to a temp folder and imported under its own name (found in
+    that folder alone, sys.path untouched), then its modules are taken out of sys.modules
+    again and the current ones put back: the old functions keep their own module globals,
+    so both versions run in this process. Either layout of the package is read (the stage
+    modules at the top, or in their packages)."""
     import importlib
+    import importlib.machinery
+    import importlib.util
     import io
     import subprocess
     import tarfile
@@ -246,12 +260,23 @@ def baseline_granflow(rev):
     tarfile.open(fileobj=io.BytesIO(data)).extractall(tmp, filter="data")
     mine = lambda k: k == "granflow" or k.startswith("granflow.")  # noqa: E731
     current = {k: sys.modules.pop(k) for k in list(sys.modules) if mine(k)}
-    sys.path.insert(0, str(tmp / "src"))
+
+    def first(*names):
+        for name in names:
+            try:
+                return importlib.import_module(name)
+            except ModuleNotFoundError:
+                continue
+        raise ModuleNotFoundError(f"none of {names} at git {rev}")
+
     try:
-        before = importlib.import_module("granflow.profiles")
-        options = getattr(importlib.import_module("granflow.parquetout"), "WRITER_OPTIONS", LEGACY_WRITER_OPTIONS)
+        spec = importlib.machinery.PathFinder.find_spec("granflow", [str(tmp / "src")])
+        package = importlib.util.module_from_spec(spec)
+        sys.modules["granflow"] = package  # its submodules are then found below its own __path__
+        spec.loader.exec_module(package)
+        before = first("granflow.cg.profiles", "granflow.profiles")
+        options = getattr(first("granflow.io.parquet", "granflow.parquetout"), "WRITER_OPTIONS", LEGACY_WRITER_OPTIONS)
     finally:
-        sys.path.remove(str(tmp / "src"))
         for k in [k for k in sys.modules if mine(k)]:
             del sys.modules[k]
         sys.modules.update(current)
@@ -407,8 +432,8 @@ def end_to_end(stress, e2e, e2e_in_memory, before, nps, nth, kernels, args, path
     ppath, cpath, tmp = paths
     if args.fresh and before is not None:
         contact = stress == "contact"
-        srcs = {"fresh processes (now)": (Path(profiles.__file__).parents[1], ppath, cpath if contact else None),
-                f"fresh processes (git {args.baseline})": (Path(before.__file__).parents[1], before_paths[0],
+        srcs = {"fresh processes (now)": (source_tree(profiles), ppath, cpath if contact else None),
+                f"fresh processes (git {args.baseline})": (source_tree(before), before_paths[0],
                                                            before_paths[1] if contact else None)}
         la0 = loadavg()
         fr = fresh_processes(srcs, stress, Path(tmp) / f"{stress}_fresh.nc")

@@ -26,7 +26,7 @@ CPU time (user + sys, from rusage: the least load-sensitive figure on a shared m
 its wall time and the LAMMPS "Loop time" summed over the phases, and their ratios to the
 stripped input (CPU also as the ratio of the smallest of the repeats: contention only adds).
 
-Run: .venv/bin/python benchmarks/bench_insitu.py [--flows couette,gravity_shear,chute,bidisperse_shear]
+Run: .venv/bin/python -m benchmarks.bench_insitu [--flows couette,gravity_shear,chute,bidisperse_shear]
      [--cadence short|default] [--fraction 0.1] [--repeats 3] [--baseline main|none]
      [--variants] [--stress virial] [--out DIR]
 Prints figures; no pass/fail. Goal (issue 14): full / stripped <= 1.05 over the whole run.
@@ -46,14 +46,13 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "src"))
+import jinja2
 
-import jinja2  # noqa: E402
-
-from granflow.lammps import runner as lammps
+from granflow.config import sweep
 from granflow.lammps import render
-from granflow.config import sweep  # noqa: E402
+from granflow.lammps import runner as lammps
+
+ROOT = Path(__file__).resolve().parents[1]
 
 SHORT = {"kappa": 2000, "steps_per_collision": 10, "lx_d": 10, "ly_d": 8, "h_d": 12, "n_snapshots": 100,
          "t_prepare": 0.02, "t_steady": 0.02, "t_sample": 0.1}

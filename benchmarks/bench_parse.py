@@ -12,7 +12,7 @@ binary / text ratio of rows/s (same process, interleaved), peak RSS of the proce
 each, and the text bytes parsed frame by frame by pyarrow.csv.read_csv alone (the
 baseline: no frame splitting, no parquet write), and the load average next to each
 figure (the machine is shared). Files go to benchmarks/out/ and the big ones are
-deleted at the end. Run:  .venv/bin/python benchmarks/bench_parse.py
+deleted at the end. Run:  .venv/bin/python -m benchmarks.bench_parse
 """
 
 from __future__ import annotations

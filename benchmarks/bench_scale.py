@@ -31,7 +31,7 @@ cost ~ N^b is a least-squares line in log-log, over all sizes and over N >= 1e4 
 small sizes carry fixed overheads). Finally `snakemake -n` on a 1000-case couette sweep
 (vary V x P 10 x 10, seeds 1..10) is timed (--dry-run-cases 0 skips it).
 
-Run: .venv/bin/python benchmarks/bench_scale.py [--sizes 1e3 1e4 1e5 1e6] [--json out.json]
+Run: .venv/bin/python -m benchmarks.bench_scale [--sizes 1e3 1e4 1e5 1e6] [--json out.json]
 Prints a table, no pass/fail. About 5-8 minutes on 2 shared cores.
 """
 
@@ -50,15 +50,15 @@ import tempfile
 import time
 from pathlib import Path
 
-os.environ.setdefault("NUMBA_NUM_THREADS", "2")
+import numpy as np
+import yaml
 
-import numpy as np  # noqa: E402
-import yaml  # noqa: E402
+os.environ.setdefault("NUMBA_NUM_THREADS", "2")  # before granflow imports numba
 
-from granflow.io import parse
-from granflow.cg import profiles  # noqa: E402
-from granflow.lammps.render import render  # noqa: E402
-from granflow.config.sweep import expand, geometry, COMMON_DEFAULTS, FLOW_DEFAULTS  # noqa: E402
+from granflow.cg import profiles  # noqa: E402  (after NUMBA_NUM_THREADS is set)
+from granflow.config.sweep import COMMON_DEFAULTS, FLOW_DEFAULTS, expand, geometry  # noqa: E402  (same)
+from granflow.io import parse  # noqa: E402  (after NUMBA_NUM_THREADS is set)
+from granflow.lammps.render import render  # noqa: E402  (after NUMBA_NUM_THREADS is set)
 
 ROOT = Path(__file__).resolve().parents[1]
 BASE = {"lx_d": 10.0, "ly_d": 8.0, "h_d": 12.0}
@@ -205,7 +205,7 @@ def one_size(n_target: float, folder: Path, args) -> dict:
         rec["lmp_wall"].append(wall)
         rec["lmp_loop"].append(sum(phases))
         rec["lmp_phase"].append(phases)
-        pr = _child("from granflow import parse\n"
+        pr = _child("from granflow.io import parse\n"
                     f"summ = parse.parse_particles({str(folder / 'particles.bin')!r}, "
                     f"{str(folder / 'particles.parquet')!r}, metadata={meta!r}, "
                     f"frozen_types={list(dv['frozen_types'])!r}, dt={dv['dt']!r})\n"
@@ -213,11 +213,11 @@ def one_size(n_target: float, folder: Path, args) -> dict:
         rec["parse"].append(pr["wall"])
         rec["parse_rss_mb"] = pr["rss_mb"]
         rec["frames"], rec["rows"], rec["dump_bytes"] = pr["frames"], pr["rows"], pr["bytes"]
-        cr = _child("from granflow import profiles\n"
+        cr = _child("from granflow.cg import profiles\n"
                     f"ds = profiles.coarse_grain({str(folder / 'particles.parquet')!r}, kernel='gaussian', "
                     f"width_d=1.0, stress='virial', weighting='point', n_blocks={min(2, pr['frames'])})\n"
                     f"profiles.write_profiles(ds, {str(folder / 'profiles.nc')!r})",
-                    warm=f"from granflow import profiles; profiles.coarse_grain({str(tmp_warm)!r}, n_blocks=1)")
+                    warm=f"from granflow.cg import profiles; profiles.coarse_grain({str(tmp_warm)!r}, n_blocks=1)")
         rec["cg"].append(cr["wall"])
         rec["cg_read"].append(float("nan"))
         rec["cg_rss_mb"] = cr["rss_mb"]

@@ -16,7 +16,7 @@ and CPU time:
     pandas table, for the baseline;
   * parse: `parse.parse_particles(dump, parquet)`.
 
-Run: NUMBA_NUM_THREADS=2 .venv/bin/python benchmarks/bench_stream.py --frame PARQUET [--out DIR]
+Run: NUMBA_NUM_THREADS=2 .venv/bin/python -m benchmarks.bench_stream --frame PARQUET [--out DIR]
      [--sizes 1e4:50,1e4:200,1e4:800,1e5:100] [--parse 1e4:50,1e4:200,1e4:800] [--twin 1e4:50,1e4:200]
 Prints figures; no pass/fail.
 """
@@ -134,7 +134,6 @@ def write_dump(path, cols, meta, nsnap, dt=1e-6):
 
 def child(args):
     """One measurement in this (fresh) process: prints a JSON line."""
-    sys.path.insert(0, str(ROOT / "tests"))
     from granflow.cg import profiles
 
     out = {}
@@ -146,7 +145,7 @@ def child(args):
         if args.what == "cg":
             ds = profiles.coarse_grain(args.child)
         else:
-            from profiles_inmemory_twin import coarse_grain_in_memory
+            from granflow.cg.reference.inmemory import coarse_grain_in_memory
 
             P, meta = profiles.read_particles(args.child)
             ds = coarse_grain_in_memory(P, meta)
@@ -166,10 +165,11 @@ def child(args):
 
 
 def run_child(what, path, n, nsnap):
-    cmd = [sys.executable, __file__, "--child", str(path), "--what", what, "--n", str(n), "--nsnap", str(nsnap)]
+    cmd = [sys.executable, "-m", "benchmarks.bench_stream", "--child", str(path), "--what", what, "--n", str(n),
+           "--nsnap", str(nsnap)]
     env = dict(os.environ, PYTHONPATH=str(ROOT / "src") + os.pathsep + os.environ.get("PYTHONPATH", ""))
     la0 = load()
-    res = subprocess.run(cmd, capture_output=True, text=True, env=env, check=True)
+    res = subprocess.run(cmd, capture_output=True, text=True, env=env, check=True, cwd=ROOT)
     r = json.loads(res.stdout.strip().splitlines()[-1])
     r["load"] = f"{la0} -> {load()}"
     return r

@@ -1,4 +1,4 @@
-"""The benchmarks still run on today's templates and dumps (both had rotted: session 18).
+"""The benchmarks still run on today's templates and dumps.
 
 benchmarks/ are run by hand and print figures; nothing else runs them, so a template or
 dump change can break one silently. Each test runs a benchmark's real path on the
@@ -22,16 +22,15 @@ import pytest
 from conftest import ROOT
 
 pytestmark = pytest.mark.workflow
-BENCH = ROOT / "benchmarks"
 
 
 def test_bench_scale_runs_the_steps_and_frames_it_asks_for(tmp_path, lmp_available):
     out = tmp_path / "scale.json"
     settle, sample, frames = 20, 40, 2
-    proc = subprocess.run([sys.executable, str(BENCH / "bench_scale.py"), "--sizes", "1e3", "--repeats", "1",
+    proc = subprocess.run([sys.executable, "-m", "benchmarks.bench_scale", "--sizes", "1e3", "--repeats", "1",
                            "--settle", str(settle), "--sample", str(sample), "--frames", str(frames),
                            "--dry-run-cases", "0", "--json", str(out), "--workdir", str(tmp_path / "work")],
-                          capture_output=True, text=True, timeout=300,
+                          capture_output=True, text=True, timeout=300, cwd=ROOT,
                           env=dict(os.environ, PYTHONPATH=str(ROOT / "src")))
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
     (rec,) = json.loads(out.read_text())["sizes"]
@@ -46,11 +45,7 @@ def test_bench_scale_runs_the_steps_and_frames_it_asks_for(tmp_path, lmp_availab
 def test_bench_stream_text_dump_of_a_workflow_frame_parses_back(smoke_run, tmp_path):
     """The workflow's particles.parquet has NaN omega (its dump writes none): the text dump
     bench_stream makes of it leaves those columns out, and parse reads back the frame."""
-    sys.path.insert(0, str(BENCH))
-    try:
-        import bench_stream
-    finally:
-        sys.path.remove(str(BENCH))
+    from benchmarks import bench_stream
     from granflow.io.parse import parse_particles
 
     frame = next((smoke_run / "results" / "runs").glob("couette/*/particles.parquet"))

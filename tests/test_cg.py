@@ -9,9 +9,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-import cg_numpy_twin as twin
-from cg_pairwise_reference import contact_sums_pairwise
 from granflow import cg
+from granflow.cg.reference import numpy_twin as twin
+from granflow.cg.reference.pairwise import contact_sums_pairwise
 from granflow.cg import profiles
 from granflow.cli import coarse_grain as profiles_cli
 from granflow.errors import InputError
@@ -766,7 +766,7 @@ def _assert_same_profiles(a, b, rtol=1e-12):
                                                       ("virial", "volume", True)])
 def test_streaming_equals_in_memory_twin_on_a_real_run(real_run, stress, weighting, window):
     import pyarrow.parquet as pq
-    from profiles_inmemory_twin import coarse_grain_in_memory
+    from granflow.cg.reference.inmemory import coarse_grain_in_memory
 
     meta = json.loads(pq.read_schema(real_run / "p.parquet").metadata[b"granflow"])
     P = pq.read_table(real_run / "p.parquet").to_pandas()

@@ -43,10 +43,10 @@ import numpy as np
 import pytest
 import yaml
 
-import cg_numpy_twin as twin
 from conftest import tiny_config
 
 from granflow import cg
+from granflow.cg.reference import numpy_twin as twin
 from granflow.lammps import collision as integration
 from granflow.io import parse
 from granflow.cg import profiles

@@ -3,7 +3,6 @@ and its one-line refusals of a results folder it cannot read."""
 
 from __future__ import annotations
 
-import importlib.util
 import math
 from pathlib import Path
 
@@ -12,11 +11,9 @@ import pytest
 import xarray as xr
 
 from granflow.dataset.ensemble import pool
+from studies import study_report as sr
 
 ROOT = Path(__file__).resolve().parents[1]
-_spec = importlib.util.spec_from_file_location("study_report", ROOT / "benchmarks" / "study_report.py")
-sr = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(sr)
 
 NZ = 40
 Z = np.linspace(0.0, 0.02, NZ)

@@ -17,7 +17,7 @@ input is told the DEM's fluctuation field, which no baseline is (NGF-bc gets the
 at both ends, mu(I) nothing): it answers "does the state carry it", not "does the learned
 closure beat physics with the same information".
 
-Run: .venv/bin/python benchmarks/closure_temperature.py results/study/dataset/dataset.nc
+Run: .venv/bin/python -m studies.closure_temperature results/study/dataset/dataset.nc
      --train-config config/study.yaml [--tasks state,stress] [--json out.json] [--md out.md]
      [--jobs 2]
 """

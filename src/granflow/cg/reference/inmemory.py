@@ -1,5 +1,5 @@
-"""The whole-table coarse-graining of granflow before streaming (issue 14), kept as the
-in-memory twin that tests/test_cg.py compares `granflow.profiles.coarse_grain` against.
+"""The whole-table coarse-graining of granflow before streaming, kept as the in-memory
+twin that tests/test_cg.py compares `granflow.cg.profiles.coarse_grain` against.
 
 It holds every snapshot in one pandas table, sorts it by (step, id), and builds the
 per-snapshot sums in one call; the streamed version must give the same profiles to

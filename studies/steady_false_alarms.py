@@ -26,8 +26,8 @@ Two sources of stationary windows:
     flow, fails the test.
 
 Prints figures, no pass/fail. Run:
-  PYTHONPATH=src .venv/bin/python benchmarks/steady_false_alarms.py [--T 0.75] [--windows 2,4,10]
-  PYTHONPATH=src .venv/bin/python benchmarks/steady_false_alarms.py --thermo results/.../thermo.parquet --piece 2
+  .venv/bin/python -m studies.steady_false_alarms [--T 0.75] [--windows 2,4,10]
+  .venv/bin/python -m studies.steady_false_alarms --thermo results/.../thermo.parquet --piece 2
 """
 
 from __future__ import annotations

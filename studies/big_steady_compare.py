@@ -1,10 +1,10 @@
 """Compare runs of one parameter point in boxes of different lateral size (issue 14.3).
 
 Usage:
-    .venv/bin/python benchmarks/big_steady_compare.py results/big_steady [--md FILE] [--figure PNG]
+    .venv/bin/python -m studies.big_steady_compare results/big_steady [--md FILE] [--figure PNG]
         [--settling] [--order] [--lateral] [--lateral-figure PNG]
-    .venv/bin/python benchmarks/big_steady_compare.py results/lateral
-    .venv/bin/python benchmarks/big_steady_compare.py results/wall_spacing --between wall_spacing_d
+    .venv/bin/python -m studies.big_steady_compare results/lateral
+    .venv/bin/python -m studies.big_steady_compare results/wall_spacing --between wall_spacing_d
 
 Each study of the results folder is a group of seeds. Studies whose runs differ only in
 lx_d, ly_d and ranks are one point in different boxes (config/big_steady.yaml: big, large,

@@ -1,4 +1,4 @@
-"""The study report's figures (benchmarks/study_report.py): small PNGs, matplotlib Agg.
+"""The study report's figures (studies/study_report.py): small PNGs, matplotlib Agg.
 
 fig_profiles   per flow one panel: the ensemble vx(z) of every point, +-2 SEM bands
 fig_chute_map  theta x h_d, colour = fraction of the seeds that are steady

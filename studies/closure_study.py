@@ -1,8 +1,8 @@
 """Closure study (issue 4, item 6): model selection by cross-validation over the training
 cases only, then one test_interp report per final choice.
 
-    .venv/bin/python benchmarks/closure_study.py                       # default sweep
-    .venv/bin/python benchmarks/closure_study.py --extra /tmp/more      # + extra train cases
+    .venv/bin/python -m studies.closure_study                       # default sweep
+    .venv/bin/python -m studies.closure_study --extra /tmp/more      # + extra train cases
 
 1. Local mu(I) baseline variants (which points the law is fitted on): fitted params and
    leave-one-case-out (LOCO) CV error of the inverted law, over the training cases.
@@ -29,6 +29,9 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
+from granflow.atomic import write_text
+from granflow.closure import evaluation as ev
+from granflow.closure.evaluation import metrics_on
 from granflow.dataset import build as gd
 from granflow.config.case import Case
 from granflow.closure import train as gt
@@ -184,7 +187,7 @@ GEN_TASKS = ("state", "stress")
 N_SEEDS = 5
 TRAIN_SIZES = (4, 8, 16, 32)  # and every training case (the largest size)
 N_SUBSETS = 2
-N_BOOT = 2000
+N_BOOT = ev.N_BOOT
 
 
 TRAIN_CONFIG = ROOT / "config/config.yaml"  # --train-config: whose `train:` block the fits use
@@ -196,12 +199,6 @@ def default_train() -> dict:
     with open(TRAIN_CONFIG) as fh:
         train = dict(yaml.safe_load(fh).get("train") or {})
     return {k: v for k, v in train.items() if k not in ("cv_folds", "cv_grid", "cv_metric")}
-
-
-def metrics_on(ds, preds: dict, sel: np.ndarray) -> dict:
-    """{model: zone_metrics} of log10_I on the cases ``sel``."""
-    y, I = gt.field(ds, "log10_I"), gt.field(ds, "I")
-    return {k: gt.zone_metrics(p[sel, 0], y[sel], I[sel]) for k, p in preds.items()}
 
 
 def run_fit(ds, task: str, tr: np.ndarray, **over) -> dict:
@@ -287,26 +284,7 @@ def bootstrap(ds, preds: dict, *, n: int = N_BOOT, seed: int = 0) -> dict:
     """95 % intervals over test_interp cases (resampled with replacement) of each model's
     rel. L2 and creeping RMSE, and of the FNO's ratios to each baseline."""
     split = np.asarray(ds["split"].values).astype(str)
-    cases = np.flatnonzero(split == "test_interp")
-    y, I = gt.field(ds, "log10_I"), gt.field(ds, "I")
-    rng = np.random.default_rng(seed)
-    draws = {k: {"rel_l2": [], "rmse_creeping": []} for k in preds}
-    for _ in range(n):
-        pick = rng.choice(cases, cases.size, replace=True)
-        for k, p in preds.items():
-            z = gt.zone_metrics(p[pick, 0], y[pick], I[pick])
-            draws[k]["rel_l2"].append(z["rel_l2"])
-            draws[k]["rmse_creeping"].append(np.nan if z["rmse_creeping"] is None else z["rmse_creeping"])
-    out = {}
-    for k, d in draws.items():
-        out[k] = {m: [float(np.nanpercentile(v, 2.5)), float(np.nanpercentile(v, 97.5))] for m, v in d.items()}
-    for k in preds:
-        if k == "fno":
-            continue
-        for m in ("rel_l2", "rmse_creeping"):
-            r = np.array(draws["fno"][m]) / np.array(draws[k][m])
-            out["fno"][f"{m}_ratio_to_{k}"] = [float(np.nanpercentile(r, 2.5)), float(np.nanpercentile(r, 97.5))]
-    return out
+    return ev.case_bootstrap(ds, preds, np.flatnonzero(split == "test_interp"), n=n, seed=seed)
 
 
 POST_HOC = gt.POST_HOC_CHOICES
@@ -342,12 +320,8 @@ def generalisation(ds, out_md: Path, out_json: Path | None, model_dir: str | Pat
 
 
 def write_md(md: Path, text: str) -> None:
-    """Write ``md``, keeping the section of benchmarks/closure_hybrid.py (its markers) where it was."""
-    from closure_hybrid import write_md as keep_hybrid, HYBRID_BEGIN, HYBRID_END
-    old = Path(md).read_text() if Path(md).is_file() else ""
-    Path(md).write_text(text)
-    if HYBRID_BEGIN in old and HYBRID_END in old:
-        keep_hybrid(Path(md), HYBRID_BEGIN + old.split(HYBRID_BEGIN, 1)[1].split(HYBRID_END, 1)[0] + HYBRID_END + "\n")
+    """The study's page, written whole (atomically); the hybrid study writes its own."""
+    write_text(md, text)
 
 
 def run_tables(metrics: dict | None, pred: dict | None) -> list[str]:
@@ -400,7 +374,7 @@ def run_tables(metrics: dict | None, pred: dict | None) -> list[str]:
 
 def closure_md(res: dict) -> str:
     L = ["# Closure: baselines, tasks, forward use, generalisation (issue 13)", "",
-         "Written by `benchmarks/closure_study.py --generalisation` on the dataset it was given "
+         "Written by `python -m studies.closure_study --generalisation` on the dataset it was given "
          f"({res['dataset']['n_cases']} cases: " + ", ".join(f"{s} {res['dataset'][s]}" for s in gd.SPLITS)
          + f"), with the train settings of {Path(TRAIN_CONFIG).name} "
          f"(`{json.dumps(res['train_settings'])}`); nothing here chooses a setting. Every number is "
@@ -464,7 +438,7 @@ def main(argv=None) -> int:
     ap.add_argument("--json", default=None, help="write the rows and final metrics here")
     ap.add_argument("--generalisation", action="store_true",
                     help="issue 13.4/13.5: ensemble, bootstrap, leave-one-flow-out, data efficiency -> --md")
-    ap.add_argument("--md", default=str(ROOT / "docs/closure.md"), help="markdown of --generalisation")
+    ap.add_argument("--md", default=str(ROOT / "docs/results/closure.md"), help="markdown of --generalisation")
     ap.add_argument("--model-dir", default=str(ROOT / "results"),
                     help="results folder whose model/metrics.json and predict/predict_metrics.json go into --md")
     ap.add_argument("--from-json", default=None, help="rewrite --md from a --json of an earlier run")

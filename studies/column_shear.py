@@ -13,7 +13,7 @@ per study and side: <gdot>, its coefficient of variation over columns and snapsh
 <gdot^2> and <T_col> over the first study's, and each run's <T_col> as a z against the
 first study's runs (their sample sd). Figures only, no pass or fail.
 
-Run: .venv/bin/python benchmarks/column_shear.py --side 2.31,4.62,9.24 \
+Run: .venv/bin/python -m studies.column_shear --side 2.31,4.62,9.24 \
     'dense=results/wall_spacing/runs/dense/seed~*/particles.parquet' \
     'big_dense=results/wall_spacing/runs/big_dense/seed~1/particles.parquet'
 (each argument label=glob, quoted so that the script expands it; the first label is the

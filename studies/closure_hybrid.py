@@ -1,7 +1,7 @@
 """Hybrid closure study (issue 13): an operator that corrects NGF, measured honestly.
 
-    .venv/bin/python benchmarks/closure_hybrid.py --json /tmp/hybrid.json   # CV, final, LOFO
-    .venv/bin/python benchmarks/closure_hybrid.py --from-json docs/closure_hybrid.json  # rewrite the md (the shipped run: --post-hoc)
+    .venv/bin/python -m studies.closure_hybrid --json /tmp/hybrid.json   # CV, final, LOFO
+    .venv/bin/python -m studies.closure_hybrid --from-json docs/results/closure_hybrid.json  # rewrite the md (the shipped run: --post-hoc)
 
 Tasks ``stress_ngf`` / ``stress_v_ngf`` (granflow.closure_hybrid): the inputs of ``stress`` /
 ``stress_v`` plus NGF's own solution (ngf_bc / ngf_v, A fitted on the training cases only);
@@ -15,10 +15,9 @@ FNO and MLP learn the residual log10 I - log10 I_ngf from zero.
    creeping RMSE, per flow, bootstrap intervals over test cases, the goal ratios against NGF
    with the same information, the hybrid MLP (same NGF channel) and the plain MLP of the
    plain task (config/config.yaml settings, as `granflow train`).
-3. Leave one flow out for the hybrid (as benchmarks/closure_study.py --generalisation).
+3. Leave one flow out for the hybrid (as studies/closure_study.py --generalisation).
 
-Writes the section between HYBRID_BEGIN and HYBRID_END of docs/closure.md (kept by
-closure_study.py when it rewrites that file).
+Writes its own page, docs/results/closure_hybrid.md.
 """
 
 from __future__ import annotations
@@ -31,14 +30,13 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import closure_study as cs  # noqa: E402
-
-from granflow.closure import train as gt  # noqa: E402
-from granflow.closure.hybrid import HYBRID_TASKS  # noqa: E402
+from granflow.atomic import write_text
+from granflow.closure import evaluation as ev
+from granflow.closure import train as gt
+from granflow.closure.hybrid import HYBRID_TASKS
+from studies import closure_study as cs
 
 ROOT = Path(__file__).resolve().parents[1]
-HYBRID_BEGIN, HYBRID_END = "<!-- hybrid: benchmarks/closure_hybrid.py -->", "<!-- /hybrid -->"
 # declared before any CV or test number of the hybrid grid was seen (overrides of config.yaml's train)
 GRID = [
     ("w8 m6 L2 ep500 (config.yaml)", {}),
@@ -83,27 +81,6 @@ def cv(ds, task: str, grid=GRID) -> list[dict]:
     return rows
 
 
-def bootstrap(ds, preds: dict, cases: np.ndarray, *, n: int = cs.N_BOOT, seed: int = 0) -> dict:
-    """95 % intervals over ``cases`` of each model's rel. L2 and creeping RMSE and of the
-    hybrid FNO's ratios to every other model."""
-    y, I = gt.field(ds, "log10_I"), gt.field(ds, "I")
-    rng = np.random.default_rng(seed)
-    draws = {k: {"rel_l2": [], "rmse_creeping": []} for k in preds}
-    for _ in range(n):
-        pick = rng.choice(cases, cases.size, replace=True)
-        for k, p in preds.items():
-            z = gt.zone_metrics(p[pick, 0], y[pick], I[pick])
-            draws[k]["rel_l2"].append(z["rel_l2"])
-            draws[k]["rmse_creeping"].append(np.nan if z["rmse_creeping"] is None else z["rmse_creeping"])
-    pct = lambda v: [float(np.nanpercentile(v, 2.5)), float(np.nanpercentile(v, 97.5))]  # noqa: E731
-    out = {k: {m: pct(v) for m, v in d.items()} for k, d in draws.items()}
-    for k in preds:
-        if k != "fno":
-            for m in ("rel_l2", "rmse_creeping"):
-                out["fno"][f"{m}_ratio_to_{k}"] = pct(np.array(draws["fno"][m]) / np.array(draws[k][m]))
-    return out
-
-
 def final(ds, task: str, over: dict) -> dict:
     """Hybrid (chosen settings) and the plain task (config.yaml settings) on all training
     cases; metrics on each test split and per flow, bootstrap, goal ratios."""
@@ -123,12 +100,12 @@ def final(ds, task: str, over: dict) -> dict:
         sel = split == s
         if not sel.any():
             continue
-        m = cs.metrics_on(ds, preds, sel)
+        m = ev.metrics_on(ds, preds, sel)
         f, n = m["fno"], m[ngf]
         r = lambda a, b: (a / b) if (a is not None and b) else None  # noqa: E731
         out["splits"][s] = {
             "metrics": {k: m[k] for k in MODELS if k in m},
-            "per_flow": {fl: {k: v["rel_l2"] for k, v in cs.metrics_on(ds, preds, sel & (flows == fl)).items()
+            "per_flow": {fl: {k: v["rel_l2"] for k, v in ev.metrics_on(ds, preds, sel & (flows == fl)).items()
                               if k in MODELS} for fl in sorted(set(flows[sel]))},
             "goal": {"rel_l2_ratio_ngf": r(f["rel_l2"], n["rel_l2"]),
                      "rmse_creeping_ratio_ngf": r(f["rmse_creeping"], n["rmse_creeping"]),
@@ -136,8 +113,8 @@ def final(ds, task: str, over: dict) -> dict:
                      "rel_l2_ratio_mlp_plain": r(f["rel_l2"], m["mlp_plain"]["rel_l2"])},
         }
         if s in TESTS:
-            out["splits"][s]["bootstrap"] = bootstrap(ds, {k: preds[k] for k in MODELS if k in preds},
-                                                      np.flatnonzero(sel))
+            out["splits"][s]["bootstrap"] = ev.case_bootstrap(ds, {k: preds[k] for k in MODELS if k in preds},
+                                                              np.flatnonzero(sel), n=cs.N_BOOT)
     g = out["splits"].get("test_interp", {}).get("goal", {})
     out["met"] = bool(g and g["rmse_creeping_ratio_ngf"] is not None and g["rmse_creeping_ratio_ngf"] <= 0.5
                       and g["rel_l2_ratio_ngf"] <= 1.0 and g["rel_l2_ratio_mlp"] <= 0.7
@@ -154,7 +131,7 @@ def lofo(ds, task: str, over: dict) -> dict:
         test = (flows == fl) & (split != "excluded")
         o = {**over, "mu_I_calib_flows": ["chute"]} if fl == "couette" else over
         preds = gt.fit_predict(ds, cfg_of(task, o), tr)["preds"]
-        out[fl] = {"n_test": int(test.sum()), "metrics": {k: v for k, v in cs.metrics_on(ds, preds, test).items()
+        out[fl] = {"n_test": int(test.sum()), "metrics": {k: v for k, v in ev.metrics_on(ds, preds, test).items()
                                                           if k in MODELS}}
         print(f"  LOFO {task} {fl}: " + ", ".join(f"{k} {cs.f3(v['rel_l2'])}"
                                                   for k, v in out[fl]["metrics"].items()), flush=True)
@@ -166,8 +143,8 @@ def cell(m: dict | None) -> str:
 
 
 def hybrid_md(res: dict) -> str:
-    L = [HYBRID_BEGIN, "## Hybrid closure: an FNO that corrects NGF (`stress_ngf`, `stress_v_ngf`)", "",
-         "Written by `benchmarks/closure_hybrid.py` (run time "
+    L = ["# Hybrid closure: an FNO that corrects NGF (`stress_ngf`, `stress_v_ngf`)", "",
+         "Written by `python -m studies.closure_hybrid` (run time "
          f"{res['seconds']:.0f} s). Inputs: the plain task's plus NGF's solution with the same boundary "
          "information (A fitted on the training cases only, the training cases use that same A); FNO and "
          "MLP learn log10 I - log10 I_ngf from a zero-initialised last layer (granflow.closure_hybrid). "
@@ -227,20 +204,12 @@ def hybrid_md(res: dict) -> str:
     if res.get("first_run"):
         L += ["", "Rows marked (post hoc) were declared after the test numbers of the first run's choice "
               f"were seen ({res['first_run']}); the choice among all rows is still by CV only."]
-    L += ["", HYBRID_END]
     return "\n".join(L) + "\n"
 
 
-def write_md(md: Path, section: str) -> None:
-    old = md.read_text() if md.is_file() else ""
-    if HYBRID_BEGIN in old:
-        head, rest = old.split(HYBRID_BEGIN, 1)
-        tail = rest.split(HYBRID_END, 1)[1].lstrip("\n") if HYBRID_END in rest else ""
-        new = head + section + tail
-    else:
-        marker = "## Choices made after looking at test numbers"
-        new = old.replace(marker, section + "\n" + marker) if marker in old else old + "\n" + section
-    md.write_text(new)
+def write_md(md: Path, text: str) -> None:
+    """The study's page, written whole (atomically)."""
+    write_text(md, text)
 
 
 def main(argv=None) -> int:
@@ -252,8 +221,8 @@ def main(argv=None) -> int:
     ap.add_argument("--post-hoc", action="store_true",
                     help="stress_ngf: also the GRID_POST_HOC points (declared after test numbers were seen)")
     ap.add_argument("--json", default=None, help="write every number here (after each stage)")
-    ap.add_argument("--md", default=str(ROOT / "docs/closure.md"))
-    ap.add_argument("--from-json", default=None, help="rewrite the md section from a --json")
+    ap.add_argument("--md", default=str(ROOT / "docs/results/closure_hybrid.md"))
+    ap.add_argument("--from-json", default=None, help="rewrite the md page from a --json")
     a = ap.parse_args(argv)
     if a.from_json:
         write_md(Path(a.md), hybrid_md(json.loads(Path(a.from_json).read_text())))

@@ -2,7 +2,7 @@
 
 Vectorised over all particles x all grid points (no index ranges, no symmetry tricks, the
 textbook erf forms), so they are slow and simple. Used by tests/test_cg.py (to 1e-12) and
-benchmarks/bench_cg.py (speed ratio).
+benchmarks/bench_cg.py (speed ratio); not by the workflow.
 """
 
 from __future__ import annotations
