@@ -18,9 +18,11 @@ run: setup
 test: setup
 	bash tests/browser/install.sh
 	bash tests/slurm/install.sh
+	$(VENV)/bin/ruff check .
 	$(VENV)/bin/pytest -q -m "slurm or not slurm" --durations=15
 
 test-fast: setup
+	$(VENV)/bin/ruff check .
 	$(VENV)/bin/pytest -q -m "not workflow and not slurm"
 
 test-slurm: setup

@@ -12,7 +12,8 @@ per second, for
     alone, and
   * end to end: the synthetic set written as particles.parquet / contacts.parquet with
     `granflow parse`'s writer options (row groups of 128k rows,
-    granflow.parquetout.WRITER_OPTIONS: LZ4, dictionaries, statistics on step only), then granflow.profiles.coarse_grain on
+    granflow.io.parquet.WRITER_OPTIONS: LZ4, dictionaries, statistics on step only), then
+    granflow.cg.profiles.coarse_grain on
     the paths (streamed: reading, sums, averaging, blocks) and write_profiles (NetCDF),
     beside the same at git `--baseline` (default main: that revision's src/granflow,
     imported in this process under its own name and set aside, timed interleaved, its
@@ -58,9 +59,8 @@ from granflow.cg.reference import numpy_twin as twin  # noqa: E402  (after NUMBA
 from granflow.cg.reference.inmemory import coarse_grain_in_memory  # noqa: E402  (after NUMBA_NUM_THREADS is set)
 from granflow.cg.reference.pairwise import contact_sums_pairwise  # noqa: E402  (after NUMBA_NUM_THREADS is set)
 
-
-# how `granflow parse` wrote the parquet files before granflow.parquetout.WRITER_OPTIONS
-# (session 13): a --baseline without them reads files written so
+# how `granflow parse` wrote the parquet files before granflow.io.parquet.WRITER_OPTIONS
+# (snappy, fewer dictionaries): a --baseline without them reads files written so
 LEGACY_WRITER_OPTIONS = dict(compression="snappy", use_dictionary=["type", "step", "frozen", "i", "j"],
                              write_statistics=["step"], store_schema=False)
 
@@ -234,7 +234,7 @@ def source_tree(module) -> Path:
 
 
 def baseline_granflow(rev):
-    """(granflow.profiles, the parquet writer options of its parse) as of git `rev` (its
+    """(granflow.cg.profiles, the parquet writer options of its parse) as of git `rev` (its
     src/granflow and config schema), or (None, None) if unavailable.
 
     The package is extracted to a temp folder and imported under its own name (found in
@@ -252,13 +252,14 @@ def baseline_granflow(rev):
 
     root = Path(__file__).resolve().parents[1]
     try:
-        data = subprocess.run(["git", "archive", rev, "src/granflow", "workflow/schemas"], cwd=root, capture_output=True,
+        data = subprocess.run(["git", "archive", rev, "src/granflow", "workflow/schemas"], cwd=root,
+                              capture_output=True,
                               check=True).stdout
     except (OSError, subprocess.CalledProcessError):
         return None, None
     tmp = Path(tempfile.mkdtemp(prefix="granflow_before_"))
     tarfile.open(fileobj=io.BytesIO(data)).extractall(tmp, filter="data")
-    mine = lambda k: k == "granflow" or k.startswith("granflow.")  # noqa: E731
+    mine = lambda k: k == "granflow" or k.startswith("granflow.")
     current = {k: sys.modules.pop(k) for k in list(sys.modules) if mine(k)}
 
     def first(*names):
@@ -305,7 +306,6 @@ def stages(ppath, cpath, stress, nc, nps):
     """Where one end-to-end run of the current code spends its time (wall; the reader thread overlaps)."""
     import pyarrow.parquet as pq
 
-    from granflow.cg import stream as cgstream
     from granflow.io import snapshots
 
     spent = {}
@@ -476,7 +476,7 @@ def main():
     before_paths = (ppath, cpath)
     if before is not None and before_options != WRITER_OPTIONS:
         before_paths = write_parquet(P, C, meta, Path(tmp) / "before", before_options)
-        mb = lambda p: p.stat().st_size / 1e6  # noqa: E731
+        mb = lambda p: p.stat().st_size / 1e6
         print(f"git {args.baseline} reads the files its parse writes ({before_options['compression']}): "
               f"particles {mb(before_paths[0]):.1f} MB, contacts {mb(before_paths[1]):.1f} MB; now "
               f"({WRITER_OPTIONS['compression']}) {mb(ppath):.1f} MB, {mb(cpath):.1f} MB")
@@ -548,7 +548,8 @@ def main():
         def run_twin():
             twin.particle_sums(grid.z, "gaussian", w, c, kern.window, soff, z, rad, vals, qn, qw)
             if stress == "contact":
-                twin.contact_sums(grid.z, "gaussian", w, c, kern.window, cg.SMALL_RZ * kern.scale, scoff, z, ci, cj, f, r)
+                twin.contact_sums(grid.z, "gaussian", w, c, kern.window, cg.SMALL_RZ * kern.scale, scoff, z,
+                                  ci, cj, f, r)
 
         tw = interleaved({"twin": run_twin}, repeats=1)["twin"]
         t_tw, t_tw_cpu = (t * (nps / soff[-1]) for t in tw)
@@ -567,13 +568,15 @@ def main():
         if old is not None:
             fn = (lambda m: m.particle_sums(grid.z0, dz, grid.nz, kern.kind, kp, off, z, rad, vals, qn, qw, False))
             a, b = fn(cg), fn(old)
-            print(f"  particle_sums now vs before: max |diff| / max |before| = {np.abs(a - b).max() / np.abs(b).max():.2e}")
+            rel = np.abs(a - b).max() / np.abs(b).max()
+            print(f"  particle_sums now vs before: max |diff| / max |before| = {rel:.2e}")
         if stress == "contact":
             got = cg.contact_sums(grid.z0, dz, grid.nz, kern.kind, kp, off, z, coff, ci, cj, f, r)
             ref = contact_sums_pairwise(grid.z0, dz, grid.nz, kern.kind, kp, off, z, coff, ci, cj, f, r)
             print(f"  per-particle vs pairwise contact_sums: max |diff| / max |pairwise| = "
                   f"{np.abs(got - ref).max() / np.abs(ref).max():.2e}")
-        end_to_end(stress, e2e, e2e_in_memory, before, nps, nth, res["kernels"], args, (ppath, cpath, tmp), before_paths)
+        end_to_end(stress, e2e, e2e_in_memory, before, nps, nth, res["kernels"], args, (ppath, cpath, tmp),
+                   before_paths)
     print(f"load average at the end: {loadavg()}")
 
 

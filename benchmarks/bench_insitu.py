@@ -1,6 +1,6 @@
 """In-situ overhead: a case's own rendered LAMMPS input against the same input without monitors and dumps.
 
-For each flow a case is rendered by granflow.render, at one of two cadences:
+For each flow a case is rendered by granflow.lammps.render, at one of two cadences:
 
 * `--cadence short` (the issue-14 benchmark): the default config's contact law, kappa and
   t_c/dt in a 10 x 8 x 12 d box, 0.02 + 0.02 + 0.1 s with 100 snapshots: a dump every
@@ -29,7 +29,7 @@ stripped input (CPU also as the ratio of the smallest of the repeats: contention
 Run: .venv/bin/python -m benchmarks.bench_insitu [--flows couette,gravity_shear,chute,bidisperse_shear]
      [--cadence short|default] [--fraction 0.1] [--repeats 3] [--baseline main|none]
      [--variants] [--stress virial] [--out DIR]
-Prints figures; no pass/fail. Goal (issue 14): full / stripped <= 1.05 over the whole run.
+Prints figures; no pass/fail. Goal: full / stripped <= 1.05 over the whole run.
 """
 
 from __future__ import annotations
@@ -41,7 +41,6 @@ import resource
 import shutil
 import statistics
 import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -221,7 +220,8 @@ def main():
         dump_mb = dumped("full")
         print(f"{flow:17s} N={dv['n_particles']:5d} steps={steps:6d} thermo every {thermo_every}, dump every "
               f"{dv['sample_every']} ({dump_mb:.1f} MB, sample {dv['steps']['sample'] / steps:.0%} of the steps): "
-              f"full / stripped: CPU {cf:6.2f} / {cs:6.2f} s = {cf / cs:5.3f} (min {low['full'] / low['stripped']:5.3f}); "
+              f"full / stripped: CPU {cf:6.2f} / {cs:6.2f} s = {cf / cs:5.3f} "
+              f"(min {low['full'] / low['stripped']:5.3f}); "
               f"wall {wf:6.2f} / {ws:6.2f} s = {wf / ws:5.3f}; loop time {lf:6.2f} / {ls:6.2f} s = {lf / ls:5.3f}; "
               f"load {la0} -> {load()}", flush=True)
         for k in med:

@@ -1,10 +1,10 @@
-"""Throughput of granflow.parse.parse_particles on a >=100 MB LAMMPS text dump and on the
+"""Throughput of granflow.io.parse.parse_particles on a >=100 MB LAMMPS text dump and on the
 binary dump of the same frames.
 
 Data: one real `lmp` run (SI units, gran/hooke/history, ~4300 particles settling on a
 frozen base under gravity) dumping a frame every 10 steps twice: as text with the format
 foreign dumps use (`%.9g`, `time yes`, `sort id`) and as LAMMPS binary (`bench.bin`, what
-the workflow writes since its dump is particles.bin: granflow.bindump). Nothing is
+the workflow writes since its dump is particles.bin: granflow.io.bindump). Nothing is
 replicated: every frame is a genuine LAMMPS frame.
 
 Prints: median MB/s and rows/s of parse_particles over RUNS runs for each dump, the
@@ -18,7 +18,6 @@ deleted at the end. Run:  .venv/bin/python -m benchmarks.bench_parse
 from __future__ import annotations
 
 import os
-import resource
 import statistics
 import subprocess
 import sys
@@ -119,7 +118,7 @@ def baseline_pyarrow(dump: Path) -> tuple[float, int]:
 
 
 def peak_rss_of_parse(dump: Path, out: Path) -> tuple[float, float]:
-    """Peak RSS (MiB) of a fresh process that imports granflow.parse, and after parsing."""
+    """Peak RSS (MiB) of a fresh process that imports granflow.io.parse, and after parsing."""
     code = ("import resource, sys; from granflow.parse import parse_particles; "
             "r0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss; "
             "parse_particles(sys.argv[1], sys.argv[2]); "

@@ -1,9 +1,9 @@
 """How the cost of each stage grows with particle count: lmp, parse, coarse-grain.
 
-For N of about 1e3 .. 1e6 particles, one couette scene of granflow.sweep (default config
+For N of about 1e3 .. 1e6 particles, one couette scene of granflow.config.sweep (default config
 contact law: kappa 2000, t_c/dt = 25, P = 200 Pa, V = 0.1 m/s) with lx_d, ly_d, h_d scaled
 by the same factor s from the default 10 x 8 x 12 (1386 grains at s = 1). The rendered
-input (granflow.render.render) is shortened to a FIXED number of steps per size:
+input (granflow.lammps.render.render) is shortened to a FIXED number of steps per size:
 
     run 0                  (the initial-overlap check)
     run SETTLE             prepare (compaction under the plate)
@@ -20,8 +20,8 @@ with N is what is measured.
 Stages and what is timed (wall, perf_counter; lmp on 1 rank, OMP_NUM_THREADS=1):
   lmp      "Loop time" of the prepare + steady + sample runs from log.lammps (per phase
            too), and the whole process (setup: create_atoms, neighbour lists, run 0)
-  parse    granflow.parse.parse_particles(particles.bin -> particles.parquet)
-  cg       granflow.profiles.coarse_grain(particles.parquet) streamed + write_profiles
+  parse    granflow.io.parse.parse_particles(particles.bin -> particles.parquet)
+  cg       granflow.cg.profiles.coarse_grain(particles.parquet) streamed + write_profiles
            (gaussian w = d, virial, point weighting; numba compiled beforehand)
 parse and cg each run in a fresh child process (timed inside it, imports excluded); the
 peak RSS of lmp and of each child is its own VmHWM (/proc, polled every 50 ms).
@@ -41,7 +41,6 @@ import argparse
 import json
 import os
 import re
-import resource
 import shutil
 import statistics
 import subprocess
@@ -56,8 +55,7 @@ import yaml
 os.environ.setdefault("NUMBA_NUM_THREADS", "2")  # before granflow imports numba
 
 from granflow.cg import profiles  # noqa: E402  (after NUMBA_NUM_THREADS is set)
-from granflow.config.sweep import COMMON_DEFAULTS, FLOW_DEFAULTS, expand, geometry  # noqa: E402  (same)
-from granflow.io import parse  # noqa: E402  (after NUMBA_NUM_THREADS is set)
+from granflow.config.sweep import COMMON_DEFAULTS, FLOW_DEFAULTS, expand, geometry  # noqa: E402  (after NUMBA_NUM_THREADS)
 from granflow.lammps.render import render  # noqa: E402  (after NUMBA_NUM_THREADS is set)
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -321,11 +319,11 @@ def main(argv=None) -> int:
               + f" | {r['lmp_maxrss_mb']:.0f} / {r['parse_rss_mb']:.0f} / {r['cg_rss_mb']:.0f}"
               + f" | {r['load_before'][0]:.2f} -> {r['load_after'][0]:.2f} |")
     exps = {}
-    for k, label in cols:
+    for k, _label in cols:
         ts = [r["median"][k] for r in recs]
         big = [(n, t) for n, t in zip(ns, ts) if n >= 1e4]
         exps[k] = {"all": fit(ns, ts), "n_ge_1e4": fit(*zip(*big)) if len(big) >= 2 else float("nan")}
-    for k, label in rss:
+    for k, _label in rss:
         vs = [r[k] for r in recs]
         big = [(n, v) for n, v in zip(ns, vs) if n >= 1e4]
         exps[k] = {"all": fit(ns, vs), "n_ge_1e4": fit(*zip(*big)) if len(big) >= 2 else float("nan")}

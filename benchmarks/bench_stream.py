@@ -214,7 +214,8 @@ def main():
             r = run_child(kind, path, n, nsnap)
             r.update(kind=kind, n=n, nsnap=nsnap, file_mb=path.stat().st_size / 2**20)
             rows.append(r)
-            print(f"{kind:6s} N={n:>7d} snapshots={nsnap:>4d} file {r['file_mb']:7.0f} MB: peak RSS {r['rss_mb']:7.0f} MB "
+            print(f"{kind:6s} N={n:>7d} snapshots={nsnap:>4d} file {r['file_mb']:7.0f} MB: "
+                  f"peak RSS {r['rss_mb']:7.0f} MB "
                   f"(after imports {r['rss0_mb']:5.0f}), {r['wall']:6.2f} s wall, {r['cpu']:6.2f} s CPU, "
                   f"{r['rows'] / r['wall']:9.3g} particle-snapshots/s wall, {r['rows'] / r['cpu']:9.3g} /CPU-s; "
                   f"load {r['load']}", flush=True)

@@ -1,4 +1,4 @@
-"""Compare runs of one parameter point in boxes of different lateral size (issue 14.3).
+"""Compare runs of one parameter point in boxes of different lateral size.
 
 Usage:
     .venv/bin/python -m studies.big_steady_compare results/big_steady [--md FILE] [--figure PNG]
@@ -27,7 +27,7 @@ ranks) with at least 2 seeds, it prints, per variable, over the bulk of the bed:
 
 ``--lateral`` reads each run's particles.parquet over the profiles' window and prints the
 bulk's granular temperature about the mean velocity of n x n lateral cells (T_n, each
-frame; T_time_n, the window; granflow.agitation) at cell sides that divide the boxes, the
+frame; T_time_n, the window; granflow.analysis.agitation) at cell sides that divide the boxes, the
 correlation C(r) of the velocity fluctuations, and each larger box against each smaller
 one of the same point at the cell sides both hold: a box's T keeps the agitation of every
 wavelength its box holds, T_n only that shorter than a cell.
@@ -46,7 +46,8 @@ import numpy as np
 import xarray as xr
 import yaml
 
-# T_local: session 14 on; T_cell: runs coarse-grained with coarse_grain.lateral_cell_d (session 16)
+# T_local and T_cell: only in profiles.nc files that hold them (T_cell: runs coarse-grained with
+# coarse_grain.lateral_cell_d)
 VARIABLES = ("vx", "phi", "mu", "sigma_zz", "tau", "I", "T", "T_local", "T_cell")
 
 
@@ -127,7 +128,7 @@ def _label(var: str, a: list[xr.Dataset], ref: list[xr.Dataset]) -> str:
         return "log10_I"
     if var != "T_cell":
         return var
-    side = lambda g: np.mean([math.sqrt(x.attrs["cell_dx"] * x.attrs["cell_dy"]) / x.attrs["d_ref"]  # noqa: E731
+    side = lambda g: np.mean([math.sqrt(x.attrs["cell_dx"] * x.attrs["cell_dy"]) / x.attrs["d_ref"]
                               for x in g])
     return f"T_cell ({side(a):.3g} / {side(ref):.3g} d)"
 
@@ -208,7 +209,7 @@ def _frames(path: Path, columns: list[str], steps: np.ndarray | None = None):
 
 def order(runs: Path, frames: int = 5) -> list[str]:
     """Is a bed ordering? Per run: the bulk's crystalline fraction and mean q6
-    (granflow.structure.bulk_order) at `frames` snapshots spread evenly over the sampling
+    (granflow.analysis.structure.bulk_order) at `frames` snapshots spread evenly over the sampling
     window of particles.parquet (whole frames, streamed), and the frame's bulk stress
     ratio |sum sxz / sum szz| over the same grains (stress/atom; one frame, so noisier than
     a profile's mean). The bulk: flowing grains more than 3 d from the lowest and highest
@@ -265,7 +266,7 @@ def lateral_runs(runs: Path, groups: dict[str, list[xr.Dataset]], d: float, divi
                  slab_d: float = 1.0, grid_d: float = 0.5) -> dict[str, list[dict]]:
     """Per group, per run: the bulk's granular temperature at lateral scales and the
     correlation C(r) of its velocity fluctuations on a grid of `grid_d` d, in bins of
-    `grid_d` d (granflow.agitation). The scales: every run's box lengths divided by
+    `grid_d` d (granflow.analysis.agitation). The scales: every run's box lengths divided by
     `divisions`; a run takes the sides that its own lengths divide into whole numbers of
     cells nx, ny (within SCALE_TOL), and always its whole plane (1, 1). The bulk: slabs of
     `slab_d` d between 3 d above the lowest and 3 d below the highest flowing centre of the

@@ -1,13 +1,14 @@
-"""Hybrid closure study (issue 13): an operator that corrects NGF, measured honestly.
+"""Hybrid closure study: an operator that corrects NGF, measured honestly.
 
     .venv/bin/python -m studies.closure_hybrid --json /tmp/hybrid.json   # CV, final, LOFO
-    .venv/bin/python -m studies.closure_hybrid --from-json docs/results/closure_hybrid.json  # rewrite the md (the shipped run: --post-hoc)
+    .venv/bin/python -m studies.closure_hybrid --from-json docs/results/closure_hybrid.json  # rewrite the md
+    (the shipped run: --post-hoc)
 
-Tasks ``stress_ngf`` / ``stress_v_ngf`` (granflow.closure_hybrid): the inputs of ``stress`` /
+Tasks ``stress_ngf`` / ``stress_v_ngf`` (granflow.closure.hybrid): the inputs of ``stress`` /
 ``stress_v`` plus NGF's own solution (ngf_bc / ngf_v, A fitted on the training cases only);
 FNO and MLP learn the residual log10 I - log10 I_ngf from zero.
 
-1. Settings by leave-one-case-out CV over the training cases only (granflow.closure_cv), on
+1. Settings by leave-one-case-out CV over the training cases only (granflow.closure.cv), on
    the grid GRID declared below before any CV number was seen; the point with the lowest CV
    rel. L2 of the hybrid FNO is chosen. The CV score of NGF itself (refitted per fold) says
    whether the hybrid helps.
@@ -102,7 +103,7 @@ def final(ds, task: str, over: dict) -> dict:
             continue
         m = ev.metrics_on(ds, preds, sel)
         f, n = m["fno"], m[ngf]
-        r = lambda a, b: (a / b) if (a is not None and b) else None  # noqa: E731
+        r = lambda a, b: (a / b) if (a is not None and b) else None
         out["splits"][s] = {
             "metrics": {k: m[k] for k in MODELS if k in m},
             "per_flow": {fl: {k: v["rel_l2"] for k, v in ev.metrics_on(ds, preds, sel & (flows == fl)).items()
@@ -153,15 +154,18 @@ def hybrid_md(res: dict) -> str:
          "before any of its numbers were seen; lowest CV rel. L2 of the hybrid FNO).", ""]
     for task, t in res["tasks"].items():
         ngf = HYBRID_TASKS[task][1]
-        L += [f"### {task} (corrects {ngf})", "", f"CV over the training cases (LOCO, {len(t['cv'][0]['per_case_fno'])} folds):", "",
-              f"| settings | hybrid FNO CV rel. L2 / creeping | {ngf} CV (refitted per fold) | s |", "|---|---|---|---|"]
+        folds = len(t["cv"][0]["per_case_fno"])
+        L += [f"### {task} (corrects {ngf})", "", f"CV over the training cases (LOCO, {folds} folds):", "",
+              f"| settings | hybrid FNO CV rel. L2 / creeping | {ngf} CV (refitted per fold) | s |",
+              "|---|---|---|---|"]
         for r in t["cv"]:
             L.append(f"| {r['name']}{' (chosen)' if r['name'] == t['chosen'] else ''} | "
                      f"{cs.f3(r['fno_rel_l2'])} / {cs.f3(r['fno_rmse_creeping'])} | "
                      f"{cs.f3(r['ngf_rel_l2'])} / {cs.f3(r['ngf_rmse_creeping'])} | {r['seconds']:.0f} |")
         f = t["final"]
         L += ["", f"Chosen: {t['chosen']}; helps by CV (hybrid CV rel. L2 below {ngf}'s): {t['helps_by_cv']}. "
-              f"Fitted A {f['A']:.4g}; training loss {f['train_loss_first']:.4f} (= NGF) -> {f['train_loss_last']:.4f}.", "",
+              f"Fitted A {f['A']:.4g}; training loss {f['train_loss_first']:.4f} (= NGF) -> "
+              f"{f['train_loss_last']:.4f}.", "",
               "| split | " + " | ".join(MODELS) + " |", "|---|" + "---|" * len(MODELS)]
         for s, v in f["splits"].items():
             L.append(f"| {s} | " + " | ".join(cell(v["metrics"].get(k)) for k in MODELS) + " |")
@@ -192,7 +196,8 @@ def hybrid_md(res: dict) -> str:
                 L.append(f"- {s} hybrid FNO / {k}: {cs.f3(a[0])}-{cs.f3(a[1])}; {cs.f3(c[0])}-{cs.f3(c[1])}")
         if t.get("lofo"):
             L += ["", "Leave one flow out (hybrid, chosen settings; rel. L2 / creeping):", "",
-                  "| held-out flow | n test | " + " | ".join(k for k in MODELS if k in ("fno", "mlp", "ngf_bc", "ngf_v", "mu_I")) + " |",
+                  "| held-out flow | n test | "
+                  + " | ".join(k for k in MODELS if k in ("fno", "mlp", "ngf_bc", "ngf_v", "mu_I")) + " |",
                   "|---|---|" + "---|" * 5]
             for fl, r in t["lofo"].items():
                 L.append(f"| {fl} | {r['n_test']} | " + " | ".join(

@@ -1,4 +1,4 @@
-"""Closure study (issue 4, item 6): model selection by cross-validation over the training
+"""Closure study: model selection by cross-validation over the training
 cases only, then one test_interp report per final choice.
 
     .venv/bin/python -m studies.closure_study                       # default sweep
@@ -31,10 +31,10 @@ import xarray as xr
 
 from granflow.atomic import write_text
 from granflow.closure import evaluation as ev
-from granflow.closure.evaluation import metrics_on
-from granflow.dataset import build as gd
-from granflow.config.case import Case
 from granflow.closure import train as gt
+from granflow.closure.evaluation import metrics_on
+from granflow.config.case import Case
+from granflow.dataset import build as gd
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -57,7 +57,7 @@ CONFIGS = [
     ("w16 m8 L2 +H_d", {**SMALL, "inputs": ["mu", "p_star", "phi", "xi", "H_d"]}),
     ("w16 m8 L2 mu,p_rel,xi", {**SMALL, "inputs": ["mu", "p_rel", "xi"]}),
     ("w16 m8 L2 mu,xi", {**SMALL, "inputs": ["mu", "xi"]}),
-    # session 2 (16-case default sweep: denser gravity_shear, flowing chutes). The FNO at the
+    # the second grid, for the 16-case default sweep (denser gravity_shear, flowing chutes). The FNO at the
     # default settings fits its training cases to 0.4 % (noise included: deep in the creeping
     # zone I_sem > I), so: leave unresolved targets out of the loss, fewer modes, more decay
     ("w16 m12 L4 snr1", {**SMALL, "modes": 12, "n_layers": 4, "loss_min_snr": 1.0}),
@@ -181,7 +181,7 @@ def final_report(ds, over: dict, label: str) -> dict:
     return metrics
 
 
-# ----------------------------------------------------------------------------- issue 13.4/13.5
+# ----------------------------------------------------------------------------- generalisation
 MODELS = ("fno", "mlp", "mu_I_couette", "mu_I", "ngf_bc", "ngf_v")
 GEN_TASKS = ("state", "stress")
 N_SEEDS = 5
@@ -302,7 +302,7 @@ def read_run(results: str | Path) -> dict:
 
 def generalisation(ds, out_md: Path, out_json: Path | None, model_dir: str | Path) -> dict:
     t0 = time.perf_counter()
-    print("\n== issue 13.4/13.5 on this dataset (default train settings, no choice made here) ==")
+    print("\n== generalisation on this dataset (default train settings, no choice made here) ==")
     split = np.asarray(ds["split"].values).astype(str)
     res = {"dataset": {"n_cases": int(ds.sizes["case"]),
                        **{s: int((split == s).sum()) for s in gd.SPLITS}},
@@ -340,7 +340,7 @@ def run_tables(metrics: dict | None, pred: dict | None) -> list[str]:
                 for k in MODELS + ("mean",)) + " |")
         n = metrics["metrics"]["test_interp"]["log10_I"]["fno"]["n_points_creeping"]
         L += ["", f"Cells: rel. L2 / creeping RMSE (decades, {n} creeping points).", "",
-              "Goal ratios (FNO over the named model; goals of issue 13):", ""]
+              "Goal ratios (FNO over the named model; the closure's goals):", ""]
         for t, m in tasks.items():
             g = m["goal"]["log10_I"]
             line = (f"- {t}: / mu_I (b) rel. L2 {f3(g['rel_l2_ratio'])} (state goal 0.5), creeping "
@@ -373,7 +373,7 @@ def run_tables(metrics: dict | None, pred: dict | None) -> list[str]:
 
 
 def closure_md(res: dict) -> str:
-    L = ["# Closure: baselines, tasks, forward use, generalisation (issue 13)", "",
+    L = ["# Closure: baselines, tasks, forward use, generalisation", "",
          "Written by `python -m studies.closure_study --generalisation` on the dataset it was given "
          f"({res['dataset']['n_cases']} cases: " + ", ".join(f"{s} {res['dataset'][s]}" for s in gd.SPLITS)
          + f"), with the train settings of {Path(TRAIN_CONFIG).name} "
@@ -437,7 +437,7 @@ def main(argv=None) -> int:
                     help="train the final choice (--final, else best CV) and report test_interp")
     ap.add_argument("--json", default=None, help="write the rows and final metrics here")
     ap.add_argument("--generalisation", action="store_true",
-                    help="issue 13.4/13.5: ensemble, bootstrap, leave-one-flow-out, data efficiency -> --md")
+                    help="ensemble, bootstrap, leave-one-flow-out, data efficiency -> --md")
     ap.add_argument("--md", default=str(ROOT / "docs/results/closure.md"), help="markdown of --generalisation")
     ap.add_argument("--model-dir", default=str(ROOT / "results"),
                     help="results folder whose model/metrics.json and predict/predict_metrics.json go into --md")

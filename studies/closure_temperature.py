@@ -1,7 +1,7 @@
 """Which temperature carries information for the closure: T, T_local or T_cell as an input.
 
 The granular temperature is the fluctuation state that kinetic theory and fluidity models
-carry (reference/rheology.md). dataset.nc holds three (granflow.dataset): T about the
+carry. dataset.nc holds three (granflow.dataset.build): T about the
 window's mean flow (it holds the whole plane's swings, which grow with the box), T_local
 about each snapshot's plane mean, and T_cell about the mean of lateral cells of about
 coarse_grain.lateral_cell_d diameters (config/study.yaml: 4 d). This script trains each
@@ -10,7 +10,7 @@ log10(rho_p T / p), all with the train config given (its cv_grid chooses width a
 modes by cross-validation over the training cases), and prints the CV score of the
 chosen point beside the test metrics.
 
-Declared before any number was seen (session 18): a temperature input counts as better
+Declared before any number was seen: a temperature input counts as better
 for a task only if its CV score over the training cases is lower than the default
 inputs'; the test splits are reported, never used to choose. A model with a temperature
 input is told the DEM's fluctuation field, which no baseline is (NGF-bc gets the DEM's I
@@ -71,7 +71,7 @@ def table(rows: list[dict]) -> str:
     head = ("| task | inputs | CV score (chosen point) | test_interp FNO / MLP / NGF-bc rel L2 | "
             "test_interp creeping RMSE FNO / MLP / NGF-bc | test_extrap FNO / MLP / NGF-bc rel L2 |")
     lines = [head, "|---|---|---|---|---|---|"]
-    f = lambda v: "-" if v is None else f"{v:.3f}"  # noqa: E731
+    f = lambda v: "-" if v is None else f"{v:.3f}"
     for r in rows:
         pt = r["cv_point"] or {}
         lines.append(

@@ -1,4 +1,4 @@
-"""Shear-rate fluctuations of lateral columns of a set side, box against box (issue 14.3).
+"""Shear-rate fluctuations of lateral columns of a set side, box against box.
 
 For each snapshot of each particles.parquet, the flowing grains of the bulk (the middle
 `--bulk` fraction of the flowing grains' height range, 0.5 to 99.5 percentiles) are cut

@@ -1,4 +1,4 @@
-"""False alarms of the steady test (granflow.stationarity) against the window's length.
+"""False alarms of the steady test (granflow.analysis.stationarity) against the window's length.
 
 Two sources of stationary windows:
 
@@ -41,8 +41,8 @@ import numpy as np
 import pandas as pd
 
 from granflow import rheology
-from granflow.config import schema as settings
 from granflow.analysis import stationarity as st
+from granflow.config import schema as settings
 from granflow.config import sweep
 from granflow.config.case import Case
 

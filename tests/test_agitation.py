@@ -1,4 +1,4 @@
-"""granflow.agitation: the granular temperature about cell means at a lateral scale."""
+"""granflow.analysis.agitation: the granular temperature about cell means at a lateral scale."""
 
 import numpy as np
 import pandas as pd

@@ -13,7 +13,6 @@ import os
 import shutil
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -22,12 +21,12 @@ import pyarrow.parquet as pq
 import pytest
 import xarray as xr
 import yaml
-
 from conftest import ROOT
+from test_parse import LMP_INPUT, N_FRAMES, frame_starts
+
 from granflow import cli
 from granflow.config import schema as settings
 from granflow.config import sweep
-from test_parse import LMP_INPUT, N_FRAMES, frame_starts
 
 PY = str(ROOT / ".venv" / "bin" / "python")
 ENV = {**os.environ, "PYTHONPATH": f"{ROOT / 'src'}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
@@ -192,7 +191,7 @@ rule nothing:
 
 
 def test_granflow_cases_resolves_like_snakemake(tmp_path):
-    """issue 10.3: `granflow cases FILE` and `snakemake --configfile FILE` resolve a minimal
+    """`granflow cases FILE` and `snakemake --configfile FILE` resolve a minimal
     user config to the same cases (the Snakefile's configfile: config/config.yaml is merged
     under it in both) and the same filled settings."""
     assert 'configfile: "config/config.yaml"' in (ROOT / "Snakefile").read_text()
@@ -221,9 +220,9 @@ def test_granflow_cases_resolves_like_snakemake(tmp_path):
 
 
 def test_every_default_has_one_owner():
-    from granflow.dataset import build as dataset
     from granflow.cg import profiles
     from granflow.closure import train
+    from granflow.dataset import build as dataset
 
     assert train.DEFAULT_CONFIG == settings.defaults("train")
     assert dataset.DEFAULT_CONFIG == settings.defaults("dataset")
@@ -521,7 +520,7 @@ def _kill_mid_write(argv, folder: Path, final: str, tries: int = 6) -> int:
     """Start `granflow ARGV`, SIGKILL it as soon as the temporary file of `final` appears
     in `folder`; assert that `final` does not exist then. Returns the kills made while the
     temporary file existed (the caller asserts at least one)."""
-    stem, suffix = Path(final).stem, Path(final).suffix
+    stem = Path(final).stem
     caught = 0
     for _ in range(tries):
         for p in folder.glob(f"*{stem}*"):

@@ -1,4 +1,4 @@
-"""The binary particle dump (granflow.bindump) against the text dump of the same real run.
+"""The binary particle dump (granflow.io.bindump) against the text dump of the same real run.
 
 One rendered case input (the tiny couette case, virial stress) gets a second particle dump
 beside its own `particles.bin`: the same columns at the same steps as text with `%.17g`,
@@ -19,13 +19,13 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 import yaml
+from conftest import tiny_config
 
 from granflow import cli
+from granflow.config.sweep import expand, write_case_yaml
 from granflow.io import bindump
 from granflow.lammps import runner as lammps
 from granflow.lammps.render import render
-from granflow.config.sweep import expand, write_case_yaml
-from conftest import tiny_config
 
 pytestmark = pytest.mark.lammps
 

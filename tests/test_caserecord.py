@@ -1,4 +1,4 @@
-"""The case record (granflow.caserecord): case.yaml round trip, refusals naming file and key,
+"""The case record (granflow.config.case): case.yaml round trip, refusals naming file and key,
 and the facts copied from it (and from run.yaml) into parquet metadata and NetCDF attributes."""
 from __future__ import annotations
 
@@ -11,13 +11,13 @@ import netCDF4
 import pyarrow.parquet as pq
 import pytest
 import yaml
-
 from conftest import tiny_config
+
 from granflow import cli
-from granflow.lammps import runner as lammps
 from granflow.config import sweep
 from granflow.config.case import REQUIRED, Case
 from granflow.errors import InputError
+from granflow.lammps import runner as lammps
 
 
 def run_cli(capsys, *argv) -> tuple[int, str]:
@@ -56,7 +56,7 @@ def test_round_trip_equal_and_derived_stored_not_recomputed(cases, tmp_path):
 
 
 def test_ensemble_record_round_trip(cases, tmp_path):
-    """An ensemble's record (granflow.ensemble): no seed, its pooled seeds in `extra`."""
+    """An ensemble's record (granflow.dataset.ensemble): no seed, its pooled seeds in `extra`."""
     first = cases[0]
     ens = dataclasses.replace(
         first, name="couette/base", seed=None,
@@ -126,7 +126,7 @@ def test_version_of_a_log_header():
 
 def printed_version() -> str:
     """What this machine's lmp prints as its first line, `LAMMPS (<version>)` (read here
-    with a regex of its own, not granflow.lammps.version)."""
+    with a regex of its own, not granflow.lammps.runner.version)."""
     out = subprocess.run([lammps.find_lmp(), "-log", "none"], input="", capture_output=True,
                          text=True, timeout=60).stdout
     first = out.splitlines()[0]

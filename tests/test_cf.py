@@ -1,4 +1,4 @@
-"""CF-1.11 on profiles.nc, dataset.nc and predictions.nc of the shared real smoke run (granflow.cf).
+"""CF-1.11 on profiles.nc, dataset.nc and predictions.nc of the shared real smoke run (granflow.io.cf).
 
 The IOOS compliance checker's cf:1.11 suite (PyPI compliance-checker) must report no
 error on any of the three, and no warning but one: it asks the bounds of a *scalar*
@@ -16,7 +16,6 @@ import numpy as np
 import pandas as pd
 import pytest
 import xarray as xr
-
 
 pytestmark = [pytest.mark.workflow,
               pytest.mark.filterwarnings("ignore:The ioos_sos checker is deprecated:DeprecationWarning")]

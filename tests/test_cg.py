@@ -10,9 +10,9 @@ import pandas as pd
 import pytest
 
 from granflow import cg
+from granflow.cg import profiles
 from granflow.cg.reference import numpy_twin as twin
 from granflow.cg.reference.pairwise import contact_sums_pairwise
-from granflow.cg import profiles
 from granflow.cli import coarse_grain as profiles_cli
 from granflow.errors import InputError
 
@@ -149,7 +149,8 @@ def test_particle_sums_match_numpy_twin(name, weighting):
     grid = cg.make_grid(z.min(), z.max(), kern, dz, extra=radius.max())
     qn, qw = cg.volume_quadrature() if weighting == "volume" else (np.zeros(1), np.ones(1))
     exact = weighting == "volume" and name == "heaviside"
-    got = cg.particle_sums(grid.z0, grid.dz, grid.nz, kern.kind, kern.params(dz), offsets, z, radius, vals, qn, qw, exact)
+    got = cg.particle_sums(grid.z0, grid.dz, grid.nz, kern.kind, kern.params(dz), offsets, z, radius, vals, qn, qw,
+                           exact)
     w, c = twin.kernel_wc(name, width, kern.cutoff)
     want = twin.particle_sums(grid.z, name, w, c, kern.window, offsets, z, radius, vals, qn, qw, exact)
     assert relmax(got, want) < 1e-12
@@ -284,7 +285,7 @@ def test_three_stacked_particles_staircase_and_balance():
     z = ds.z.values
     szz = ds.sigma_zz.values
     reach = ds.attrs["width"] + ds.attrs["window"] / 2
-    far = lambda zc: np.abs(z - zc) > reach + 1e-9  # noqa: E731
+    far = lambda zc: np.abs(z - zc) > reach + 1e-9
     upper = (z > 1.5) & (z < 2.5) & far(1.5) & far(2.5)
     lower = (z > 0.5) & (z < 1.5) & far(0.5) & far(1.5)
     # sigma_zz = -(weight above z)/A exactly between particle supports
@@ -553,7 +554,8 @@ def test_inertial_number_and_mu_definitions():
     n = 2000
     z = rng.uniform(0, 20, n)
     v = np.column_stack([0.3 * z + 0.05 * rng.normal(size=n), 0.05 * rng.normal(size=n), 0.05 * rng.normal(size=n)])
-    S = np.column_stack([np.full(n, -2.0), np.full(n, -2.0), np.full(n, -2.0), np.zeros(n), np.full(n, 0.6), np.zeros(n)])
+    S = np.column_stack([np.full(n, -2.0), np.full(n, -2.0), np.full(n, -2.0), np.zeros(n), np.full(n, 0.6),
+                         np.zeros(n)])
     P = particle_table(z, v=v, S=S, d=0.9, m=0.4)
     ds = profiles.coarse_grain(P, meta(L=(5.0, 5.0), rho_p=2.0), kernel="gaussian", width_d=1.5, weighting="volume")
     k = int(np.argmin(np.abs(ds.z.values - 10.0)))
@@ -583,7 +585,8 @@ def test_profiles_netcdf_roundtrip_plot_and_cli(tmp_path):
                                     "parameters": {"d": 1.0, "mu": 0.5},
                                     "derived": {"gravity": [0, 0, 0], "frozen_types": [3, 4], "note": None}}))
     out, png = tmp_path / "profiles.nc", tmp_path / "profiles.png"
-    rc = profiles_cli.main([str(ppath), "-o", str(out), "--contacts", str(cpath), "--case", str(case), "--kernel", "lucy",
+    rc = profiles_cli.main([str(ppath), "-o", str(out), "--contacts", str(cpath), "--case", str(case),
+                            "--kernel", "lucy",
                         "--width-d", "1.2", "--stress", "contact", "--weighting", "volume", "--n-blocks", "2",
                         "--lateral-cell-d", "1.0", "--plot", str(png)])
     assert rc == 0
@@ -638,7 +641,8 @@ def test_momentum_residual_small_for_static_hydrostatic_bed():
         z = ds.z.values
         bulk = (z > 4) & (z < nl - 4)
         want = g * per * (nl - z) / L**2
-        assert np.max(np.abs(ds.sigma_zz.values[bulk] - want[bulk])) < 5e-4 * per * nl / L**2  # ripple of the cut Gaussian (e^-4.5 jump)
+        # the ripple of the cut Gaussian (its e^-4.5 jump)
+        assert np.max(np.abs(ds.sigma_zz.values[bulk] - want[bulk])) < 5e-4 * per * nl / L**2
     # the virial and contact fields agree in the bulk when w = d on a layered bed
     # (the centre spreading is a two-point rule whose error is the lattice ripple)
     z = res["contact"].z.values
@@ -714,7 +718,7 @@ def test_contact_sums_beta_z_components_are_total_force_sums():
     assert relmax(sig[:, [4, 5, 2]], want) < 1e-12
 
 
-# ---------------------------------------------------------------- streaming (issue 14)
+# ---------------------------------------------------------------- streaming
 
 
 @pytest.fixture(scope="module")
@@ -725,9 +729,9 @@ def real_run(tmp_path_factory):
     import subprocess
 
     import pyarrow.parquet as pq
+    from test_parse import LMP_INPUT
 
     from granflow.io.parse import parse_contacts, parse_particles
-    from test_parse import LMP_INPUT
 
     if shutil.which("lmp") is None:
         pytest.fail("lmp not found: `make test` installs Debian's lammps package")
@@ -766,6 +770,7 @@ def _assert_same_profiles(a, b, rtol=1e-12):
                                                       ("virial", "volume", True)])
 def test_streaming_equals_in_memory_twin_on_a_real_run(real_run, stress, weighting, window):
     import pyarrow.parquet as pq
+
     from granflow.cg.reference.inmemory import coarse_grain_in_memory
 
     meta = json.loads(pq.read_schema(real_run / "p.parquet").metadata[b"granflow"])
@@ -857,8 +862,8 @@ def test_chunks_sort_ids_within_a_frame_and_refuse_a_twin(tmp_path):
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from granflow.io import snapshots
     from granflow.errors import InputError
+    from granflow.io import snapshots
 
     nframe, per = 6, 10
     step = np.repeat(np.arange(nframe) * 5, per)
@@ -878,13 +883,12 @@ def test_chunks_sort_ids_within_a_frame_and_refuse_a_twin(tmp_path):
 
 
 def test_netcdf_write_gives_the_file_that_to_netcdf_gives(real_run, tmp_path):
-    """granflow.netcdf.write (definitions first, then the data) against xarray's to_netcdf on a
+    """granflow.io.netcdf.write (definitions first, then the data) against xarray's to_netcdf on a
     real profiles.nc: the same dimensions, variables in order, dtypes, attributes (fill values
     and `coordinates` included), storage and data."""
     import netCDF4
 
-    from granflow.io import cf
-    from granflow.io import netcdf
+    from granflow.io import cf, netcdf
 
     ds = profiles.coarse_grain(real_run / "p.parquet", attrs={"parameters": {"V": 0.1, "L": [6, 5]}, "seed": 3},
                                lateral_cell_d=2.0)

@@ -1,4 +1,4 @@
-"""granflow.checks on a manufactured chute profile whose stresses are known."""
+"""granflow.analysis.checks on a manufactured chute profile whose stresses are known."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 import xarray as xr
 import yaml
-
 from conftest import tiny_config
+
 from granflow.analysis import checks
 from granflow.config.sweep import expand, write_case_yaml
 

@@ -1,17 +1,16 @@
-"""The chute's amorphous base (granflow.basepack) and polydisperse flowing grains."""
+"""The chute's amorphous base (granflow.config.basepack) and polydisperse flowing grains."""
 from __future__ import annotations
 
 import math
 
 import numpy as np
 import pytest
-
-from granflow.config import basepack
-from granflow.lammps import simulate
-from granflow.cli import simulate as simulate_cli
-from granflow.config.sweep import expand, write_case_yaml
 from conftest import tiny_config
 from test_simulate import _dump_frames
+
+from granflow.cli import simulate as simulate_cli
+from granflow.config import basepack
+from granflow.config.sweep import expand, write_case_yaml
 
 LX, LY, D = 0.0121, 0.0088, 0.001
 

@@ -8,14 +8,13 @@ import time
 import numpy as np
 import pytest
 import torch
-import xarray as xr
-
-from granflow.closure import baselines as bl
-from granflow.dataset import build as gd
-from granflow.closure import train as gt
-from granflow.cli import train as gt_cli
-from granflow.closure.fno import FNO1d, SpectralConv1d, count_parameters
 from test_dataset import RULES, TRUE, mu_law, write_sweep
+
+from granflow.cli import train as gt_cli
+from granflow.closure import baselines as bl
+from granflow.closure import train as gt
+from granflow.closure.fno import FNO1d, SpectralConv1d, count_parameters
+from granflow.dataset import build as gd
 
 torch.set_num_threads(2)
 
@@ -32,7 +31,7 @@ def test_mu_I_fit_recovers_parameters_within_uncertainty_noisy():
     rng = np.random.default_rng(1)
     I = np.logspace(-4, 0, 400)
     hits = 0
-    for trial in range(5):
+    for _ in range(5):
         mu = mu_law(I) + 0.01 * rng.standard_normal(I.size)
         fit = bl.fit_mu_I(mu, I)
         hits += all(abs(fit[k] - TRUE[k]) < 3 * fit[f"{k}_err"] for k in TRUE)

@@ -5,9 +5,9 @@ import copy
 import math
 
 import pytest
+from conftest import tiny_config
 
 from granflow.config.sweep import ConfigError, collision_time, expand, gamma_n_for_restitution
-from conftest import tiny_config
 
 
 def _bad(mutate) -> str:
@@ -75,7 +75,7 @@ def test_case_names_deterministic_and_readable():
 
 
 def test_derived_contact_quantities():
-    """t_c, e_n and dt against the closed forms (reference/lammps.md section 2)."""
+    """t_c, e_n and dt against the closed forms of the Hookean spring-dashpot."""
     case = expand(tiny_config())[0]
     p, dv = case.parameters, case.derived
     m = p["rho_p"] * math.pi * p["d"] ** 3 / 6
@@ -92,7 +92,7 @@ def test_derived_contact_quantities():
 
 
 def test_silbert_reference_collision_time():
-    """LJ-scaled check against reference/lammps.md's table: kn=2e5, gamma_n=50, m_eff=0.5."""
+    """LJ-scaled check, the chute-flow contact of Silbert et al. (2001): kn=2e5, gamma_n=50, m_eff=0.5."""
     assert collision_time(2e5, 0.5, 50.0) == pytest.approx(4.97e-3, rel=2e-3)
     g = gamma_n_for_restitution(2e5, 0.5, 0.883)
     assert g == pytest.approx(50.0, rel=5e-3)

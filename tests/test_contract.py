@@ -20,7 +20,6 @@ import netCDF4
 import pyarrow.parquet as pq
 import pytest
 import yaml
-
 from conftest import ROOT
 
 pytestmark = pytest.mark.workflow

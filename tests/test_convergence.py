@@ -10,7 +10,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 import xarray as xr
-import yaml
 
 from granflow import convergence as cv
 from granflow.config import sweep
@@ -189,7 +188,7 @@ def _couette(**over) -> dict:
 
 
 def _atom_steps_by_hand(p: dict, kn: float, spc: float, n_particles: int) -> float:
-    """Atom-steps from first principles (not granflow.sweep.derive)."""
+    """Atom-steps from first principles (not granflow.config.sweep.derive)."""
     m = p["rho_p"] * math.pi * p["d"] ** 3 / 6
     m_eff = m / 2
     ln_e = math.log(p["restitution"])

@@ -1,4 +1,4 @@
-"""granflow.dataset: depth grid, wall-layer cut, split rules, on synthetic profiles.nc.
+"""granflow.dataset.build: depth grid, wall-layer cut, split rules, on synthetic profiles.nc.
 
 The synthetic profiles follow a known rheology written here independently of the package:
 an exact mu(I) law where mu > mu_s + delta, and below that height a nonlocal creeping tail
@@ -17,8 +17,8 @@ import xarray as xr
 import yaml
 from scipy.special import erf
 
-from granflow.dataset import build as gd
 from granflow.cli import dataset as gd_cli
+from granflow.dataset import build as gd
 
 TRUE = {"mu_s": 0.32, "mu_2": 0.60, "I_0": 0.30}
 D = 1e-3         # m
@@ -339,8 +339,8 @@ def test_unsteady_case_is_excluded_with_its_reason(tmp_path, capsys):
     profs, yamls = write_sweep(tmp_path)
     for y in yamls:
         drifting = "couette" in y and "mu~0.4_" in y
-        _thermo(20, 375, 0.3 if drifting else 0.0, seed=zlib.crc32(str(Path(y).relative_to(tmp_path)).encode())).to_parquet(
-            Path(y).parent / "thermo.parquet")
+        seed = zlib.crc32(str(Path(y).relative_to(tmp_path)).encode())
+        _thermo(20, 375, 0.3 if drifting else 0.0, seed=seed).to_parquet(Path(y).parent / "thermo.parquet")
     out = tmp_path / "dataset.nc"
     assert gd_cli.main([*profs, "--cases", *yamls, "-o", str(out)]) == 0
     err = capsys.readouterr().err

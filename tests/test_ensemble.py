@@ -1,19 +1,18 @@
-"""granflow.ensemble on real tiny runs: one couette point with 3 seeds, through Snakemake."""
+"""granflow.dataset.ensemble on real tiny runs: one couette point with 3 seeds, through Snakemake."""
 from __future__ import annotations
 
 import json
 import subprocess
-from pathlib import Path
 
 import numpy as np
 import pytest
 import xarray as xr
 import yaml
-
 from conftest import ROOT, tiny_config
+
+from granflow.analysis.stationarity import case_steady
 from granflow.dataset import ensemble
 from granflow.errors import InputError
-from granflow.analysis.stationarity import case_steady
 
 pytestmark = pytest.mark.workflow
 POINTS = ("couette/V~0.1", "couette/V~0.2")

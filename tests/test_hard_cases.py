@@ -1,4 +1,4 @@
-"""Hard cases (issue 5, part 4): time steps beyond the limit, shear near jamming, CG edge cases.
+"""Hard cases: time steps beyond the limit, shear near jamming, CG edge cases.
 
 Every LAMMPS run here is a tiny case of tests/conftest.py (350 grains, a second or two).
 
@@ -14,14 +14,14 @@ e = 0.9, mu = 0.5; LAMMPS 29Sep2021, one rank):
     1.5      yes, energy guard step 32 / overlap guard step 30 (*)
 
 (binary e_eff: one collision phase; max overlap and the guards: the flow run itself.
-(*) since the overlap guard runs every 10 thermo rows (issue 14); before: overlap guard,
+(*) with the overlap guard every 10 thermo rows; on every row: overlap guard,
 steps 354/82 and 22/25.)
 Velocity Verlet on one Hookean contact is stable for omega dt < 2 (t_c/dt > pi/2); the
 packings here go unstable between t_c/3 and t_c/2. At t_c/5 nothing blows up: the run is
 *inaccurate*, not unstable, so no overlap or kinetic-energy guard of the flow run can see
 it. Two guards do: the validation (dt <= t_c/10, first test) and, for a dt forced past it
 (`unsafe_allow_large_dt`), the integration check that `granflow simulate` runs before the
-flow (granflow.integration: binary collisions of the case's contact law at its dt, 8
+flow (granflow.lammps.collision: binary collisions of the case's contact law at its dt, 8
 contact phases per pair kind). Its figures, LAMMPS, phase mean of the restitution error /
 phase max of the elastic kinetic-energy error, limits 1 % / 2.5 %:
 
@@ -42,20 +42,18 @@ import warnings
 import numpy as np
 import pytest
 import yaml
-
 from conftest import tiny_config
+from test_cg import meta, particle_table
 
 from granflow import cg
-from granflow.cg.reference import numpy_twin as twin
-from granflow.lammps import collision as integration
-from granflow.io import parse
 from granflow.cg import profiles
-from granflow.lammps import simulate
+from granflow.cg.reference import numpy_twin as twin
 from granflow.cli import simulate as simulate_cli
+from granflow.config.sweep import ConfigError, expand, write_case_yaml
+from granflow.io import parse
+from granflow.lammps import collision as integration
 from granflow.lammps.render import render
 from granflow.lammps.simulate import SimulationError, run_case
-from granflow.config.sweep import ConfigError, expand, write_case_yaml
-from test_cg import meta, particle_table
 
 pytestmark = pytest.mark.lammps
 
@@ -252,7 +250,7 @@ def test_heaviside_particle_exactly_on_bin_edges_conserves_mass_all_or_nothing()
     ds = profiles.coarse_grain(P, meta(L=L), kernel="heaviside", width_d=1.0, n_blocks=1)
     dz, h = ds.attrs["dz"], ds.attrs["window"]
     assert (dz, h) == (0.5, 1.0)
-    zg, rho = ds.z.values, ds.rho.values
+    rho = ds.rho.values
     assert abs(rho.sum() * A * dz - 15.0) < 1e-12 * 15.0
     assert ds.attrs["mass_error"] < 1e-15
     # one particle alone on an edge: all-or-nothing, never split 1/2-1/2 over the edge:

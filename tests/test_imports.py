@@ -197,7 +197,7 @@ def test_benchmarks_and_studies_import_the_library_not_tests():
 def test_no_sys_path_changes():
     # `python -m benchmarks.X` from the repository root finds both the library (installed)
     # and its own package: nothing needs sys.path
-    for name, path in _script_modules().items():
+    for path in _script_modules().values():
         for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
             if isinstance(node, ast.Attribute) and node.attr == "path" and getattr(node.value, "id", "") == "sys":
                 raise AssertionError(f"{path.relative_to(ROOT)}:{node.lineno} uses sys.path")

@@ -13,17 +13,16 @@ import numpy as np
 import pandas as pd
 import pytest
 import yaml
-
-from granflow.lammps import runner as lammps
-from granflow.io import parse
-from granflow.cli import parse as parse_cli
-from granflow.cg import profiles
-from granflow.lammps import simulate
-from granflow.cli import simulate as simulate_cli
-from granflow.io.bindump import load_frames
-from granflow.lammps.render import phase_ends, restart_every
-from granflow.config.sweep import expand, write_case_yaml
 from conftest import tiny_config
+
+from granflow.cg import profiles
+from granflow.cli import parse as parse_cli
+from granflow.cli import simulate as simulate_cli
+from granflow.config.sweep import expand, write_case_yaml
+from granflow.io.bindump import load_frames
+from granflow.lammps import runner as lammps
+from granflow.lammps import simulate
+from granflow.lammps.render import phase_ends, restart_every
 
 pytestmark = pytest.mark.lammps
 

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from granflow.closure import ngf
 from granflow import rheology as rh
+from granflow.closure import ngf
 
 D, RHO, MU_S, B = 1e-3, 2500.0, 0.367, 0.543
 

@@ -1,4 +1,4 @@
-"""granflow.parse: LAMMPS text dumps -> parquet, checked against real `lmp` output.
+"""granflow.io.parse: LAMMPS text dumps -> parquet, checked against real `lmp` output.
 
 The LAMMPS case: 216 spheres (d = 1 mm, SI) on a simple-cubic lattice of spacing 0.99 d,
 so every neighbour pair overlaps by 0.01 d, resting on a frozen base layer (type 3,
@@ -109,11 +109,14 @@ def read_text_dump(path: Path, kind: str = "ATOMS") -> list[dict]:
         while not lines[k].startswith(f"ITEM: {kind}"):
             item = lines[k]
             if item == "ITEM: TIME":
-                fr["time"] = float(lines[k + 1]); k += 2
+                fr["time"] = float(lines[k + 1])
+                k += 2
             elif item == "ITEM: TIMESTEP":
-                fr["step"] = int(lines[k + 1]); k += 2
+                fr["step"] = int(lines[k + 1])
+                k += 2
             elif item.startswith("ITEM: NUMBER OF"):
-                fr["n"] = int(lines[k + 1]); k += 2
+                fr["n"] = int(lines[k + 1])
+                k += 2
             elif item.startswith("ITEM: BOX BOUNDS"):
                 fr["flags"] = item.split()[3:]
                 fr["box"] = [[float(v) for v in lines[k + d].split()] for d in (1, 2, 3)]
@@ -150,7 +153,7 @@ def test_values_equal_text_to_the_last_digit(run_dir, particles):
         np.testing.assert_array_equal(got["time"], fr["time"])
         np.testing.assert_array_equal(got["id"], [int(v) for v in fr["cols"]["id"]])
         np.testing.assert_array_equal(got["type"], [int(v) for v in fr["cols"]["type"]])
-        for name, typ in CONTRACT[4:-1]:
+        for name, _typ in CONTRACT[4:-1]:
             want = np.array([float(v) for v in fr["cols"][LMP_NAME.get(name, name)]])
             np.testing.assert_array_equal(got[name], want, err_msg=name)
         np.testing.assert_array_equal(got["frozen"],

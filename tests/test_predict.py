@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 import torch
 import xarray as xr
-
-from granflow.dataset import build as gd
-from granflow.closure import predict as gp
-from granflow.cli import predict as gp_cli
-from granflow.closure import train as gt
 from test_dataset import RULES, write_sweep
+
+from granflow.cli import predict as gp_cli
+from granflow.closure import predict as gp
+from granflow.closure import train as gt
+from granflow.dataset import build as gd
 
 torch.set_num_threads(1)
 SMALL = {"modes": 4, "width": 8, "n_layers": 1, "epochs": 10, "batch_size": 4, "mlp_epochs": 10,

@@ -7,14 +7,14 @@ import numpy as np
 import pandas as pd
 import pytest
 import yaml
-
-from granflow.lammps import simulate
-from granflow.cli import simulate as simulate_cli
-from granflow.io.bindump import load_frames
-from granflow.lammps.simulate import SimulationError, parse_thermo, run_case
-from granflow.lammps.render import render
-from granflow.config.sweep import expand, write_case_yaml
 from conftest import tiny_config
+
+from granflow.cli import simulate as simulate_cli
+from granflow.config.sweep import expand, write_case_yaml
+from granflow.io.bindump import load_frames
+from granflow.lammps import simulate
+from granflow.lammps.render import render
+from granflow.lammps.simulate import SimulationError, parse_thermo, run_case
 
 pytestmark = pytest.mark.lammps
 
@@ -29,7 +29,7 @@ def _run(case, tmp_path):
 
 
 def _dump_frames(path):
-    """The frames of a binary particle dump (granflow.bindump): list of (columns, rows)."""
+    """The frames of a binary particle dump (granflow.io.bindump): list of (columns, rows)."""
     return [(fr.columns, fr.values()) for fr in load_frames(path)]
 
 
@@ -180,8 +180,8 @@ Loop time of 1 on 1 procs for 10 steps with 10 atoms
 
 def test_overlap_monitor_rows_equal_the_every_row_monitor(tmp_path, lmp_available):
     """The coarse monitor's values are the overlap LAMMPS computes on those steps: the same
-    input with the overlaps also as thermo columns (evaluated on every row, the monitor
-    before issue 14) gives the same numbers on the monitor's steps (two lists: bidisperse)."""
+    input with the overlaps also as thermo columns (evaluated on every row, as an
+    every-row monitor would) gives the same numbers on the monitor's steps (two lists: bidisperse)."""
     from granflow.lammps.render import context
 
     case = [c for c in expand(tiny_config()) if c.study == "bidisperse"][0]
@@ -210,7 +210,7 @@ def test_thermo_overlap_only_on_monitor_rows(tiny_runs):
     """thermo.parquet of a real run: overlap_max_d on the monitor's steps, NaN between."""
     from granflow.lammps.render import OVERLAP_EVERY_ROWS, context
 
-    for study, (case, folder, thermo) in tiny_runs.items():
+    for study, (case, _folder, thermo) in tiny_runs.items():
         ctx = context(case)
         assert ctx["overlap_every"] == OVERLAP_EVERY_ROWS * ctx["thermo_every"]
         on = (thermo["step"] % ctx["overlap_every"] == 0).to_numpy()
@@ -387,8 +387,8 @@ def test_steady_phase_grows_in_chunks_until_steady(tmp_path, lmp_available):
     """t_steady_max: the steady phase goes on in chunks of t_sample (restart-based) until
     assess_case on its last t_sample says steady (or the cap); each decision is the one
     assess_case gives on those rows of thermo.parquet, and sampling starts after it."""
-    from granflow.lammps.render import phase_ends
     from granflow.analysis.stationarity import assess_case
+    from granflow.lammps.render import phase_ends
 
     cfg = tiny_config(t_steady=0.01, t_sample=0.02, n_snapshots=4, lx_d=7, ly_d=6,
                       restart_every_s=0.004, t_steady_max=0.2)
@@ -452,10 +452,8 @@ def test_contact_method_run_needs_no_stress_atom(tmp_path, lmp_available):
     import pyarrow.parquet as pq
     import xarray as xr
 
-    from granflow.io import parse
-    from granflow.cli import parse as parse_cli
-    from granflow.cg import profiles
     from granflow.cli import coarse_grain as profiles_cli
+    from granflow.cli import parse as parse_cli
 
     cfg = tiny_config()
     cfg["coarse_grain"] = {"stress": "contact"}

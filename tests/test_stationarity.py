@@ -1,4 +1,4 @@
-"""granflow.stationarity against series whose autocorrelation time and drift are known."""
+"""granflow.analysis.stationarity against series whose autocorrelation time and drift are known."""
 
 import math
 

@@ -1,4 +1,4 @@
-"""granflow.structure against the textbook Steinhardt values of perfect lattices."""
+"""granflow.analysis.structure against the textbook Steinhardt values of perfect lattices."""
 import numpy as np
 import pytest
 

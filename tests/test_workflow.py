@@ -2,14 +2,12 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
 import xarray as xr
 import yaml
-
 from conftest import ROOT, snakemake, tiny_config
 
 pytestmark = pytest.mark.workflow
@@ -116,7 +114,7 @@ def test_failing_case_names_case_and_cause(tmp_path, lmp_available):
     assert proc.returncode != 0
     out = proc.stdout + proc.stderr
     assert "case gravity_shear/seed~1: " in out
-    # t_c/2 is refused by the integration check before the flow runs (granflow.integration)
+    # t_c/2 is refused by the integration check before the flow runs (granflow.lammps.collision)
     assert "case gravity_shear/seed~1: integration check failed: dt = t_c/2" in out
     folder = tmp_path / "results" / "runs" / "gravity_shear" / "seed~1"
     assert not (folder / "run.yaml").exists() and not (folder / "particles.bin").exists()
@@ -128,7 +126,6 @@ def test_checks_report_only_the_cases_they_are_given(smoke, tmp_path):
 
     import pandas as pd
 
-    from granflow.analysis import checks
     from granflow.cli import checks as checks_cli
     runs = tmp_path / "runs"
     shutil.copytree(smoke / "results" / "runs", runs)

@@ -24,12 +24,12 @@ import numpy as np
 # tan 20.9 deg and tan 32.76 deg to four places
 JOP_2006 = {"mu_s": 0.3819, "mu_2": 0.6435, "I_0": 0.279}
 
-# The chute start's mu(I) (granflow.sweep.bagnold_guess). Its I is the one whose Bagnold profile,
+# The chute start's mu(I) (granflow.config.sweep.bagnold_guess). Its I is the one whose Bagnold profile,
 # set after prepare, starts the bed at its steady mean speed U: v_surface = (2 I / 3d) sqrt(phi
 # g cos theta) h^1.5 = U / CHUTE_MEAN_OVER_SURFACE, the flowing grains' mean vx over v_surface in
 # the first 0.25 s after the set (0.548-0.557, three 20 x 16 d runs at 22 and 24 deg; 0.6 for a
-# bed of even density, less as the base shears it). mu_2 kept at Jop's; fitted (least squares,
-# session 7) to the mean vx_flow of 15 runs of this workflow's default chute grains (Hookean,
+# bed of even density, less as the base shears it). mu_2 kept at Jop's; fitted (least squares)
+# to the mean vx_flow of 15 runs of this workflow's default chute grains (Hookean,
 # friction 0.5, restitution 0.9, d +- 20 %, kappa 2000, amorphous base, h_d 20; 10 x 8 d and
 # 20 x 16 d boxes) over their last 1 s of 3-5 s of flow, some still creeping a few per cent:
 #   theta, deg      22     23     24     25
@@ -65,7 +65,7 @@ def chute_relaxation_time(theta_deg: float, U: float, mu_s: float, mu_2: float, 
     proportional to U (Bagnold) and the steady I where mu(I) = tan theta, linearised:
     T = U / (g cos theta I dmu/dI). The bed's mean speed then fluctuates as an
     Ornstein-Uhlenbeck series of relaxation time T, whose integrated autocorrelation time is
-    2T: a steady test on it needs windows many times 2T long (granflow.stationarity).
+    2T: a steady test on it needs windows many times 2T long (granflow.analysis.stationarity).
     """
     mu = np.tan(np.radians(theta_deg))
     if not mu_s < mu < mu_2:

@@ -1,4 +1,4 @@
-# Convergence study (issue 5; granflow.convergence, docs/convergence.md): what every DEM
+# Convergence study (granflow.convergence, docs/results/convergence.md): what every DEM
 # choice costs and what it changes, against the most refined run of the same scene.
 # Active only when the config has a `convergence:` block (config/convergence.yaml); the
 # LAMMPS runs are ordinary cases of the config's studies, so simulate, parse and

@@ -87,7 +87,7 @@ properties:
     additionalProperties: false
     description: FNO and baseline settings (granflow.train documents every key)
     properties:
-      direction: {enum: [inverse, forward, state, stress, stress_v, stress_ngf, stress_v_ngf], default: inverse, description: "state = inverse; stress, stress_v: issue 13 tasks; stress_ngf, stress_v_ngf: their NGF-residual hybrids (granflow.closure_config.TASKS)"}
+      direction: {enum: [inverse, forward, state, stress, stress_v, stress_ngf, stress_v_ngf], default: inverse, description: "state = inverse; stress, stress_v: the tasks told the stresses; stress_ngf, stress_v_ngf: their NGF-residual hybrids (granflow.closure.config.TASKS)"}
       inputs: {type: [array, "null"], items: {type: string}, minItems: 1, default: null, description: "null: from direction"}
       outputs: {type: [array, "null"], items: {type: string}, minItems: 1, default: null}
       modes: {type: integer, minimum: 1, default: 12}

@@ -1,5 +1,5 @@
 """Write case.yaml: the fully resolved parameters and derived quantities of one case
-(granflow.caserecord: the record the rule's params carry, written atomically)."""
+(granflow.config.case: the record the rule's params carry, written atomically)."""
 from pathlib import Path
 
 from granflow.config.case import Case

@@ -1,6 +1,5 @@
 """Coarse-grain one case into profiles.nc and its plot (granflow coarse-grain)."""
-from granflow.cli import coarse_grain
-from granflow.cli import run_logged
+from granflow.cli import coarse_grain, run_logged
 
 cg = snakemake.params.cg
 argv = [snakemake.input.particles, "-o", snakemake.output.profiles,

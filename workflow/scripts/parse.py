@@ -1,6 +1,5 @@
 """Parse one case's dumps to parquet (granflow parse)."""
-from granflow.cli import parse
-from granflow.cli import run_logged
+from granflow.cli import parse, run_logged
 
 argv = [snakemake.input.dump, "-o", snakemake.output.particles, "--case", snakemake.input.case,
         "--run", snakemake.input.run]

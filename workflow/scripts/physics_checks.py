@@ -1,4 +1,4 @@
-"""Physics checks of every case (granflow.checks) into one CSV.
+"""Physics checks of every case (granflow.analysis.checks) into one CSV.
 
 The rule declares the files: each case's profiles.nc and case.yaml, in the same order,
 and the CSV. Only those are checked (a folder left over from an earlier sweep is not a

@@ -1,6 +1,5 @@
 """Predicted against DEM kinematics of the test cases (granflow predict)."""
-from granflow.cli import predict
-from granflow.cli import run_logged
+from granflow.cli import predict, run_logged
 
 argv = [snakemake.input.model, snakemake.input.dataset, "-o", snakemake.params.outdir,
         "--splits", *snakemake.params.splits]

@@ -1,5 +1,4 @@
 """Run lmp for one case (granflow simulate) from its case.yaml."""
-from granflow.cli import simulate
-from granflow.cli import run_logged
+from granflow.cli import run_logged, simulate
 
 run_logged(snakemake.log[0], simulate.main, [snakemake.input.case])

@@ -6,7 +6,7 @@ profiles.nc's T is taken about the time-mean flow of each height, averaged over 
 periodic plane; T_local about each snapshot's plane mean. Both keep every fluctuation
 shorter than the box, so a larger box, which holds longer modes, is agitated more at
 the same local physics, and no small box can reproduce a big one's T unless the
-fluctuations are correlated over much less than the small box (issue 14.3).
+fluctuations are correlated over much less than the small box.
 
 Here the plane is cut into n x n cells of side (lx / n, ly / n) (or nx x ny) and the
 height into slabs; per snapshot s and cell c of slab k (mass m, momentum j, kinetic trace

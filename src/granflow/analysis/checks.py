@@ -11,8 +11,8 @@
                    stress differences (sigma_yy is ~17 % below sigma_zz at 24 deg: mu_bulk
                    +5 %), so mu_error measures those, not an error; vx(z) follows Bagnold's
                    v0 [h^1.5 - (h - z)^1.5] (R^2 of a one-parameter fit, h the surface)
-    every flow     mass_error and momentum_residual as written by granflow.profiles;
-                   the steady verdict of granflow.stationarity (run.yaml's `steady:` block
+    every flow     mass_error and momentum_residual as written by granflow.cg.profiles;
+                   the steady verdict of granflow.analysis.stationarity (run.yaml's `steady:` block
                    or the case's thermo.parquet): steady, steady_reason,
                    statistical_inefficiency, n_eff, time_to_steady_s. The chute's errors
                    (stress_ratio_error, mu_error) and Bagnold fit are reported on steady
@@ -34,8 +34,8 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
-from granflow.config.case import Case
 from granflow.analysis.stationarity import case_steady
+from granflow.config.case import Case
 
 
 def bulk_mask(ds: xr.Dataset, d: float, margin_d: float = 3.5) -> np.ndarray:

@@ -30,7 +30,7 @@ of freedom the error bar is estimated from, Bonferroni over the m tested series,
 
     c = t_{1 - ALPHA / (2 m)}(max(n_eff - 2, 1))     (m = 2, n_eff = 10: 2.75; n_eff -> inf: 2.24)
 
-A fixed 2 SEM (session 3) fails a stationary AR(1) window of 65 rows 7 % of the time per
+A fixed 2 SEM fails a stationary AR(1) window of 65 rows 7 % of the time per
 series, 13 % per case with two series; measured on the study sweep, 1 in 5 plate-flow
 seeds were flagged at 2.0-3.0 SEM while their replicas passed. `n_sigma` overrides c.
 The mean's SEM is std(x) sqrt(g_r / N).
@@ -78,8 +78,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from granflow.errors import InputError
 from granflow.config.sweep import PLATE_FLOWS
+from granflow.errors import InputError
 
 SOKAL_C = 5.0
 ALPHA = 0.05  # false-alarm rate of a case's verdict (all tested series together)
@@ -220,8 +220,8 @@ def detectable_drift(c: float, drift_sem: float, mean: float) -> float:
 
 def drift_resolution(series: dict) -> float:
     """What a steady verdict rules out: `detectable_drift`, the largest over the tested
-    series (NaN if none). series: assess_phase's or run.yaml's `series` block (records
-    written before session 10 lack detectable_drift: it is computed from their fields)."""
+    series (NaN if none). series: assess_phase's or run.yaml's `series` block (older
+    records lack detectable_drift: it is computed from their fields)."""
     vals = [detectable_drift(r["critical_sigmas"], r["drift_sem"], r["mean"])
             for r in series.values()
             if r.get("tested", True) and all(
@@ -466,8 +466,8 @@ def steady_record(thermo: pd.DataFrame, case: dict, *, sample_phase: str = "samp
 def case_steady(case_dir: str | Path, case=None) -> dict | None:
     """The `steady:` record of a case folder: run.yaml's block when the run wrote one,
     else computed from its thermo.parquet (runs made before the block existed), else the
-    `steady` block of case.yaml (an ensemble, granflow.ensemble); None when there is none.
-    case: the folder's record (granflow.caserecord.Case), read from its case.yaml if None."""
+    `steady` block of case.yaml (an ensemble, granflow.dataset.ensemble); None when there is none.
+    case: the folder's record (granflow.config.case.Case), read from its case.yaml if None."""
     import yaml
 
     from granflow.config.case import Case

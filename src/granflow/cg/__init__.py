@@ -1,9 +1,9 @@
 """Coarse-graining kernels (numba) for 1-D depth profiles of periodic-in-x,y DEM data.
 
 Everything resolves along z only; x and y are periodic and integrated out, so every sum
-below is divided by the area A = Lx*Ly by the caller (`granflow.profiles`). References:
+below is divided by the area A = Lx*Ly by the caller (`granflow.cg.profiles`). References:
 Goldhirsch (2010) Granular Matter 12:239; Weinhart, Thornton, Luding & Bokhove (2012)
-Granular Matter 14:289; MercuryDPM `Kernel/CG`; ../shared/reference/cg.md (formulas B).
+Granular Matter 14:289; MercuryDPM `Kernel/CG`.
 
 Three orthogonal pieces
 -----------------------
@@ -67,12 +67,35 @@ snapshots), `granflow.cg.profiles` (particles.parquet -> profiles.nc) and
 modules themselves.
 """
 
-from granflow.cg.kernels import KERNELS, REGISTRY, SMALL_RZ, Kernel, KernelSpec, kernel_cdf, kernel_cdf2, kernel_dpdf, make_kernel
+from granflow.cg.kernels import (
+                             KERNELS,
+                             REGISTRY,
+                             SMALL_RZ,
+                             Kernel,
+                             KernelSpec,
+                             kernel_cdf,
+                             kernel_cdf2,
+                             kernel_dpdf,
+                             make_kernel,
+)
 from granflow.cg.lattice import TABLE_DEGREE, lattice_table
-from granflow.cg.sums import (N_PARTICLE_FIELDS, N_QUAD_VOLUME, STRESS_COMPONENTS, _COMP_AB, Grid, cell_momentum_sums,
-                             contact_sums, make_grid, particle_field_sums, particle_fields, particle_sums, scratch_buffer,
-                             volume_quadrature)
+from granflow.cg.sums import (
+                             _COMP_AB,
+                             N_PARTICLE_FIELDS,
+                             N_QUAD_VOLUME,
+                             STRESS_COMPONENTS,
+                             Grid,
+                             cell_momentum_sums,
+                             contact_sums,
+                             make_grid,
+                             particle_field_sums,
+                             particle_fields,
+                             particle_sums,
+                             scratch_buffer,
+                             volume_quadrature,
+)
 
 __all__ = ["KERNELS", "REGISTRY", "KernelSpec", "N_QUAD_VOLUME", "N_PARTICLE_FIELDS", "STRESS_COMPONENTS", "SMALL_RZ",
            "TABLE_DEGREE", "Grid", "Kernel", "make_kernel", "make_grid", "volume_quadrature", "particle_sums",
-           "particle_field_sums", "cell_momentum_sums", "contact_sums", "scratch_buffer", "particle_fields", "lattice_table", "kernel_cdf", "kernel_cdf2", "kernel_dpdf", "_COMP_AB"]
+           "particle_field_sums", "cell_momentum_sums", "contact_sums", "scratch_buffer", "particle_fields",
+           "lattice_table", "kernel_cdf", "kernel_cdf2", "kernel_dpdf", "_COMP_AB"]

@@ -11,7 +11,7 @@ import math
 import numpy as np
 from numba import njit
 
-from granflow.cg.kernels import _H, _C, _windowed_cdf, kernel_cdf
+from granflow.cg.kernels import _C, _H, _windowed_cdf, kernel_cdf
 
 __all__ = ["TABLE_DEGREE", "lattice_table"]
 

@@ -3,11 +3,11 @@
 interp_finite   linear interpolation through the finite points of a profile, NaN outside
                 their span (never extrapolated). Used where one profile is read on another
                 grid: granflow.convergence.compare (a variant on the refined run's grid)
-                and granflow.dataset (a profile on the normalised depth grid xi).
+                and granflow.dataset.build (a profile on the normalised depth grid xi).
 
 The material extent and the bulk are *not* shared: each stage trims differently for its
-own reason, and the names say how (granflow.dataset.material_extent: interpolated
-crossings of a fraction of the 90th-percentile phi; granflow.checks.bulk_mask: phi above
+own reason, and the names say how (granflow.dataset.build.material_extent: interpolated
+crossings of a fraction of the 90th-percentile phi; granflow.analysis.checks.bulk_mask: phi above
 0.8 of its maximum less 3.5 diameters; granflow.convergence.compare.peak_fraction_extent
 and trimmed_bulk_mask: grid points with phi >= phi_frac of its maximum less wall_d
 diameters).

@@ -1,6 +1,6 @@
 """Time-averaged depth profiles: particles.parquet (+ contacts.parquet) -> profiles.nc.
 
-Definitions (DESIGN.md "Coarse-graining", reference/cg.md B; tension positive, A = Lx Ly):
+Definitions (tension positive, A = Lx Ly):
 
     rho  = sum m_i W(z - z_i) / A              (W: windowed kernel, see granflow.cg)
     phi  = sum V_i W(z - z_i) / A              (V_i = pi d_i^3 / 6)
@@ -31,7 +31,7 @@ about each snapshot's own mean velocity, without the mean flow's swings over the
 T_cell (only with `lateral_cell_d`): <tr(k_s) - sum_c |J_c,s|^2 / (M_c,s A)>/(3 rho), the
 same about the mean velocity of each lateral cell c of about lateral_cell_d mean diameters
 a side (nx x ny cells tiling the periodic plane; M_c, J_c: the kernel sums of m and m v in
-the cell, granflow.cgstream.cell_momentum). T_local is T_cell with one cell; T and
+the cell, granflow.cg.stream.cell_momentum). T_local is T_cell with one cell; T and
 T_local hold waves as long as the box, T_cell at a set side does not (measured across
 boxes in docs/scaling.md "The temperature at a set cell side in every profile").
 Where rho <= 1e-10 max(rho) (no material), V, T, T_local, T_cell, d_mean, mu, I and gamma_dot are
@@ -39,12 +39,12 @@ NaN; mu and I are NaN where p <= 0. SEM: the snapshots are split
 into `n_blocks` contiguous blocks, every derived field is computed per block from the
 block-averaged linear fields, SEM = std(blocks, ddof=1)/sqrt(n_blocks). Blocks are honest
 when at least two integrated autocorrelation times long: attributes tau_int_s,
-statistical_inefficiency, n_eff, block_tau, tau_series (granflow.stationarity
+statistical_inefficiency, n_eff, block_tau, tau_series (granflow.analysis.stationarity
 .block_correlation of the depth-integrated j_x and sigma^c_xz per snapshot); `granflow
 coarse-grain` warns when block_tau < 2.
 
 Streaming: given particles.parquet (and contacts.parquet) paths, `coarse_grain` reads them
-row group by row group (`granflow.snapshots`): a first pass over step, time, z, diameter,
+row group by row group (`granflow.io.snapshots`): a first pass over step, time, z, diameter,
 frozen fixes the window, the grid and d_ref; the second reads only the columns the stress
 method needs and sums each chunk of whole snapshots; memory holds a chunk and the
 (n_snapshots, nz, 18) per-snapshot sums, not the particle table. A DataFrame goes the
@@ -71,18 +71,16 @@ import numpy as np
 import pandas as pd
 
 from granflow import cg
-from granflow.io import cf
-from granflow.cg import stream as cgstream
-from granflow.io import netcdf
-from granflow.io import snapshots
 from granflow.analysis import stationarity
-from granflow.config import schema as _settings
 from granflow.atomic import atomic_path
+from granflow.cg import stream as cgstream
+from granflow.config import schema as _settings
 from granflow.errors import InputError
+from granflow.io import cf, netcdf, snapshots
 
 __all__ = ["coarse_grain", "read_particles", "read_contacts", "derive", "write_profiles"]
 
-# coarse-graining defaults: the config schema's (granflow.settings, their one owner)
+# coarse-graining defaults: the config schema's (granflow.config.schema, their one owner)
 _CG = _settings.defaults("coarse_grain")
 PARTICLE_COLUMNS = ["step", "time", "id", "x", "y", "z", "vx", "vy", "vz", "diameter", "mass", "frozen"]
 VIRIAL_COLUMNS = ["sxx", "syy", "szz", "sxy", "sxz", "syz"]
@@ -112,7 +110,7 @@ def add_snapshot_agitation(lin_snap: dict[str, np.ndarray]) -> None:
 def add_cell_agitation(lin_snap: dict[str, np.ndarray], cell_jj: np.ndarray) -> None:
     """Add the linear field "kth_cell" (n_snap, nz): tr(k) - cell_jj, the kinetic trace
     about the mean velocity of each lateral cell (cell_jj = sum_c |J_c|^2 / (M_c A), from
-    granflow.cgstream.cell_momentum divided by the area; 0 where the snapshot has no
+    granflow.cg.stream.cell_momentum divided by the area; 0 where the snapshot has no
     material). T_cell = <kth_cell> / (3 <rho>)."""
     rho = lin_snap["rho"]
     peak = np.max(rho, axis=-1, keepdims=True) if rho.size else 0.0
@@ -120,7 +118,7 @@ def add_cell_agitation(lin_snap: dict[str, np.ndarray], cell_jj: np.ndarray) -> 
     lin_snap["kth_cell"] = np.where(rho > RHO_EPS * peak, k - cell_jj, 0.0)
 
 
-VARIABLES = cf.FIELDS  # name: (units, long_name); granflow.cf owns the table
+VARIABLES = cf.FIELDS  # name: (units, long_name); granflow.io.cf owns the table
 
 
 # ------------------------------------------------------------------------------ input
@@ -148,7 +146,7 @@ def _check_columns(table, needed: list[str], what: str) -> None:
     have = set(getattr(table, "columns", table))
     missing = [c for c in needed if c not in have]
     if missing:
-        raise InputError(f"{what}: missing columns {missing}; expected the DESIGN.md data contract")
+        raise InputError(f"{what}: missing columns {missing}; expected the data contract (docs/outputs.md)")
 
 
 # ------------------------------------------------------------------------- derivation
@@ -265,12 +263,12 @@ def coarse_grain(
     contacts.parquet (path) or its table (required for stress='contact'); width_d: kernel
     width in mean flowing diameters; lateral_cell_d: also T_cell, about the mean velocity
     of lateral cells of about this side (in mean flowing diameters; a pair: the x and y
-    sides; None: not); dz_d: grid
-    spacing in diameters (default per kernel, see granflow.cg.make_kernel); grid_refine: the default spacing divided by this
+    sides; None: not); dz_d: grid spacing in diameters (default per kernel, see
+    granflow.cg.make_kernel); grid_refine: the default spacing divided by this
     (the resolution study: a finer grid at the same width); cutoff: gaussian cutoff in widths (default 3);
     t_start/t_end: steady window (inclusive, s); attrs: extra attributes (case params);
     chunk_rows: particle rows per streamed chunk (whole snapshots, at least one per numba
-    thread). Returns the profiles.nc Dataset (DESIGN.md data contract).
+    thread). Returns the profiles.nc Dataset (the data contract, docs/outputs.md).
     """
     import xarray as xr
 
@@ -422,7 +420,8 @@ def _flatten(d: dict, prefix: str = ""):
             yield key, int(v)
         elif isinstance(v, (int, float, np.integer, np.floating)):
             yield key, v
-        elif isinstance(v, (list, tuple)) and v and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
+        elif (isinstance(v, (list, tuple)) and v
+              and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v)):
             yield key, np.asarray(v, dtype=float)
         elif v is None:
             yield key, "null"
@@ -436,7 +435,7 @@ def _flatten(d: dict, prefix: str = ""):
 
 
 def write_profiles(ds, path: str | Path) -> None:
-    """Write profiles.nc (netCDF4, CF-1.11 attributes from granflow.cf; `ds` is not changed)."""
+    """Write profiles.nc (netCDF4, CF-1.11 attributes from granflow.io.cf; `ds` is not changed)."""
     out = cf.profiles(ds.copy())
     with atomic_path(path) as tmp:
         netcdf.write(out, tmp, encoding=cf.encoding(out))

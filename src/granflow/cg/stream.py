@@ -1,4 +1,4 @@
-"""The streamed passes of `granflow.profiles.coarse_grain` over particle snapshots.
+"""The streamed passes of `granflow.cg.profiles.coarse_grain` over particle snapshots.
 
 First pass, `scan`: only step, time, z, diameter, frozen are read; it fixes the snapshots
 in the window, the grid's extent (lowest and highest centre, largest radius), d_ref (mean
@@ -210,7 +210,7 @@ def contact_stress(csrc, ch, columns, grid, kern, kp, d_mean, scratch: dict | No
     branch = cg.scratch_buffer(scratch, "contact_branch", (n, 3))
     ci, cj = rows["i"], rows["j"]
     zp = np.ascontiguousarray(ch.cols["z"], dtype=float)
-    f8 = lambda a: np.asarray(a, dtype=np.float64)  # noqa: E731
+    f8 = lambda a: np.asarray(a, dtype=np.float64)
     # r_z comes from the heights; a contact whose dz disagrees is a data error, not round-off
     q, worst = _pair_vectors(f8(c["fx"]), f8(c["fy"]), f8(c["fz"]), f8(c["dx"]), f8(c["dy"]), f8(c["dz"]),
                              zp, ci, cj, force, branch)

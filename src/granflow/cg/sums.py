@@ -2,7 +2,7 @@
 
 All sums are raw (not divided by the area A); see granflow.cg for the definitions. The
 kernels release the GIL (nogil): a reader thread builds the next chunk meanwhile
-(granflow.snapshots.read_ahead).
+(granflow.io.snapshots.read_ahead).
 """
 
 from __future__ import annotations
@@ -454,7 +454,7 @@ def particle_field_sums(z0, dz, nz, kind, kp, offsets, zp, mass, frozen, diamete
     it and are reused (no fresh memory, so no page faults, per chunk); the returned array
     is then valid until the next call with the same scratch.
     """
-    f8 = lambda a: np.ascontiguousarray(a, dtype=np.float64)  # noqa: E731
+    f8 = lambda a: np.ascontiguousarray(a, dtype=np.float64)
     vir = [f8(v) for v in virial] if virial is not None else [np.zeros(0)] * 6
     nf = N_PARTICLE_FIELDS + (6 if virial is not None else 0)
     diameter = f8(diameter)
@@ -473,7 +473,7 @@ def cell_momentum_sums(z0, dz, nz, kind, kp, offsets, x, y, zp, mass, frozen, di
     in cell c, with the weights of `particle_field_sums` (radius d/2, the same quadrature).
     Cells where M_c = 0 add nothing. Memory: (cells, nz, 4) per snapshot being summed.
     """
-    f8 = lambda a: np.ascontiguousarray(a, dtype=np.float64)  # noqa: E731
+    f8 = lambda a: np.ascontiguousarray(a, dtype=np.float64)
     tab, j0 = (np.zeros((2, 1, 0)), 0) if sphere_exact else lattice_table(kind, kp, dz, "weight")
     nsnap, nz = len(offsets) - 1, int(nz)
     out = np.empty((nsnap, nz))
@@ -541,7 +541,7 @@ def particle_fields(mass, frozen, diameter, vx, vy, vz, virial=None, out=None) -
     reused across chunks), else a new one.
     """
     n = len(mass)
-    f8 = lambda a: np.asarray(a, dtype=np.float64)  # noqa: E731
+    f8 = lambda a: np.asarray(a, dtype=np.float64)
     vir = [f8(v) for v in virial] if virial is not None else [np.zeros(0)] * 6
     shape = (n, N_PARTICLE_FIELDS + (6 if virial is not None else 0))
     if out is None:

@@ -63,7 +63,8 @@ def main(argv: list[str] | None = None) -> int:
 
 def version() -> str:
     """The installed package's version."""
-    from importlib.metadata import PackageNotFoundError, version as _version
+    from importlib.metadata import PackageNotFoundError
+    from importlib.metadata import version as _version
     try:
         return _version("granflow")
     except PackageNotFoundError:

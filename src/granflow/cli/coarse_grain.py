@@ -8,7 +8,7 @@ import sys
 
 from granflow import cg
 from granflow.analysis import stationarity
-from granflow.cg.profiles import MOMENTUM_RESIDUAL_WARN, VIRIAL_COLUMNS, _CG, coarse_grain, write_profiles
+from granflow.cg.profiles import _CG, MOMENTUM_RESIDUAL_WARN, VIRIAL_COLUMNS, coarse_grain, write_profiles
 from granflow.errors import InputError
 from granflow.io import snapshots
 

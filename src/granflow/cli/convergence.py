@@ -2,12 +2,10 @@
 
 from __future__ import annotations
 
-from pathlib import Path
 import json
+from pathlib import Path
 
-from granflow.convergence.plan import Files
-from granflow.convergence.plan import plan
-from granflow.convergence.plan import plan_inputs
+from granflow.convergence.plan import Files, plan, plan_inputs
 from granflow.convergence.report import report_paths, write_reports
 from granflow.convergence.settings import ConvergenceError
 from granflow.errors import InputError

@@ -13,7 +13,7 @@ from granflow.io.parse import _STRESS, expected_frames_of, lammps_version_of, pa
 
 
 def _case_metadata(case_path, run_path=None) -> tuple[dict, Case]:
-    """The parquet metadata a case repeats (from its record, granflow.caserecord) and the
+    """The parquet metadata a case repeats (from its record, granflow.config.case) and the
     record; `lammps_version` from run.yaml (granflow simulate: the lmp that ran), null
     without one or when the run.yaml predates the key."""
     case = Case.from_yaml(case_path)

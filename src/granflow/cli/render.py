@@ -9,8 +9,8 @@ def main(argv: list[str]) -> int:
     import argparse
     import sys
 
-    from granflow.errors import InputError
     from granflow.config.sweep import expand, resolve
+    from granflow.errors import InputError
 
     ap = argparse.ArgumentParser(prog="granflow render", description=render_lib.__doc__.split("\n")[0])
     ap.add_argument("config")

@@ -2,20 +2,18 @@
 
 from __future__ import annotations
 
-from pathlib import Path
 import shutil
 import signal
 import sys
+from pathlib import Path
+
 import yaml
 
-from granflow.atomic import atomic_path
-from granflow.atomic import write_text
-from granflow.errors import InputError
-from granflow.errors import report
+from granflow.atomic import atomic_path, write_text
+from granflow.errors import InputError, report
 from granflow.lammps import runner as lammps
 from granflow.lammps import simulate
-from granflow.lammps.render import phase_ends
-from granflow.lammps.render import render
+from granflow.lammps.render import phase_ends, render
 from granflow.lammps.runner import LammpsError
 from granflow.lammps.simulate import CHECKPOINT_DIR, outputs_of, simulate_case
 
@@ -24,8 +22,8 @@ def main(argv: list[str]) -> int:
     """granflow simulate CASE_YAML: render in.lmp next to it and run it there."""
     import argparse
 
-    from granflow.lammps.collision import check_time_step
     from granflow.config.case import Case
+    from granflow.lammps.collision import check_time_step
 
     ap = argparse.ArgumentParser(prog="granflow simulate", description=simulate.__doc__.split("\n")[0])
     ap.add_argument("case_yaml")

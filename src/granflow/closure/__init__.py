@@ -10,6 +10,7 @@ Modules:
   fit        fitting the operator and the baselines
   cv         cross-validation over the training cases only
   metrics    metrics per split, output and model
+  evaluation  zone metrics on chosen cases, percentile bootstrap over cases (the studies')
   io         model.pt, metrics.json, predictions.nc, history.json
   plots      figures of a trained closure
   train      fit the closure and its baselines on dataset.nc (the train stage)
@@ -18,4 +19,5 @@ Modules:
 Import a module itself (`from granflow.closure import fno`); the package imports none of them,
 so that importing one does not load the others."""
 
-__all__ = ["fno", "baselines", "ngf", "hybrid", "config", "data", "fit", "cv", "metrics", "io", "plots", "train", "predict"]
+__all__ = ["fno", "baselines", "ngf", "hybrid", "config", "data", "fit", "cv", "metrics", "evaluation", "io", "plots",
+           "train", "predict"]

@@ -17,7 +17,7 @@ phi(I) = phi_0 - b I (linear, least squares on train), the companion of mu(I).
 
 PointwiseMLP: the same inputs as the FNO, point by point (no coupling across depth), so
 the FNO's gain over it is the nonlocal part. Mean profile: the mean training output at
-every xi. Nonlocal granular fluidity is in granflow.ngf.
+every xi. Nonlocal granular fluidity is in granflow.closure.ngf.
 """
 
 from __future__ import annotations
@@ -30,7 +30,8 @@ from torch import nn
 from granflow import rheology as rh
 from granflow.rheology import JOP_2006, fit_linear_law, mu_of_I  # noqa: F401  (re-exported)
 
-def fit_mu_I(mu, I, *, I_min: float = 0.0, p0=tuple(JOP_2006.values())) -> dict:
+
+def fit_mu_I(mu, I, *, I_min: float = 0.0, p0=tuple(JOP_2006.values())) -> dict:  # noqa: B008  (a constant tuple)
     """Fit mu(I) to points with finite mu and I > I_min. Returns params and 1-sigma errors.
 
     Returns {"mu_s", "mu_2", "I_0", "mu_s_err", "mu_2_err", "I_0_err", "n_points", "rms"}.

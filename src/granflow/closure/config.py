@@ -1,9 +1,9 @@
 """The closure's settings: train config keys and defaults, tasks, what each model is told.
 
 Tasks (``direction``): ``inverse`` = ``state`` (mu, p_star, phi, xi -> log10_I), ``forward``
-(log10_I, phi, xi -> mu), ``stress`` and ``stress_v`` (issue 13.2; see TASKS), and the
-hybrids ``stress_ngf``, ``stress_v_ngf`` (granflow.closure_hybrid). Input names
-are fields of dataset.nc (granflow.closure_data.field). ``resolve_config`` merges a user
+(log10_I, phi, xi -> mu), ``stress`` and ``stress_v`` (see TASKS), and the
+hybrids ``stress_ngf``, ``stress_v_ngf`` (granflow.closure.hybrid). Input names
+are fields of dataset.nc (granflow.closure.data.field). ``resolve_config`` merges a user
 config over DEFAULT_CONFIG and refuses unknown keys and values.
 """
 
@@ -13,20 +13,20 @@ from granflow.config import schema as _settings
 from granflow.errors import InputError
 
 # every key, its type, range and default: the config schema (workflow/schemas/
-# config.schema.yaml, their one owner; granflow.settings reads it)
+# config.schema.yaml, their one owner; granflow.config.schema reads it)
 DEFAULT_CONFIG = _settings.defaults("train")
 
 TASKS = {
     "inverse": (["mu", "p_star", "phi", "xi"], ["log10_I"]),
     "forward": (["log10_I", "phi", "xi"], ["mu"]),
-    # issue 13.2: what a continuum solver knows in a steady 1-D flow. `state` is today's
+    # what a continuum solver knows in a steady 1-D flow. `state` is today's
     # inverse task; `stress` adds the position in diameters and the DEM's I at both ends of
     # the profile (the information of NGF-bc); `stress_v` the velocity difference across
     # the profile instead (the information of NGF-velocity).
     "state": (["mu", "p_star", "phi", "xi"], ["log10_I"]),
     "stress": (["mu", "p_star", "z_d", "H_d", "bc_log10_I_lo", "bc_log10_I_hi"], ["log10_I"]),
     "stress_v": (["mu", "p_star", "z_d", "H_d", "log10_dv_star"], ["log10_I"]),
-    # hybrid (granflow.closure_hybrid): the same information plus the NGF solution with it
+    # hybrid (granflow.closure.hybrid): the same information plus the NGF solution with it
     # (A fitted on the training cases), the nets learn the residual log10 I - log10 I_ngf
     "stress_ngf": (["mu", "p_star", "z_d", "H_d", "bc_log10_I_lo", "bc_log10_I_hi", "ngf_bc_log10_I"],
                    ["log10_I"]),
@@ -69,7 +69,7 @@ def resolve_config(cfg: dict | None) -> dict:
 
 
 
-# choices made after looking at test numbers (issue 13.5): written into metrics.json
+# choices made after looking at test numbers: written into metrics.json
 POST_HOC_CHOICES = [
     "session 2: the 1 s sampling window of gravity_shear (chosen after test_interp numbers of the 0.25 s data)",
     "session 2: train.loss_min_snr (a few variants looked at on test_interp before the CV grid was declared)",

@@ -69,7 +69,7 @@ def cross_validate(ds: xr.Dataset, cfg: dict | None = None, *, folds=None,
         name: {str(names[i]): zone_metrics(np.stack([held[name][i]])[:, 0], y[[i], 0], I_true[[i]])["rel_l2"]
                for i in cases} for name in held}
     f, b = out["models"]["fno"], out["models"]["mu_I"]
-    r = lambda a, c: (a / c) if (a is not None and c) else None  # noqa: E731
+    r = lambda a, c: (a / c) if (a is not None and c) else None
     out["rel_l2_ratio"] = r(f["rel_l2"], b["rel_l2"])
     out["rmse_creeping_ratio"] = r(f["rmse_creeping"], b["rmse_creeping"])
     if cfg["cv_metric"] == "goal" and out["rel_l2_ratio"] is not None:

@@ -3,7 +3,7 @@ physics baselines, on a set of training cases; predictions for every case.
 
 Loss: masked relative L2 per case and output channel, ||m (y_hat - y)|| / ||m y||, in the
 output's own units, averaged over cases and channels (Li et al. 2021); ``loss_min_snr``
-masks targets the DEM does not resolve (granflow.closure_data.resolved).
+masks targets the DEM does not resolve (granflow.closure.data.resolved).
 Determinism: torch.manual_seed(seed), numpy seed, torch.use_deterministic_algorithms,
 torch.set_num_threads(num_threads); the batch order comes from a seeded generator.
 """
@@ -103,8 +103,8 @@ def predict(model, x_norm: np.ndarray, y_norm: Normaliser) -> np.ndarray:
 
 def fit_baselines(ds: xr.Dataset, cfg: dict, tr: np.ndarray) -> tuple[dict, dict]:
     """Fit the physics baselines on the training cases ``tr`` (bool over case) and predict
-    every case: (a) ``mu_I_couette``, (b) ``mu_I`` (granflow.baselines), and for a log10_I
-    output (c) ``ngf_bc`` and ``ngf_v`` (granflow.ngf: mu_s, b from (a), A fitted on train
+    every case: (a) ``mu_I_couette``, (b) ``mu_I`` (granflow.closure.baselines), and for a log10_I
+    output (c) ``ngf_bc`` and ``ngf_v`` (granflow.closure.ngf: mu_s, b from (a), A fitted on train
     per closure). Returns ({name: (case, C, xi)}, {name: fit})."""
     from granflow.closure import ngf
 
@@ -144,7 +144,7 @@ def fit_predict(ds: xr.Dataset, cfg: dict, tr: np.ndarray, *, va: np.ndarray | N
     """Fit normalisers, FNO (+ MLP) and the local mu(I) baseline on the cases ``tr``;
     predict every case. ``cfg`` must be resolved. Returns a dict of models, predictions
     (case, C, xi), fits, histories and the FNO training time. A hybrid task (an NGF input
-    channel, granflow.closure_hybrid) fits the baselines first and wraps both nets as
+    channel, granflow.closure.hybrid) fits the baselines first and wraps both nets as
     residuals of NGF."""
     set_determinism(cfg["seed"], cfg["num_threads"])
     hyb = ch.ngf_channel(cfg["inputs"])

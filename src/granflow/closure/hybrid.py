@@ -1,11 +1,11 @@
-"""Hybrid closure: an operator that corrects nonlocal granular fluidity (issue 13).
+"""Hybrid closure: an operator that corrects nonlocal granular fluidity.
 
-The tasks ``stress_ngf`` and ``stress_v_ngf`` (granflow.closure_config.TASKS) give the
+The tasks ``stress_ngf`` and ``stress_v_ngf`` (granflow.closure.config.TASKS) give the
 operator (FNO or pointwise MLP) the inputs of ``stress`` / ``stress_v`` plus one more
 channel: NGF's own solution for the case, log10 I_ngf (``ngf_bc_log10_I`` /
 ``ngf_v_log10_I``), from the closure with the same boundary information (ngf_bc: the
 DEM's I at both ends; ngf_v: the velocity difference) and mu_s, b, A fitted on the
-training cases only (granflow.closure_fit.fit_baselines, exactly as the baseline is; the
+training cases only (granflow.closure.fit.fit_baselines, exactly as the baseline is; the
 training cases use that same train-fitted A). The network learns the residual:
 
     log10 I = log10 I_ngf + net(x) * std_y

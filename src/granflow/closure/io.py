@@ -8,10 +8,10 @@ from pathlib import Path
 import torch
 import xarray as xr
 
-from granflow.io import cf
 from granflow.atomic import atomic_path, write_text
-from granflow.closure.hybrid import build_fno
 from granflow.closure.fno import FNO1d
+from granflow.closure.hybrid import build_fno
+from granflow.io import cf
 
 
 def save_model(model, metrics, normalisers, path: str | Path, mlp=None) -> None:

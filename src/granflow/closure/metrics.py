@@ -63,7 +63,7 @@ BASELINES = ("mu_I_couette", "mu_I", "ngf_bc", "ngf_v", "mlp")
 
 def goal_summary(per_split: dict, outputs: list[str], task: str = "inverse",
                  per_flow: dict | None = None) -> dict:
-    """Goal ratios on test_interp (issue 13). Every task: FNO / baseline (b) ``mu_I``
+    """Goal ratios on test_interp. Every task: FNO / baseline (b) ``mu_I``
     (state goal: rel. L2 <= 0.5) and the creeping ratio. ``stress``/``stress_v``: against
     the NGF closure with the same boundary information, creeping RMSE <= 0.5x, rel. L2 <= 1x,
     and rel. L2 <= 0.7x the MLP's. Per flow: FNO rel. L2 <= 1.1x that flow's best baseline."""

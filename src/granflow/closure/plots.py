@@ -6,11 +6,11 @@ from pathlib import Path
 
 import numpy as np
 
-from granflow.closure import baselines as bl
-from granflow.report import figures
 from granflow.atomic import atomic_path
+from granflow.closure import baselines as bl
 from granflow.closure.data import field
 from granflow.closure.metrics import CREEP_I
+from granflow.report import figures
 
 
 def plot_all(ds, metrics, history, outdir: Path) -> list[Path]:

@@ -7,7 +7,7 @@ the model's xi grid with the model's dataset conventions) or one dataset.nc (the
 (the FNO, the pointwise MLP and each baseline fit stored in model.pt: mu_I_couette, mu_I,
 ngf_bc, ngf_v; and, where granflow train left a hybrid model_stress_ngf.pt or
 model_stress_v_ngf.pt beside MODEL, its FNO and MLP as ``fno_<task>``, ``mlp_<task>``,
-granflow.closure_hybrid) it writes DIR/<case>.nc beside the DEM's own fields:
+granflow.closure.hybrid) it writes DIR/<case>.nc beside the DEM's own fields:
 
     I_<model>(xi)          predicted inertial number (10 ** predicted log10 I)
     gamma_dot_<model>(xi)  I sqrt(p / rho_p) / d  (the DEM's p, d = d_ref)
@@ -33,10 +33,10 @@ import numpy as np
 import torch
 import xarray as xr
 
+from granflow.atomic import atomic_path, write_text
 from granflow.closure import baselines as bl
 from granflow.closure import hybrid as ch
 from granflow.closure import ngf
-from granflow.atomic import atomic_path, write_text
 from granflow.errors import InputError
 
 CREEP_I = 1e-3

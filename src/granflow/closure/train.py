@@ -5,13 +5,13 @@ any data variable, ``xi`` (the coordinate as a channel), ``log10_<var>`` (log10 
 positive variable), or a per-case variable (``H_d``, ``param_theta``...) broadcast along
 xi. Default (``direction: inverse``): mu, p_star, phi, xi -> log10_I; ``direction:
 forward``: log10_I, phi, xi -> mu; ``state`` (= inverse), ``stress`` and ``stress_v``
-(issue 13.2, granflow.closure_config.TASKS). Explicit ``inputs``/``outputs`` override the
+(granflow.closure.config.TASKS). Explicit ``inputs``/``outputs`` override the
 direction. `granflow train` trains the configured task, then ``extra_tasks`` (default
 stress, stress_v) with the same settings: metrics.json ``tasks.<task>``, model_<task>.pt.
 
 Baselines (fitted on the training cases only, scored like the FNO): ``mu_I_couette``
 (linear law on couette + log10 floor), ``mu_I`` (Jop law + floor fitted in log10 I),
-``ngf_bc`` and ``ngf_v`` (nonlocal fluidity, granflow.ngf), ``mlp`` (pointwise), ``mean``.
+``ngf_bc`` and ``ngf_v`` (nonlocal fluidity, granflow.closure.ngf), ``mlp`` (pointwise), ``mean``.
 metrics.json ``information`` says what each model is given.
 
 Modules: closure_config (keys, defaults, tasks), closure_data (fields, normalisers),
@@ -55,20 +55,31 @@ import torch
 import xarray as xr
 
 from granflow.closure import baselines as bl
-# the closure's modules; their names are re-exported here (granflow.train is the entry point)
-from granflow.closure.config import (DEFAULT_CONFIG, INFORMATION, POST_HOC_CHOICES, TASKS,  # noqa: F401
-                                     resolve_config)
-from granflow.closure.cv import cross_validate, cv_folds, grid_points, select_by_cv  # noqa: F401
-from granflow.closure.data import Normaliser, check_inputs, field, prepare_inputs, resolved, stack  # noqa: F401
-from granflow.closure.fit import (fit_baselines, fit_operator, fit_predict, masked_rel_l2,  # noqa: F401
-                                  predict, set_determinism)
-from granflow.closure.hybrid import CHANNEL, ngf_channel
-from granflow.closure.io import load_model, save, save_model  # noqa: F401
-from granflow.closure.metrics import (CREEP_I, RESOLVED_SNR, goal_summary, split_metrics,  # noqa: F401
-                                      zone_metrics)
-from granflow.closure.plots import plot_all  # noqa: F401
-from granflow.errors import InputError, report
+
+# the closure's modules; their names are re-exported here (see __all__: the train stage is the
+# one import of the studies and tests that fit closures)
+from granflow.closure.config import DEFAULT_CONFIG, INFORMATION, POST_HOC_CHOICES, TASKS, resolve_config
+from granflow.closure.cv import cross_validate, cv_folds, grid_points, select_by_cv
+from granflow.closure.data import Normaliser, check_inputs, field, prepare_inputs, resolved, stack
+from granflow.closure.fit import fit_baselines, fit_operator, fit_predict, masked_rel_l2, predict, set_determinism
 from granflow.closure.fno import count_parameters
+from granflow.closure.hybrid import CHANNEL, ngf_channel
+from granflow.closure.io import load_model, save, save_model
+from granflow.closure.metrics import CREEP_I, RESOLVED_SNR, goal_summary, split_metrics, zone_metrics
+from granflow.closure.plots import plot_all
+from granflow.errors import InputError, report
+
+__all__ = [
+    "train", "run",
+    # re-exported from the closure's modules
+    "DEFAULT_CONFIG", "INFORMATION", "POST_HOC_CHOICES", "TASKS", "resolve_config",
+    "cross_validate", "cv_folds", "grid_points", "select_by_cv",
+    "Normaliser", "check_inputs", "field", "prepare_inputs", "resolved", "stack",
+    "fit_baselines", "fit_operator", "fit_predict", "masked_rel_l2", "predict", "set_determinism",
+    "load_model", "save", "save_model",
+    "CREEP_I", "RESOLVED_SNR", "goal_summary", "split_metrics", "zone_metrics",
+    "plot_all",
+]
 
 
 def train(dataset: xr.Dataset, cfg: dict | None = None, *, fine_dataset: xr.Dataset | None = None):

@@ -1,6 +1,6 @@
 """The case record: one case's resolved parameters and derived quantities, and case.yaml.
 
-`Case` is what every stage knows about a case. `granflow.sweep.expand` makes it from a
+`Case` is what every stage knows about a case. `granflow.config.sweep.expand` makes it from a
 config (its `derived` block computed there, once, by `sweep.derive`); `to_yaml` writes
 case.yaml and `from_yaml` reads it back, equal. Every reader of case.yaml (simulate,
 parse, coarse-grain, dataset, checks, ensemble, stationarity) goes through `from_yaml`,
@@ -12,7 +12,7 @@ source of the facts that parquet metadata and NetCDF attributes repeat.
 case.yaml (docs/interfaces.md) is a simulation's record, `Case.simulation()`: `case` (the
 name), `study`, `flow`, `seed`, `varied`, `parameters`, `derived`, `coarse_grain` (only the
 settings the simulation depends on, SIMULATED_CG), in that order; an ensemble's record
-(granflow.ensemble) has no `seed` and adds `n_seeds`, `seeds`, `members` and `steady`,
+(granflow.dataset.ensemble) has no `seed` and adds `n_seeds`, `seeds`, `members` and `steady`,
 kept in `extra` in the order written.
 """
 
@@ -32,7 +32,7 @@ MAPPINGS = ("parameters", "derived", "varied", "coarse_grain")
 # the keys of the record itself; any other key of a case.yaml is kept in `extra`
 KEYS = ("case", "study", "flow", "seed", "varied", "parameters", "derived", "coarse_grain")
 # the coarse-graining settings a simulation depends on: the stress method picks the dump's
-# columns and the contact dump (granflow.render, granflow.parse). The others only the
+# columns and the contact dump (granflow.lammps.render, granflow.io.parse). The others only the
 # coarse-graining reads (its rule's params; profiles.nc records them), so case.yaml leaves
 # them out: changing one reruns the coarse-graining, not case.yaml, lmp and the parse.
 SIMULATED_CG = ("stress",)
@@ -41,12 +41,12 @@ SIMULATED_CG = ("stress",)
 @dataclass(frozen=True)
 class Case:
     """One parameter point of a study: its name, resolved parameters (SI) and the derived
-    quantities of `granflow.sweep.derive` (stored, not recomputed)."""
+    quantities of `granflow.config.sweep.derive` (stored, not recomputed)."""
 
     name: str
     study: str
     flow: str
-    seed: int | None  # None: an ensemble of seeds (granflow.ensemble)
+    seed: int | None  # None: an ensemble of seeds (granflow.dataset.ensemble)
     parameters: dict[str, Any]
     varied: dict[str, Any]
     coarse_grain: dict[str, Any]

@@ -111,7 +111,7 @@ def with_default_config(config: dict) -> dict:
 
 def fill(config: dict) -> dict:
     """A copy of `config` with the defaults of coarse_grain, dataset and train filled in
-    (a study's own coarse_grain is filled from the top-level one by granflow.sweep)."""
+    (a study's own coarse_grain is filled from the top-level one by granflow.config.sweep)."""
     out = copy.deepcopy(config)
     for key, value in defaults("top").items():
         out.setdefault(key, value)

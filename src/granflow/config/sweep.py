@@ -3,7 +3,7 @@
 A config holds a list of *studies*. Each study names a flow, base parameters and the
 parameters it varies; the cases are the cartesian product of the varied values times the
 replicate seeds. Every case resolves to a full parameter set (SI units) plus derived
-quantities (seed section 1.2.2; reference/lammps.md section 2):
+quantities (the contact law's closed forms):
 
     m_eff = m_i m_j / (m_i + m_j)                      (lightest pair: two small grains)
     gamma_n = 2 sqrt(kn/m_eff) |ln e| / sqrt(pi^2 + ln^2 e)   (e = restitution, lightest pair)
@@ -67,7 +67,7 @@ def validate_schema(config: dict) -> None:
 
 
 # the case record (its derived block computed once, by `derive`, in `expand`) and its
-# case.yaml: granflow.caserecord
+# case.yaml: granflow.config.case
 Case = caserecord.Case
 
 
@@ -138,7 +138,7 @@ def geometry(flow: str, p: dict[str, Any]) -> dict[str, Any]:
     it depends on the box: (1.056, 1.131) d in the polydisperse 10 x 8 d box, 1.0065 d in
     80 x 80 d), jittered in z by +-roughness*d; the chute's base is amorphous instead, a
     saturated random sequential adsorption layer in the same z range
-    (granflow.basepack: a square lattice orders the monodisperse bed into layers that
+    (granflow.config.basepack: a square lattice orders the monodisperse bed into layers that
     slide and accelerate).
     """
     d = p["d"]
@@ -187,7 +187,7 @@ def geometry(flow: str, p: dict[str, Any]) -> dict[str, Any]:
 
 def chute_base_sites(lx: float, ly: float, p: dict[str, Any],
                      z_base: float) -> tuple[tuple[float, float, float], ...]:
-    """Centres of the chute's amorphous base (granflow.basepack, seeded by the case)."""
+    """Centres of the chute's amorphous base (granflow.config.basepack, seeded by the case)."""
     return basepack.rsa_layer(lx, ly, p["d"], z_base, p["roughness"], 1000 + int(p["seed"]))
 
 
@@ -197,7 +197,7 @@ def bagnold_guess(p: dict[str, Any]) -> dict[str, float]:
     at the steady mean speed of this workflow's default chute grains; clipped to [1e-3, 0.5]),
     or the surface speed `v_start` where a case sets it. Only a starting point, not a result:
     the approach to steady flow relaxes over ~1 s, so a start 18 % slow (the first fit, to the
-    surface speed) still creeps after 3 s in a 20 x 16 d box (NOTES.md, session 7).
+    surface speed) still creeps after 3 s in a 20 x 16 d box.
     """
     height = p["h_d"] * p["d"]
     scale = 2 / (3 * p["d"]) * math.sqrt(PHI_0 * p["g"] * math.cos(math.radians(p["theta"])))

@@ -1,4 +1,4 @@
-"""Convergence study: what every DEM choice costs and what it changes (issue 5).
+"""Convergence study: what every DEM choice costs and what it changes.
 
 The package: `settings` (the `convergence:` block), `plan` (scenes, members and the files
 they are read from, given by the caller), `compare` (errors, noise floor, tolerance,
@@ -34,7 +34,7 @@ its own bulk are dropped too):
     rel_l2_<f> = ||f_variant - f_refined|| / ||f_refined||      f in vx, phi, mu, I
     rel_err_<q> = |q_variant - q_refined| / |q_refined|         q in mu_s, mu_2, I_0
 
-with (mu_s, mu_2, I_0) from granflow.baselines.fit_mu_I on the bulk points of each run.
+with (mu_s, mu_2, I_0) from granflow.closure.baselines.fit_mu_I on the bulk points of each run.
 A fit is *ill-posed*, and its parameters NaN, when the bulk has fewer than 4 points with
 I > 0, when I spans less than a factor `min_I_span` (uniform flows such as plane Couette
 or a steady chute sit at one point of the mu(I) curve: three parameters cannot be read
@@ -66,7 +66,7 @@ coarse_grain (the CG-width variants: the reference's simulate and parse plus the
 coarse-graining), and atom-steps (case.yaml derived.atom_steps, deterministic). The
 conventional setting is the reference scene with kn = 2e5 m g / d (Silbert et al. 2001;
 m the small-grain mass, g = 9.81 m/s^2 as the unit even without gravity) and
-dt = t_c/50; its atom-steps come from granflow.sweep.derive, and
+dt = t_c/50; its atom-steps come from granflow.config.sweep.derive, and
 
     speedup_vs_conventional      = atom_steps(conventional) / atom_steps(variant)
     speedup_wall_vs_conventional = wall(conventional, estimated) / wall(variant)
@@ -82,21 +82,57 @@ every simulation choice's recommendation to the reference scene at once; its cos
 computed, not measured, and the combination itself has not been run by this study.
 """
 
-from granflow.convergence.compare import (bulk_range, cheap_order, compare, comparison_mask,
-                                          diameter_of, fit_bulk, fit_errors, noise_floor,
-                                          peak_fraction_extent, pick_refined, profile_errors,
-                                          recommend, rel_err, rel_l2, threshold, trimmed_bulk_mask,
-                                          within_tolerance)
-from granflow.convergence.cost import (atom_steps_of, conventional_atom_steps,
-                                       conventional_parameters, member_cost, read_benchmark)
-from granflow.convergence.plan import STAGES, Files, plan, plan_inputs, width_tag
-from granflow.convergence.report import (build_table, plot_pareto, plot_scene_profiles,
-                                         recommendations, recommendations_markdown, report_paths,
-                                         underpowered, write_csv, write_reports)
-from granflow.convergence.settings import (CHOICES, DEFAULT_SETTINGS, ERROR_COLUMNS, FIT_PARAMS,
-                                           METRIC_COLUMN, PROFILE_FIELDS, REFINED,
-                                           SIMULATION_PARAMETERS, ConvergenceError, settings_of)
 from granflow.cg.profilemath import interp_finite
+from granflow.convergence.compare import (
+                                          bulk_range,
+                                          cheap_order,
+                                          compare,
+                                          comparison_mask,
+                                          diameter_of,
+                                          fit_bulk,
+                                          fit_errors,
+                                          noise_floor,
+                                          peak_fraction_extent,
+                                          pick_refined,
+                                          profile_errors,
+                                          recommend,
+                                          rel_err,
+                                          rel_l2,
+                                          threshold,
+                                          trimmed_bulk_mask,
+                                          within_tolerance,
+)
+from granflow.convergence.cost import (
+                                          atom_steps_of,
+                                          conventional_atom_steps,
+                                          conventional_parameters,
+                                          member_cost,
+                                          read_benchmark,
+)
+from granflow.convergence.plan import STAGES, Files, plan, plan_inputs, width_tag
+from granflow.convergence.report import (
+                                          build_table,
+                                          plot_pareto,
+                                          plot_scene_profiles,
+                                          recommendations,
+                                          recommendations_markdown,
+                                          report_paths,
+                                          underpowered,
+                                          write_csv,
+                                          write_reports,
+)
+from granflow.convergence.settings import (
+                                          CHOICES,
+                                          DEFAULT_SETTINGS,
+                                          ERROR_COLUMNS,
+                                          FIT_PARAMS,
+                                          METRIC_COLUMN,
+                                          PROFILE_FIELDS,
+                                          REFINED,
+                                          SIMULATION_PARAMETERS,
+                                          ConvergenceError,
+                                          settings_of,
+)
 
 __all__ = [
     "CHOICES", "DEFAULT_SETTINGS", "ERROR_COLUMNS", "FIT_PARAMS", "METRIC_COLUMN", "PROFILE_FIELDS",

@@ -9,9 +9,16 @@ from typing import Any, Iterable
 
 import numpy as np
 
-from granflow.convergence.settings import (ERROR_COLUMNS, FIT_PARAMS, METRIC_COLUMN, PROFILE_FIELDS,
-                                           ConvergenceError, settings_of)
 from granflow.cg.profilemath import interp_finite
+from granflow.convergence.settings import (
+    ERROR_COLUMNS,
+    FIT_PARAMS,
+    METRIC_COLUMN,
+    PROFILE_FIELDS,
+    ConvergenceError,
+    settings_of,
+)
+
 
 def rel_l2(a, b) -> float:
     """||a - b|| / ||b|| over the points where both are finite; NaN if none or ||b|| = 0."""
@@ -46,7 +53,7 @@ def diameter_of(ds) -> float:
 def peak_fraction_extent(z, phi, phi_frac: float = 0.5) -> tuple[float, float]:
     """[z_lo, z_hi]: the first and last *grid point* where phi >= phi_frac * max(phi).
 
-    Not `granflow.dataset.material_extent`, which interpolates where phi crosses a fraction
+    Not `granflow.dataset.build.material_extent`, which interpolates where phi crosses a fraction
     of its 90th percentile: here the bulk of two runs is compared on grid points.
     """
     z, phi = np.asarray(z, float), np.asarray(phi, float)
@@ -66,7 +73,7 @@ def bulk_range(ds, wall_d: float = 2.0, phi_frac: float = 0.5) -> tuple[float, f
 
 def trimmed_bulk_mask(ds, wall_d: float = 2.0, phi_frac: float = 0.5) -> np.ndarray:
     """Grid points inside bulk_range: phi >= phi_frac max(phi), less wall_d diameters (d
-    from the profile's d_ref) at each edge, both ends inclusive. Not `granflow.checks.bulk_mask`
+    from the profile's d_ref) at each edge, both ends inclusive. Not `granflow.analysis.checks.bulk_mask`
     (phi > 0.8 max(phi) strictly, less margin_d = 3.5 diameters of the case's d)."""
     lo, hi = bulk_range(ds, wall_d, phi_frac)
     z = ds["z"].values

@@ -1,4 +1,4 @@
-"""What a run costs: atom-steps (granflow.sweep.derive), the conventional setting's, and
+"""What a run costs: atom-steps (granflow.config.sweep.derive), the conventional setting's, and
 the wall and CPU seconds of the Snakemake benchmark files the plan names."""
 
 from __future__ import annotations
@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from granflow.convergence.settings import DEFAULT_SETTINGS
+
 
 def conventional_parameters(flow: str, parameters: dict, conventional: dict | None = None) -> dict:
     """The scene's parameters at the conventional setting kn = 2e5 m g/d, dt = t_c/50."""

@@ -99,12 +99,13 @@ def width_tag(width: float) -> str:
 
 
 def plan(conv: dict, cases, files: Files) -> dict:
-    """Resolve a convergence block against the expanded cases (granflow.sweep.expand).
+    """Resolve a convergence block against the expanded cases (granflow.config.sweep.expand).
 
     Returns plain data (JSON-able): per scene the reference case, its replicates, and per
     choice the members with their value, profiles.nc, benchmark files and atom-steps;
     plus the CG jobs the workflow must run. The file names come from `files` (the
-    caller's: the workflow's rules declare them); the plan only fills them in. Raises ConvergenceError when a choice study
+    caller's: the workflow's rules declare them); the plan only fills them in. Raises ConvergenceError when a
+    choice study
     changes anything but its parameter, or a reference study varies a parameter.
     """
     if isinstance(cases, dict):

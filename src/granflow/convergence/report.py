@@ -11,11 +11,11 @@ from typing import Any, Iterable
 import numpy as np
 
 from granflow.atomic import atomic_path, write_text
-from granflow.convergence.compare import (bulk_range, compare, fit_bulk, noise_floor, recommend,
-                                          within_tolerance)
+from granflow.convergence.compare import bulk_range, compare, fit_bulk, noise_floor, recommend, within_tolerance
 from granflow.convergence.cost import atom_steps_of, member_cost
 from granflow.convergence.plan import fmt
-from granflow.convergence.settings import (ERROR_COLUMNS, FIT_PARAMS, METRIC_COLUMN, SIMULATION_PARAMETERS)
+from granflow.convergence.settings import ERROR_COLUMNS, FIT_PARAMS, METRIC_COLUMN, SIMULATION_PARAMETERS
+
 
 def _open(path: str):
     import xarray as xr

@@ -1,6 +1,6 @@
 """Aggregate every case's ``profiles.nc`` into one training dataset on a common depth grid.
 
-Output: ``results/dataset/dataset.nc`` (DESIGN.md, data contract) with dims ``case`` and
+Output: ``results/dataset/dataset.nc`` (the data contract, docs/outputs.md) with dims ``case`` and
 ``xi``.
 
 Flowing layer and the depth grid
@@ -25,7 +25,7 @@ d is the bulk median of ``d_mean`` (falls back to the case parameter ``d``).
 Dimensionless pressure
 ----------------------
 ``p_star = p d / k_n`` (the inverse of the local stiffness number, kappa(z)^-1 with
-kappa = k_n/(p d) as in DESIGN.md). It is the one pressure scale that every flow has:
+kappa = k_n/(p d), the stiffness number of the config). It is the one pressure scale that every flow has:
 rho_p g d is zero without gravity and the imposed plate stress P does not exist on a
 chute. It is local (a function of z, not of the case), so an operator can read the
 pressure *gradient* from it (zero in couette, the hydrostatic slope with gravity), which
@@ -38,14 +38,14 @@ a creeping layer with a time-averaged shear rate at or below the noise has I ~ 0
 ``p_rel = p / max_xi p`` (pressure shape, 1 for couette), ``H_d`` (layer thickness
 z_hi - z_lo in diameters, along ``case``), ``T_star = rho_p T / p`` (granular temperature
 over the pressure scale; the fluctuation state that kinetic theory and fluidity models
-carry; not a default input: see granflow.train), and the same for the profiles'
+carry; not a default input: see granflow.closure.train), and the same for the profiles'
 ``T_local`` and ``T_cell``: ``T_local_star``, ``T_cell_star``. T and T_local hold
 fluctuations as long as the box (the whole plane's swings), T_cell only those inside
 lateral cells of about ``coarse_grain.lateral_cell_d`` diameters, so T_cell_star is the
 one of the three that a wider box does not change (docs/scaling.md). T_cell is NaN where a
 profile has none (coarse_grain.lateral_cell_d null); ``cell_dx`` and ``cell_dy`` (case,
 m) give its cells (NaN there). An input that is NaN over a whole case is
-refused by granflow.train.
+refused by granflow.closure.train.
 
 Per-case parameters
 -------------------
@@ -94,7 +94,7 @@ dataset`` prints a WARNING line per excluded case. ``arrested_I: 0`` keeps every
 
 Unsteady cases
 --------------
-Every case folder's steady verdict (granflow.stationarity: run.yaml's ``steady:`` block,
+Every case folder's steady verdict (granflow.analysis.stationarity: run.yaml's ``steady:`` block,
 or computed from thermo.parquet for runs made before it) is stored along ``case``:
 ``steady_verdict`` (steady | unsteady | arrested | unknown when the folder has no thermo),
 ``steady_reason``, ``statistical_inefficiency``, ``n_eff`` and ``tau_int_s`` of the
@@ -105,7 +105,7 @@ WARNING line naming it and the reason: a drifting window is not a steady profile
 
 Pooled seeds
 ------------
-``--ensembles``: ensemble profiles of points run with several seeds (granflow.ensemble,
+``--ensembles``: ensemble profiles of points run with several seeds (granflow.dataset.ensemble,
 ``results/ensembles/<point>/profiles{grid}.nc`` with its case{grid}.yaml). Each replaces its member
 seeds: one case per point, named by the point, ``n_seeds`` (case) the seeds pooled (1 for
 a single run). Its verdict is the ensemble's (steady when a steady seed was pooled).
@@ -123,14 +123,14 @@ import numpy as np
 import xarray as xr
 import yaml
 
-from granflow.io import cf
-from granflow.config import schema as _settings
+from granflow.analysis.stationarity import case_steady
 from granflow.atomic import atomic_path
+from granflow.cg.profilemath import interp_finite as _interp_finite
+from granflow.config import schema as _settings
 from granflow.config.case import Case
 from granflow.dataset.ensemble import replace_members
 from granflow.errors import InputError, report
-from granflow.cg.profilemath import interp_finite as _interp_finite
-from granflow.analysis.stationarity import case_steady
+from granflow.io import cf
 
 SPLITS = ("train", "val", "test_interp", "test_extrap")
 EXCLUDED = "excluded"  # split of an arrested case (see "Arrested cases")
@@ -141,7 +141,7 @@ PROFILE_VARS = (
     "p", "tau", "mu", "gamma_dot", "I", "T", "T_local", "T_cell", "d_mean",
 )
 # the lateral cells of T_cell (profiles.nc attributes; NaN along case where it has none)
-CELL_ATTRS = ("cell_dx", "cell_dy")  # units and long names: granflow.cf
+CELL_ATTRS = ("cell_dx", "cell_dy")  # units and long names: granflow.io.cf
 
 # the defaults are the config schema's (workflow/schemas/config.schema.yaml, their one owner)
 DEFAULT_CONFIG = _settings.defaults("dataset")
@@ -189,7 +189,7 @@ def _scalar(v):
 
 
 def read_benchmark_seconds(path: str | Path) -> float:
-    """DEM wall time (s): ``wall_s`` of a run.yaml (granflow.simulate), or column ``s``
+    """DEM wall time (s): ``wall_s`` of a run.yaml (granflow.lammps.simulate), or column ``s``
     (first row) of a Snakemake benchmark tsv."""
     if str(path).endswith((".yaml", ".yml")):
         with open(path) as fh:
@@ -320,7 +320,7 @@ def build_dataset(profile_paths: list[str], case_yaml_paths: list[str], settings
 
     `settings`: the dataset section of a config (its keys over the schema's defaults, see
     `resolve_config`). The steady verdict of each case comes from the folder of its
-    case.yaml (granflow.stationarity.case_steady); see "Unsteady cases".
+    case.yaml (granflow.analysis.stationarity.case_steady); see "Unsteady cases".
     """
     cfg = resolve_config(settings)
     n_xi, wall_layer_d, split_rules, seed = cfg["n_xi"], cfg["wall_layer_d"], cfg["split"], cfg["seed"]
@@ -426,7 +426,7 @@ def build_dataset(profile_paths: list[str], case_yaml_paths: list[str], settings
         "seed": int(seed), "split_rules": json.dumps({**DEFAULT_SPLIT_RULES, **(split_rules or {})}),
         "p_star": "p * d_ref / kn", "comment": "see the granflow.dataset docstring",
     })
-    cf.dataset(ds, windows)  # units, long_names, time bounds, Conventions (granflow.cf)
+    cf.dataset(ds, windows)  # units, long_names, time bounds, Conventions (granflow.io.cf)
     ds["log10_I"].attrs["long_name"] = f"log10(max(I, {I_floor:g}))"
     return ds
 

@@ -1,13 +1,13 @@
 """Pool the seeds of one parameter point into an ensemble profile.
 
-A *point* is a case name without its seed: `<study>/<k1>~<v1>_..._seed~<s>` (granflow.sweep)
+A *point* is a case name without its seed: `<study>/<k1>~<v1>_..._seed~<s>` (granflow.config.sweep)
 -> `<study>/<k1>~<v1>_...` (`<study>/base` when the study varies nothing). A point run with
 two or more seeds (study key `seeds: [1, 2, 3]`) gets
 
     results/ensembles/<point>/profiles.nc   (profiles{grid}.nc: also for the fine grid)
     results/ensembles/<point>/case.yaml
 
-The members are the point's steady seeds (granflow.stationarity verdict steady, or unknown
+The members are the point's steady seeds (granflow.analysis.stationarity verdict steady, or unknown
 for a folder without thermo); an unsteady or arrested seed is left out with a WARNING. Every
 member is interpolated linearly onto one grid (the spacing of the first member, spanning
 all of them; NaN outside a member's own grid), then per variable and grid point over the
@@ -38,9 +38,9 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
+from granflow.analysis.stationarity import case_steady
 from granflow.config.case import Case
 from granflow.errors import InputError
-from granflow.analysis.stationarity import case_steady
 
 SEED_RE = re.compile(r"(?:^|_)seed~([^_/]+)$")
 POOLED = ("steady", "unknown")
@@ -196,7 +196,7 @@ def replace_members(profiles: list[str], case_paths: list[str], ensembles: list[
     replaced: set[str] = set()
     out_p, out_c, out_b = [], [], []
     for ens in ensembles or []:
-        # profiles{grid}.nc -> case{grid}.yaml (granflow.ensemble writes both)
+        # profiles{grid}.nc -> case{grid}.yaml (granflow.dataset.ensemble writes both)
         cpath = Path(ens).parent / Path(ens).name.replace("profiles", "case", 1).replace(".nc", ".yaml")
         if not cpath.exists():
             raise InputError(f"{ens}: no {cpath.name} beside the ensemble profile")

@@ -1,6 +1,6 @@
 """LAMMPS binary dumps: the frames of a `dump custom` written to a file whose name ends in
 ``.bin`` (raw doubles, no text formatting), read frame by frame; joining the dumps of a
-run's segments (granflow.parse reads them, granflow.lammps joins them).
+run's segments (granflow.io.parse reads them, granflow.lammps.runner joins them).
 
 Layout (LAMMPS 29Sep2021, binary format revision 2, as Debian's ``lmp`` writes it; read
 off its bytes and checked against its text dump in tests/test_bindump.py). Every frame is
@@ -28,7 +28,7 @@ integers here, as the text parser reads them. With ``dump_modify sort id`` the c
 follow each other in id order (measured on 1 and 2 ranks).
 
 Memory: one frame at a time (its header and chunk bytes), whatever the number of frames.
-Errors: :class:`granflow.dump.DumpFormatError` naming the file, the frame (index,
+Errors: :class:`granflow.io.textdump.DumpFormatError` naming the file, the frame (index,
 timestep) and the byte offset; a file that ends inside a frame gives an incomplete frame
 (``complete`` False, ``problem`` says where), as the text reader does.
 """
@@ -43,8 +43,8 @@ from typing import Iterator
 import numpy as np
 import pyarrow as pa
 
-from granflow.io.textdump import DumpFormatError, Frame, open_dump, where_frame
 from granflow.io.parquet import to_arrow
+from granflow.io.textdump import DumpFormatError, Frame, open_dump, where_frame
 
 MAGIC = b"DUMPCUSTOM"
 REVISION = 2
@@ -63,7 +63,7 @@ class BinFrame(Frame):
 
     size_one: int = 0
     units: str = ""
-    header: bytes = b""  # the header as written (granflow.lammps copies it)
+    header: bytes = b""  # the header as written (granflow.lammps.runner copies it)
     time_at: int = -1  # byte offset of the time double in `header` (-1: no time)
     payload: list = field(default_factory=list)  # the chunks: (bytes of m doubles, rows)
     chunks: list = field(default_factory=list)  # (file offset of the chunk's doubles, rows)

@@ -64,7 +64,7 @@ DATASET_FIELDS = {
     "cell_dy": ("m", "y side of T_cell's lateral cells (NaN: no T_cell)"),
     "z_xi": ("m", "height of each xi grid point"),
 }
-# per-case geometry of dataset.nc (granflow.dataset.resample_profile)
+# per-case geometry of dataset.nc (granflow.dataset.build.resample_profile)
 GEOMETRY = {
     "z_bot": "lowest height where phi crosses extent_phi_fraction of its bulk value",
     "z_top": "highest height where phi crosses extent_phi_fraction of its bulk value",
@@ -195,7 +195,8 @@ def dataset(ds, windows=None):
         if name in ds:
             ds[name].attrs.setdefault("long_name", {"case_name": "case name (study/parameters)",
                                                     "flow": "flow kind", "study": "study name",
-                                                    "split": "train | val | test_interp | test_extrap | excluded"}[name])
+                                                    "split": "train | val | test_interp | test_extrap | excluded",
+                                                    }[name])
     for name in list(ds.data_vars):
         if name.startswith(("param_", "derived_")) and "long_name" not in ds[name].attrs:
             section, key = name.split("_", 1)

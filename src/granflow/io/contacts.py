@@ -1,4 +1,4 @@
-"""LAMMPS pair-force ``dump local`` -> contacts.parquet (granflow.parse is the stage).
+"""LAMMPS pair-force ``dump local`` -> contacts.parquet (granflow.io.parse is the stage).
 
 Columns after ``index``, positionally: atom i, atom j, normal force on i (x, y, z),
 tangential force on i (x, y, z). ``fx fy fz`` = normal + tangential force on i from j;
@@ -19,9 +19,18 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from granflow.io.textdump import (DumpFormatError, Frame, Peekable, file_line, iter_frames, log,
-                           read_block, truncated_last, where_frame)
 from granflow.io.parquet import CONTACT_SCHEMA, AtomicParquet, base_meta
+from granflow.io.textdump import (
+    DumpFormatError,
+    Frame,
+    Peekable,
+    file_line,
+    iter_frames,
+    log,
+    read_block,
+    truncated_last,
+    where_frame,
+)
 
 _CONTACT_NAMES = ["index", "i", "j", "fnx", "fny", "fnz", "ftx", "fty", "ftz"]
 

@@ -12,13 +12,13 @@ import numpy as np
 import pyarrow as pa
 
 from granflow.io.bindump import BinFrame, where_row
-from granflow.io.textdump import DumpFormatError, Frame, file_line, where_frame
 from granflow.io.parquet import FLOAT_COLUMNS, to_numpy
+from granflow.io.textdump import DumpFormatError, Frame, file_line, where_frame
 
 
 def row_where(path, frames: list[Frame], counts: list[int], row: int, column: str | None):
     """'<file>: frame k (timestep s), line L of the file (atom line l), column c (name)'
-    (a binary dump's frame: atom row and byte offset, granflow.bindump.where_row)."""
+    (a binary dump's frame: atom row and byte offset, granflow.io.bindump.where_row)."""
     ends = np.cumsum(counts)
     k = int(np.searchsorted(ends, row, side="right"))
     fr = frames[k]

@@ -3,7 +3,7 @@
 xarray's `to_netcdf` (netcdf4 engine) defines a variable and writes its data, then the
 next: netCDF-C leaves and re-enters define mode for each, which costs more than the data
 for a file of many short variables (profiles.nc: 39 variables of ~100 values, 35 ms of
-which 13 ms are saved; session 13). `write` runs xarray's own encoding and definitions
+which 13 ms are saved). `write` runs xarray's own encoding and definitions
 (`dump_to_store`: the same dimensions, variables, attributes and fill values as
 `to_netcdf`) but holds the data writes until all are defined. Where xarray's writer
 internals are not there (another xarray version), it is `to_netcdf` itself.
@@ -33,8 +33,12 @@ class _Deferred:
 def write(ds, path: str | Path, encoding: dict | None = None) -> None:
     """ds.to_netcdf(path, engine="netcdf4", encoding=encoding), the data written after the definitions."""
     try:
-        from xarray.backends.writers import (_validate_attrs, _validate_dataset_names, dump_to_store,
-                                             get_writable_netcdf_store)
+        from xarray.backends.writers import (
+            _validate_attrs,
+            _validate_dataset_names,
+            dump_to_store,
+            get_writable_netcdf_store,
+        )
     except ImportError:
         ds.to_netcdf(path, engine="netcdf4", encoding=encoding)
         return

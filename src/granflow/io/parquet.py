@@ -35,9 +35,9 @@ CONTACT_SCHEMA = pa.schema(
 
 ROWS_PER_GROUP = 1 << 17  # ~128k rows (~25 MB of arrow data) per parquet row group
 
-# How both files are encoded (docs/interfaces.md, "Added in session 13"). LZ4 (pyarrow's
+# How both files are encoded (docs/outputs.md). LZ4 (pyarrow's
 # `lz4`): the coarse-graining's columns decode 1.5-2x faster than with snappy in files
-# 6-9 % smaller (real runs, session 13; its reads are bound by the decode). Dictionary
+# 6-9 % smaller (real runs; its reads are bound by the decode). Dictionary
 # encoding where a row group holds few distinct values: step, time, type, frozen; id (a
 # frame's ids recur in every frame of the group), diameter and mass (mono- and
 # bidisperse beds; a polydisperse bed's recur from frame to frame); contact ends i, j.

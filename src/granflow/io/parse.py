@@ -1,11 +1,11 @@
 """LAMMPS dumps -> parquet (`particles.parquet`, `contacts.parquet`): the parse stage.
 
 One concept: read the dumps a granflow case writes (docs/interfaces.md) and write the
-parquet files of the data contract (shared/DESIGN.md, "Data contract"). The pieces live
-beside it: `granflow.dump` (frames of a text dump: splitting, headers, number blocks,
-truncation, diagnosis), `granflow.bindump` (frames of a binary dump, the workflow's
-particles.bin), `granflow.dumpcheck` (the value checks), `granflow.parquetout`
-(schemas, the atomic writer, metadata) and `granflow.contacts` (the pair-force dump).
+parquet files of the data contract (docs/outputs.md). The pieces live
+beside it: `granflow.io.textdump` (frames of a text dump: splitting, headers, number blocks,
+truncation, diagnosis), `granflow.io.bindump` (frames of a binary dump, the workflow's
+particles.bin), `granflow.io.dumpcheck` (the value checks), `granflow.io.parquet`
+(schemas, the atomic writer, metadata) and `granflow.io.contacts` (the pair-force dump).
 This module maps particle columns to the contract, drives the particle parse and holds
 the command line; `parse_particles`, `parse_contacts` and `main` are imported from here.
 
@@ -29,17 +29,17 @@ Conventions
   is sigma_ab = sum_i S_ab,i / V (plus the kinetic part, which ``NULL virial`` excludes).
 - ``fx fy fz`` are the total per-atom forces of the dump (gravity included).
 - ``time`` is ``ITEM: TIME`` when present, else ``step * dt``.
-- Contacts: see `granflow.contacts`.
+- Contacts: see `granflow.io.contacts`.
 
 Metadata: the parquet key-value key ``granflow`` holds JSON with ``box`` (first frame),
 ``boxes`` (per frame, only when the box changes), ``periodic``, ``boundary``, ``n_frames``,
 ``units``, ``gravity``, ``rho_p``, ``lammps_version`` and whatever ``metadata`` adds. On the
-command line, ``--case`` (the record, granflow.caserecord) gives ``case``, ``flow``, ``dt``,
+command line, ``--case`` (the record, granflow.config.case) gives ``case``, ``flow``, ``dt``,
 ``gravity`` and ``rho_p``; ``--run`` (run.yaml) gives ``lammps_version``, the version of the
 lmp that ran as its log header printed it (null without a run.yaml that records it).
 
 Particle dumps are text (plain or .gz: dumps from any LAMMPS input) or LAMMPS binary (a
-`dump custom` to a name ending in .bin, what the workflow writes): `granflow.bindump.is_binary`
+`dump custom` to a name ending in .bin, what the workflow writes): `granflow.io.bindump.is_binary`
 chooses by the file's magic string and name. Both give the same parquet from the same
 frames (tests/test_bindump.py: bit for bit against a `%.17g` text dump of the same run).
 
@@ -64,15 +64,34 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 
-from granflow.io import bindump
 from granflow.config.case import Case
-from granflow.io.contacts import parse_contacts
-from granflow.io.textdump import (CHUNK, DumpFormatError, Frame, Peekable, Then, batchable, iter_frames,
-                           log, read_block, read_joined, truncated_last, where_frame)
-from granflow.io.dumpcheck import check_particles, step_problem
 from granflow.errors import InputError
-from granflow.io.parquet import (FLOAT_COLUMNS, PARTICLE_SCHEMA, ROWS_PER_GROUP, AtomicParquet,
-                                 base_meta, to_arrow, to_numpy)
+from granflow.io import bindump
+from granflow.io.contacts import parse_contacts
+from granflow.io.dumpcheck import check_particles, step_problem
+from granflow.io.parquet import (
+    FLOAT_COLUMNS,
+    PARTICLE_SCHEMA,
+    ROWS_PER_GROUP,
+    AtomicParquet,
+    base_meta,
+    to_arrow,
+    to_numpy,
+)
+from granflow.io.textdump import (
+    CHUNK,
+    DumpFormatError,
+    Frame,
+    Peekable,
+    Then,
+    batchable,
+    iter_frames,
+    log,
+    read_block,
+    read_joined,
+    truncated_last,
+    where_frame,
+)
 
 __all__ = ["DumpFormatError", "parse_particles", "parse_contacts", "expected_frames_of"]
 

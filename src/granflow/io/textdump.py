@@ -1,5 +1,5 @@
 """LAMMPS text dump frames: splitting a dump into frames, their headers, their number
-blocks, truncation and the diagnosis of a bad line (granflow.parse is the stage).
+blocks, truncation and the diagnosis of a bad line (granflow.io.parse is the stage).
 
 ``dump custom`` (plain text or ``.gz``), frames of the form::
 
@@ -38,7 +38,7 @@ import pyarrow.csv as pacsv
 
 from granflow.errors import InputError
 
-log = logging.getLogger("granflow.parse")  # the stage's logger: warnings read "granflow.parse"
+log = logging.getLogger("granflow.parse")  # the stage's logger: warnings read "granflow.io.parse"
 
 CHUNK = 1 << 24  # 16 MiB read size
 BLOCK = 1 << 20  # read_csv block of a joined read: the unit of its multi-threaded parsing
@@ -252,11 +252,14 @@ def _parse_header(path, index: int, header: str, kind: str) -> Frame:
         while k < len(lines):
             line = lines[k].strip()
             if line == "ITEM: TIMESTEP":
-                step = int(lines[k + 1]); k += 2
+                step = int(lines[k + 1])
+                k += 2
             elif line == "ITEM: TIME":
-                t = float(lines[k + 1]); k += 2
+                t = float(lines[k + 1])
+                k += 2
             elif line == f"ITEM: NUMBER OF {kind}":
-                n = int(lines[k + 1]); k += 2
+                n = int(lines[k + 1])
+                k += 2
             elif line.startswith("ITEM: BOX BOUNDS"):
                 flags = line.split()[3:]
                 if flags[:3] == ["xy", "xz", "yz"] or len(flags) > 3:

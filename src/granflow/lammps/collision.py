@@ -14,7 +14,7 @@ pair_style line and timestep (templates/collision.lmp.j2: one serial run, two pa
     are 3 d_large apart and never meet; the run lasts 3 t_c(heaviest pair)/dt + 20 steps;
   - damped pass (the case's gamma_n, gamma_t): e_eff = -(v_j' - v_i')/(v_j - v_i) per phase,
         restitution error = |mean_k e_eff / e_n - 1|
-    against e_n = exp(-gamma_n t_c(m_eff)/2) of granflow.sweep.derive (per pair);
+    against e_n = exp(-gamma_n t_c(m_eff)/2) of granflow.config.sweep.derive (per pair);
   - elastic pass (gamma_n = gamma_t = 0): energy error = max_k |KE'/KE - 1|.
 
 It fails when, for any pair, the restitution error exceeds RESTITUTION_TOL (1 %) or the
@@ -41,7 +41,8 @@ Measured with LAMMPS (e = 0.9, kappa 2000, K = 8; restitution / energy error):
 
 The restitution error does not grow with dt at e = 0.9 (its first-order part averages out)
 but it does at low e (e = 0.5: 2.3 % at t_c/10, 0.8 % at t_c/25; the larger pairs of a
-bidisperse case more, 1.1 % for large-large at t_c/50): such a case is refused with its figures. Overdamped pairs (e_n = 0,
+bidisperse case more, 1.1 % for large-large at t_c/50): such a case is refused with its figures. Overdamped
+pairs (e_n = 0,
 no rebound) are not judged on restitution.
 
 The check costs one `lmp` start (the run itself is a fraction of a millisecond). Its files,
@@ -56,10 +57,10 @@ import statistics
 from pathlib import Path
 from typing import Any
 
-from granflow.lammps import runner as lammps
-from granflow.lammps.runner import LammpsError
-from granflow.lammps.render import render_template
 from granflow.config.sweep import STEPS_PER_COLLISION_MIN, Case, collision_time
+from granflow.lammps import runner as lammps
+from granflow.lammps.render import render_template
+from granflow.lammps.runner import LammpsError
 
 RESTITUTION_TOL = 0.01  # |mean_k e_eff / e_n - 1| above this fails
 ENERGY_TOL = 0.025  # max_k |KE'/KE - 1| of the elastic pass above this fails

@@ -41,7 +41,7 @@ PHASE_ORDER = ("initial", "prepare", "steady", "sample")
 def phase_ends(case: Case, extra_steady: int = 0) -> dict[str, int]:
     """Last timestep of each phase: prepare (0, P], steady (P, P + S + extra],
     sample (P + S + extra, end]; `extra_steady` steps extend the steady phase (chunks of
-    granflow.simulate's steady control)."""
+    granflow.lammps.simulate's steady control)."""
     n = case.derived["steps"]
     steady = n["prepare"] + n["steady"] + int(extra_steady)
     return {"initial": 0, "prepare": n["prepare"], "steady": steady,
@@ -89,7 +89,7 @@ def context(case: Case, *, particle_dump: str = "particles.bin",
     renders the input that continues a run from a restart file: what the file holds is
     not recreated and only the phases still to run (whole or from that step) are run.
     `extra_steady` steps lengthen the steady phase; `pause_after_steady` ends the input
-    after it with a restart file and `GRANFLOW-PAUSE` (granflow.simulate then judges the
+    after it with a restart file and `GRANFLOW-PAUSE` (granflow.lammps.simulate then judges the
     last window and goes on)."""
     p = case.parameters
     dv = case.derived

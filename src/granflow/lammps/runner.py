@@ -1,8 +1,8 @@
 """Ground floor for LAMMPS: which `lmp` and `mpirun`, their command line and environment,
 launching and watching a run, and why a run failed.
 
-Imports nothing from granflow but `errors` and `atomic`; flow runs (granflow.simulate), the integration
-check (granflow.integration) and the tests use it.
+Imports nothing from granflow but `errors` and `atomic`; flow runs (granflow.lammps.simulate), the integration
+check (granflow.lammps.collision) and the tests use it.
 
 Binaries: `lmp` and `mpirun` are found, in this order, from an explicit argument (the
 `--lmp` option of `granflow simulate`), the environment variables GRANFLOW_LMP and
@@ -220,7 +220,7 @@ def launch(cmd: list[str], cwd: str | Path, log: str | Path,
     return rc, log_text, stderr, wall
 
 
-# ---- restart files and dump frames of a run in segments (granflow.simulate resumes)
+# ---- restart files and dump frames of a run in segments (granflow.lammps.simulate resumes)
 _RESTART_RE = re.compile(r"^restart\.(\d+)$")
 
 
@@ -296,7 +296,7 @@ def merge_dumps(parts: list[tuple[Path, int | None, float]], target: str | Path,
     """Join the dumps of a run's segments into `target` (atomically): from each part
     [(path, first timestep of the next segment or None, time offset s)] its frames before
     that step, with the offset added to their times: text dumps (plain or .gz) frame by
-    frame with `copy_frames`, binary ones with `binary` (granflow.bindump.copy_frames,
+    frame with `copy_frames`, binary ones with `binary` (granflow.io.bindump.copy_frames,
     same arguments, written to a file opened "wb").
     One whole part is hard-linked, not copied. The parts are left as they are (a kill
     while joining loses nothing). Returns the number of frames (-1 when linked)."""

@@ -3,7 +3,7 @@
     lmp -in in.lmp -log log.lammps                  (ranks == 1)
     mpirun -np N lmp -in in.lmp -log log.lammps     (ranks > 1)
 
-(granflow.lammps finds lmp and mpirun: --lmp, $GRANFLOW_LMP / $GRANFLOW_MPIRUN, PATH.)
+(granflow.lammps.runner finds lmp and mpirun: --lmp, $GRANFLOW_LMP / $GRANFLOW_MPIRUN, PATH.)
 
 Checkpoints: the run goes in segments inside checkpoint/ of the case folder (segment k:
 in.<k>.lmp, log.<k>.lammps, particles.<k>.bin, trajectory.<k>.dump.gz, contacts.<k>.dump,
@@ -19,13 +19,13 @@ log.lammps and their thermo rows merged the same way; checkpoint/ is removed. A
 restart file cut by a kill is dropped and the one before it used.
 
 Steady control (case parameter t_steady_max above t_steady): segments pause at the end
-of the steady phase; `assess_case` (granflow.stationarity) on its last t_sample decides
+of the steady phase; `assess_case` (granflow.analysis.stationarity) on its last t_sample decides
 whether the next segment lengthens it by one chunk (t_sample of steps) or samples (also
 when the window is shorter than the test needs by physics' floor on tau_int, which no
 growth mends: `short_by_floor`); the decisions go into run.yaml under `steady_control`
 (docs/interfaces.md).
 
-`granflow simulate` first runs the integration check of granflow.integration (binary
+`granflow simulate` first runs the integration check of granflow.lammps.collision (binary
 collisions of the case's contact law at its dt, collision.lmp / collision.log): a dt that
 integrates them inaccurately (t_c/5, forced past validation) fails before the run with
 `case <name>: integration check failed: ...`; the check's figures go into run.yaml
@@ -58,11 +58,11 @@ import numpy as np
 import pandas as pd
 import yaml
 
+from granflow.atomic import write_text
 from granflow.io import bindump
 from granflow.lammps import runner as lammps
-from granflow.atomic import write_text
-from granflow.lammps.runner import LammpsError
 from granflow.lammps.render import MAX_OVERLAP_D, PHASE_ORDER, phase_ends, render, restart_every
+from granflow.lammps.runner import LammpsError
 
 PHASES = PHASE_ORDER
 THERMO_NAMES = {
@@ -78,7 +78,7 @@ CHECKPOINT_DIR = "checkpoint"  # per case: segment inputs, logs, dumps and resta
 STATE_NAME = "state.yaml"
 KEEP_RESTARTS = 2  # newest restart files kept while lmp runs (one is whole if it was killed)
 
-SimulationError = LammpsError  # the one error type of a failed run (granflow.lammps)
+SimulationError = LammpsError  # the one error type of a failed run (granflow.lammps.runner)
 
 _PHASE_RE = re.compile(r"^GRANFLOW-PHASE (\w+)", re.M)
 # the overlap monitor's rows (templates/base.lmp.j2: every render.OVERLAP_EVERY_ROWS thermo rows)
@@ -280,7 +280,7 @@ def steady_control(case) -> dict | None:
 
 
 def _judge_steady(case, thermo: pd.DataFrame) -> dict:
-    """assess_case on the last t_sample of the steady phase so far (granflow.stationarity).
+    """assess_case on the last t_sample of the steady phase so far (granflow.analysis.stationarity).
     short_by_floor: the window is too short for the test however long the phase grows."""
     from granflow.analysis.stationarity import assess_case
 
@@ -333,7 +333,7 @@ def simulate_case(case, workdir: str | Path, *, outputs: list[str], lmp: str | N
     key = hashlib.sha256(render(case).encode()).hexdigest()
     segments, control = _load_state(ck, key)
     limits = steady_control(case)
-    lmp_path = lammps.find_lmp(lmp)  # its styles: granflow.integration checked them
+    lmp_path = lammps.find_lmp(lmp)  # its styles: granflow.lammps.collision checked them
     walls: dict[int, float] = {}
     while True:
         k = len(segments)

@@ -10,7 +10,7 @@
   it has one. `python -m granflow.cli.figures` / rule thermo_plot -> runs/<case>/thermo.png.
 - `plot_parity(predictions, path)`: per model (FNO, local mu(I), MLP, mean) predicted
   against DEM log10 I at every (case, xi) point, test cases filled, the creeping zone
-  (DEM I < granflow.train.CREEP_I) shaded; called by granflow.train's plot step -> model/parity.png.
+  (DEM I < granflow.closure.train.CREEP_I) shaded; called by granflow.closure.train's plot step -> model/parity.png.
   With `direction: forward` (output mu) it draws mu instead, without the creeping shade.
 
 Matplotlib's Agg canvas, no pyplot global state; the caller owns the paths.

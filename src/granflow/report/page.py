@@ -2,7 +2,8 @@
 
 It links every case's figures (profiles.png, thermo.png) and files (profiles.nc,
 case.yaml, run.yaml, thermo.parquet), the closure's figures and files (model/), and the
-physics-check table, the convergence study's figures when there are any, with a short legend of which file is what. Links are relative to
+physics-check table, the convergence study's figures when there are any, with a short legend of which file is
+what. Links are relative to
 the results folder, so the folder can be moved or zipped. Only files that exist when the
 page is written are shown; a figure that the browser cannot decode is marked on the page
 (its frame turns red and the banner at the top counts it), by a small inline script that
@@ -90,7 +91,7 @@ def _anchor(case: str) -> str:
 def build(results: str | Path, cases: list[str], title: str = "granflow results") -> str:
     """The page's HTML for the results folder `results` and its cases (names below runs/)."""
     root = Path(results)
-    have = lambda rel: (root / rel).is_file()  # noqa: E731
+    have = lambda rel: (root / rel).is_file()
     out = ["<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
            f"<title>{html.escape(title)}</title><style>{_STYLE}</style></head><body>",
            f"<h1>{html.escape(title)}</h1>", '<p id="status">checking figures…</p>']

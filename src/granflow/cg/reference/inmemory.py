@@ -14,8 +14,18 @@ import numpy as np
 import pandas as pd
 
 from granflow import cg
-from granflow.cg.profiles import (CONTACT_COLUMNS, LINEAR, PARTICLE_COLUMNS, VARIABLES, VIRIAL_COLUMNS,
-                               _check_columns, _flatten, _momentum_residual, add_snapshot_agitation, derive)
+from granflow.cg.profiles import (
+    CONTACT_COLUMNS,
+    LINEAR,
+    PARTICLE_COLUMNS,
+    VARIABLES,
+    VIRIAL_COLUMNS,
+    _check_columns,
+    _flatten,
+    _momentum_residual,
+    add_snapshot_agitation,
+    derive,
+)
 
 
 def coarse_grain_in_memory(
@@ -41,7 +51,7 @@ def coarse_grain_in_memory(
     width in mean flowing diameters; dz_d: grid spacing in diameters (default per
     kernel, see granflow.cg.make_kernel); cutoff: gaussian cutoff in widths (default 3);
     t_start/t_end: steady window (inclusive, s); attrs: extra attributes (case params).
-    Returns the profiles.nc Dataset (DESIGN.md data contract).
+    Returns the profiles.nc Dataset (the data contract, docs/outputs.md).
     """
     import xarray as xr
 
