@@ -65,6 +65,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -270,8 +271,24 @@ def coarse_grain(
     chunk_rows: particle rows per streamed chunk (whole snapshots, at least one per numba
     thread). Returns the profiles.nc Dataset (the data contract, docs/outputs.md).
     """
-    import xarray as xr
+    src, csrc, meta = _sources(particles, meta, contacts, stress, weighting)
+    src, scan, min_snap = _scan(src, t_start, t_end, chunk_rows)
+    setup = _setup(src, meta, scan, kernel=kernel, width_d=width_d, weighting=weighting,
+                   lateral_cell_d=lateral_cell_d, dz_d=dz_d, grid_refine=grid_refine, cutoff=cutoff,
+                   chunk_rows=chunk_rows)
+    sums, m_tot, cell_jj = _chunk_sums(src, csrc, scan, setup, stress, chunk_rows, min_snap)
+    return _finish(sums, m_tot, cell_jj, scan, setup, kernel=kernel, width_d=width_d, stress=stress,
+                   weighting=weighting, n_blocks=n_blocks, lateral_cell_d=lateral_cell_d, attrs=attrs)
 
+
+# The stages of coarse_grain: open and check the sources; scan them (snapshots in the window,
+# the height range, d_ref); set up the kernel and grid; sum chunk by chunk; finish (time
+# average, blocks, checks, the Dataset).
+
+
+def _sources(particles, meta, contacts, stress: str, weighting: str):
+    """The particle source (and the contact source for stress='contact'), their columns
+    checked, and the particles' metadata (read from the file when None)."""
     if stress not in ("virial", "contact"):
         raise InputError(f"stress method must be 'virial' or 'contact', got {stress!r}")
     if weighting not in ("point", "volume"):
@@ -286,16 +303,44 @@ def coarse_grain(
     if stress == "contact":
         csrc = snapshots.ContactSource(contacts)
         _check_columns(csrc.columns, CONTACT_COLUMNS, csrc.what)
+    return src, csrc, meta
 
+
+def _scan(src, t_start, t_end, chunk_rows: int):
+    """The first pass (granflow.cg.stream.scan): (the source, sorted in memory if its file is
+    not sorted by step, the scan, the snapshots per chunk that the kernels' threads need)."""
     min_snap = max(1, cgstream.kernel_threads())  # prange runs over the snapshots of a chunk
     try:
         scan = cgstream.scan(src, t_start, t_end, chunk_rows, workers=min_snap)
     except snapshots.Unsorted:
         src = src.sorted_in_memory()
         scan = cgstream.scan(src, t_start, t_end, chunk_rows, workers=min_snap)
-    steps, times = scan["steps"], scan["times"]
-    nsnap = len(steps)
+    return src, scan, min_snap
 
+
+@dataclass
+class _Setup:
+    """What the sums and the finish share: the box, the grain density, the kernel and grid."""
+    box: np.ndarray
+    area: float
+    gravity: np.ndarray
+    rho_p: float
+    d_ref: float
+    width: float
+    kern: object
+    dz: float
+    grid: object
+    kp: object
+    qn: np.ndarray
+    qw: np.ndarray
+    sphere_exact: bool
+    cells: tuple | None
+
+
+def _setup(src, meta: dict, scan: dict, *, kernel: str, width_d: float, weighting: str, lateral_cell_d,
+           dz_d, grid_refine: int, cutoff, chunk_rows: int) -> _Setup:
+    """The box and its area, gravity, the grain density, the kernel at width_d d_ref and its
+    grid over the scanned height range, the volume quadrature, the lateral cells."""
     box = np.asarray(meta["box"], dtype=float)
     area = float((box[0, 1] - box[0, 0]) * (box[1, 1] - box[1, 0]))
     # a dump from outside the workflow has no case: no gravity unless given, and the
@@ -316,21 +361,29 @@ def coarse_grain(
     extra = scan["r_max"] if weighting == "volume" else 0.0
     grid = cg.make_grid(scan["z_min"], scan["z_max"], kern, dz, extra=extra)
     kp = kern.params(dz)
-    zg = grid.z
     if weighting == "volume":
         qn, qw = cg.volume_quadrature()
     else:
         qn, qw = np.zeros(1), np.ones(1)
     sphere_exact = weighting == "volume" and kernel == "heaviside"
     cells = None if lateral_cell_d is None else cgstream.lateral_cells(box, d_ref, lateral_cell_d)
+    return _Setup(box=box, area=area, gravity=gravity, rho_p=rho_p, d_ref=d_ref, width=width, kern=kern, dz=dz,
+                  grid=grid, kp=kp, qn=qn, qw=qw, sphere_exact=sphere_exact, cells=cells)
 
-    # the sums, chunk by chunk: (n_snap, nz, 18) linear fields, m_tot per snapshot; the
-    # per-particle quantities are formed in the kernel (cg.particle_field_sums), whose
-    # working memory is reused from chunk to chunk (`scratch`)
+
+def _chunk_sums(src, csrc, scan: dict, su: _Setup, stress: str, chunk_rows: int, min_snap: int):
+    """The sums, chunk by chunk: (n_snap, nz, 18) linear fields, m_tot per snapshot, and the
+    lateral cells' sum |J_c|^2/M_c (or None); the per-particle quantities are formed in the
+    kernel (cg.particle_field_sums), whose working memory is reused from chunk to chunk
+    (`scratch`)."""
+    steps = scan["steps"]
+    nsnap = len(steps)
+    grid, kern, kp = su.grid, su.kern, su.kp
     sums = np.empty((nsnap, grid.nz, len(LINEAR)))
     m_tot = np.empty(nsnap)
     names = [c for c in cgstream.CG_COLUMNS if c != "step"] + (VIRIAL_COLUMNS if stress == "virial" else [])
-    if cells is not None:
+    cell_jj = None
+    if su.cells is not None:
         names += cgstream.CELL_COLUMNS
         cell_jj = np.empty((nsnap, grid.nz))
     window = steps if scan["windowed"] else None
@@ -342,19 +395,32 @@ def coarse_grain(
         frozen = col["frozen"].astype(bool, copy=False)
         virial = [col[c] for c in VIRIAL_COLUMNS] if stress == "virial" else None
         part = cg.particle_field_sums(grid.z0, grid.dz, grid.nz, kern.kind, kp, ch.offsets, col["z"], col["mass"],
-                                      frozen, col["diameter"], col["vx"], col["vy"], col["vz"], virial, qn, qw,
-                                      sphere_exact, scratch)
+                                      frozen, col["diameter"], col["vx"], col["vy"], col["vz"], virial, su.qn, su.qw,
+                                      su.sphere_exact, scratch)
         nf = part.shape[2]
         sums[s0:s0 + n, :, :nf] = part
         if stress == "contact":
             sums[s0:s0 + n, :, nf:] = cgstream.contact_stress(csrc, ch, CONTACT_COLUMNS, grid, kern, kp,
                                                               scan["d_all"], scratch)
         m_tot[s0:s0 + n] = cgstream.mass_per_snapshot(ch.offsets, col["mass"], frozen)  # flowing mass
-        if cells is not None:
-            cell_jj[s0:s0 + n] = cgstream.cell_momentum(ch, box, cells[:2], grid, kern, kp, qn, qw, sphere_exact)
+        if su.cells is not None:
+            cell_jj[s0:s0 + n] = cgstream.cell_momentum(ch, su.box, su.cells[:2], grid, kern, kp, su.qn, su.qw,
+                                                        su.sphere_exact)
         s0 += n
     if s0 != nsnap:
         raise InputError(f"{src.what}: {s0} snapshots on the second read, {nsnap} on the first (file changed?)")
+    return sums, m_tot, cell_jj
+
+
+def _finish(sums, m_tot, cell_jj, scan: dict, su: _Setup, *, kernel: str, width_d: float, stress: str,
+            weighting: str, n_blocks: int, lateral_cell_d, attrs: dict | None):
+    """Snapshot fields, the mass check, the time average and its block SEM, the momentum
+    residual, and the Dataset with its attributes."""
+    import xarray as xr
+
+    times = scan["times"]
+    nsnap = len(scan["steps"])
+    area, dz, zg, kern, cells = su.area, su.dz, su.grid.z, su.kern, su.cells
     sums /= area
     lin_snap = {name: sums[:, :, i] for i, name in enumerate(LINEAR)}
     add_snapshot_agitation(lin_snap)
@@ -369,12 +435,12 @@ def coarse_grain(
 
     # time average, blocks
     lin = {k: v.mean(axis=0) for k, v in lin_snap.items()}
-    fields = derive(lin, zg, rho_p)
+    fields = derive(lin, zg, su.rho_p)
     nb = min(int(n_blocks), nsnap)
     if nb >= 2:
         blocks = np.array_split(np.arange(nsnap), nb)
         lin_b = {k: np.stack([v[b].mean(axis=0) for b in blocks]) for k, v in lin_snap.items()}
-        fb = derive(lin_b, zg, rho_p)
+        fb = derive(lin_b, zg, su.rho_p)
         sem = {k: np.std(v, axis=0, ddof=1) / math.sqrt(nb) for k, v in fb.items()}
     else:
         sem = {k: np.full_like(v, np.nan) for k, v in fields.items()}
@@ -382,7 +448,7 @@ def coarse_grain(
     corr = stationarity.block_correlation({"jx": lin_snap["jx"].sum(axis=1), "sigma_xz":
                                            lin_snap["sc_xz"].sum(axis=1)}, times, nb)
 
-    mom = _momentum_residual(lin, zg, gravity, scan["z_lo"], scan["z_hi"], kern.reach, d_ref, fields)
+    mom = _momentum_residual(lin, zg, su.gravity, scan["z_lo"], scan["z_hi"], kern.reach, su.d_ref, fields)
 
     data = {}
     for name, (units, long_name) in VARIABLES.items():
@@ -393,10 +459,10 @@ def coarse_grain(
     ds = xr.Dataset(data, coords={"z": ("z", zg, {"units": "m", "long_name": "height (window centre)"})})
     at = dict(_flatten(attrs or {}))
     at.update(
-        kernel=kernel, width=float(width), width_d=float(width_d), cutoff=float(kern.cutoff),
+        kernel=kernel, width=float(su.width), width_d=float(width_d), cutoff=float(kern.cutoff),
         kernel_std=float(kern.std), dz=float(dz), window=float(kern.window), stress_method=stress,
         weighting=weighting, t_start=float(times[0]), t_end=float(times[-1]), n_snapshots=int(nsnap),
-        n_blocks=int(nb), area=area, rho_p=rho_p, d_ref=d_ref, mass_error=mass_error,
+        n_blocks=int(nb), area=area, rho_p=su.rho_p, d_ref=su.d_ref, mass_error=mass_error,
         momentum_residual=mom, **corr,
         conventions=("tension-positive Cauchy stress; sigma_ab ~ f_a r_b (contact) or sum S_ab "
                      "(virial, transpose for off-diagonals); values are kernel fields averaged over "
