@@ -208,153 +208,183 @@ def parse_particles(dump_path, out_path, *, metadata: dict | None = None, frozen
     frames = Peekable(bindump.iter_frames(path) if binary
                       else iter_frames(path, "ATOMS", chunk=CHUNK))
     out = AtomicParquet(out_path, PARTICLE_SCHEMA, rows_per_group=ROWS_PER_GROUP)
-    n_frames = n_rows = dropped = 0
-    first: Frame | None = None
-    boxes = []
-    types = mapping = None
-    batch: list[Frame] = []  # frames collected for one read_csv call (same plan)
-    batch_bytes = 0
-    # batches handed to the parse thread, oldest first: the next batch is parsed there
-    # while this thread splits frames and writes; at most two in flight
-    inflight: list[tuple[list[Frame], Future | None]] = []
-    parser = ThreadPoolExecutor(1, thread_name_prefix="granflow-parse")
-
-    def written(fr: Frame, rows: int):
-        nonlocal n_frames, n_rows, first
-        if first is None:
-            first = fr
-        boxes.append(fr.box)
-        n_frames += 1
-        n_rows += rows
-
-    def one(fr: Frame, nxt) -> bool:
-        """Parse, check and write one frame on its own; False: stop (frame dropped)."""
-        nonlocal dropped
-        tab = bindump.table(path, fr, types) if binary \
-            else read_block(path, fr, fr.columns, types)
-        if tab.num_rows < fr.n:
-            truncated_last(path, fr, tab.num_rows, nxt, allow_truncated)
-            dropped += 1
-            return False
-        ptab = _particle_table(tab, fr, mapping, frozen_types, dt)
-        check_particles(path, ptab, [fr], [tab.num_rows], mapping)
-        out.write(ptab)
-        written(fr, tab.num_rows)
-        return True
-
-    def finish(todo: list[Frame], fut: Future | None, nxt) -> bool:
-        """Write a parsed batch; `nxt` tells what follows it. False: stop."""
-        tab = fut.result() if fut is not None else None
-        if tab is None:  # frame by frame, exactly as strict (and worded) as ever
-            for k, fr in enumerate(todo):
-                if not one(fr, Then(todo[k + 1]) if k + 1 < len(todo) else nxt):
-                    return False
-            return True
-        counts = [fr.n for fr in todo]
-        ptab = _particles_of(tab, todo, counts, mapping, frozen_types, dt)
-        check_particles(path, ptab, todo, counts, mapping)
-        off = 0
-        for fr, n in zip(todo, counts):
-            out.write(ptab.slice(off, n))  # zero-copy; row groups stay frame-aligned
-            written(fr, n)
-            off += n
-        return True
-
-    def submit():
-        """Hand the collected batch to the parse thread; finish the one before it."""
-        nonlocal batch, batch_bytes
-        todo, batch, batch_bytes = batch, [], 0
-        fut = parser.submit(bindump.joined_table if binary else read_joined, todo,
-                            todo[0].columns, types) if len(todo) > 1 else None
-        inflight.append((todo, fut))
-        if len(inflight) > 1:
-            prev, pfut = inflight.pop(0)
-            finish(prev, pfut, Then(todo[0]))  # a frame follows: raises, never stops
-
-    def drain(nxt) -> bool:
-        """Finish all collected and in-flight frames in order; `nxt`: what follows."""
-        if batch:
-            submit()
-        while inflight:
-            todo, fut = inflight.pop(0)
-            if not finish(todo, fut, Then(inflight[0][0][0]) if inflight else nxt):
-                return False
-        return True
-
+    st = _ParticleStream(path, out, binary, frozen_types=frozen_types, dt=dt, allow_truncated=allow_truncated)
     try:
-        missing: set[str] = set()
-        dropped_cols: set[str] = set()
-        plan_key = None
-        stop = False
-        last_step = None
-        for fr in frames:
-            # anything but a batchable frame first finishes the frames before it, so that
-            # errors come in file order, as frame-by-frame parsing gives them
-            if not fr.complete:
-                drain(Then(fr))
-                truncated_last(path, fr, None, frames, allow_truncated)
-                dropped += 1
-                stop = True
-                break
-            bad_step = step_problem(path, fr, last_step)
-            if bad_step:
-                drain(Then(fr))
-                raise DumpFormatError(bad_step)
-            last_step = fr.step
-            if fr.time is None and dt is None:
-                drain(Then(fr))
-                raise DumpFormatError(
-                    f"{where_frame(path, fr)}: no 'ITEM: TIME' in the frame and no dt given: "
-                    "write the dump with 'dump_modify ... time yes' or pass dt (--dt)")
-            if tuple(fr.columns) != plan_key:
-                drain(Then(fr))
-                types, mapping, dcols = _particle_plan(path, fr)
-                need = [c for c in required if c not in mapping]
-                if need:
-                    raise DumpFormatError(
-                        f"{where_frame(path, fr)}: column(s) {', '.join(need)} missing from "
-                        f"'ITEM: ATOMS {' '.join(fr.columns)}'"
-                        + (f": {why_required}" if why_required else ""))
-                plan_key = tuple(fr.columns)
-                dropped_cols.update(dcols)
-                missing.update(c for c in FLOAT_COLUMNS if c not in mapping)
-            if binary or batchable(fr):  # a binary frame here is whole (rows = natoms)
-                batch.append(fr)
-                batch_bytes += fr.nbytes if binary else len(fr.data)
-                if batch_bytes >= BATCH:
-                    submit()
-                continue
-            drain(Then(fr))
-            if not one(fr, frames):
-                stop = True
-                break
-        if not stop:
-            drain(frames)
-        if first is None:
-            raise DumpFormatError(f"{path}: no complete frame in the dump")
-        if expected_frames is not None and n_frames != expected_frames:
-            msg = f"{path}: {n_frames} complete frames, the case expects {expected_frames}" \
-                  + (f" ({expected_why})" if expected_why else "")
-            if not (dropped and allow_truncated and n_frames < expected_frames):
-                raise DumpFormatError(msg)
-            log.warning("%s (truncated dump accepted with allow_truncated)", msg)
-        meta = base_meta(first, metadata)
-        if any(b != boxes[0] for b in boxes):
-            meta["boxes"] = boxes
-        meta["n_frames"] = n_frames
-        meta["missing_columns"] = sorted(missing)
-        meta["dropped_columns"] = sorted(dropped_cols)
-        meta["source"] = str(path)
-        out.commit(meta)
+        if not _read_frames(st, frames, dt=dt, allow_truncated=allow_truncated, required=required,
+                            why_required=why_required):
+            st.drain(frames)
+        _commit(st, metadata, expected_frames=expected_frames, expected_why=expected_why,
+                allow_truncated=allow_truncated)
     except BaseException:
         out.abort()
         raise
     finally:
-        parser.shutdown(cancel_futures=True)
+        st.parser.shutdown(cancel_futures=True)
         frames.close()  # stop the read-ahead thread and close the file now
     secs = _time.perf_counter() - t0
-    return {"n_frames": n_frames, "n_rows": n_rows, "bytes": path.stat().st_size,
-            "seconds": secs, "dropped_frames": dropped}
+    return {"n_frames": st.n_frames, "n_rows": st.n_rows, "bytes": path.stat().st_size,
+            "seconds": secs, "dropped_frames": st.dropped}
+
+
+# The stages of parse_particles: the scan over the frames (_read_frames: the checks of each
+# frame's header, the column plan, batching), the per-batch work (_ParticleStream: parse on
+# the parse thread, check, write), the finish (_commit: the frame count and the metadata).
+
+
+class _ParticleStream:
+    """The frames of one dump on their way to particles.parquet: the column plan, the batch
+    being collected (frames for one read_csv call, same plan), the batches handed to the
+    parse thread (oldest first: the next batch is parsed there while this thread splits
+    frames and writes; at most two in flight), and what has been written."""
+
+    def __init__(self, path: Path, out, binary: bool, *, frozen_types, dt, allow_truncated: bool):
+        self.path, self.out, self.binary = path, out, binary
+        self.frozen_types, self.dt, self.allow_truncated = frozen_types, dt, allow_truncated
+        self.n_frames = self.n_rows = self.dropped = 0
+        self.first: Frame | None = None
+        self.boxes: list = []
+        self.types = self.mapping = None
+        self.missing: set[str] = set()  # contract columns no plan had
+        self.dropped_cols: set[str] = set()  # dump columns outside the contract
+        self.batch: list[Frame] = []
+        self.batch_bytes = 0
+        self.inflight: list[tuple[list[Frame], Future | None]] = []
+        self.parser = ThreadPoolExecutor(1, thread_name_prefix="granflow-parse")
+
+    def written(self, fr: Frame, rows: int):
+        if self.first is None:
+            self.first = fr
+        self.boxes.append(fr.box)
+        self.n_frames += 1
+        self.n_rows += rows
+
+    def one(self, fr: Frame, nxt) -> bool:
+        """Parse, check and write one frame on its own; False: stop (frame dropped)."""
+        path = self.path
+        tab = bindump.table(path, fr, self.types) if self.binary \
+            else read_block(path, fr, fr.columns, self.types)
+        if tab.num_rows < fr.n:
+            truncated_last(path, fr, tab.num_rows, nxt, self.allow_truncated)
+            self.dropped += 1
+            return False
+        ptab = _particle_table(tab, fr, self.mapping, self.frozen_types, self.dt)
+        check_particles(path, ptab, [fr], [tab.num_rows], self.mapping)
+        self.out.write(ptab)
+        self.written(fr, tab.num_rows)
+        return True
+
+    def finish(self, todo: list[Frame], fut: Future | None, nxt) -> bool:
+        """Write a parsed batch; `nxt` tells what follows it. False: stop."""
+        tab = fut.result() if fut is not None else None
+        if tab is None:  # frame by frame, exactly as strict (and worded) as ever
+            for k, fr in enumerate(todo):
+                if not self.one(fr, Then(todo[k + 1]) if k + 1 < len(todo) else nxt):
+                    return False
+            return True
+        counts = [fr.n for fr in todo]
+        ptab = _particles_of(tab, todo, counts, self.mapping, self.frozen_types, self.dt)
+        check_particles(self.path, ptab, todo, counts, self.mapping)
+        off = 0
+        for fr, n in zip(todo, counts):
+            self.out.write(ptab.slice(off, n))  # zero-copy; row groups stay frame-aligned
+            self.written(fr, n)
+            off += n
+        return True
+
+    def add(self, fr: Frame):
+        """Collect a batchable frame; a full batch goes to the parse thread."""
+        self.batch.append(fr)
+        self.batch_bytes += fr.nbytes if self.binary else len(fr.data)
+        if self.batch_bytes >= BATCH:
+            self.submit()
+
+    def submit(self):
+        """Hand the collected batch to the parse thread; finish the one before it."""
+        todo, self.batch, self.batch_bytes = self.batch, [], 0
+        fut = self.parser.submit(bindump.joined_table if self.binary else read_joined, todo,
+                                 todo[0].columns, self.types) if len(todo) > 1 else None
+        self.inflight.append((todo, fut))
+        if len(self.inflight) > 1:
+            prev, pfut = self.inflight.pop(0)
+            self.finish(prev, pfut, Then(todo[0]))  # a frame follows: raises, never stops
+
+    def drain(self, nxt) -> bool:
+        """Finish all collected and in-flight frames in order; `nxt`: what follows."""
+        if self.batch:
+            self.submit()
+        while self.inflight:
+            todo, fut = self.inflight.pop(0)
+            if not self.finish(todo, fut, Then(self.inflight[0][0][0]) if self.inflight else nxt):
+                return False
+        return True
+
+
+def _read_frames(st: _ParticleStream, frames, *, dt, allow_truncated: bool, required, why_required: str) -> bool:
+    """Every frame in file order: its step, time and columns checked, its column plan made
+    (whenever the columns change), then batched or parsed on its own. True: stopped at a
+    dropped frame (truncated), so there is nothing left to drain."""
+    path = st.path
+    plan_key = None
+    last_step = None
+    for fr in frames:
+        # anything but a batchable frame first finishes the frames before it, so that
+        # errors come in file order, as frame-by-frame parsing gives them
+        if not fr.complete:
+            st.drain(Then(fr))
+            truncated_last(path, fr, None, frames, allow_truncated)
+            st.dropped += 1
+            return True
+        bad_step = step_problem(path, fr, last_step)
+        if bad_step:
+            st.drain(Then(fr))
+            raise DumpFormatError(bad_step)
+        last_step = fr.step
+        if fr.time is None and dt is None:
+            st.drain(Then(fr))
+            raise DumpFormatError(
+                f"{where_frame(path, fr)}: no 'ITEM: TIME' in the frame and no dt given: "
+                "write the dump with 'dump_modify ... time yes' or pass dt (--dt)")
+        if tuple(fr.columns) != plan_key:
+            st.drain(Then(fr))
+            st.types, st.mapping, dcols = _particle_plan(path, fr)
+            need = [c for c in required if c not in st.mapping]
+            if need:
+                raise DumpFormatError(
+                    f"{where_frame(path, fr)}: column(s) {', '.join(need)} missing from "
+                    f"'ITEM: ATOMS {' '.join(fr.columns)}'"
+                    + (f": {why_required}" if why_required else ""))
+            plan_key = tuple(fr.columns)
+            st.dropped_cols.update(dcols)
+            st.missing.update(c for c in FLOAT_COLUMNS if c not in st.mapping)
+        if st.binary or batchable(fr):  # a binary frame here is whole (rows = natoms)
+            st.add(fr)
+            continue
+        st.drain(Then(fr))
+        if not st.one(fr, frames):
+            return True
+    return False
+
+
+def _commit(st: _ParticleStream, metadata: dict | None, *, expected_frames: int | None, expected_why: str,
+            allow_truncated: bool) -> None:
+    """The frame count against the case's, the file's metadata, the atomic commit."""
+    path = st.path
+    if st.first is None:
+        raise DumpFormatError(f"{path}: no complete frame in the dump")
+    if expected_frames is not None and st.n_frames != expected_frames:
+        msg = f"{path}: {st.n_frames} complete frames, the case expects {expected_frames}" \
+              + (f" ({expected_why})" if expected_why else "")
+        if not (st.dropped and allow_truncated and st.n_frames < expected_frames):
+            raise DumpFormatError(msg)
+        log.warning("%s (truncated dump accepted with allow_truncated)", msg)
+    meta = base_meta(st.first, metadata)
+    if any(b != st.boxes[0] for b in st.boxes):
+        meta["boxes"] = st.boxes
+    meta["n_frames"] = st.n_frames
+    meta["missing_columns"] = sorted(st.missing)
+    meta["dropped_columns"] = sorted(st.dropped_cols)
+    meta["source"] = str(path)
+    st.out.commit(meta)
 
 
 # ---------------------------------------------------------------------------------------
