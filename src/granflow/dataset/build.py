@@ -336,36 +336,68 @@ def build_dataset(profile_paths: list[str], case_yaml_paths: list[str], settings
     xi = xi_grid(int(n_xi))
     cases, fields, geom, steady, windows = [], [], [], [], []
     for ppath, cpath in zip(profile_paths, case_yaml_paths):
-        case = Case.from_yaml(cpath)
-        with xr.open_dataset(ppath) as prof:
-            prof = prof.load()
-        if "case" in prof.attrs and str(prof.attrs["case"]) != case.name:
-            raise ValueError(f"{ppath} is case {prof.attrs['case']!r} but {cpath} is {case.name!r}")
-        try:
-            res = resample_profile(prof, xi, wall_layer_d=wall_layer_d,
-                                   extent_phi_fraction=extent_phi_fraction,
-                                   d_param=_scalar(case.parameters.get("d")))
-        except ValueError as err:
-            raise ValueError(f"{ppath}: {err}") from None
-        kn = _scalar(case.derived.get("kn"))  # the kn of the run (sweep.derive)
-        if kn is None:
-            raise InputError(f"{cpath}: case.yaml has no number derived.kn; "
-                             "it is needed for p_star = p d / kn")
-        f = res["fields"]
-        f["p_star"] = f["p"] * res["d"] / kn
-        with np.errstate(invalid="ignore", divide="ignore"):
-            f["log10_p_star"] = np.log10(np.where(f["p_star"] > 0, f["p_star"], np.nan))
-            f["log10_I"] = np.where(np.isfinite(f["I"]), np.log10(np.maximum(f["I"], I_floor)), np.nan)
-            f["p_rel"] = f["p"] / np.nanmax(f["p"])
-            rho_p = _scalar(case.parameters.get("rho_p"))
-            for t in ("T", "T_local", "T_cell"):
-                f[f"{t}_star"] = f[t] * rho_p / f["p"] if rho_p else np.full_like(f["p"], np.nan)
+        case, f, g, window = _case_fields(ppath, cpath, xi, cfg)
         cases.append(case)
-        windows.append((float(prof.attrs.get("t_start", np.nan)), float(prof.attrs.get("t_end", np.nan))))
+        windows.append(window)
         fields.append(f)
-        geom.append({**res, **{k: float(prof.attrs.get(k, np.nan)) for k in CELL_ATTRS}})
+        geom.append(g)
         steady.append(case_steady(Path(cpath).parent, case) or {})
+    ds = _per_case_variables(xi, cases, fields, geom, benchmark_paths)
+    _verdicts_and_split(ds, cases, fields, steady, cfg)
+    ds.attrs.update({
+        "n_xi": int(n_xi), "wall_layer_d": float(wall_layer_d),
+        "extent_phi_fraction": float(extent_phi_fraction), "I_floor": float(I_floor),
+        "arrested_I": float(arrested_I), "exclude_unsteady": int(bool(exclude_unsteady)),
+        "seed": int(seed), "split_rules": json.dumps({**DEFAULT_SPLIT_RULES, **(split_rules or {})}),
+        "p_star": "p * d_ref / kn", "comment": "see the granflow.dataset docstring",
+    })
+    cf.dataset(ds, windows)  # units, long_names, time bounds, Conventions (granflow.io.cf)
+    ds["log10_I"].attrs["long_name"] = f"log10(max(I, {I_floor:g}))"
+    return ds
 
+
+# The stages of build_dataset: each case's fields on the xi grid (_case_fields), the
+# per-case variables of the Dataset (_per_case_variables), the verdicts and the split
+# (_verdicts_and_split); build_dataset adds the attributes.
+
+
+def _case_fields(ppath, cpath, xi: np.ndarray, cfg: dict):
+    """One case: (its record, its fields on the xi grid with the derived inputs, its
+    geometry, its sampling window (t_start, t_end))."""
+    wall_layer_d, extent_phi_fraction, I_floor = cfg["wall_layer_d"], cfg["extent_phi_fraction"], cfg["I_floor"]
+    case = Case.from_yaml(cpath)
+    with xr.open_dataset(ppath) as prof:
+        prof = prof.load()
+    if "case" in prof.attrs and str(prof.attrs["case"]) != case.name:
+        raise ValueError(f"{ppath} is case {prof.attrs['case']!r} but {cpath} is {case.name!r}")
+    try:
+        res = resample_profile(prof, xi, wall_layer_d=wall_layer_d,
+                               extent_phi_fraction=extent_phi_fraction,
+                               d_param=_scalar(case.parameters.get("d")))
+    except ValueError as err:
+        raise ValueError(f"{ppath}: {err}") from None
+    kn = _scalar(case.derived.get("kn"))  # the kn of the run (sweep.derive)
+    if kn is None:
+        raise InputError(f"{cpath}: case.yaml has no number derived.kn; "
+                         "it is needed for p_star = p d / kn")
+    f = res["fields"]
+    f["p_star"] = f["p"] * res["d"] / kn
+    with np.errstate(invalid="ignore", divide="ignore"):
+        f["log10_p_star"] = np.log10(np.where(f["p_star"] > 0, f["p_star"], np.nan))
+        f["log10_I"] = np.where(np.isfinite(f["I"]), np.log10(np.maximum(f["I"], I_floor)), np.nan)
+        f["p_rel"] = f["p"] / np.nanmax(f["p"])
+        rho_p = _scalar(case.parameters.get("rho_p"))
+        for t in ("T", "T_local", "T_cell"):
+            f[f"{t}_star"] = f[t] * rho_p / f["p"] if rho_p else np.full_like(f["p"], np.nan)
+    window = (float(prof.attrs.get("t_start", np.nan)), float(prof.attrs.get("t_end", np.nan)))
+    geom = {**res, **{k: float(prof.attrs.get(k, np.nan)) for k in CELL_ATTRS}}
+    return case, f, geom, window
+
+
+def _per_case_variables(xi: np.ndarray, cases: list, fields: list[dict], geom: list[dict],
+                        benchmark_paths) -> xr.Dataset:
+    """The Dataset of the fields (case, xi), the names, the geometry, the parameters and
+    derived quantities, the DEM wall time."""
     ds = xr.Dataset(coords={"case": np.arange(len(cases)), "xi": xi})
     for name in fields[0]:
         ds[name] = (("case", "xi"), np.stack([f[name] for f in fields]))
@@ -390,6 +422,14 @@ def build_dataset(profile_paths: list[str], case_yaml_paths: list[str], settings
                                               if isinstance(b, (list, tuple)) else
                                               read_benchmark_seconds(b) for b in benchmark_paths]),
                             {"units": "s", "long_name": "DEM (simulate rule) wall time"})
+    return ds
+
+
+def _verdicts_and_split(ds: xr.Dataset, cases: list, fields: list[dict], steady: list[dict], cfg: dict) -> None:
+    """The seed counts, the arrested and steady verdicts, and the split (excluded cases
+    aside), added to `ds`."""
+    split_rules, seed = cfg["split"], cfg["seed"]
+    arrested_I, exclude_unsteady = cfg["arrested_I"], bool(cfg["exclude_unsteady"])
     split_cases = [{"case": c.name, "study": c.study,
                     "parameters": {k: v for k, v in c.parameters.items() if _scalar(v) is not None}}
                    for c in cases]
@@ -419,16 +459,6 @@ def build_dataset(profile_paths: list[str], case_yaml_paths: list[str], settings
     ds["split"] = ("case", np.array(assign_splits(split_cases, split_rules, seed,
                                                   excluded=set(np.flatnonzero(excluded).tolist())),
                                     dtype=object))
-    ds.attrs.update({
-        "n_xi": int(n_xi), "wall_layer_d": float(wall_layer_d),
-        "extent_phi_fraction": float(extent_phi_fraction), "I_floor": float(I_floor),
-        "arrested_I": float(arrested_I), "exclude_unsteady": int(bool(exclude_unsteady)),
-        "seed": int(seed), "split_rules": json.dumps({**DEFAULT_SPLIT_RULES, **(split_rules or {})}),
-        "p_star": "p * d_ref / kn", "comment": "see the granflow.dataset docstring",
-    })
-    cf.dataset(ds, windows)  # units, long_names, time bounds, Conventions (granflow.io.cf)
-    ds["log10_I"].attrs["long_name"] = f"log10(max(I, {I_floor:g}))"
-    return ds
 
 
 def resolve_config(user: dict | None, where: str = "dataset config") -> dict:
