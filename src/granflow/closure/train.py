@@ -95,6 +95,26 @@ def train(dataset: xr.Dataset, cfg: dict | None = None, *, fine_dataset: xr.Data
     cfg = resolve_config(cfg)
     ds = dataset
     split = np.asarray(ds["split"].values).astype(str)
+    cfg, res, cv_table, cv_seconds, infer = _fit(ds, cfg, split)
+    model, mlp, hist, hist_mlp = res["model"], res["mlp"], res["hist"], res["hist_mlp"]
+    x_norm, y_norm = res["x_norm"], res["y_norm"]
+    preds = dict(res["preds"])
+    metrics, per_split = _metrics(ds, cfg, split, res, preds, cv_table, cv_seconds, infer)
+    if fine_dataset is not None:
+        metrics["resolution"] = _resolution(ds, fine_dataset, cfg, model, x_norm, y_norm, per_split)
+    pred_ds = _predictions(ds, cfg, res["y"], preds)
+    history = {"fno": hist, "mlp": hist_mlp, "predictions": pred_ds, "mlp_model": mlp,
+               "normalisers": {"inputs": x_norm.state(), "outputs": y_norm.state()}}
+    return model, metrics, history
+
+
+# The stages of train: the fit (CV choice, fit_predict, the inference timing), the metrics,
+# the resolution check on a finer dataset, the predictions Dataset.
+
+
+def _fit(ds: xr.Dataset, cfg: dict, split: np.ndarray):
+    """(cfg as chosen by CV, fit_predict's result, the CV table and its seconds, the FNO's
+    inference seconds per profile)."""
     tr, va = split == "train", split == "val"
     if not tr.any():
         raise ValueError("the dataset has no case in split 'train'; check the dataset split rules")
@@ -106,12 +126,7 @@ def train(dataset: xr.Dataset, cfg: dict | None = None, *, fine_dataset: xr.Data
         cfg, cv_table = select_by_cv(ds, cfg)
         cv_seconds = time.perf_counter() - t0
     res = fit_predict(ds, cfg, tr, va=va)
-    model, mlp, hist, hist_mlp = res["model"], res["mlp"], res["hist"], res["hist_mlp"]
-    x, y, x_norm, y_norm = res["x"], res["y"], res["x_norm"], res["y_norm"]
-    fits = res["fits"]
-    train_seconds = res["train_seconds"]
-    val = va.any()
-    I_true = field(ds, "I")
+    model, x = res["model"], res["x"]
     xt = torch.tensor(x)
     with torch.no_grad():
         model(xt)
@@ -119,8 +134,16 @@ def train(dataset: xr.Dataset, cfg: dict | None = None, *, fine_dataset: xr.Data
         for _ in range(cfg["inference_repeats"]):
             model(xt)
         infer = (time.perf_counter() - t1) / cfg["inference_repeats"] / x.shape[0]
+    return cfg, res, cv_table, cv_seconds, infer
 
-    preds = dict(res["preds"])
+
+def _metrics(ds: xr.Dataset, cfg: dict, split: np.ndarray, res: dict, preds: dict, cv_table, cv_seconds: float,
+             infer: float):
+    """metrics.json's content (without the resolution block) and the per-split metrics."""
+    model, mlp, hist, y, fits = res["model"], res["mlp"], res["hist"], res["y"], res["fits"]
+    train_seconds = res["train_seconds"]
+    val = (split == "val").any()
+    I_true = field(ds, "I")
     I_sem = field(ds, "I_sem") if "I_sem" in ds else None
     per_split = split_metrics(preds, y, I_true, split, cfg["outputs"], I_sem)
     flows = np.asarray(ds["flow"].values).astype(str) if "flow" in ds else np.array(["?"] * split.size)
@@ -162,18 +185,25 @@ def train(dataset: xr.Dataset, cfg: dict | None = None, *, fine_dataset: xr.Data
         }
     metrics["goal"] = goal_summary(per_split, cfg["outputs"], cfg["direction"], per_flow)
 
-    if fine_dataset is not None:
-        fx = prepare_inputs(fine_dataset, cfg, x_norm)
-        fy = stack(fine_dataset, cfg["outputs"])
-        fsplit = np.asarray(fine_dataset["split"].values).astype(str)
-        fp = predict(model, fx, y_norm)
-        fine = split_metrics({"fno": fp}, fy, field(fine_dataset, "I"), fsplit, cfg["outputs"])
-        ratio = {s: {o: (fine[s][o]["fno"]["rel_l2"] / per_split[s][o]["fno"]["rel_l2"]
-                         if s in per_split and per_split[s][o]["fno"]["rel_l2"] else None)
-                     for o in cfg["outputs"]} for s in fine}
-        metrics["resolution"] = {"n_xi": int(ds.sizes["xi"]), "n_xi_fine": int(fine_dataset.sizes["xi"]),
-                                 "fine": fine, "rel_l2_ratio_fine_over_coarse": ratio}
+    return metrics, per_split
 
+
+def _resolution(ds: xr.Dataset, fine_dataset: xr.Dataset, cfg: dict, model, x_norm, y_norm, per_split: dict) -> dict:
+    """The FNO's metrics on a finer xi grid, and their ratio to those on the dataset's."""
+    fx = prepare_inputs(fine_dataset, cfg, x_norm)
+    fy = stack(fine_dataset, cfg["outputs"])
+    fsplit = np.asarray(fine_dataset["split"].values).astype(str)
+    fp = predict(model, fx, y_norm)
+    fine = split_metrics({"fno": fp}, fy, field(fine_dataset, "I"), fsplit, cfg["outputs"])
+    ratio = {s: {o: (fine[s][o]["fno"]["rel_l2"] / per_split[s][o]["fno"]["rel_l2"]
+                     if s in per_split and per_split[s][o]["fno"]["rel_l2"] else None)
+                 for o in cfg["outputs"]} for s in fine}
+    return {"n_xi": int(ds.sizes["xi"]), "n_xi_fine": int(fine_dataset.sizes["xi"]),
+            "fine": fine, "rel_l2_ratio_fine_over_coarse": ratio}
+
+
+def _predictions(ds: xr.Dataset, cfg: dict, y: np.ndarray, preds: dict) -> xr.Dataset:
+    """predictions.nc: every output's DEM values and every model's predictions, per case."""
     pred_ds = xr.Dataset(coords={"case": ds["case"].values, "xi": ds["xi"].values})
     for j, o in enumerate(cfg["outputs"]):
         pred_ds[f"{o}_true"] = (("case", "xi"), y[:, j])
@@ -182,9 +212,7 @@ def train(dataset: xr.Dataset, cfg: dict | None = None, *, fine_dataset: xr.Data
     for v in ("split", "flow", "case_name"):
         if v in ds:
             pred_ds[v] = ("case", np.asarray(ds[v].values).astype(str).astype(object))
-    history = {"fno": hist, "mlp": hist_mlp, "predictions": pred_ds, "mlp_model": mlp,
-               "normalisers": {"inputs": x_norm.state(), "outputs": y_norm.state()}}
-    return model, metrics, history
+    return pred_ds
 
 
 def run(dataset: str, output: str, settings: dict | None, *, fine_dataset: str | None = None) -> int:
