@@ -330,6 +330,23 @@ def simulate_case(case, workdir: str | Path, *, outputs: list[str], lmp: str | N
     ck = workdir / CHECKPOINT_DIR
     ranks = int(case.parameters.get("ranks", 1))
     n = case.derived["n_particles"]
+    run = _run_segments(case, workdir, ck, ranks, outputs=outputs, lmp=lmp, watcher=watcher, tail=tail)
+    thermo, logs = _join_segments(case, workdir, ck, run, n, outputs=outputs, tail=tail)
+    summary = _run_summary(case, run, thermo, logs, ranks, n)
+    # checkpoint/ stays until run.yaml is written (main): a kill before that resumes
+    return summary, thermo
+
+
+# The stages of simulate_case: the segments (lmp runs, each resuming the last restart file,
+# the steady control's pauses judged between them), their join (thermo, checks, the
+# outputs and log.lammps of all segments), the summary for run.yaml.
+
+
+def _run_segments(case, workdir: Path, ck: Path, ranks: int, *, outputs: list[str], lmp, watcher, tail: int) -> dict:
+    """Run lmp segment by segment until the case is done (resuming a killed attempt from
+    its checkpoint); raises LammpsError on a failed run. Returns the segments, the steady
+    control, the wall time per segment run here, the last phase ends and command line,
+    and the steady control's limits."""
     key = hashlib.sha256(render(case).encode()).hexdigest()
     segments, control = _load_state(ck, key)
     limits = steady_control(case)
@@ -391,6 +408,13 @@ def simulate_case(case, workdir: str | Path, *, outputs: list[str], lmp: str | N
         shutil.rmtree(ck, ignore_errors=True)
         raise _failed(workdir, "log.lammps.failed", case.name, cause, log_text, stderr,
                       outputs, tail)
+    return {"segments": segments, "control": control, "walls": walls, "ends": ends, "cmd": cmd, "limits": limits}
+
+
+def _join_segments(case, workdir: Path, ck: Path, run: dict, n: int, *, outputs: list[str], tail: int):
+    """The thermo of all segments (checked), the outputs joined from the segments' files,
+    log.lammps; returns (thermo, the segments' logs)."""
+    segments, ends = run["segments"], run["ends"]
     starts = [s["start"] for s in segments] + [None]
     logs = [(ck / f"log.{i}.lammps").read_text(errors="replace") if (ck / f"log.{i}.lammps").exists()
             else "" for i in range(len(segments))]
@@ -410,6 +434,12 @@ def simulate_case(case, workdir: str | Path, *, outputs: list[str], lmp: str | N
                    + (f", resumed from {s['restart']} at step {s['start']}" if s["restart"] else "")
                    + "\n" + logs[i] for i, s in enumerate(segments))
     write_text(workdir / "log.lammps", text)
+    return thermo, logs
+
+
+def _run_summary(case, run: dict, thermo, logs: list[str], ranks: int, n: int) -> dict:
+    """The run's summary (run.yaml): steps per segment, the steady record, the steady control."""
+    segments, walls, control, limits, cmd = run["segments"], run["walls"], run["control"], run["limits"], run["cmd"]
     # steps computed per segment: from its start to its last thermo row (a killed segment's
     # steps past its last restart file are computed again by the next), or to the restart
     # file the next segment starts from, when the kill landed after that file was written and
@@ -446,8 +476,7 @@ def simulate_case(case, workdir: str | Path, *, outputs: list[str], lmp: str | N
             "capped": last.get("verdict") == "unsteady" and not last.get("short_by_floor"),
             "short_by_floor": bool(last.get("short_by_floor", False)),
             "chunks": control["chunks"]}
-    # checkpoint/ stays until run.yaml is written (main): a kill before that resumes
-    return summary, thermo
+    return summary
 
 
 def outputs_of(case) -> list[str]:
