@@ -72,7 +72,7 @@ CONFIGS = [
     ("w16 m12 L4 snr1 +T*", {**SMALL, "modes": 12, "n_layers": 4, "loss_min_snr": 1.0,
                              "inputs": ["mu", "p_star", "phi", "xi", "log10_T_star"]}),
 ]
-SESSION2 = ["w16 m12 L4"] + [n for n, _ in CONFIGS[[n for n, _ in CONFIGS].index("w16 m12 L4 snr1"):]]
+SECOND_GRID = ["w16 m12 L4"] + [n for n, _ in CONFIGS[[n for n, _ in CONFIGS].index("w16 m12 L4 snr1"):]]
 MU_I_VARIANTS = [
     ("all flows, I>1e-3 (default)", {}),
     ("all flows, I>1e-2", {"mu_I_fit_min_I": 1e-2}),
@@ -428,7 +428,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--extra", default=None, help="folder of an extra sweep (DIR/results/runs)")
     ap.add_argument("--dataset", default=None, help="dataset.nc (default results/dataset/dataset.nc)")
-    ap.add_argument("--configs", nargs="*", default=None, help="names from CONFIGS (default: all)")
+    ap.add_argument("--configs", nargs="*", default=None,
+                    help="names from CONFIGS, or second-grid: the grid declared for the 16-case sweep (default: all)")
     ap.add_argument("--skip-cv", action="store_true", help="only the final report of --final")
     ap.add_argument("--final", default=None, help="name of the final config (default: best CV)")
     ap.add_argument("--select", choices=["rel_l2", "goal"], default="rel_l2",
@@ -460,7 +461,7 @@ def main(argv=None) -> int:
         generalisation(ds, Path(a.md), a.json, a.model_dir)
         return 0
     mu_I_study(ds)
-    names = SESSION2 if a.configs == ["session2"] else a.configs
+    names = SECOND_GRID if a.configs == ["second-grid"] else a.configs
     rows = [] if a.skip_cv else cv_study(ds, names)
     if not (a.report or a.skip_cv):
         return 0
