@@ -4,7 +4,8 @@ benchmarks/ are run by hand and print figures; nothing else runs them, so a temp
 dump change can break one silently. Each test runs a benchmark's real path on the
 smallest input it takes and checks what the input fixes: bench_scale's rewritten LAMMPS
 input runs exactly the steps and frames it asks for; bench_stream's text dump of a
-workflow frame (no omega columns) parses back to the frame's values.
+workflow frame (no omega columns) parses back to the frame's values; bench_cg's kernels
+agree with their older code; bench_insitu's full and stripped inputs run the case's steps.
 """
 
 from __future__ import annotations
@@ -60,3 +61,41 @@ def test_bench_stream_text_dump_of_a_workflow_frame_parses_back(smoke_run, tmp_p
         np.testing.assert_allclose(first[c].to_numpy(), cols[c], rtol=1e-8, atol=0, err_msg=c)
     assert np.isnan(first["omegax"].to_numpy()).all()
     np.testing.assert_array_equal(first["frozen"].to_numpy(), cols["frozen"].astype(bool))
+
+
+def _bench(args, tmp_path, timeout=600):
+    proc = subprocess.run([sys.executable, "-m", *args], capture_output=True, text=True, timeout=timeout, cwd=ROOT,
+                          env=dict(os.environ, PYTHONPATH=str(ROOT / "src"), NUMBA_NUM_THREADS="2"))
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    return proc.stdout
+
+
+def test_bench_cg_runs_on_two_snapshots(tmp_path):
+    """The kernel and end-to-end timings on the smallest synthetic set; where the git history
+    holds the old cg.py, today's particle sums agree with it to round-off."""
+    out = _bench(["benchmarks.bench_cg", "--snapshots", "2", "--repeats", "1", "--stress", "virial",
+                  "--baseline", "none"], tmp_path)
+    rate = re.search(r"^  kernels\s+([0-9.e+]+) /s wall", out, re.M)
+    assert rate and float(rate.group(1)) > 0, out[-2000:]
+    assert "streamed (now)" in out and "in memory (pre-streaming twin)" in out
+    diff = re.search(r"particle_sums now vs before: max \|diff\| / max \|before\| = (\S+)", out)
+    if diff:  # the same definitions, other code: round-off only
+        assert float(diff.group(1)) < 1e-12, diff.group(0)
+    else:
+        assert "unavailable, pairwise reference only" in out, out[-2000:]
+
+
+def test_bench_insitu_runs_the_case_steps_in_both_inputs(tmp_path, lmp_available):
+    """One flow, one repeat: the full and the stripped input each run exactly the steps of
+    the case the benchmark renders (its own short_case, derived by granflow.config.sweep)."""
+    from benchmarks.bench_insitu import short_case
+
+    out = _bench(["benchmarks.bench_insitu", "--flows", "couette", "--repeats", "1", "--baseline", "none",
+                  "--out", str(tmp_path / "insitu")], tmp_path)
+    steps = sum(short_case("couette", "virial").derived["steps"].values())
+    assert re.search(rf"^couette\s+N=\s*\d+ steps=\s*{steps} ", out, re.M), out[-2000:]
+    for variant in ("full", "stripped"):
+        log = (tmp_path / "insitu" / "short" / "couette" / variant / "log.lammps").read_text()
+        ran = sum(int(s) for s in re.findall(r"^Loop time of \S+ on \d+ procs for (\d+) steps", log, re.M))
+        assert ran == steps, (variant, ran, steps)
+    assert re.search(r"summary \(full / stripped\): couette CPU [0-9.]+", out)
