@@ -7,6 +7,7 @@ import subprocess
 import textwrap
 
 import pyarrow as pa
+
 from conftest import ROOT
 
 PY = str(ROOT / ".venv" / "bin" / "python")

@@ -21,12 +21,13 @@ import pyarrow.parquet as pq
 import pytest
 import xarray as xr
 import yaml
-from conftest import ROOT
 from test_parse import LMP_INPUT, N_FRAMES, frame_starts
 
 from granflow import cli
 from granflow.config import schema as settings
 from granflow.config import sweep
+
+from conftest import ROOT
 
 PY = str(ROOT / ".venv" / "bin" / "python")
 ENV = {**os.environ, "PYTHONPATH": f"{ROOT / 'src'}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}

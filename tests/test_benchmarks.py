@@ -19,6 +19,7 @@ import sys
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
+
 from conftest import ROOT
 
 pytestmark = pytest.mark.workflow

@@ -19,13 +19,14 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 import yaml
-from conftest import tiny_config
 
 from granflow import cli
 from granflow.config.sweep import expand, write_case_yaml
 from granflow.io import bindump
 from granflow.lammps import runner as lammps
 from granflow.lammps.render import render
+
+from conftest import tiny_config
 
 pytestmark = pytest.mark.lammps
 

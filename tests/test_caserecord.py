@@ -11,13 +11,14 @@ import netCDF4
 import pyarrow.parquet as pq
 import pytest
 import yaml
-from conftest import tiny_config
 
 from granflow import cli
 from granflow.config import sweep
 from granflow.config.case import REQUIRED, Case
 from granflow.errors import InputError
 from granflow.lammps import runner as lammps
+
+from conftest import tiny_config
 
 
 def run_cli(capsys, *argv) -> tuple[int, str]:

@@ -8,10 +8,11 @@ import numpy as np
 import pytest
 import xarray as xr
 import yaml
-from conftest import tiny_config
 
 from granflow.analysis import checks
 from granflow.config.sweep import expand, write_case_yaml
+
+from conftest import tiny_config
 
 
 def test_chute_stress_ratio_is_checked_against_tan_theta_not_mu(tmp_path):

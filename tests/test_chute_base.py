@@ -5,12 +5,13 @@ import math
 
 import numpy as np
 import pytest
-from conftest import tiny_config
 from test_simulate import _dump_frames
 
 from granflow.cli import simulate as simulate_cli
 from granflow.config import basepack
 from granflow.config.sweep import expand, write_case_yaml
+
+from conftest import tiny_config
 
 LX, LY, D = 0.0121, 0.0088, 0.001
 

@@ -5,9 +5,10 @@ import copy
 import math
 
 import pytest
-from conftest import tiny_config
 
 from granflow.config.sweep import ConfigError, collision_time, expand, gamma_n_for_restitution
+
+from conftest import tiny_config
 
 
 def _bad(mutate) -> str:

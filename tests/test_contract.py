@@ -20,6 +20,7 @@ import netCDF4
 import pyarrow.parquet as pq
 import pytest
 import yaml
+
 from conftest import ROOT
 
 pytestmark = pytest.mark.workflow

@@ -8,11 +8,12 @@ import numpy as np
 import pytest
 import xarray as xr
 import yaml
-from conftest import ROOT, tiny_config
 
 from granflow.analysis.stationarity import case_steady
 from granflow.dataset import ensemble
 from granflow.errors import InputError
+
+from conftest import ROOT, tiny_config
 
 pytestmark = pytest.mark.workflow
 POINTS = ("couette/V~0.1", "couette/V~0.2")

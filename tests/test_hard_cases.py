@@ -42,7 +42,6 @@ import warnings
 import numpy as np
 import pytest
 import yaml
-from conftest import tiny_config
 from test_cg import meta, particle_table
 
 from granflow import cg
@@ -54,6 +53,8 @@ from granflow.io import parse
 from granflow.lammps import collision as integration
 from granflow.lammps.render import render
 from granflow.lammps.simulate import SimulationError, run_case
+
+from conftest import tiny_config
 
 pytestmark = pytest.mark.lammps
 

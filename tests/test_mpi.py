@@ -13,7 +13,6 @@ import numpy as np
 import pandas as pd
 import pytest
 import yaml
-from conftest import tiny_config
 
 from granflow.cg import profiles
 from granflow.cli import parse as parse_cli
@@ -23,6 +22,8 @@ from granflow.io.bindump import load_frames
 from granflow.lammps import runner as lammps
 from granflow.lammps import simulate
 from granflow.lammps.render import phase_ends, restart_every
+
+from conftest import tiny_config
 
 pytestmark = pytest.mark.lammps
 

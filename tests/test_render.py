@@ -4,11 +4,12 @@ from __future__ import annotations
 import re
 
 import pytest
-from conftest import tiny_config
 
 from granflow.config.sweep import expand
 from granflow.lammps.render import render
 from granflow.rheology import CHUTE_MEAN_OVER_SURFACE
+
+from conftest import tiny_config
 
 
 def _inputs(**cg):

@@ -7,7 +7,6 @@ import numpy as np
 import pandas as pd
 import pytest
 import yaml
-from conftest import tiny_config
 
 from granflow.cli import simulate as simulate_cli
 from granflow.config.sweep import expand, write_case_yaml
@@ -15,6 +14,8 @@ from granflow.io.bindump import load_frames
 from granflow.lammps import simulate
 from granflow.lammps.render import render
 from granflow.lammps.simulate import SimulationError, parse_thermo, run_case
+
+from conftest import tiny_config
 
 pytestmark = pytest.mark.lammps
 

@@ -373,10 +373,10 @@ def test_time_limit_then_retry_resumes(slurm, timeout_workflow, tmp_path):
     at most one restart interval is computed twice, and the dump has every snapshot.
     (timeout_workflow: the time-limit test's job sleeps out its minute beside this one.)"""
     sys.path.insert(0, str(REPO / "tests"))
-    from conftest import tiny_config
-
     from granflow.config.sweep import expand, write_case_yaml
     from granflow.lammps.render import restart_every
+
+    from conftest import tiny_config
 
     # about 2.5 min of lmp alone on a quiet machine (74 s for t_steady 7.5 s, which a quiet
     # CI machine finished inside the time limit's 60-90 s), several minutes under load;

@@ -5,11 +5,12 @@ import math
 
 import numpy as np
 import pytest
-from conftest import tiny_config
 
 from granflow.config.sweep import collision_time, expand
 from granflow.lammps.render import render
 from granflow.lammps.simulate import SimulationError, run_case
+
+from conftest import tiny_config
 
 pytestmark = pytest.mark.lammps
 

@@ -8,6 +8,7 @@ import pandas as pd
 import pytest
 import xarray as xr
 import yaml
+
 from conftest import ROOT, snakemake, tiny_config
 
 pytestmark = pytest.mark.workflow
