@@ -1,6 +1,6 @@
-"""docs/interfaces.md's contract table against the real outputs of the shared smoke run.
+"""docs/outputs.md's contract table against the real outputs of the shared smoke run.
 
-The table (the ```yaml block under "## Contract table" in docs/interfaces.md) lists, per
+The table (the ```yaml block under "## Contract table" in docs/outputs.md) lists, per
 file, the names it `requires` (each must be in every such file the smoke run wrote) and
 the names it allows as `optional` (flow- or method-dependent); names are fnmatch patterns
 (`param_*`). Both directions are checked: every documented required name exists, and
@@ -24,7 +24,7 @@ import yaml
 from conftest import ROOT
 
 pytestmark = pytest.mark.workflow
-DOC = ROOT / "docs" / "interfaces.md"
+DOC = ROOT / "docs" / "outputs.md"
 FILES = ("case.yaml", "run.yaml", "thermo.parquet", "particles.parquet", "profiles.nc",
          "dataset.nc", "metrics.json", "predictions.nc")
 
@@ -96,4 +96,4 @@ def test_outputs_hold_every_documented_name_and_nothing_undocumented(results, na
         assert missing == [], f"{path.relative_to(results)}: documented but not written: {missing}"
     undocumented = sorted(n for n in seen
                           if not any(fnmatch.fnmatchcase(n, p) for p in (*required, *optional)))
-    assert undocumented == [], f"{name}: written but not in docs/interfaces.md: {undocumented}"
+    assert undocumented == [], f"{name}: written but not in docs/outputs.md: {undocumented}"
