@@ -10,6 +10,9 @@ Cited paths are
   folders of the repository (REPO_DIRS) or is one of its top-level files (REPO_FILES),
   resolved against the repository root. A word holding a placeholder or a pattern (`<`,
   `{`, `*`, `$`, `~`, ...) names no single path and is skipped.
+Modules are cited too: a dotted name `granflow.a.b...` must start with a module or package
+of src/granflow (the longest such prefix is taken; what follows it is an attribute, not
+checked), and `python -m studies.x` / `python -m benchmarks.x` must name a file of the package.
 A repository that points outside itself (`../shared`, DESIGN.md, reference notes) fails too.
 """
 from __future__ import annotations
@@ -30,6 +33,8 @@ _LINK = re.compile(r"!?\[[^\]]*\]\(\s*<?([^)\s>]+)>?(?:\s+\"[^\"]*\")?\s*\)")
 _WORD = re.compile(r"[A-Za-z0-9_./<>{}*$~+=@%-]+")
 _PLACEHOLDER = re.compile(r"[<>{}*$~+=@%]")
 _SCHEME = re.compile(r"^[a-z][a-z0-9+.-]*:", re.I)
+_DOTTED = re.compile(r"(?<![\w./-])granflow(?:\.[A-Za-z_]\w*)+")
+_RUN_MODULE = re.compile(r"-m\s+((?:studies|benchmarks)(?:\.\w+)+)")
 
 
 def documents(root: Path = ROOT) -> list[Path]:
@@ -64,6 +69,36 @@ def repo_paths(text: str) -> list[str]:
     return out
 
 
+def modules(text: str) -> list[str]:
+    """Dotted granflow names and the modules of `python -m studies.x` / `benchmarks.x`."""
+    return _DOTTED.findall(text) + _RUN_MODULE.findall(text)
+
+
+def module_exists(name: str, root: Path = ROOT) -> bool:
+    """`granflow.a.b` starts with a module or package of src/granflow; `studies.x` is a file."""
+    parts = name.split(".")
+    if parts[0] == "granflow":
+        base, parts = root / "src" / "granflow", parts[1:]
+        if not parts:
+            return base.is_dir()
+    else:
+        base, parts = root / parts[0], parts[1:]
+        return (base / "/".join(parts)).with_suffix(".py").is_file()
+    found = False
+    for part in parts:
+        if (base / part).is_dir() and (base / part / "__init__.py").is_file():
+            base, found = base / part, True
+        elif (base / f"{part}.py").is_file():
+            return True
+        else:
+            return found
+    return found
+
+
+def missing_modules(text: str, root: Path = ROOT) -> list[str]:
+    return sorted({m for m in modules(text) if not module_exists(m, root)})
+
+
 def missing(doc: Path, text: str, root: Path = ROOT) -> list[str]:
     """The citations of `text` (the contents of `doc`) that name no file or folder."""
     bad = [t for t in links(text) if not (doc.parent / t).exists()]
@@ -89,6 +124,24 @@ def test_extractor_finds_links_and_paths_and_flags_the_broken_ones(tmp_path):
     assert missing(doc, "[a](results/a.md) `config/smoke.yaml`", tmp_path) == []
 
 
+def test_module_check_finds_modules_and_flags_the_missing_ones(tmp_path):
+    pkg = tmp_path / "src" / "granflow"
+    (pkg / "io").mkdir(parents=True)
+    for f in ("__init__.py", "rheology.py", "io/__init__.py", "io/parquet.py"):
+        (pkg / f).write_text("")
+    (tmp_path / "studies").mkdir()
+    (tmp_path / "studies" / "study_report.py").write_text("")
+    text = ("`granflow.rheology.CHUTE_START`, granflow.io.parquet.WRITER_OPTIONS, "
+            "`granflow.io`, `granflow.settings`, granflow.iox.parquet, "
+            "`python -m studies.study_report x`, `python -m benchmarks.bench_cg`; "
+            "a file: `src/granflow/io/parquet.py`")
+    assert modules(text) == ["granflow.rheology.CHUTE_START", "granflow.io.parquet.WRITER_OPTIONS",
+                             "granflow.io", "granflow.settings", "granflow.iox.parquet",
+                             "studies.study_report", "benchmarks.bench_cg"]
+    assert missing_modules(text, tmp_path) == ["benchmarks.bench_cg", "granflow.iox.parquet",
+                                               "granflow.settings"]
+
+
 def test_documents_are_found():
     names = {p.relative_to(ROOT).as_posix() for p in documents()}
     assert {"README.md", "docs/outputs.md"} <= names
@@ -98,6 +151,12 @@ def test_documents_are_found():
 def test_every_cited_path_exists(doc):
     bad = missing(doc, doc.read_text())
     assert bad == [], f"{doc.relative_to(ROOT)} cites what does not exist: {bad}"
+
+
+@pytest.mark.parametrize("doc", documents(), ids=lambda p: p.relative_to(ROOT).as_posix())
+def test_every_cited_module_exists(doc):
+    bad = missing_modules(doc.read_text())
+    assert bad == [], f"{doc.relative_to(ROOT)} cites modules that do not exist: {bad}"
 
 
 @pytest.mark.parametrize("doc", documents(), ids=lambda p: p.relative_to(ROOT).as_posix())
