@@ -2,20 +2,20 @@
 # box, 35 d deep) on 1 and 2 MPI ranks, beside the same protocol in the default 10 x 8 d box.
 # Short: 1,260 steps (0.016 s: the bed compacts and starts to shear, not steady), 5 snapshots.
 # It measures cost, memory and rank scaling, and compares the boxes' profiles with the
-# spread of the small box's 10 seeds as the noise (benchmarks/big_steady_compare.py). With
+# spread of the small box's 10 seeds as the noise (studies/big_steady_compare.py). With
 # the same walls (wall_spacing_d 1.1, session 15) vx, phi, sigma_zz and I are within noise;
 # tau and mu are not: after 0.016 s the bed is still a loose fill (phi 0.41) that has only
-# begun to shear (docs/scaling.md). The physics comparison at steady state, with the same
+# begun to shear (docs/results/scaling.md). The physics comparison at steady state, with the same
 # walls, is config/wall_spacing.yaml. big and big_1rank share seed 1's packing, so
 # they differ only by MPI's order of sums. Run it:
 #
 #   snakemake --cores 2 --configfile config/big.yaml --config results=/tmp/big/results -- \
 #       /tmp/big/results/runs/{big/seed~{1,2,3},big_1rank/seed~1,small/seed~{1..10}}/profiles.nc
-#   .venv/bin/python benchmarks/big_steady_compare.py /tmp/big/results
+#   .venv/bin/python studies/big_steady_compare.py /tmp/big/results
 #
 # On a cluster: snakemake --profile profiles/slurm --configfile config/big.yaml ... (the
 # simulate rule asks SLURM for `ranks` tasks). A 1e5-grain case needs about 0.5 GB per
-# process for lmp and about 0.6 GB for the streamed coarse-graining (docs/scaling.md).
+# process for lmp and about 0.6 GB for the streamed coarse-graining (docs/results/scaling.md).
 results: results
 
 defaults:

@@ -1,7 +1,7 @@
 # issue 14.3: a 119,380-grain couette (80 x 80 d, 14 d deep) on 2 MPI ranks to a steady
 # state, against the default 10 x 8 d box (6 seeds), 20 x 16 d and 40 x 32 d (3 seeds each), all with
 # the same protocol (0.04 + 1.0 + 1.0 s, 100 snapshots): the big box's profiles against the
-# smaller boxes' mean within their between-seed noise (docs/scaling.md, "A big case to a
+# smaller boxes' mean within their between-seed noise (docs/results/scaling.md, "A big case to a
 # steady state"). Session 5 ran 0.5 + 0.5 s: the big case was "too short to tell" and its
 # mu 10 % below the small box's; the 20 x 16 d box tells a lateral finite-size effect from
 # a bed still compacting. 48 min wall on 2 cores (the big case: 1.9e10 atom-steps, 42 min of
@@ -9,13 +9,13 @@
 # of lmp); medium_settled and small_settled: ~7 min together on one core. Session 11 added
 # big_poly, medium_poly, small_poly (d +- 20 %: hard spheres this polydisperse do not
 # crystallise): medium_poly and small_poly ran in session 11 (they agree in mu within
-# 1.4 noise units; docs/scaling.md "Order"). big_poly ran in session 12 (52 min of lmp on 2
+# 1.4 noise units; docs/results/scaling.md "Order"). big_poly ran in session 12 (52 min of lmp on 2
 # ranks, 8.1e6 atom-steps/s): it does not order, and its mu is 0.5 % below 40 x 32 d's
 # (large_poly, within noise), 1.5 % below 20 x 16 d's and 2.2 % below 10 x 8 d's
-# (monodisperse: 15.7 %); docs/scaling.md "The polydisperse 80 x 80 d bed".
+# (monodisperse: 15.7 %); docs/results/scaling.md "The polydisperse 80 x 80 d bed".
 # Session 15: that monodisperse effect was the walls (80 x 80 grains at 1.004 d, a template
 # for the crystal). With wall_spacing_d 1.1 the 80 x 80 d bed stays amorphous and its mu is
-# the 10 x 8 d box's within 0.7 % (config/wall_spacing.yaml big_mono; docs/scaling.md).
+# the 10 x 8 d box's within 0.7 % (config/wall_spacing.yaml big_mono; docs/results/scaling.md).
 #   snakemake --cores 2 --configfile config/big_steady.yaml --until coarse_grain
 #   snakemake --profile profiles/slurm --configfile config/big_steady.yaml --until coarse_grain
 results: results/big_steady
@@ -44,7 +44,7 @@ studies:
     flow: couette
     base: {P: 200, V: 0.1, lx_d: 10, ly_d: 8, t_steady: 2.0}
     seeds: [1, 2, 3]
-  - name: big_poly          # session 11: the big beds order (docs/scaling.md, "Order"): the same
+  - name: big_poly          # session 11: the big beds order (docs/results/scaling.md, "Order"): the same
     flow: couette           # point with d +- 20 % (as the chutes), which does not crystallise;
     base: {P: 200, V: 0.1, ranks: 2, lx_d: 80, ly_d: 80, polydispersity: 0.2}  # 2.54e10 atom-steps
   - name: medium_poly

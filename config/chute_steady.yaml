@@ -6,13 +6,13 @@
 #   chute_10x8 (session 8): the 10 x 8 d box, 10 s windows. The bed's mean speed relaxes on
 #     T = 0.5-1.0 s (rheology.chute_relaxation_time), so a 2 s window holds about one
 #     independent sample of it whatever the box; T does not depend on the box's width.
-# Results: docs/chute_steady.md. Run one study (here chute_10x8; each target is a case's
+# Results: docs/results/chute_steady.md. Run one study (here chute_10x8; each target is a case's
 # profiles.nc, as --until alone would also ask for rule all's inputs), then the page:
 #   snakemake --cores 2 --configfile config/chute_steady.yaml --scheduler greedy \
 #     --set-threads coarse_grain=1 --keep-going \
 #     results/chute_steady/runs/chute_10x8/theta~{22,23,24,25}_seed~{1,2,3}/profiles.nc
-#   PYTHONPATH=$PWD/src .venv/bin/python benchmarks/study_report.py results/chute_steady \
-#     --md docs/chute_steady.md --figures docs/chute_steady \
+#   PYTHONPATH=$PWD/src .venv/bin/python studies/study_report.py results/chute_steady \
+#     --md docs/results/chute_steady.md --figures docs/results/chute_steady \
 #     --title "Chutes with a steady range (issue 12.4)"
 results: results/chute_steady
 
@@ -33,7 +33,7 @@ studies:
     # at 22-25 deg on CHUTE_START, so its tau_int = 2T is 1-2 s, as long as session 7's 2 s
     # window. On a stationary OU series with T 0.75 s the test flags 19 % of 2 s windows per
     # series as drifting (11 % too short to tell) and 7 % (3 %) of 10 s ones, against 2.5 %
-    # nominal (benchmarks/steady_false_alarms.py). T does not depend on the box's width, so
+    # nominal (studies/steady_false_alarms.py). T does not depend on the box's width, so
     # the narrower box pays for the longer window
     base: {polydispersity: 0.2, t_prepare: 0.15, t_steady: 1.5, t_steady_max: null, t_sample: 10.0,
            h_d: 20, lx_d: 10, ly_d: 8}

@@ -6,7 +6,7 @@ results: results
 defaults:
   kappa: 2000               # kn/(P d): soft but overlaps stay ~1/kappa = 5e-4 d
   steps_per_collision: 10   # dt = t_c/10: the convergence study resolves no difference from
-                            # t_c/100 in any flow (docs/convergence.md); 2.5x cheaper than t_c/25
+                            # t_c/100 in any flow (docs/results/convergence.md); 2.5x cheaper than t_c/25
   restitution: 0.9
   mu: 0.5
   lx_d: 10
@@ -31,8 +31,8 @@ studies:
     vary: {V: [0.05, 0.1, 0.15, 0.2, 0.3, 0.4]}
   - name: chute             # free-surface flow down a rough, amorphous incline (granflow.basepack)
     flow: chute             # grains d +- 20 %: a monodisperse bed orders into layers and
-    # accelerates at every angle (session 4, docs/study.md). Settled for 0.15 s, then started
-    # at the steady speed (rheology.CHUTE_START; docs/chute_steady.md). The steady test needs
+    # accelerates at every angle (session 4, docs/results/study.md). Settled for 0.15 s, then started
+    # at the steady speed (rheology.CHUTE_START; docs/results/chute_steady.md). The steady test needs
     # a window of 4 x 2T, 2T the bed's relaxation (stationarity.tau_floor), which grows as
     # h^1.5: 3.3-4.9 s at h_d 14, too dear for make run (its 1 s windows were too short to
     # tell), 2.0-3.2 s at h_d 10, where a 4.65 s run costs what 2.2 s did at h_d 14 (session
@@ -58,7 +58,7 @@ dataset:
   split: {val_fraction: 0}  # few cases: every non-test case trains (settings chosen by CV)
 
 train:                      # best leave-one-case-out CV score over the training cases, both goal
-  width: 8                  # ratios at once (benchmarks/closure_study.py --configs session2
+  width: 8                  # ratios at once (studies/closure_study.py --configs session2
   modes: 6                  # --select goal); the default width 32 and 12 modes fit the noise
   n_layers: 2
   loss_min_snr: 1.0         # creeping targets below their own SEM stay out of the loss

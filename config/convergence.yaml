@@ -1,7 +1,7 @@
 # Convergence study (issue 5): what each DEM choice costs and what it changes.
 #   snakemake --cores 2 --configfile config/convergence.yaml
 # -> results/reports/speed_vs_error.csv, pareto.png, recommendations.{csv,md},
-#    convergence_<flow>.png (docs/convergence.md explains every column).
+#    convergence_<flow>.png (docs/results/convergence.md explains every column).
 #
 # Per flow: one reference scene `<flow>_ref` (the middle point of the default sweep, at
 # the default settings kappa = 2000, t_c/dt = 25; three replicate seeds give the noise
@@ -89,7 +89,7 @@ studies:
   - {name: bidisperse_t_sample, flow: bidisperse_shear, base: *bidisperse, vary: {t_sample: [0.1, 0.5]}}
   - {name: bidisperse_n_snapshots, flow: bidisperse_shear, base: *bidisperse, vary: {n_snapshots: [5, 10, 40]}}
 
-# granflow.convergence (docs/convergence.md). Per flow label: the reference study and, per
+# granflow.convergence (docs/results/convergence.md). Per flow label: the reference study and, per
 # choice, the studies that vary it (parameter and refined direction have defaults:
 # steps_per_collision, kappa, lateral = lx_d with ly_d, t_steady, t_sample, n_snapshots:
 # refined = largest; cg_width: refined = narrowest).

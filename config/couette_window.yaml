@@ -4,7 +4,7 @@
 # couette (config/study.yaml). ~10 min of one core. Session 11: tau_int 0.30-1.04 s (0.116 s
 # with 1 s windows); V 0.1 steady 3/3, V 0.4 1/3; the steady verdicts rule out only drifts of 33-103 %.
 #   snakemake --cores 2 --configfile config/couette_window.yaml --until coarse_grain
-#   PYTHONPATH=$PWD/src .venv/bin/python benchmarks/study_report.py results/couette_window \
+#   PYTHONPATH=$PWD/src .venv/bin/python studies/study_report.py results/couette_window \
 #       --md /tmp/couette_window.md --figures /tmp/couette_window --title "Couette with 3 s windows"
 results: results/couette_window
 

@@ -1,12 +1,12 @@
 # granflow study sweep (issue 12): the closure's training set. 51 parameter points x 3 seeds
 # = 153 cases; each point's seeds are pooled into one ensemble profile (rule ensemble), which
-# the dataset uses. Sizes and windows are the default sweep's (docs/convergence.md), with the
+# the dataset uses. Sizes and windows are the default sweep's (docs/results/convergence.md), with the
 # steady control (t_steady_max) on every flow. Run:
 #   snakemake --cores 2 --keep-going --scheduler greedy --set-threads coarse_grain=1 \
-#             --configfile config/study.yaml     (2 cores, ~2 h: docs/study.md)
+#             --configfile config/study.yaml     (2 cores, ~2 h: docs/results/study.md)
 #   snakemake --profile profiles/slurm --configfile config/study.yaml
-# Results go to results/study (run folders are not committed; docs/study.md and
-# docs/closure_study/ hold the dataset summary, metrics and figures).
+# Results go to results/study (run folders are not committed; docs/results/study.md and
+# docs/results/closure_study/ hold the dataset summary, metrics and figures).
 results: results/study
 
 defaults:
@@ -32,12 +32,12 @@ studies:
     vary: {V: [0.05, 0.1, 0.15, 0.2, 0.3, 0.4], P: [100, 200, 400]}
     seeds: [1, 2, 3]
   - name: chute             # polydisperse (d +- 20 %) on an amorphous base: a monodisperse bed
-    flow: chute             # orders into layers and accelerates (docs/study.md); two depths.
+    flow: chute             # orders into layers and accelerates (docs/results/study.md); two depths.
     # Settled for 0.15 s, then started at the steady speed (rheology.CHUTE_START): Jop's law
-    # started it at half and it crept for 3-4 s (session 6-7; docs/chute_steady.md).
+    # started it at half and it crept for 3-4 s (session 6-7; docs/results/chute_steady.md).
     # Windows of 6 s: the steady test needs >= 4 x 2T (T = rheology.chute_relaxation_time,
     # 2T ~ h^1.5), 3.3-4.9 s at h_d 14 (session 10); h_d 20 would need ~10 s (+1 h of CPU):
-    # config/chute_steady.yaml runs it (12 of 12 seeds steady, docs/chute_steady.md)
+    # config/chute_steady.yaml runs it (12 of 12 seeds steady, docs/results/chute_steady.md)
     base: {polydispersity: 0.2, t_prepare: 0.15, t_steady: 1.0, t_steady_max: 2.5, t_sample: 6.0}
     vary: {h_d: [10, 14], theta: [22, 23, 24, 25]}  # 21.5 at h_d 14: one seed arrested, one creeping up (first try)
     seeds: [1, 2, 3]

@@ -1,4 +1,4 @@
-# Is the lateral "box effect" of the polydisperse couette bed (docs/scaling.md) the box, or
+# Is the lateral "box effect" of the polydisperse couette bed (docs/results/scaling.md) the box, or
 # the walls? The base and plate are square layers whose spacing is L / floor(L / d) along each
 # periodic length L, so it moves with the box: (1.056, 1.131) d in the default 10 x 8 d
 # polydisperse box, 1.0065 d in 80 x 80 d. Here (session 14):
@@ -16,11 +16,11 @@
 #   mid_dense/seed~{1,2} and dense/seed~{1..6} with T_cell; session 17: big_dense/seed~1
 #   with T_cell, then every run's particles.parquet coarse-grained again with
 #   `granflow coarse-grain --lateral-cell-d 9.24` (8.92 for big_mono, 9.9 for small_mono)
-#   for T_cell at the small box's side, and benchmarks/column_shear.py)
-#   .venv/bin/python benchmarks/big_steady_compare.py results/wall_spacing --between wall_spacing_d
-#   .venv/bin/python benchmarks/big_steady_compare.py results/wall_spacing
-#   .venv/bin/python benchmarks/big_steady_compare.py results/wall_spacing --lateral \
-#       --lateral-figure docs/img/lateral_temperature.png   # T at lateral scales (session 15)
+#   for T_cell at the small box's side, and studies/column_shear.py)
+#   .venv/bin/python studies/big_steady_compare.py results/wall_spacing --between wall_spacing_d
+#   .venv/bin/python studies/big_steady_compare.py results/wall_spacing
+#   .venv/bin/python studies/big_steady_compare.py results/wall_spacing --lateral \
+#       --lateral-figure docs/results/img/lateral_temperature.png   # T at lateral scales (session 15)
 results: results/wall_spacing
 
 defaults:
