@@ -1,4 +1,4 @@
-"""Every relative path that the README and the docs cite exists in the repository.
+"""What the README and the docs cite exists, and config/README.md's keys are the schema's.
 
 Checked files: README.md, NOTES.md, CHANGELOG.md, config/README.md and docs/**/*.md.
 Cited paths are
@@ -14,6 +14,9 @@ Modules are cited too: a dotted name `granflow.a.b...` must start with a module 
 of src/granflow (the longest such prefix is taken; what follows it is an attribute, not
 checked), and `python -m studies.x` / `python -m benchmarks.x` must name a file of the package.
 A repository that points outside itself (`../shared`, DESIGN.md, reference notes) fails too.
+config/README.md's key tables are kept exact against workflow/schemas/config.schema.yaml:
+every key of the schema has a row, no row names a key the schema lacks, and each row's
+default is the schema's.
 """
 from __future__ import annotations
 
@@ -21,6 +24,7 @@ import re
 from pathlib import Path
 
 import pytest
+import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 REPO_DIRS = ("docs", "config", "src", "tests", "workflow", "benchmarks", "studies",
@@ -163,3 +167,62 @@ def test_every_cited_module_exists(doc):
 def test_nothing_cited_lies_outside_the_repository(doc):
     outside = sorted({m.group(0) for m in OUTSIDE.finditer(doc.read_text())})
     assert outside == [], f"{doc.relative_to(ROOT)} cites files outside the repository: {outside}"
+
+
+# config/README.md's key tables, kept exact against the schema that owns every key
+
+SCHEMA = ROOT / "workflow" / "schemas" / "config.schema.yaml"
+
+
+def schema_keys(schema: dict) -> dict[str, object]:
+    """Every config key as config/README.md names it, with its schema default (or None)."""
+    out: dict[str, object] = {}
+
+    def walk(props: dict, pre: str) -> None:
+        for k, node in props.items():
+            key = pre + k
+            if key == "studies":
+                out[key] = None
+                walk(node["items"]["properties"], "studies[].")
+            elif key == "coarse_grain":
+                walk(schema["$defs"]["coarse_grain"]["properties"], "coarse_grain.")
+            elif node.get("type") == "object" and "properties" in node:
+                if key == "convergence":
+                    out[key] = None
+                walk(node["properties"], key + ".")
+            else:
+                out[key] = node.get("default")
+    walk(schema["properties"], "")
+    for k, node in schema["$defs"]["parameters"]["properties"].items():
+        out[k] = node.get("default")
+    return out
+
+
+def readme_keys(text: str) -> dict[str, str]:
+    """First and third cells of every key-table row of config/README.md: key -> default."""
+    rows = {}
+    for line in text.splitlines():
+        m = re.match(r"\|\s*`([^`]+)`\s*\|(.*?[^\\])\|\s*(.*?)\s*\|", line)
+        if m and not m.group(1).startswith("config/"):
+            rows[m.group(1)] = m.group(3)
+    return rows
+
+
+def _same_default(cell: str, default) -> bool:
+    if cell in ("required", "-", "absent"):
+        return default is None or cell == "required"
+    code = re.match(r"`([^`]*)`", cell)  # the default is the cell's first code span
+    value = yaml.safe_load(code.group(1) if code else cell)
+    if isinstance(default, float) or isinstance(value, float):
+        return value is not None and abs(float(value) - float(default)) <= 1e-12 * max(1.0, abs(float(default)))
+    return value == default
+
+
+def test_config_readme_lists_every_key_with_its_schema_default():
+    schema = yaml.safe_load(SCHEMA.read_text())
+    want = schema_keys(schema)
+    have = readme_keys((ROOT / "config" / "README.md").read_text())
+    assert sorted(set(want) - set(have)) == [], "keys of the schema missing from config/README.md"
+    assert sorted(set(have) - set(want)) == [], "keys in config/README.md the schema does not have"
+    wrong = {k: (have[k], want[k]) for k in want if not _same_default(have[k], want[k])}
+    assert wrong == {}, f"config/README.md defaults differ from the schema: {wrong}"
