@@ -5,6 +5,7 @@ Cited paths are
 - markdown link and image targets, `[text](target)`, resolved against the citing file's
   folder (web addresses, mail addresses and bare `#anchors` are not paths; a `#fragment`
   after a path is dropped);
+- anchors: `page.md#heading` and `#heading` must name a heading of the page (GitHub's slugs);
 - repository paths written out in the text or in code, `docs/outputs.md`,
   `config/smoke.yaml`, `src/granflow/cg/`: a word that starts with one of the top-level
   folders of the repository (REPO_DIRS) or is one of its top-level files (REPO_FILES),
@@ -45,6 +46,35 @@ def documents(root: Path = ROOT) -> list[Path]:
     """The markdown files whose citations are checked."""
     docs = [root / n for n in ("README.md", "NOTES.md", "CHANGELOG.md", "config/README.md")]
     return [p for p in docs if p.is_file()] + sorted((root / "docs").rglob("*.md"))
+
+
+def slug(heading: str) -> str:
+    """GitHub's anchor of a heading: lower case, punctuation dropped, spaces as hyphens."""
+    return re.sub(r"[^\w\- ]", "", heading.strip().lower()).replace(" ", "-")
+
+
+def anchors(text: str) -> set[str]:
+    """The anchors of a markdown file's headings (outside code blocks)."""
+    text = re.sub(r"^```.*?^```", "", text, flags=re.S | re.M)
+    return {slug(m) for m in re.findall(r"^#+\s+(.*?)\s*#*$", text, flags=re.M)}
+
+
+def broken_anchors(doc: Path, text: str) -> list[str]:
+    """`[x](page.md#anchor)` and `[x](#anchor)` whose page has no such heading."""
+    bad = []
+    for target in _LINK.findall(text):
+        if _SCHEME.match(target) or "#" not in target:
+            continue
+        page, frag = target.split("#", 1)
+        if not page:
+            heads = anchors(text)
+        elif page.endswith(".md") and (doc.parent / page).is_file():
+            heads = anchors((doc.parent / page).read_text())
+        else:
+            continue  # a missing page is the path check's; other files have no headings
+        if frag not in heads:
+            bad.append(target)
+    return sorted(set(bad))
 
 
 def links(text: str) -> list[str]:
@@ -126,6 +156,9 @@ def test_extractor_finds_links_and_paths_and_flags_the_broken_ones(tmp_path):
     assert missing(doc, text, tmp_path) == ["config/gone.yaml", "config/nothere.yaml",
                                             "results/missing.png"]
     assert missing(doc, "[a](results/a.md) `config/smoke.yaml`", tmp_path) == []
+    (tmp_path / "docs" / "results" / "a.md").write_text("# Title\n## The data, by file (x.nc)\n")
+    text = "[ok](results/a.md#the-data-by-file-xnc) [bad](results/a.md#nothing) [top](#title)"
+    assert broken_anchors(doc, text) == ["#title", "results/a.md#nothing"]
 
 
 def test_module_check_finds_modules_and_flags_the_missing_ones(tmp_path):
@@ -155,6 +188,12 @@ def test_documents_are_found():
 def test_every_cited_path_exists(doc):
     bad = missing(doc, doc.read_text())
     assert bad == [], f"{doc.relative_to(ROOT)} cites what does not exist: {bad}"
+
+
+@pytest.mark.parametrize("doc", documents(), ids=lambda p: p.relative_to(ROOT).as_posix())
+def test_every_cited_anchor_exists(doc):
+    bad = broken_anchors(doc, doc.read_text())
+    assert bad == [], f"{doc.relative_to(ROOT)} links to headings that do not exist: {bad}"
 
 
 @pytest.mark.parametrize("doc", documents(), ids=lambda p: p.relative_to(ROOT).as_posix())
