@@ -92,6 +92,7 @@ def links(text: str) -> list[str]:
 def repo_paths(text: str) -> list[str]:
     """Repository paths written out (in prose, backticks or code blocks), root-relative."""
     text = _LINK.sub(" ", text)  # link targets are resolved against their file instead
+    text = re.sub(r"<!--.*?-->", " ", text, flags=re.S)  # comments (a study's splice markers)
     out = []
     for word in _WORD.findall(text):
         word = word.rstrip(".,:;")
@@ -149,6 +150,7 @@ def test_extractor_finds_links_and_paths_and_flags_the_broken_ones(tmp_path):
     text = ("See [a](results/a.md#top), ![fig](results/missing.png), [web](https://x.org/a.md),\n"
             "[here](#anchor), `config/smoke.yaml`, `config/gone.yaml` and docs/results/a.md.\n"
             "Patterns name no path: `config/*.yaml`, docs/results/<name>.md, results/runs/x.\n"
+            "<!-- a splice marker: benchmarks/old.py -->\n"
             "```bash\nsnakemake --configfile config/nothere.yaml\n```\n")
     assert links(text) == ["results/a.md", "results/missing.png"]
     assert repo_paths(text) == ["config/smoke.yaml", "config/gone.yaml", "docs/results/a.md",
