@@ -12,8 +12,8 @@ Cited paths are
   resolved against the repository root. A word holding a placeholder or a pattern (`<`,
   `{`, `*`, `$`, `~`, ...) names no single path and is skipped.
 Modules are cited too: a dotted name `granflow.a.b...` must start with a module or package
-of src/granflow (the longest such prefix is taken; what follows it is an attribute, not
-checked), and `python -m studies.x` / `python -m benchmarks.x` must name a file of the package.
+of src/granflow (the longest such prefix is taken; what follows a module is an attribute,
+not checked; what follows a package must be a name its __init__ defines or imports), and `python -m studies.x` / `python -m benchmarks.x` must name a file of the package.
 A repository that points outside itself (`../shared`, DESIGN.md, reference notes) fails too.
 config/README.md's key tables are kept exact against workflow/schemas/config.schema.yaml:
 every key of the schema has a row, no row names a key the schema lacks, and each row's
@@ -126,7 +126,9 @@ def module_exists(name: str, root: Path = ROOT) -> bool:
         elif (base / f"{part}.py").is_file():
             return True
         else:
-            return found
+            # after a package: a name its __init__ defines or imports, not a missing module
+            return found and base != root / "src" / "granflow" and re.search(
+                rf"\b{re.escape(part)}\b", (base / "__init__.py").read_text()) is not None
     return found
 
 
@@ -168,17 +170,20 @@ def test_module_check_finds_modules_and_flags_the_missing_ones(tmp_path):
     (pkg / "io").mkdir(parents=True)
     for f in ("__init__.py", "rheology.py", "io/__init__.py", "io/parquet.py"):
         (pkg / f).write_text("")
+    (pkg / "io" / "__init__.py").write_text("from granflow.io.parquet import AtomicParquet\n")
     (tmp_path / "studies").mkdir()
     (tmp_path / "studies" / "study_report.py").write_text("")
     text = ("`granflow.rheology.CHUTE_START`, granflow.io.parquet.WRITER_OPTIONS, "
-            "`granflow.io`, `granflow.settings`, granflow.iox.parquet, "
+            "`granflow.io`, `granflow.settings`, granflow.iox.parquet, `granflow.io.AtomicParquet`, "
+            "`granflow.io.basepack`, "
             "`python -m studies.study_report x`, `python -m benchmarks.bench_cg`; "
             "a file: `src/granflow/io/parquet.py`")
     assert modules(text) == ["granflow.rheology.CHUTE_START", "granflow.io.parquet.WRITER_OPTIONS",
                              "granflow.io", "granflow.settings", "granflow.iox.parquet",
+                             "granflow.io.AtomicParquet", "granflow.io.basepack",
                              "studies.study_report", "benchmarks.bench_cg"]
-    assert missing_modules(text, tmp_path) == ["benchmarks.bench_cg", "granflow.iox.parquet",
-                                               "granflow.settings"]
+    assert missing_modules(text, tmp_path) == ["benchmarks.bench_cg", "granflow.io.basepack",
+                                               "granflow.iox.parquet", "granflow.settings"]
 
 
 def test_documents_are_found():
