@@ -15,6 +15,8 @@ Modules are cited too: a dotted name `granflow.a.b...` must start with a module 
 of src/granflow (the longest such prefix is taken; what follows a module is an attribute,
 not checked; what follows a package must be a name its __init__ defines or imports), and `python -m studies.x` / `python -m benchmarks.x` must name a file of the package.
 A repository that points outside itself (`../shared`, DESIGN.md, reference notes) fails too.
+The code, rules, configs and templates are held to the same two rules: every `docs/...`
+path they cite exists, and none cites a file outside the repository.
 config/README.md's key tables are kept exact against workflow/schemas/config.schema.yaml:
 every key of the schema has a row, no row names a key the schema lacks, and each row's
 default is the schema's.
@@ -272,3 +274,44 @@ def test_config_readme_lists_every_key_with_its_schema_default():
     assert sorted(set(have) - set(want)) == [], "keys in config/README.md the schema does not have"
     wrong = {k: (have[k], want[k]) for k in want if not _same_default(have[k], want[k])}
     assert wrong == {}, f"config/README.md defaults differ from the schema: {wrong}"
+
+
+# the code and the configs: the docs paths they cite exist, and nothing points outside
+
+CODE_DIRS = ("src", "workflow", "benchmarks", "studies", "tests", "config", "templates", "profiles")
+_DOCS_PATH = re.compile(r"(?<![\w./-])docs/[\w./-]*[\w/]")
+
+
+def code_files(root: Path = ROOT) -> list[Path]:
+    """Source, rule, config and template files (not this test, whose examples are made up)."""
+    out = [root / n for n in ("Makefile", "Snakefile", "pyproject.toml") if (root / n).is_file()]
+    for d in CODE_DIRS:
+        out += [p for p in sorted((root / d).rglob("*")) if p.is_file() and p.suffix in
+                (".py", ".smk", ".yaml", ".yml", ".rst", ".j2", ".sh", ".toml", ".cfg", ".txt")
+                and "__pycache__" not in p.parts and p.name != Path(__file__).name]
+    return out
+
+
+def missing_docs_paths(text: str, root: Path = ROOT) -> list[str]:
+    """`docs/...` paths in a code file's text that name no file or folder."""
+    return sorted({m.rstrip(".") for m in _DOCS_PATH.findall(text)
+                   if not (root / m.rstrip(".")).exists()})
+
+
+def test_docs_path_check_on_a_string(tmp_path):
+    (tmp_path / "docs" / "results").mkdir(parents=True)
+    (tmp_path / "docs" / "outputs.md").write_text("x")
+    text = '"""See docs/outputs.md, docs/results/ and docs/interfaces.md."""  # not mydocs/x.md'
+    assert missing_docs_paths(text, tmp_path) == ["docs/interfaces.md"]
+
+
+def test_code_cites_only_docs_that_exist():
+    bad = {p.relative_to(ROOT).as_posix(): m for p in code_files()
+           if (m := missing_docs_paths(p.read_text(errors="replace")))}
+    assert bad == {}, f"code and configs cite docs that do not exist: {bad}"
+
+
+def test_code_cites_nothing_outside_the_repository():
+    bad = {p.relative_to(ROOT).as_posix(): sorted({m.group(0) for m in OUTSIDE.finditer(t)})
+           for p in code_files() if OUTSIDE.search(t := p.read_text(errors="replace"))}
+    assert bad == {}, f"code and configs cite files outside the repository: {bad}"
