@@ -13,7 +13,8 @@ Cited paths are
   `{`, `*`, `$`, `~`, ...) names no single path and is skipped.
 Modules are cited too: a dotted name `granflow.a.b...` must start with a module or package
 of src/granflow (the longest such prefix is taken; what follows a module is an attribute,
-not checked; what follows a package must be a name its __init__ defines or imports), and `python -m studies.x` / `python -m benchmarks.x` must name a file of the package.
+not checked; what follows a package must be a name its __init__ defines or imports),
+and `python -m studies.x` / `python -m benchmarks.x` must name a file of the package.
 A repository that points outside itself (`../shared`, DESIGN.md, reference notes) fails too.
 The code, rules, configs and templates are held to the same two rules: every `docs/...`
 path they cite exists, and none cites a file outside the repository.
@@ -39,7 +40,7 @@ OUTSIDE = re.compile(r"\.\./shared|\bDESIGN\.md\b|\breference/[\w-]+\.md\b")
 _LINK = re.compile(r"!?\[[^\]]*\]\(\s*<?([^)\s>]+)>?(?:\s+\"[^\"]*\")?\s*\)")
 _WORD = re.compile(r"[A-Za-z0-9_./<>{}*$~+=@%-]+")
 _PLACEHOLDER = re.compile(r"[<>{}*$~+=@%]")
-_SCHEME = re.compile(r"^[a-z][a-z0-9+.-]*:", re.I)
+_SCHEME = re.compile(r"^[a-z][a-z0-9+.-]*:", re.IGNORECASE)
 _DOTTED = re.compile(r"(?<![\w./-])granflow(?:\.[A-Za-z_]\w*)+")
 _RUN_MODULE = re.compile(r"-m\s+((?:studies|benchmarks)(?:\.\w+)+)")
 
@@ -57,8 +58,8 @@ def slug(heading: str) -> str:
 
 def anchors(text: str) -> set[str]:
     """The anchors of a markdown file's headings (outside code blocks)."""
-    text = re.sub(r"^```.*?^```", "", text, flags=re.S | re.M)
-    return {slug(m) for m in re.findall(r"^#+\s+(.*?)\s*#*$", text, flags=re.M)}
+    text = re.sub(r"^```.*?^```", "", text, flags=re.DOTALL | re.MULTILINE)
+    return {slug(m) for m in re.findall(r"^#+\s+(.*?)\s*#*$", text, flags=re.MULTILINE)}
 
 
 def broken_anchors(doc: Path, text: str) -> list[str]:
@@ -94,7 +95,7 @@ def links(text: str) -> list[str]:
 def repo_paths(text: str) -> list[str]:
     """Repository paths written out (in prose, backticks or code blocks), root-relative."""
     text = _LINK.sub(" ", text)  # link targets are resolved against their file instead
-    text = re.sub(r"<!--.*?-->", " ", text, flags=re.S)  # comments (a study's splice markers)
+    text = re.sub(r"<!--.*?-->", " ", text, flags=re.DOTALL)  # comments (a study's splice markers)
     out = []
     for word in _WORD.findall(text):
         word = word.rstrip(".,:;")
@@ -176,8 +177,8 @@ def test_module_check_finds_modules_and_flags_the_missing_ones(tmp_path):
     (tmp_path / "studies").mkdir()
     (tmp_path / "studies" / "study_report.py").write_text("")
     text = ("`granflow.rheology.CHUTE_START`, granflow.io.parquet.WRITER_OPTIONS, "
-            "`granflow.io`, `granflow.settings`, granflow.iox.parquet, `granflow.io.AtomicParquet`, "
-            "`granflow.io.basepack`, "
+            "`granflow.io`, `granflow.settings`, granflow.iox.parquet, "
+            "`granflow.io.AtomicParquet`, `granflow.io.basepack`, "
             "`python -m studies.study_report x`, `python -m benchmarks.bench_cg`; "
             "a file: `src/granflow/io/parquet.py`")
     assert modules(text) == ["granflow.rheology.CHUTE_START", "granflow.io.parquet.WRITER_OPTIONS",
@@ -262,7 +263,8 @@ def _same_default(cell: str, default) -> bool:
     code = re.match(r"`([^`]*)`", cell)  # the default is the cell's first code span
     value = yaml.safe_load(code.group(1) if code else cell)
     if isinstance(default, float) or isinstance(value, float):
-        return value is not None and abs(float(value) - float(default)) <= 1e-12 * max(1.0, abs(float(default)))
+        scale = max(1.0, abs(float(default)))
+        return value is not None and abs(float(value) - float(default)) <= 1e-12 * scale
     return value == default
 
 
