@@ -4,9 +4,10 @@
 config (its `derived` block computed there, once, by `sweep.derive`); `to_yaml` writes
 case.yaml and `from_yaml` reads it back, equal. Every reader of case.yaml (simulate,
 parse, coarse-grain, dataset, checks, ensemble, stationarity) goes through `from_yaml`,
-which refuses a missing or unreadable file, invalid YAML, a document that is not a
-mapping or one that lacks a required key with one InputError naming the file (and the
-key). The derived block is read as written, never recomputed: the file is the one
+which refuses a missing or unreadable file, invalid or unbounded YAML
+(granflow.yamlsafe), a document that is not a mapping, one that lacks a required key or
+one whose fields fail granflow.trust.check_record (type, range, full-match name
+patterns: the values reach in.lmp) with one InputError naming the file (and the key). The derived block is read as written, never recomputed: the file is the one
 source of the facts that parquet metadata and NetCDF attributes repeat.
 
 case.yaml (docs/interfaces.md) is a simulation's record, `Case.simulation()`: `case` (the
@@ -24,6 +25,7 @@ from typing import Any
 
 import yaml
 
+from granflow import trust, yamlsafe
 from granflow.atomic import write_text
 from granflow.errors import InputError
 
@@ -94,6 +96,8 @@ class Case:
         seed = doc.get("seed")
         if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)):
             raise InputError(f"{where}: case.yaml key 'seed' must be an integer, not {seed!r}")
+        # every field by type, range and full-match pattern: its values reach in.lmp
+        trust.check_record(doc, where)
         return cls(name=doc["case"], study=doc["study"], flow=doc["flow"], seed=seed,
                    parameters=dict(doc["parameters"] or {}), varied=dict(doc.get("varied") or {}),
                    coarse_grain=dict(doc.get("coarse_grain") or {}),
@@ -103,19 +107,7 @@ class Case:
     @classmethod
     def from_yaml(cls, path: str | Path) -> "Case":
         """Read case.yaml; InputError (naming the file) when it is missing, unreadable,
-        not valid YAML, not a mapping, or lacks a required key."""
-        try:
-            text = Path(path).read_text()
-        except FileNotFoundError:
-            raise InputError(f"{path}: no such file (a case.yaml)") from None
-        except (OSError, UnicodeDecodeError) as exc:
-            why = getattr(exc, "strerror", None) or str(exc)
-            raise InputError(f"{path}: cannot read the case.yaml ({why})") from None
-        try:
-            doc = yaml.safe_load(text)
-        except yaml.YAMLError as exc:
-            mark = getattr(exc, "problem_mark", None)
-            at = f" line {mark.line + 1} column {mark.column + 1}:" if mark else ""
-            raise InputError(f"{path}:{at} not valid YAML "
-                             f"({getattr(exc, 'problem', None) or exc})") from None
+        not valid YAML or outside granflow.yamlsafe's bounds, not a mapping, lacks a
+        required key or has a field granflow.trust refuses."""
+        doc = yamlsafe.load_file(path, "case.yaml")
         return cls.from_dict(doc, str(path))

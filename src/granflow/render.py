@@ -27,6 +27,7 @@ from typing import Any
 
 import jinja2
 
+from . import trust
 from .sweep import Case, chute_base_sites
 
 MAX_OVERLAP_D = 0.05
@@ -158,13 +159,16 @@ def template_files(flow: str) -> tuple[Path, ...]:
 
 
 def render_template(name: str, ctx: dict[str, Any]) -> str:
-    """Render templates/<name> with the context `ctx` (for inputs other than a flow's)."""
+    """Render templates/<name> with the context `ctx` (for inputs other than a flow's).
+    The context must hold only finite numbers, booleans and plain words
+    (granflow.trust.check_context): nothing else can write a line into an lmp input."""
+    trust.check_context(ctx, f"case {ctx.get('case', '?')!r} ({name})")
     return _environment().get_template(name).render(**ctx)
 
 
 def render(case: Case, **kwargs: Any) -> str:
-    template = _environment().get_template(f"{case.flow}.lmp.j2")
-    return template.render(**context(case, **kwargs))
+    """The in.lmp of `case` (only checked numbers and words reach it: granflow.trust)."""
+    return render_template(f"{case.flow}.lmp.j2", context(case, **kwargs))
 
 
 def main(argv: list[str]) -> int:

@@ -14,7 +14,7 @@ range and its default. This module reads it and
   ``--configfile`` over ``config/config.yaml`` (the Snakefile's ``configfile:``), so that
   `granflow cases FILE` resolves FILE exactly as ``snakemake --configfile FILE`` does.
 
-Ground floor: imports nothing from granflow but `granflow.errors`.
+Ground floor: imports nothing from granflow but `granflow.errors` and `granflow.yamlsafe`.
 """
 
 from __future__ import annotations
@@ -28,6 +28,7 @@ from typing import Any
 
 import yaml
 
+from granflow import yamlsafe
 from granflow.errors import InputError
 
 SECTIONS = ("coarse_grain", "dataset", "train")
@@ -200,6 +201,10 @@ def validate(config: dict) -> None:
 
     if not isinstance(config, dict):
         raise ConfigError("config: a config must be a mapping with a `studies` list")
+    try:  # bounded before any walk: aliases expanded, depth (granflow.yamlsafe)
+        yamlsafe.check_tree(config, "config")
+    except InputError as exc:
+        raise ConfigError(str(exc)) from None
     lines = [f"config {where(config, path)} = {value!r}: only finite numbers are allowed"
              for path, value in _nonfinite(config, [])]
     validator = jsonschema.Draft202012Validator(_schema())

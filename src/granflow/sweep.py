@@ -30,7 +30,7 @@ from typing import Any
 
 import yaml
 
-from granflow import basepack, caserecord, settings
+from granflow import basepack, caserecord, settings, trust, yamlsafe
 from granflow.errors import InputError
 from granflow.settings import ConfigError
 from granflow.rheology import CHUTE_START, I_of_mu
@@ -333,6 +333,20 @@ def expand(config: dict) -> list[Case]:
         if study["name"] in study_names:
             raise ConfigError(f"config studies: study name {study['name']!r} is used twice")
         study_names.add(study["name"])
+        at = f"config studies[{index}] (study {study['name']!r})"
+        if not trust.STUDY_RE.fullmatch(study["name"]):  # the schema's pattern, in full
+            raise ConfigError(f"{at}.name = {study['name']!r}: a study name must full-match "
+                              f"{trust.STUDY_RE.pattern}")
+        seen: dict[tuple[int, ...], int] = {}
+        for j, seed in enumerate(study.get("seeds") or [1]):
+            try:
+                key = trust.lammps_seeds(trust.check_seed(seed, at, f"seeds[{j}]"))
+            except InputError as exc:
+                raise ConfigError(str(exc)) from None
+            if key in seen:
+                raise ConfigError(f"{at}.seeds[{j}] = {seed!r}: gives the same LAMMPS seeds as "
+                                  f"seed {seen[key]!r} (a duplicate replicate)")
+            seen[key] = seed
         vary = study.get("vary") or {}
         keys = list(vary)
         for combo in itertools.product(*(vary[k] for k in keys)):
@@ -383,17 +397,12 @@ def expand(config: dict) -> list[Case]:
 
 
 def load(path: str | Path) -> dict:
-    """Read a config file; a missing file or a YAML error is a ConfigError naming it."""
+    """Read a config file within granflow.yamlsafe's bounds (size, UTF-8, nesting depth,
+    aliases); a missing file, a YAML error or a bound passed is a ConfigError naming it."""
     try:
-        with open(path) as fh:
-            config = yaml.safe_load(fh)
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read the config ({exc.strerror})") from None
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        at = f" line {mark.line + 1} column {mark.column + 1}" if mark else ""
-        raise ConfigError(f"{path}:{at} not valid YAML ({getattr(exc, 'problem', exc)})") \
-            from None
+        config = yamlsafe.load_file(path, "config")
+    except InputError as exc:
+        raise ConfigError(str(exc)) from None
     if not isinstance(config, dict):
         raise ConfigError(f"{path}: a config must be a mapping with a `studies` list")
     return config

@@ -35,7 +35,7 @@ properties:
       properties:
         name:
           type: string
-          pattern: "^[A-Za-z][A-Za-z0-9_-]*$"
+          pattern: '^[A-Za-z][A-Za-z0-9_-]{0,63}(?!\n)$'
         flow:
           enum: [couette, gravity_shear, chute, bidisperse_shear]
         base:
@@ -54,7 +54,7 @@ properties:
           items: {type: integer, minimum: 1}
           minItems: 1
           default: [1]
-          description: replicate seeds; each seed is one case
+          description: "replicate seeds; each seed is one case: integers from 1 to 2147478647 (LAMMPS takes positive 32-bit seeds and the templates add up to 5000; granflow.trust), no two alike"
         coarse_grain:
           $ref: "#/$defs/coarse_grain"
   coarse_grain:
