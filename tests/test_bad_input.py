@@ -557,7 +557,7 @@ def _loads(path: Path):
     elif path.suffix == ".pt":
         import torch
 
-        torch.load(path, weights_only=False)
+        torch.load(path, weights_only=True)
     else:
         assert path.stat().st_size > 0
 

@@ -111,13 +111,18 @@ def test_hybrid_model_predicts_as_trained(trained, tmp_path):
         want = history["predictions"][f"log10_I_{name}"].values
         ok = np.isfinite(want)
         np.testing.assert_allclose(out[name][ok], want[ok], atol=1e-5)
-    # beside a state model.pt, `granflow predict` adds the hybrid's FNO and MLP as fno_stress_ngf, ...
+    # named by --hybrid, `granflow predict` adds the hybrid's FNO and MLP as fno_stress_ngf, ...
+    # (a file merely lying beside model.pt, not listed in it, is not opened)
     both = tmp_path / "both"
     both.mkdir()
     shutil.copy(tmp / "model" / "model.pt", both / "model.pt")
     shutil.copy(tmp_path / "model" / "model.pt", both / "model_stress_ngf.pt")
-    assert gp.main([str(both / "model.pt"), str(tmp / "dataset.nc"), "-o", str(tmp_path / "p"),
+    assert gp.main([str(both / "model.pt"), str(tmp / "dataset.nc"), "-o", str(tmp_path / "q"),
                     "--splits", "test_interp"]) == 0
+    res = json.loads((tmp_path / "q" / "predict_metrics.json").read_text())
+    assert "fno_stress_ngf" not in res["summary"]
+    assert gp.main([str(both / "model.pt"), str(tmp / "dataset.nc"), "-o", str(tmp_path / "p"),
+                    "--splits", "test_interp", "--hybrid", str(both / "model_stress_ngf.pt")]) == 0
     res = json.loads((tmp_path / "p" / "predict_metrics.json").read_text())
     assert {"fno", "fno_stress_ngf", "mlp_stress_ngf", "ngf_bc"} <= set(res["summary"])
     name = next(iter(res["cases"]))

@@ -8,31 +8,38 @@ from pathlib import Path
 import torch
 import xarray as xr
 
-from granflow import cf
+from granflow import cf, modelfile
 from granflow.atomic import atomic_path, write_text
 from granflow.closure_hybrid import build_fno
 from granflow.fno import FNO1d
 
 
-def save_model(model, metrics, normalisers, path: str | Path, mlp=None) -> None:
-    """model.pt: FNO weights and architecture, task, normalisers, train config, the
-    pointwise MLP's weights, every baseline's fit and the dataset conventions (n_xi,
-    wall_layer_d, ...) that `granflow predict` needs to rebuild inputs from profiles.nc."""
+def save_model(model, metrics, normalisers, path: str | Path, mlp=None,
+               siblings: list[str] | None = None) -> None:
+    """model.pt (granflow.modelfile's format, plain data only): FNO weights and
+    architecture, task, normalisers, train config, the pointwise MLP's weights, every
+    baseline's fit and the dataset conventions (n_xi, wall_layer_d, ...) that `granflow
+    predict` needs to rebuild inputs from profiles.nc; `siblings` names the extra tasks'
+    model_<task>.pt files written beside it."""
     with atomic_path(path) as tmp:
-        torch.save({"state_dict": model.state_dict(), "model_config": model.config,
+        torch.save(modelfile.payload({"state_dict": model.state_dict(), "model_config": model.config,
                 "inputs": metrics["task"]["inputs"], "outputs": metrics["task"]["outputs"],
                 "task": metrics["task"]["direction"], "normalisers": normalisers,
                 "train_config": metrics["config"], "baselines": metrics.get("baselines", {}),
                 "phi_I_fit": metrics.get("phi_I_fit"), "dataset": metrics.get("dataset", {}),
                 "mlp_state_dict": None if mlp is None else mlp.state_dict(),
                 "mlp_residual_channel": getattr(mlp, "channel", None),
-                "mlp_hidden": list(metrics["config"]["mlp_hidden"])}, tmp)
+                "mlp_hidden": list(metrics["config"]["mlp_hidden"])}, siblings=siblings), tmp)
 
 
 def save(model, metrics, history, outdir: str | Path, ds: xr.Dataset | None = None) -> None:
     outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
-    save_model(model, metrics, history["normalisers"], outdir / "model.pt", history.get("mlp_model"))
+    # the extra tasks trained with it (granflow.train), listed so predict may open them
+    sib = [f"model_{t}.pt" for t, v in (metrics.get("tasks") or {}).items()
+           if "skipped" not in v and "see" not in v and (outdir / f"model_{t}.pt").is_file()]
+    save_model(model, metrics, history["normalisers"], outdir / "model.pt", history.get("mlp_model"),
+               siblings=sib)
     # each file under a temporary name, then renamed: a killed run leaves none half-written
     write_text(outdir / "metrics.json", json.dumps(metrics, indent=2, default=float))
     pred = cf.predictions(history["predictions"], metrics["task"]["outputs"])
@@ -45,7 +52,8 @@ def save(model, metrics, history, outdir: str | Path, ds: xr.Dataset | None = No
 
 
 def load_model(path: str | Path) -> tuple[FNO1d, dict]:
-    ck = torch.load(path, weights_only=False)
+    """The FNO of a model.pt and its checkpoint, read as data (granflow.modelfile)."""
+    ck = modelfile.load(path)
     model = build_fno(ck["model_config"])
     model.load_state_dict(ck["state_dict"])
     model.eval()

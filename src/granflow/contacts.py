@@ -31,7 +31,7 @@ class _Positions:
 
     def __init__(self, path):
         self.path = Path(path)
-        self.pf = pq.ParquetFile(self.path)
+        self.pf = pq.ParquetFile(self.path, page_checksum_verification=True)
         self.ranges = []
         for g in range(self.pf.num_row_groups):
             col = self.pf.metadata.row_group(g).column(0)  # 'step' is column 0

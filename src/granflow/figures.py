@@ -216,7 +216,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--case", default="", help="case name for the title")
     a = ap.parse_args(argv)
     try:
-        thermo = pd.read_parquet(a.thermo)
+        thermo = pd.read_parquet(a.thermo, page_checksum_verification=True)
         run = None
         if a.run:
             with open(a.run) as fh:

@@ -44,9 +44,12 @@ ROWS_PER_GROUP = 1 << 17  # ~128k rows (~25 MB of arrow data) per parquet row gr
 # A dictionary that outgrows its page limit (1 MB: the ids or polydisperse diameters of
 # frames of more than ~1.3e5 grains) falls back to plain encoding by itself. Statistics
 # on step only (ContactSource picks row groups by them).
+# Every data page carries a CRC-32 of its bytes (write_page_checksum); every reader
+# (granflow.snapshots, granflow.contacts, granflow.profiles) verifies it, so one flipped
+# bit in a page is refused by name instead of changing the profiles (docs/trust.md).
 WRITER_OPTIONS = dict(compression="lz4",
                       use_dictionary=["step", "time", "id", "type", "diameter", "mass", "frozen", "i", "j"],
-                      write_statistics=["step"], store_schema=False)
+                      write_statistics=["step"], store_schema=False, write_page_checksum=True)
 
 
 _ARROW_TYPES = {np.dtype(np.int64): pa.int64(), np.dtype(np.int32): pa.int32(),
@@ -120,7 +123,9 @@ class AtomicParquet:
         self.flush()
         self._wait()
         self.pool.shutdown()
-        self.writer.add_key_value_metadata({"granflow": json.dumps(meta)})
+        text = json.dumps(meta)
+        # the metadata lies in the footer, which page checksums do not cover: its own digest
+        self.writer.add_key_value_metadata({"granflow": text, "granflow_sha256": meta_digest(text)})
         self.writer.close()
         publish(self.tmp, self.out)
 
@@ -135,6 +140,13 @@ class AtomicParquet:
         except Exception:  # noqa: BLE001 - best effort on the failure path
             pass
         self.tmp.unlink(missing_ok=True)
+
+
+def meta_digest(text: str | bytes) -> str:
+    """SHA-256 (hex) of the `granflow` metadata's JSON text, stored beside it."""
+    import hashlib
+
+    return hashlib.sha256(text.encode() if isinstance(text, str) else text).hexdigest()
 
 
 def base_meta(first, metadata: dict | None) -> dict:

@@ -74,6 +74,7 @@ from granflow.dump import (CHUNK, DumpFormatError, Frame, Peekable, Then, batcha
                            log, read_block, read_joined, truncated_last, where_frame)
 from granflow.dumpcheck import check_particles, step_problem
 from granflow.errors import InputError
+from granflow.framecheck import FrameChecker, check_columns
 from granflow.parquetout import (FLOAT_COLUMNS, PARTICLE_SCHEMA, ROWS_PER_GROUP, AtomicParquet,
                                  base_meta, to_arrow, to_numpy)
 
@@ -93,6 +94,7 @@ BATCH = 1 << 22  # ~4 MiB of number lines (several frames) per read_csv call
 
 def _particle_plan(path, fr: Frame):
     """Map the frame's LAMMPS columns to contract columns; return (types, mapping)."""
+    check_columns(path, fr)  # a name twice: refused by name, not a KeyError later
     mapping: dict[str, str] = {}  # contract name -> LAMMPS column
     stress_compute = None
     dropped = []
@@ -169,6 +171,11 @@ def _particles_of(tab: pa.Table, frames: list[Frame], counts: list[int], mapping
     return pa.Table.from_arrays(cols, schema=PARTICLE_SCHEMA)
 
 
+def _check_frames(checker: FrameChecker, ptab: pa.Table, frames: list[Frame],
+                  counts: list[int]) -> None:
+    checker.check(frames, counts, *(to_numpy(ptab.column(c)) for c in ("x", "y", "z", "diameter")))
+
+
 # ---------------------------------------------------------------------------------------
 # particles
 
@@ -193,6 +200,7 @@ def parse_particles(dump_path, out_path, *, metadata: dict | None = None, frozen
     frames = Peekable(bindump.iter_frames(path) if binary
                       else iter_frames(path, "ATOMS", chunk=CHUNK))
     out = AtomicParquet(out_path, PARTICLE_SCHEMA, rows_per_group=ROWS_PER_GROUP)
+    consistent = FrameChecker(path)  # box against positions, atom count, fixed bounds
     n_frames = n_rows = dropped = 0
     first: Frame | None = None
     boxes = []
@@ -223,6 +231,7 @@ def parse_particles(dump_path, out_path, *, metadata: dict | None = None, frozen
             return False
         ptab = _particle_table(tab, fr, mapping, frozen_types, dt)
         check_particles(path, ptab, [fr], [tab.num_rows], mapping)
+        _check_frames(consistent, ptab, [fr], [tab.num_rows])
         out.write(ptab)
         written(fr, tab.num_rows)
         return True
@@ -238,6 +247,7 @@ def parse_particles(dump_path, out_path, *, metadata: dict | None = None, frozen
         counts = [fr.n for fr in todo]
         ptab = _particles_of(tab, todo, counts, mapping, frozen_types, dt)
         check_particles(path, ptab, todo, counts, mapping)
+        _check_frames(consistent, ptab, todo, counts)
         off = 0
         for fr, n in zip(todo, counts):
             out.write(ptab.slice(off, n))  # zero-copy; row groups stay frame-aligned

@@ -5,9 +5,10 @@ PROFILES are profiles.nc files (each with its case.yaml beside it; they are resa
 the model's xi grid with the model's dataset conventions) or one dataset.nc (then
 ``--splits`` picks the cases, e.g. the test splits). For every profile and every model
 (the FNO, the pointwise MLP and each baseline fit stored in model.pt: mu_I_couette, mu_I,
-ngf_bc, ngf_v; and, where granflow train left a hybrid model_stress_ngf.pt or
-model_stress_v_ngf.pt beside MODEL, its FNO and MLP as ``fno_<task>``, ``mlp_<task>``,
-granflow.closure_hybrid) it writes DIR/<case>.nc beside the DEM's own fields:
+ngf_bc, ngf_v; and each hybrid model, model_stress_ngf.pt or model_stress_v_ngf.pt,
+that MODEL lists as trained with it or that ``--hybrid FILE`` names, its FNO and MLP as
+``fno_<task>``, ``mlp_<task>``, granflow.closure_hybrid; a model file is read as data,
+granflow.modelfile) it writes DIR/<case>.nc beside the DEM's own fields:
 
     I_<model>(xi)          predicted inertial number (10 ** predicted log10 I)
     gamma_dot_<model>(xi)  I sqrt(p / rho_p) / d  (the DEM's p, d = d_ref)
@@ -37,7 +38,7 @@ import xarray as xr
 
 from granflow import baselines as bl
 from granflow import closure_hybrid as ch
-from granflow import ngf
+from granflow import modelfile, ngf
 from granflow.atomic import atomic_path, write_text
 from granflow.errors import InputError
 
@@ -49,25 +50,24 @@ ALL_SPLITS = {"test_extrap": "none", "test_interp_fraction": 0.0, "val_fraction"
 def load(model_path: str | Path) -> dict:
     """The checkpoint of `granflow train` with its FNO (and MLP) rebuilt."""
     path = Path(model_path)
-    if not path.is_file():
-        raise InputError(f"model {path}: no such file")
-    ck = torch.load(path, weights_only=False)
-    for key in ("state_dict", "model_config", "inputs", "outputs", "normalisers"):
-        if key not in ck:
-            raise InputError(f"model {path}: not a granflow model.pt (no {key!r})")
+    ck = modelfile.load(path)  # data only: a file holding code is refused, nothing runs
     if ck["outputs"] != ["log10_I"]:
         raise InputError(f"model {path}: predicts {ck['outputs']}, `granflow predict` needs log10_I")
-    fno = ch.build_fno(ck["model_config"])
-    fno.load_state_dict(ck["state_dict"])
-    fno.eval()
-    ck["fno"] = fno
-    if ck.get("mlp_state_dict") is not None:
-        mlp = bl.PointwiseMLP(len(ck["inputs"]), 1, tuple(ck["mlp_hidden"]))
-        if ck.get("mlp_residual_channel") is not None:
-            mlp = ch.ResidualOnChannel(mlp, ck["mlp_residual_channel"], zero_init=False)
-        mlp.load_state_dict(ck["mlp_state_dict"])
-        mlp.eval()
-        ck["mlp"] = mlp
+    try:
+        fno = ch.build_fno(ck["model_config"])
+        fno.load_state_dict(ck["state_dict"])
+        fno.eval()
+        ck["fno"] = fno
+        if ck.get("mlp_state_dict") is not None:
+            mlp = bl.PointwiseMLP(len(ck["inputs"]), 1, tuple(ck["mlp_hidden"]))
+            if ck.get("mlp_residual_channel") is not None:
+                mlp = ch.ResidualOnChannel(mlp, ck["mlp_residual_channel"], zero_init=False)
+            mlp.load_state_dict(ck["mlp_state_dict"])
+            mlp.eval()
+            ck["mlp"] = mlp
+    except (RuntimeError, KeyError, TypeError, ValueError) as exc:
+        why = " ".join(str(exc).split())[:160]
+        raise InputError(f"model {path}: its weights do not fit its architecture ({why})") from None
     return ck
 
 
@@ -257,19 +257,34 @@ def plot(outs: list[xr.Dataset], models: list[str], path: Path) -> None:
     plt.close(fig)
 
 
-def run(model_path, profiles: list[str], outdir, splits: list[str] | None = None) -> dict:
+def hybrid_models(model_path, ck: dict, named: list[str] | None = None) -> list[Path]:
+    """The hybrid closures predict adds: those the user names (`--hybrid`) and the
+    siblings model.pt lists itself (granflow.modelfile); never a file found by its name
+    alone, since anyone who can write the folder could place one there."""
+    out = [Path(p) for p in named or []]
+    out += [p for p in modelfile.siblings(model_path, ck) if p not in out]
+    return [p for p in out if p.resolve() != Path(model_path).resolve()]
+
+
+def _task_of(path: Path, ck: dict) -> str:
+    task = str(ck.get("task") or path.stem.removeprefix("model_"))
+    return task if task in ch.HYBRID_TASKS else path.stem.removeprefix("model_")
+
+
+def run(model_path, profiles: list[str], outdir, splits: list[str] | None = None,
+        hybrids: list[str] | None = None) -> dict:
     ck = load(model_path)
     ds = inputs_dataset(profiles, ck, splits)
     for v in ("z_xi", "p", "vx", "I", "gamma_dot", "d_ref", "param_rho_p", "flow", "mu"):
         if v not in ds:
             raise InputError(f"profiles {profiles[0]}...: no variable {v!r} (need a granflow dataset)")
     preds = predict_log10_I(ds, ck)
-    for task in ch.HYBRID_TASKS:  # hybrid closures trained beside MODEL (granflow train extra_tasks)
-        sib = Path(model_path).parent / f"model_{task}.pt"
-        if sib.is_file() and sib.resolve() != Path(model_path).resolve():
-            for name, L in predict_log10_I(ds, load(sib)).items():
-                if name in ("fno", "mlp"):
-                    preds[f"{name}_{task}"] = L
+    for sib in hybrid_models(model_path, ck, hybrids):  # named, or listed in model.pt
+        sck = load(sib)
+        task = _task_of(sib, sck)
+        for name, L in predict_log10_I(ds, sck).items():
+            if name in ("fno", "mlp"):
+                preds[f"{name}_{task}"] = L
     outs, metrics = profile_results(ds, preds)
     outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
@@ -290,8 +305,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("-o", "--output", required=True, help="output folder")
     ap.add_argument("--splits", nargs="*", default=None,
                     help="with a dataset.nc: only the cases of these splits (e.g. test_interp test_extrap)")
+    ap.add_argument("--hybrid", action="append", default=[], metavar="MODEL",
+                    help="also predict with this hybrid model.pt (e.g. model_stress_ngf.pt); "
+                         "the siblings MODEL lists are added without it")
     a = ap.parse_args(argv)
-    res = run(a.model, a.profiles, a.output, a.splits)
+    res = run(a.model, a.profiles, a.output, a.splits, a.hybrid)
     s = res["summary"]
     print("granflow predict: %d profiles -> %s; vx_err_max median %s" % (
         len(res["cases"]), a.output,

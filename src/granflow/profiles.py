@@ -131,13 +131,13 @@ def read_particles(path: str | Path, columns: list[str] | None = None) -> tuple[
     import pyarrow.parquet as pq
 
     meta = snapshots.read_meta(path)
-    return pq.read_table(path, columns=columns).to_pandas(), meta
+    return pq.read_table(path, columns=columns, page_checksum_verification=True).to_pandas(), meta
 
 
 def read_contacts(path: str | Path, columns: list[str] | None = None) -> pd.DataFrame:
     import pyarrow.parquet as pq
 
-    return pq.read_table(path, columns=columns).to_pandas()
+    return pq.read_table(path, columns=columns, page_checksum_verification=True).to_pandas()
 
 
 def _check_columns(table, needed: list[str], what: str) -> None:
@@ -510,12 +510,16 @@ def main(argv: list[str] | None = None) -> int:
                           grid_refine=args.grid_refine, t_start=args.t_start,
                           t_end=args.t_end, attrs=attrs)
     except OSError as exc:
-        print(f"granflow coarse-grain: {exc.filename or args.particles}: "
-              f"{exc.strerror or ('no such file' if isinstance(exc, FileNotFoundError) else 'cannot read it')}",
-              file=sys.stderr)
+        why = exc.strerror or ("no such file" if isinstance(exc, FileNotFoundError) else
+                               " ".join(str(exc).split())[:200] or "cannot read it")
+        if "checksum" in why.lower():  # a page whose CRC-32 does not match its bytes
+            why = f"corrupt: {why} (the file changed after it was written; re-run its parse)"
+        print(f"granflow coarse-grain: {exc.filename or args.particles}: {why}", file=sys.stderr)
         return 2
     except (ValueError, KeyError) as exc:
-        print(f"granflow coarse-grain: {args.particles}: {exc}", file=sys.stderr)
+        text = str(exc)  # named once: a message that starts with its file keeps its own name
+        named = any(f and text.startswith(f"{f}:") for f in (args.particles, args.contacts, args.case))
+        print(f"granflow coarse-grain: {'' if named else f'{args.particles}: '}{text}", file=sys.stderr)
         return 2
     write_profiles(ds, args.output)
     if args.plot:

@@ -28,6 +28,7 @@ from typing import Any
 import jinja2
 
 from . import trust
+from .errors import InputError
 from .sweep import Case, chute_base_sites
 
 MAX_OVERLAP_D = 0.05
@@ -92,6 +93,12 @@ def context(case: Case, *, particle_dump: str = "particles.bin",
     `extra_steady` steps lengthen the steady phase; `pause_after_steady` ends the input
     after it with a restart file and `GRANFLOW-PAUSE` (granflow.simulate then judges the
     last window and goes on)."""
+    from .sweep import applicable_parameters
+
+    where = f"case {case.name}"
+    if case.flow not in trust.FLOWS:
+        raise InputError(f"{where}: flow {case.flow!r} is not one of {list(trust.FLOWS)}")
+    trust.check_renderable(case.parameters, case.derived, applicable_parameters(case.flow), where)
     p = case.parameters
     dv = case.derived
     g = dv["geometry"]

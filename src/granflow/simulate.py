@@ -477,10 +477,11 @@ def main(argv: list[str]) -> int:
     args = ap.parse_args(argv)
     try:
         case = Case.from_yaml(args.case_yaml)
+        text = render(case)  # only checked numbers and words reach it (granflow.trust)
     except InputError as exc:
         return report("granflow simulate", exc)
     workdir = Path(args.case_yaml).parent
-    write_text(workdir / "in.lmp", render(case))
+    write_text(workdir / "in.lmp", text)
     outputs = outputs_of(case)
     for name in outputs + ["log.lammps", "thermo.parquet", "run.yaml"]:
         (workdir / name).unlink(missing_ok=True)  # no earlier result survives a failure
@@ -501,7 +502,7 @@ def main(argv: list[str]) -> int:
     watcher.close()
     summary["collision_check"] = check
     with atomic_path(workdir / "thermo.parquet") as tmp:
-        thermo.to_parquet(tmp, index=False)
+        thermo.to_parquet(tmp, index=False, write_page_checksum=True)
     write_text(workdir / "run.yaml", yaml.safe_dump(summary, sort_keys=False))
     # only now is the run recorded: a kill before this line resumes from checkpoint/
     shutil.rmtree(workdir / CHECKPOINT_DIR, ignore_errors=True)

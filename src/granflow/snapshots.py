@@ -60,15 +60,46 @@ class Chunk:
         return int(self.offsets[-1])
 
 
+def checked_read(read, what: str, group: int):
+    """`read()` of one row group; a page whose CRC-32 fails (or any other read error of
+    pyarrow) is an InputError naming the file and the row group."""
+    try:
+        return read()
+    except OSError as exc:
+        why = " ".join(str(exc).split())[:200]
+        if "checksum" in why.lower():
+            raise InputError(f"{what}: corrupt row group {group}: {why} (the file changed after "
+                             "it was written; re-run its parse)") from None
+        raise InputError(f"{what}: cannot read row group {group} ({why})") from None
+
+
 def read_meta(path: str | Path) -> dict:
     """The `granflow` metadata (box, periodic, gravity, rho_p, ...) of a parquet file."""
     import pyarrow.parquet as pq
 
-    raw = (pq.read_schema(path).metadata or {}).get(b"granflow")
+    try:
+        kv = pq.read_schema(path).metadata or {}
+    except OSError as exc:
+        if isinstance(exc, FileNotFoundError):
+            raise
+        raise InputError(f"{path}: not a readable parquet file "
+                         f"({' '.join(str(exc).split())[:200]})") from None
+    raw = kv.get(b"granflow")
     if raw is None:
         raise InputError(f"{path}: parquet metadata key 'granflow' (box, periodic, gravity, rho_p) is missing; "
                          "write the file with `granflow parse`")
-    return json.loads(raw)
+    digest = kv.get(b"granflow_sha256")
+    if digest is not None:  # files written before the digest existed carry none
+        import hashlib
+
+        if hashlib.sha256(raw).hexdigest().encode() != digest:
+            raise InputError(f"{path}: corrupt: its 'granflow' metadata (box, gravity, rho_p, ...) "
+                             "does not match its SHA-256 (the file changed after it was written; "
+                             "re-run its parse)")
+    try:
+        return json.loads(raw)
+    except ValueError as exc:
+        raise InputError(f"{path}: corrupt: its 'granflow' metadata is not JSON ({exc})") from None
 
 
 def _concat(parts: list[dict]) -> dict:
@@ -129,7 +160,7 @@ class ParticleSource:
 
             self.what = str(data)
             self._path = data
-            self._pf = pq.ParquetFile(data)
+            self._pf = pq.ParquetFile(data, page_checksum_verification=True)
             self.columns = list(self._pf.schema_arrow.names)
         else:
             self._df = data
@@ -149,7 +180,8 @@ class ParticleSource:
         """Row group g's columns as numpy arrays, decoded on one thread (the reader runs
         beside the kernels' threads); pf: the ParquetFile to read it with (a thread's own)."""
         if self._pf is not None:
-            tab = (pf or self._pf).read_row_group(g, columns=columns, use_threads=False)
+            tab = checked_read(lambda: (pf or self._pf).read_row_group(g, columns=columns, use_threads=False),
+                                self.what, g)
             return {c: tab.column(c).to_numpy() for c in columns}
         part = self._df.iloc[g * chunk_rows:(g + 1) * chunk_rows]
         return {c: part[c].to_numpy() for c in columns}
@@ -172,7 +204,7 @@ class ParticleSource:
             if self._pf is not None and not hasattr(local, "pf"):
                 import pyarrow.parquet as pq
 
-                local.pf = pq.ParquetFile(self._path)
+                local.pf = pq.ParquetFile(self._path, page_checksum_verification=True)
             return self._group(g, cols, chunk_rows, getattr(local, "pf", None))
 
         def one(g):
@@ -318,7 +350,7 @@ class ContactSource:
             import pyarrow.parquet as pq
 
             self.what = str(data)
-            self._pf = pq.ParquetFile(data)
+            self._pf = pq.ParquetFile(data, page_checksum_verification=True)
             self.columns = list(self._pf.schema_arrow.names)
             self._ranges = []
             for g in range(self._pf.num_row_groups):
@@ -326,7 +358,7 @@ class ContactSource:
                 if st is not None and st.has_min_max:
                     self._ranges.append((st.min, st.max))
                 else:
-                    s = self._pf.read_row_group(g, columns=["step"]).column(0).to_numpy()
+                    s = checked_read(lambda: self._pf.read_row_group(g, columns=["step"]), self.what, g).column(0).to_numpy()
                     self._ranges.append((s.min(), s.max()) if s.size else (1, 0))
             self._cache: dict[int, dict] = {}
             self._join: dict[str, np.ndarray] = {}  # the join's buffers, reused chunk to chunk
@@ -349,7 +381,7 @@ class ContactSource:
             parts = []
             for g in groups:
                 if g not in self._cache:
-                    tab = self._pf.read_row_group(g, columns=cols)
+                    tab = checked_read(lambda: self._pf.read_row_group(g, columns=cols), self.what, g)
                     self._cache[g] = {c: tab.column(c).to_numpy() for c in cols}
                 parts.append(self._cache[g])
             for g in list(self._cache):  # later chunks need only groups from the last one on

@@ -485,7 +485,7 @@ def case_steady(case_dir: str | Path, case=None) -> dict | None:
         block = case.extra.get("steady")
         return block if isinstance(block, dict) and "verdict" in block else None
     try:
-        table = pd.read_parquet(thermo)
+        table = pd.read_parquet(thermo, page_checksum_verification=True)
     except Exception as exc:  # pyarrow raises its own types for a damaged file
         raise InputError(f"{thermo}: cannot read thermo table: {exc}") from None
     return steady_record(table, {"case": case.name, "flow": case.flow,

@@ -9,9 +9,12 @@ was not checked here:
   pattern: the names (`case`, `study`) full-match NAME patterns (no whitespace, no
   control or separator characters), `flow` and the coarse-graining words are one of
   their enumerated values, `seed` is a LAMMPS seed (`check_seed`), the parameters obey
-  the config schema, every derived quantity is a finite number (the only word, the
-  Bagnold guess's `source`, is enumerated), and no other key is allowed (an ensemble's
-  record adds its own, checked likewise).
+  the config schema (others are plain numbers), every derived quantity is a finite
+  number (the only word, the Bagnold guess's `source`, is enumerated), and keys of the
+  record's own (an ensemble's, say) hold one-line plain data. Fields may be absent
+  (records written by tools and tests carry what they need);
+- `check_renderable(...)`, before a template is rendered: every parameter of the flow
+  and every derived quantity the templates read is present, with its type;
 - `check_context(ctx, where)`: the context handed to a template holds only finite
   numbers, booleans, None and words that full-match WORD (file names of the run,
   enumerated names): a second guard, so a value that bypassed the record check cannot
@@ -134,7 +137,9 @@ _GEOMETRY = ("lattice_spacing", "d_max", "d_pair_min", "jitter", "lx", "ly", "lz
              "base_dy", "z_base", "z_fill_first", "z_fill_last", "z_plate")
 
 
-def _check_derived(dv: dict, where: str) -> None:
+def _check_derived(dv: dict, where: str, complete: bool) -> None:
+    """Type and range of the derived quantities present (all the templates use, when
+    `complete`)."""
     def num(key, value, lo=None, strict=False):
         if not is_number(value):
             raise _bad(where, key, value, "must be a finite number")
@@ -145,35 +150,47 @@ def _check_derived(dv: dict, where: str) -> None:
         if not is_int(value) or value < lo:
             raise _bad(where, key, value, f"must be an integer >= {lo}")
 
+    if complete:
+        lacking = [k for k in _POSITIVE + _COUNTS + ("sample_every", "steps", "gravity",
+                                                      "geometry") if k not in dv]
+        if lacking:
+            raise _bad(where, f"derived.{lacking[0]}", None,
+                       "missing: the record cannot be rendered (write case.yaml with "
+                       "`granflow cases CONFIG --case NAME`)")
     for k in _POSITIVE:
-        if k not in dv:
-            raise _bad(where, f"derived.{k}", None, "missing (the record is incomplete)")
-        num(f"derived.{k}", dv[k], 0, strict=True)
+        if k in dv:
+            num(f"derived.{k}", dv[k], 0, strict=True)
     for k in _NONNEG:
         if k in dv:
             num(f"derived.{k}", dv[k], 0)
-    for k in _COUNTS:
-        count(f"derived.{k}", dv.get(k), 1)
-    count("derived.sample_every", dv.get("sample_every"), 1)
+    for k in _COUNTS + ("sample_every",):
+        if k in dv:
+            count(f"derived.{k}", dv[k], 1)
     if dv.get("m_large") is not None:
         num("derived.m_large", dv["m_large"], 0, strict=True)
-    steps = dv.get("steps")
-    if not isinstance(steps, dict) or set(steps) != {"prepare", "steady", "sample"}:
-        raise _bad(where, "derived.steps", steps, "must map prepare, steady, sample to step counts")
-    for k, v in steps.items():
-        count(f"derived.steps.{k}", v)
-    grav = dv.get("gravity")
-    if not isinstance(grav, list) or len(grav) != 3:
-        raise _bad(where, "derived.gravity", grav, "must be a list of 3 numbers")
-    for i, v in enumerate(grav):
-        num(f"derived.gravity[{i}]", v)
-    geo = dv.get("geometry")
-    if not isinstance(geo, dict):
-        raise _bad(where, "derived.geometry", geo, "must be a mapping")
-    for k in _GEOMETRY_INTS:
-        count(f"derived.geometry.{k}", geo.get(k))
-    for k in _GEOMETRY:
-        num(f"derived.geometry.{k}", geo.get(k))
+    if "steps" in dv:
+        steps = dv["steps"]
+        if not isinstance(steps, dict) or set(steps) != {"prepare", "steady", "sample"}:
+            raise _bad(where, "derived.steps", steps,
+                       "must map prepare, steady, sample to step counts")
+        for k, v in steps.items():
+            count(f"derived.steps.{k}", v)
+    if "gravity" in dv:
+        grav = dv["gravity"]
+        if not isinstance(grav, list) or len(grav) != 3:
+            raise _bad(where, "derived.gravity", grav, "must be a list of 3 numbers")
+        for i, v in enumerate(grav):
+            num(f"derived.gravity[{i}]", v)
+    if "geometry" in dv or complete:
+        geo = dv["geometry"]
+        if not isinstance(geo, dict):
+            raise _bad(where, "derived.geometry", geo, "must be a mapping")
+        for k in _GEOMETRY_INTS:
+            if k in geo or complete:
+                count(f"derived.geometry.{k}", geo.get(k))
+        for k in _GEOMETRY:
+            if k in geo or complete:
+                num(f"derived.geometry.{k}", geo.get(k))
     bg = dv.get("bagnold_guess")
     if bg is not None:
         if not isinstance(bg, dict):
@@ -220,31 +237,32 @@ def check_record(doc: dict, where: str) -> None:
     if doc["flow"] not in FLOWS:
         raise _bad(where, "flow", doc["flow"], f"must be one of {list(FLOWS)}")
     ensemble = "members" in doc
-    extra = [k for k in doc if k not in RECORD_KEYS and not (ensemble and k in ENSEMBLE_KEYS)]
-    if extra:
-        raise _bad(where, extra[0], doc[extra[0]], "unknown key (see docs/interfaces.md)")
+    for k in doc:  # keys of its own (kept in Case.extra): one-line plain data only
+        if k not in RECORD_KEYS and not (ensemble and k in ENSEMBLE_KEYS):
+            if not isinstance(k, str) or not KEY_RE.fullmatch(k):
+                raise _bad(where, repr(k), doc[k], f"a key must full-match {KEY_RE.pattern}")
+            _check_text_tree(doc[k], where, k)
     params = doc["parameters"] or {}
-    if ensemble:
-        if doc.get("seed") is not None:
-            check_seed(doc["seed"], where, "case.yaml key seed")
-    else:
-        seed = check_seed(doc["seed"], where, "case.yaml key seed")
-        if params.get("seed") != seed or isinstance(params.get("seed"), bool):
-            raise _bad(where, "parameters.seed", params.get("seed"), f"must equal seed ({seed})")
-    names = set(settings.schema()["$defs"]["parameter_names"]["enum"])
-    for k in params:
-        if not isinstance(k, str) or (k not in names and k != "seed"):
-            raise _bad(where, f"parameters.{k}", params[k], "unknown parameter")
+    seed = doc.get("seed")
+    if seed is not None:
+        seed = check_seed(seed, where, "case.yaml key seed")
     if "seed" in params:
-        check_seed(params["seed"], where, "case.yaml key parameters.seed")
-    try:
-        settings.check_parameters(params, f"{where}: case.yaml",
-                                  lambda k: f"key parameters.{k}")
+        if seed is None or not is_int(params["seed"]) or params["seed"] != seed:
+            raise _bad(where, "parameters.seed", params["seed"], f"must equal seed ({seed})")
+    names = set(settings.schema()["$defs"]["parameter_names"]["enum"])
+    for k, v in params.items():
+        if not isinstance(k, str) or not KEY_RE.fullmatch(k):
+            raise _bad(where, f"parameters.{k!r}", v, f"a key must full-match {KEY_RE.pattern}")
+        if k not in names and not (v is None or isinstance(v, bool) or is_number(v)):
+            raise _bad(where, f"parameters.{k}", v, "must be a finite number")
+    try:  # the schema's types and ranges of every parameter it knows
+        settings.check_parameters({k: v for k, v in params.items() if k in names},
+                                  f"{where}: case.yaml", lambda k: f"key parameters.{k}")
     except InputError as exc:
         raise InputError(str(exc).split("; ")[0]) from None
     for k, v in (doc.get("varied") or {}).items():
-        if k not in names:
-            raise _bad(where, f"varied.{k}", v, "unknown parameter")
+        if not isinstance(k, str) or not KEY_RE.fullmatch(k):
+            raise _bad(where, f"varied.{k!r}", v, f"a key must full-match {KEY_RE.pattern}")
         if not (isinstance(v, bool) or is_number(v)):
             raise _bad(where, f"varied.{k}", v, "must be a finite number or a boolean")
     cg = doc.get("coarse_grain") or {}
@@ -257,7 +275,7 @@ def check_record(doc: dict, where: str) -> None:
             raise _bad(where, f"coarse_grain.{k}", v, f"must be one of {allowed}")
         if allowed is None:
             _numbers(v, where, f"coarse_grain.{k}")
-    _check_derived(doc["derived"] or {}, where)
+    _check_derived(doc["derived"] or {}, where, complete=False)
     if ensemble:
         if not is_int(doc.get("n_seeds")) or doc["n_seeds"] < 1:
             raise _bad(where, "n_seeds", doc.get("n_seeds"), "must be an integer >= 1")
@@ -273,6 +291,17 @@ def check_record(doc: dict, where: str) -> None:
                 (isinstance(s, str) and LABEL_RE.fullmatch(s)) or is_int(s) for s in seeds):
             raise _bad(where, "seeds", seeds, "must be a list of seeds")
         _check_text_tree(doc.get("steady"), where, "steady")
+
+
+def check_renderable(parameters: dict, derived: dict, needed: set[str], where: str) -> None:
+    """What a template reads of a record is there, with its type: the flow's parameters
+    (`needed`) and every derived quantity the templates use; InputError otherwise."""
+    lacking = sorted(k for k in needed | {"seed"} if k not in parameters)
+    if lacking:
+        raise _bad(where, f"parameters.{lacking[0]}", None,
+                   "missing: the record cannot be rendered (write case.yaml with "
+                   "`granflow cases CONFIG --case NAME`)")
+    _check_derived(derived, where, complete=True)
 
 
 def check_context(ctx: Any, where: str) -> None:
