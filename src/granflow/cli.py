@@ -83,6 +83,10 @@ def run_logged(log_path: str, stage, *args, **kwargs) -> None:
         sys.stdout = sys.stderr = log
         try:
             rc = int(stage(*args, **kwargs) or 0)
+        except GranflowError as exc:  # one the stage let through: one line, no traceback
+            name = getattr(stage, "__module__", "granflow").rpartition(".")[2]
+            print(f"granflow {name}: {exc}", file=log)
+            rc = exc.exit_code
         finally:
             sys.stdout, sys.stderr = saved
     with open(log_path) as fh:

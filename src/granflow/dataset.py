@@ -124,7 +124,7 @@ import numpy as np
 import xarray as xr
 import yaml
 
-from granflow import cf
+from granflow import cf, yamlsafe
 from granflow import settings as _settings
 from granflow.atomic import atomic_path
 from granflow.caserecord import Case
@@ -338,16 +338,17 @@ def build_dataset(profile_paths: list[str], case_yaml_paths: list[str], settings
     cases, fields, geom, steady, windows = [], [], [], [], []
     for ppath, cpath in zip(profile_paths, case_yaml_paths):
         case = Case.from_yaml(cpath)
-        with xr.open_dataset(ppath) as prof:
-            prof = prof.load()
+        prof = _open_profile(ppath)
         if "case" in prof.attrs and str(prof.attrs["case"]) != case.name:
             raise ValueError(f"{ppath} is case {prof.attrs['case']!r} but {cpath} is {case.name!r}")
         try:
             res = resample_profile(prof, xi, wall_layer_d=wall_layer_d,
                                    extent_phi_fraction=extent_phi_fraction,
                                    d_param=_scalar(case.parameters.get("d")))
-        except ValueError as err:
-            raise ValueError(f"{ppath}: {err}") from None
+        except (ValueError, KeyError, IndexError) as err:
+            why = err.args[0] if isinstance(err, KeyError) and err.args else err
+            raise InputError(f"{ppath}: {'no variable ' if isinstance(err, KeyError) else ''}"
+                             f"{why}") from None
         kn = _scalar(case.derived.get("kn"))  # the kn of the run (sweep.derive)
         if kn is None:
             raise InputError(f"{cpath}: case.yaml has no number derived.kn; "
@@ -448,12 +449,37 @@ def resolve_config(user: dict | None, where: str = "dataset config") -> dict:
     return cfg
 
 
+def _open_profile(path) -> xr.Dataset:
+    """profiles.nc loaded; an InputError naming the file when it is missing, empty, not
+    NetCDF, or a NetCDF without the profile's coordinate z."""
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(f"{p}: no such file (a profiles.nc of granflow coarse-grain)")
+    if p.stat().st_size == 0:
+        raise InputError(f"{p}: empty file, not a profiles.nc (re-run its coarse-graining)")
+    try:
+        with xr.open_dataset(p) as prof:
+            prof = prof.load()
+    except (OSError, ValueError, RuntimeError, KeyError, TypeError) as exc:
+        why = " ".join(str(exc).split())[:160]
+        if "did not find a match" in why:  # xarray: no backend knows the bytes
+            why = "neither NetCDF-4/HDF5 nor NetCDF-3"
+        raise InputError(f"{p}: not a readable NetCDF profiles.nc ({why})") from None
+    if "z" not in prof.coords and "z" not in prof.variables:
+        raise InputError(f"{p}: a NetCDF without the coordinate z: not a profiles.nc of "
+                         "granflow coarse-grain")
+    return prof
+
+
 def load_config(path: str | None) -> dict:
     """The dataset settings of a YAML or JSON file (its `dataset:` section or the whole file)."""
     if not path:
         return resolve_config(None)
-    with open(path) as fh:
-        user = (json.load(fh) if str(path).endswith(".json") else yaml.safe_load(fh)) or {}
+    if str(path).endswith(".json"):
+        with open(path) as fh:
+            user = json.load(fh) or {}
+    else:
+        user = yamlsafe.load_file(path, "dataset config") or {}
     return resolve_config(user, where=str(path))
 
 

@@ -17,7 +17,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from granflow.atomic import publish
+from granflow.atomic import disk_full, publish
 
 FLOAT_COLUMNS = (
     "x", "y", "z", "vx", "vy", "vz", "omegax", "omegay", "omegaz",
@@ -89,7 +89,13 @@ class AtomicParquet:
         self.out = Path(out_path)
         self.rows_per_group = rows_per_group
         self.out.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=self.out.name + ".", suffix=".tmp", dir=self.out.parent)
+        try:
+            fd, tmp = tempfile.mkstemp(prefix=self.out.name + ".", suffix=".tmp", dir=self.out.parent)
+        except OSError as exc:
+            full = disk_full(exc, self.out)
+            if full is None:
+                raise
+            raise full from None
         os.close(fd)
         self.tmp = Path(tmp)
         self.writer = pq.ParquetWriter(self.tmp, schema, **WRITER_OPTIONS)
@@ -117,7 +123,18 @@ class AtomicParquet:
     def _wait(self):
         if self.inflight is not None:
             fut, self.inflight = self.inflight, None
-            fut.result()
+            try:
+                fut.result()
+            except OSError as exc:
+                self._full(exc)
+                raise
+
+    def _full(self, exc: BaseException) -> None:
+        """Raise DiskFullError (one line, naming the file) when `exc` is a full disk."""
+        full = disk_full(exc, self.out, self.tmp)
+        if full is not None:
+            self.abort()
+            raise full from None
 
     def commit(self, meta: dict):
         self.flush()
@@ -125,8 +142,13 @@ class AtomicParquet:
         self.pool.shutdown()
         text = json.dumps(meta)
         # the metadata lies in the footer, which page checksums do not cover: its own digest
-        self.writer.add_key_value_metadata({"granflow": text, "granflow_sha256": meta_digest(text)})
-        self.writer.close()
+        try:
+            self.writer.add_key_value_metadata({"granflow": text,
+                                                "granflow_sha256": meta_digest(text)})
+            self.writer.close()
+        except OSError as exc:
+            self._full(exc)
+            raise
         publish(self.tmp, self.out)
 
     def abort(self):

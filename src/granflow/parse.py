@@ -73,7 +73,7 @@ from granflow.contacts import parse_contacts
 from granflow.dump import (CHUNK, DumpFormatError, Frame, Peekable, Then, batchable, iter_frames,
                            log, read_block, read_joined, truncated_last, where_frame)
 from granflow.dumpcheck import check_particles, step_problem
-from granflow.errors import InputError
+from granflow.errors import GranflowError, InputError
 from granflow.framecheck import FrameChecker, check_columns
 from granflow.parquetout import (FLOAT_COLUMNS, PARTICLE_SCHEMA, ROWS_PER_GROUP, AtomicParquet,
                                  base_meta, to_arrow, to_numpy)
@@ -460,7 +460,7 @@ def main(argv: list[str] | None = None) -> int:
                   f"({c['duplicates']} duplicates, {c['zero_force']} zero-force dropped), "
                   f"{c['bytes'] / 1e6 / max(c['seconds'], 1e-9):.0f} MB/s -> "
                   f"{args.contacts_out}")
-    except InputError as exc:
+    except GranflowError as exc:  # bad input (2); a full disk (1, granflow.atomic)
         print(f"granflow parse: {exc}", file=sys.stderr)
         return exc.exit_code
     except FileNotFoundError as exc:

@@ -75,7 +75,7 @@ import pandas as pd
 from granflow import cf, cg, cgstream, netcdf, snapshots, stationarity
 from granflow import settings as _settings
 from granflow.atomic import atomic_path
-from granflow.errors import InputError
+from granflow.errors import GranflowError, InputError
 
 __all__ = ["coarse_grain", "read_particles", "read_contacts", "derive", "write_profiles", "main"]
 
@@ -521,7 +521,11 @@ def main(argv: list[str] | None = None) -> int:
         named = any(f and text.startswith(f"{f}:") for f in (args.particles, args.contacts, args.case))
         print(f"granflow coarse-grain: {'' if named else f'{args.particles}: '}{text}", file=sys.stderr)
         return 2
-    write_profiles(ds, args.output)
+    try:
+        write_profiles(ds, args.output)
+    except GranflowError as exc:  # a full disk (granflow.atomic): one line
+        print(f"granflow coarse-grain: {exc}", file=sys.stderr)
+        return exc.exit_code
     if args.plot:
         from granflow.figures import plot_profiles
 
