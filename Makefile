@@ -9,8 +9,18 @@ STAMP := $(VENV)/.granflow-installed
 
 .PHONY: run test test-fast test-slurm setup lammps venv bench clean
 
+# CONFIG, WORKDIR and TARGET pick another sweep, folder and target (the resume test
+# runs a tiny one).
+# A Snakemake that was killed leaves its lock: granflow.locks removes it first when no
+# Snakemake (nor a job it started) is alive for WORKDIR, and names the one that is;
+# profiles/default sets rerun-incomplete, so the same `make run` resumes.
+CONFIG ?= config/config.yaml
+WORKDIR ?= .
+TARGET ?=
+
 run: setup
-	$(VENV)/bin/snakemake --cores $(CORES) --configfile config/config.yaml
+	$(PY) -m granflow.locks $(WORKDIR)
+	$(VENV)/bin/snakemake --cores $(CORES) --configfile $(CONFIG) --directory $(WORKDIR) $(TARGET)
 
 # one pytest session for all of it: the SLURM tests compare their smoke run through sbatch
 # with the session's local smoke run (conftest.smoke_run) instead of running a second one;

@@ -124,12 +124,13 @@ def load(path: str | Path) -> dict[str, Any]:
                            - set(LEGACY_GLOBALS))
         except Exception:  # noqa: BLE001 - then torch's own words
             names = []
-        what = str(exc).split("\n")
-        named = (f"it names {', '.join(names)[:160]}" if names else
-                 next((ln.strip() for ln in what if "GLOBAL" in ln), what[0])[:160])
+        if not names:  # no global to name: bytes that are no pickle of a model
+            why = " ".join(str(exc).split())[:160]
+            raise InputError(f"model {p}: not a readable model file (truncated or corrupt: "
+                             f"{why}); {RETRAIN}") from None
         raise InputError(f"model {p}: refused: it holds Python objects other than tensors "
-                         f"and plain data ({named}); nothing of it ran. A model file is data, "
-                         f"never code: {RETRAIN}") from None
+                         f"and plain data (it names {', '.join(names)[:160]}); nothing of it "
+                         f"ran. A model file is data, never code: {RETRAIN}") from None
     except (RuntimeError, OSError, EOFError, zipfile.BadZipFile, ValueError, KeyError,
             IndexError, TypeError) as exc:
         why = " ".join(str(exc).split())[:160] or type(exc).__name__

@@ -21,10 +21,11 @@ was not checked here:
   write a line of its own either.
 
 Seeds. The templates add SEED_OFFSETS to the case seed (`{{ 1000 + p.seed }}`, ...) for
-LAMMPS' random streams (displace_atoms, set type/fraction, random()), which must be
-positive 32-bit integers; LAMMPS reads a larger number modulo 2**32 (4294967297 ran as
-seed 1). So a seed is an integer (not a bool, not 1.0) in [SEED_MIN, SEED_MAX]: every
-offset seed then lies in [1001, 2**31 - 1] and distinct seeds give distinct LAMMPS seeds
+LAMMPS' random streams: displace_atoms and set type/fraction take positive 32-bit
+integers (LAMMPS reads a larger number modulo 2**32: 4294967297 ran as seed 1), random()
+in an atom variable (the polydisperse diameters, offset 5000) at most 900000000. So a
+seed is an integer (not a bool, not 1.0) in [SEED_MIN, SEED_MAX] = [1, 899995000]: every
+offset seed then lies in [1001, 900000000] and distinct seeds give distinct LAMMPS seeds
 (`lammps_seeds`, which granflow.sweep uses to refuse duplicates).
 """
 
@@ -40,7 +41,11 @@ from granflow.errors import InputError
 
 # the offsets the templates add to p.seed (tests/test_trust.py reads the templates for them)
 SEED_OFFSETS = (1000, 2000, 3000, 4000, 5000)
-LAMMPS_SEED_MAX = 2**31 - 1  # LAMMPS seeds are positive signed 32-bit integers
+# LAMMPS seeds are positive signed 32-bit integers (RanPark: displace_atoms, set
+# type/fraction), and those of random() in a variable (RanMars, the polydisperse
+# diameters) at most 900000000 (random_mars.cpp: "Invalid seed for Marsaglia random #
+# generator"); one range for all keeps the rule simple
+LAMMPS_SEED_MAX = 900_000_000
 SEED_MIN = 1
 SEED_MAX = LAMMPS_SEED_MAX - max(SEED_OFFSETS)
 
@@ -92,8 +97,8 @@ def check_seed(value: Any, where: str, key: str = "seed") -> int:
     if not is_int(value) or not SEED_MIN <= int(value) <= SEED_MAX:
         raise InputError(
             f"{where}: {key} = {value!r}: a seed must be an integer from {SEED_MIN} to {SEED_MAX} "
-            f"(LAMMPS takes positive 32-bit seeds and the templates add up to "
-            f"{max(SEED_OFFSETS)} to it)")
+            f"(the templates add up to {max(SEED_OFFSETS)} to it and LAMMPS' random() takes "
+            f"seeds up to {LAMMPS_SEED_MAX})")
     return int(value)
 
 
@@ -296,11 +301,20 @@ def check_record(doc: dict, where: str) -> None:
 def check_renderable(parameters: dict, derived: dict, needed: set[str], where: str) -> None:
     """What a template reads of a record is there, with its type: the flow's parameters
     (`needed`) and every derived quantity the templates use; InputError otherwise."""
+    from granflow import settings
+
     lacking = sorted(k for k in needed | {"seed"} if k not in parameters)
     if lacking:
         raise _bad(where, f"parameters.{lacking[0]}", None,
                    "missing: the record cannot be rendered (write case.yaml with "
                    "`granflow cases CONFIG --case NAME`)")
+    check_seed(parameters["seed"], where, "parameters.seed")
+    names = set(settings.schema()["$defs"]["parameter_names"]["enum"])
+    try:
+        settings.check_parameters({k: v for k, v in parameters.items() if k in names},
+                                  where, lambda k: f"parameters.{k}")
+    except InputError as exc:
+        raise InputError(str(exc).split("; ")[0]) from None
     _check_derived(derived, where, complete=True)
 
 

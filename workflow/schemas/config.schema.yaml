@@ -54,7 +54,7 @@ properties:
           items: {type: integer, minimum: 1}
           minItems: 1
           default: [1]
-          description: "replicate seeds; each seed is one case: integers from 1 to 2147478647 (LAMMPS takes positive 32-bit seeds and the templates add up to 5000; granflow.trust), no two alike"
+          description: "replicate seeds; each seed is one case: integers from 1 to 899995000 (the templates add up to 5000 and LAMMPS' random() takes at most 900000000; granflow.trust), no two alike"
         coarse_grain:
           $ref: "#/$defs/coarse_grain"
   coarse_grain:
