@@ -554,3 +554,32 @@ def test_bad_profiles_given_to_the_dataset_are_named(run, tmp_path):
                            tmp_path / "d.nc")
         line = one_line(err)
         assert rc == 2 and line.startswith(f"granflow dataset: {tmp_path / name}: {words}"), line
+
+
+def test_bit_flip_survey_of_particles_parquet(run, tmp_path):
+    """One bit flipped at every STRIDE-th byte of particles.parquet (GRANFLOW_FLIP_STRIDE,
+    default 101), each copy read as the coarse-graining reads it: every flip is refused
+    or leaves the data and metadata unchanged; none changes a value silently."""
+    import pyarrow.parquet as pq
+
+    from granflow import snapshots
+
+    stride = int(os.environ.get("GRANFLOW_FLIP_STRIDE", "101"))
+    src = run / "particles.parquet"
+    data = src.read_bytes()
+    ref, ref_meta = pq.read_table(src).to_pandas(), snapshots.read_meta(src)
+    counts = {"refused": 0, "unchanged": 0, "silent": 0}
+    bad = tmp_path / "flip.parquet"
+    for pos in range(0, len(data), stride):
+        b = bytearray(data)
+        b[pos] ^= 1 << (pos % 8)
+        bad.write_bytes(bytes(b))
+        try:
+            meta = snapshots.read_meta(bad)
+            tab = pq.read_table(bad, page_checksum_verification=True).to_pandas()
+        except Exception:  # noqa: BLE001 - any refusal counts (InputError, OSError, ...)
+            counts["refused"] += 1
+            continue
+        counts["unchanged" if tab.equals(ref) and meta == ref_meta else "silent"] += 1
+    print(f"\nflip survey: {len(data)} bytes, stride {stride}: {counts}", file=sys.stderr)
+    assert counts["silent"] == 0 and counts["refused"] > 0.9 * sum(counts.values())

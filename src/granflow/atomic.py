@@ -73,7 +73,7 @@ def disk_full(exc: BaseException, final: str | os.PathLike, tmp: str | os.PathLi
     if needed is not None:
         parts.append(f"the file needs {_size(needed)}")
     elif written:
-        parts.append(f"{_size(written)} of it were written when the disk filled: it needs more "
+        parts.append(f"{_size(written)} were written when the disk filled: it needs more "
                      "than that")
     parts.append("nothing was left under its name; free space and run it again")
     return DiskFullError("; ".join(parts))

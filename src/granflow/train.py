@@ -187,12 +187,12 @@ def main(argv: list[str] | None = None) -> int:
     try:
         cfg = {}
         if a.config:
-            with open(a.config) as fh:
-                if a.config.endswith(".json"):
+            if a.config.endswith(".json"):
+                with open(a.config) as fh:
                     cfg = json.load(fh)
-                else:
-                    import yaml
-                    cfg = yaml.safe_load(fh) or {}
+            else:  # bounded: size, UTF-8, depth, aliases (granflow.yamlsafe)
+                from granflow import yamlsafe
+                cfg = yamlsafe.load_file(a.config, "train config") or {}
     except (OSError, ValueError) as exc:  # bad input: exit 2, one line
         return report("granflow train", exc)
     return run(a.dataset, a.output, cfg, fine_dataset=a.fine_dataset)

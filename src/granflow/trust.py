@@ -262,7 +262,7 @@ def check_record(doc: dict, where: str) -> None:
             raise _bad(where, f"parameters.{k}", v, "must be a finite number")
     try:  # the schema's types and ranges of every parameter it knows
         settings.check_parameters({k: v for k, v in params.items() if k in names},
-                                  f"{where}: case.yaml", lambda k: f"key parameters.{k}")
+                                  where, lambda k: f"case.yaml key parameters.{k}")
     except InputError as exc:
         raise InputError(str(exc).split("; ")[0]) from None
     for k, v in (doc.get("varied") or {}).items():
@@ -282,8 +282,8 @@ def check_record(doc: dict, where: str) -> None:
             _numbers(v, where, f"coarse_grain.{k}")
     _check_derived(doc["derived"] or {}, where, complete=False)
     if ensemble:
-        if not is_int(doc.get("n_seeds")) or doc["n_seeds"] < 1:
-            raise _bad(where, "n_seeds", doc.get("n_seeds"), "must be an integer >= 1")
+        if "n_seeds" in doc and (not is_int(doc["n_seeds"]) or doc["n_seeds"] < 1):
+            raise _bad(where, "n_seeds", doc["n_seeds"], "must be an integer >= 1")
         members = doc.get("members")
         if not isinstance(members, list):
             raise _bad(where, "members", members, "must be a list of case names")
@@ -291,7 +291,7 @@ def check_record(doc: dict, where: str) -> None:
             if not isinstance(m, str) or not m.startswith(f"{study}/") \
                     or not LABEL_RE.fullmatch(case_label(m, study)):
                 raise _bad(where, f"members[{i}]", m, "must be a case name of the study")
-        seeds = doc.get("seeds")
+        seeds = doc.get("seeds", [])
         if not isinstance(seeds, list) or not all(
                 (isinstance(s, str) and LABEL_RE.fullmatch(s)) or is_int(s) for s in seeds):
             raise _bad(where, "seeds", seeds, "must be a list of seeds")
