@@ -8,11 +8,13 @@ the frame (index and timestep) and the bound:
 - atoms outside the box by more than TOL_D largest diameters plus TOL_L of the box
   length (LAMMPS wraps periodic atoms only at reneighbouring, so they stray by up to
   half the neighbour skin, 0.1 d in granflow's inputs);
-- a periodic (or fixed, ``f``) bound that differs from the first frame's: granflow's
-  flows never change those bounds, and the coarse-graining uses the first frame's box
-  (its lateral area sets phi); a shrink-wrapped bound (``s``, ``m``) may move;
-- an atom count other than the first frame's (granflow's flows neither add nor lose
-  atoms: `thermo_modify lost error`);
+- in a binary dump (the workflow's particles.bin), a periodic (or fixed, ``f``) bound
+  that differs from the first frame's: granflow's flows never change those bounds, and
+  the coarse-graining uses the first frame's box (its lateral area sets phi); a
+  shrink-wrapped bound (``s``, ``m``) may move;
+- in a binary dump, an atom count other than the first frame's (granflow's flows
+  neither add nor lose atoms: `thermo_modify lost error`). A text dump may come from
+  any LAMMPS input (insertion, fix deform): only the per-frame checks apply to it;
 - a column name twice in one frame (`check_columns`).
 
 What it cannot see: a flip that keeps a bound within the tolerance (a low mantissa bit:
@@ -27,6 +29,7 @@ import math
 
 import numpy as np
 
+from granflow.bindump import BinFrame
 from granflow.dump import DumpFormatError, Frame, where_frame
 
 TOL_D = 1.0     # largest diameters an atom may lie outside its box
@@ -95,6 +98,8 @@ class FrameChecker:
                         f"{at}: atoms at {axis} from {amin:.6g} to {amax:.6g}, outside the box "
                         f"{axis} bounds [{lo:.6g}, {hi:.6g}] by more than {tol:.3g} (a corrupt "
                         "box bound or position)")
+        if not isinstance(fr, BinFrame):
+            return  # a text dump may come from any LAMMPS input (insertion, fix deform)
         if self.first is None:
             self.first = fr
             return
