@@ -146,6 +146,8 @@ def load_file(path: str | Path, what: str = "YAML file") -> Any:
             raise YamlBoundError(f"{path}: {size} bytes, more than the {MAX_BYTES} a {what} "
                                  "may hold")
         data = p.read_bytes()
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such file (cannot read the {what})") from None
     except OSError as exc:
         raise InputError(f"{path}: cannot read the {what} ({exc.strerror or exc})") from None
     return load_text(decode(data, str(path)), str(path))
