@@ -13,12 +13,15 @@ STAMP := $(VENV)/.granflow-installed
 # runs a tiny one).
 # A Snakemake that was killed leaves its lock: granflow.locks removes it first when no
 # Snakemake (nor a job it started) is alive for WORKDIR, and names the one that is;
-# profiles/default sets rerun-incomplete, so the same `make run` resumes.
+# profiles/default sets rerun-incomplete, so the same `make run` resumes. The config is
+# checked by `granflow cases` first: a YAML bomb that Snakemake's own parser would end
+# in a traceback (deep nesting, bytes that are not UTF-8) is refused on one line.
 CONFIG ?= config/config.yaml
 WORKDIR ?= .
 TARGET ?=
 
 run: setup
+	$(PY) -m granflow.cli cases $(CONFIG) > /dev/null
 	$(PY) -m granflow.locks $(WORKDIR)
 	$(VENV)/bin/snakemake --cores $(CORES) --configfile $(CONFIG) --directory $(WORKDIR) $(TARGET)
 
