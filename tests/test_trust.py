@@ -583,3 +583,17 @@ def test_bit_flip_survey_of_particles_parquet(run, tmp_path):
         counts["unchanged" if tab.equals(ref) and meta == ref_meta else "silent"] += 1
     print(f"\nflip survey: {len(data)} bytes, stride {stride}: {counts}", file=sys.stderr)
     assert counts["silent"] == 0 and counts["refused"] > 0.9 * sum(counts.values())
+
+
+def test_duplicated_contact_dump_column_is_one_line(tmp_path):
+    """A contact dump's columns are read by position: a name twice (i read as j) is refused."""
+    from test_parse import HAND_CONTACTS, HAND_PARTICLES
+
+    (tmp_path / "p.dump").write_text(HAND_PARTICLES)
+    (tmp_path / "c.dump").write_text(HAND_CONTACTS.replace("c_prl[1] c_prl[2]", "c_prl[1] c_prl[1]"))
+    rc, err = granflow("parse", tmp_path / "p.dump", "-o", tmp_path / "p.parquet", "--dt", "1e-6",
+                       "--contacts", tmp_path / "c.dump", "--contacts-out", tmp_path / "c.parquet")
+    line = one_line(err)
+    assert rc == 2 and f"{tmp_path / 'c.dump'}: frame 0 (timestep 1000): column 'c_prl[1]' " \
+        "appears twice in 'ITEM: ENTRIES" in line
+    assert not (tmp_path / "c.parquet").exists()

@@ -21,6 +21,7 @@ import pyarrow.parquet as pq
 
 from granflow.dump import (DumpFormatError, Frame, Peekable, file_line, iter_frames, log,
                            read_block, truncated_last, where_frame)
+from granflow.framecheck import check_columns
 from granflow.parquetout import CONTACT_SCHEMA, AtomicParquet, base_meta
 
 _CONTACT_NAMES = ["index", "i", "j", "fnx", "fny", "fnz", "ftx", "fty", "ftz"]
@@ -149,6 +150,7 @@ def parse_contacts(dump_path, out_path, *, particles_path, metadata: dict | None
                 truncated_last(path, fr, None, frames, allow_truncated)
                 dropped += 1
                 break
+            check_columns(path, fr)  # the columns are read by position: no name twice
             if len(fr.columns) < len(_CONTACT_NAMES):
                 raise DumpFormatError(
                     f"{where_frame(path, fr)}: 'ITEM: ENTRIES {' '.join(fr.columns)}' has "

@@ -38,12 +38,13 @@ FIXED = ("p", "f")  # boundary letters whose bounds stay put
 
 
 def check_columns(path, fr: Frame) -> None:
-    """Refuse a frame whose column names repeat (a corrupt or hand-made header)."""
+    """Refuse a frame whose column names repeat (a corrupt or hand-made header): of a
+    particle dump (columns read by name) or a contact dump (read by position)."""
     seen = set()
     for j, c in enumerate(fr.columns):
         if c in seen:
             raise DumpFormatError(f"{where_frame(path, fr)}: column {c!r} appears twice in "
-                                  f"'ITEM: ATOMS {' '.join(fr.columns)}' (column {j + 1})")
+                                  f"'ITEM: {'ATOMS' if 'id' in fr.columns else 'ENTRIES'} {' '.join(fr.columns)}' (column {j + 1})")
         seen.add(c)
 
 
