@@ -9,8 +9,21 @@ STAMP := $(VENV)/.granflow-installed
 
 .PHONY: run test test-fast test-slurm setup lammps venv bench clean
 
+# CONFIG, WORKDIR and TARGET pick another sweep, folder and target (the resume test
+# runs a tiny one).
+# A Snakemake that was killed leaves its lock: granflow.cli.locks removes it first when no
+# Snakemake (nor a job it started) is alive for WORKDIR, and names the one that is;
+# profiles/default sets rerun-incomplete, so the same `make run` resumes. The config is
+# checked by `granflow cases` first: a YAML bomb that Snakemake's own parser would end
+# in a traceback (deep nesting, bytes that are not UTF-8) is refused on one line.
+CONFIG ?= config/config.yaml
+WORKDIR ?= .
+TARGET ?=
+
 run: setup
-	$(VENV)/bin/snakemake --cores $(CORES) --configfile config/config.yaml
+	$(PY) -m granflow.cli cases $(CONFIG) > /dev/null
+	$(PY) -m granflow.cli.locks $(WORKDIR)
+	$(VENV)/bin/snakemake --cores $(CORES) --configfile $(CONFIG) --directory $(WORKDIR) $(TARGET)
 
 # one pytest session for all of it: the SLURM tests compare their smoke run through sbatch
 # with the session's local smoke run (conftest.smoke_run) instead of running a second one;

@@ -17,7 +17,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from granflow.atomic import publish
+from granflow.atomic import disk_full, publish
 
 FLOAT_COLUMNS = (
     "x", "y", "z", "vx", "vy", "vz", "omegax", "omegay", "omegaz",
@@ -44,9 +44,12 @@ ROWS_PER_GROUP = 1 << 17  # ~128k rows (~25 MB of arrow data) per parquet row gr
 # A dictionary that outgrows its page limit (1 MB: the ids or polydisperse diameters of
 # frames of more than ~1.3e5 grains) falls back to plain encoding by itself. Statistics
 # on step only (ContactSource picks row groups by them).
+# Every data page carries a CRC-32 of its bytes (write_page_checksum); every reader
+# (granflow.snapshots, granflow.contacts, granflow.profiles) verifies it, so one flipped
+# bit in a page is refused by name instead of changing the profiles (docs/trust.md).
 WRITER_OPTIONS = dict(compression="lz4",
                       use_dictionary=["step", "time", "id", "type", "diameter", "mass", "frozen", "i", "j"],
-                      write_statistics=["step"], store_schema=False)
+                      write_statistics=["step"], store_schema=False, write_page_checksum=True)
 
 
 _ARROW_TYPES = {np.dtype(np.int64): pa.int64(), np.dtype(np.int32): pa.int32(),
@@ -86,7 +89,13 @@ class AtomicParquet:
         self.out = Path(out_path)
         self.rows_per_group = rows_per_group
         self.out.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=self.out.name + ".", suffix=".tmp", dir=self.out.parent)
+        try:
+            fd, tmp = tempfile.mkstemp(prefix=self.out.name + ".", suffix=".tmp", dir=self.out.parent)
+        except OSError as exc:
+            full = disk_full(exc, self.out)
+            if full is None:
+                raise
+            raise full from None
         os.close(fd)
         self.tmp = Path(tmp)
         self.writer = pq.ParquetWriter(self.tmp, schema, **WRITER_OPTIONS)
@@ -114,14 +123,32 @@ class AtomicParquet:
     def _wait(self):
         if self.inflight is not None:
             fut, self.inflight = self.inflight, None
-            fut.result()
+            try:
+                fut.result()
+            except OSError as exc:
+                self._full(exc)
+                raise
+
+    def _full(self, exc: BaseException) -> None:
+        """Raise DiskFullError (one line, naming the file) when `exc` is a full disk."""
+        full = disk_full(exc, self.out, self.tmp)
+        if full is not None:
+            self.abort()
+            raise full from None
 
     def commit(self, meta: dict):
         self.flush()
         self._wait()
         self.pool.shutdown()
-        self.writer.add_key_value_metadata({"granflow": json.dumps(meta)})
-        self.writer.close()
+        text = json.dumps(meta)
+        # the metadata lies in the footer, which page checksums do not cover: its own digest
+        try:
+            self.writer.add_key_value_metadata({"granflow": text,
+                                                "granflow_sha256": meta_digest(text)})
+            self.writer.close()
+        except OSError as exc:
+            self._full(exc)
+            raise
         publish(self.tmp, self.out)
 
     def abort(self):
@@ -135,6 +162,13 @@ class AtomicParquet:
         except Exception:  # noqa: BLE001 - best effort on the failure path
             pass
         self.tmp.unlink(missing_ok=True)
+
+
+def meta_digest(text: str | bytes) -> str:
+    """SHA-256 (hex) of the `granflow` metadata's JSON text, stored beside it."""
+    import hashlib
+
+    return hashlib.sha256(text.encode() if isinstance(text, str) else text).hexdigest()
 
 
 def base_meta(first, metadata: dict | None) -> dict:
