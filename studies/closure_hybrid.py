@@ -148,7 +148,7 @@ def hybrid_md(res: dict) -> str:
          "Written by `python -m studies.closure_hybrid` (run time "
          f"{res['seconds']:.0f} s). Inputs: the plain task's plus NGF's solution with the same boundary "
          "information (A fitted on the training cases only, the training cases use that same A); FNO and "
-         "MLP learn log10 I - log10 I_ngf from a zero-initialised last layer (granflow.closure_hybrid). "
+         "MLP learn log10 I - log10 I_ngf from a zero-initialised last layer (granflow.closure.hybrid). "
          "fno / mlp: the hybrids; fno_plain / mlp_plain: the plain task with config.yaml's settings. "
          "Settings chosen by leave-one-case-out CV over the training cases (grid declared in the script "
          "before any of its numbers were seen; lowest CV rel. L2 of the hybrid FNO).", ""]

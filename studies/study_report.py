@@ -246,7 +246,7 @@ def steady_section(cases: list[dict]) -> tuple[list[str], dict]:
                                f"steady runs: median {_med(ratios):.2g} [{min(ratios):.2g}, "
                                f"{max(ratios):.2g}] (2T = 2 rheology.chute_relaxation_time at "
                                "the run's mean speed: below 1, the window underestimates its "
-                               "error bars; docs/steady_test.md)")
+                               "error bars; docs/results/steady_test.md)")
     lines += ["", "Medians over the steady cases (tau_int, g = statistical inefficiency in thermo "
               "rows, n_eff = effective samples in the sampling window: run.yaml `steady`; a case "
               "without run.yaml is pending or its simulate job failed). "
@@ -256,7 +256,7 @@ def steady_section(cases: list[dict]) -> tuple[list[str], dict]:
               "smallest drift over the window, relative to the series' mean, that the test would "
               "have flagged (c x SEM of the drift, the largest over the tested series), with the "
               "window's own g: a steady verdict says nothing about smaller drifts "
-              "(docs/steady_test.md).", ""]
+              "(docs/results/steady_test.md).", ""]
     if reasons:
         lines += ["Non-steady cases (the drifting series: drift over the window relative to its "
                   "mean, in SEM; `> c`: the critical multiple it exceeded):", ""] + reasons + [""]

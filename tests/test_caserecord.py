@@ -82,7 +82,7 @@ def test_a_missing_key_is_named_with_the_file(cases, tmp_path, key):
     path.write_text(yaml.safe_dump(doc, sort_keys=False))
     with pytest.raises(InputError) as err:
         Case.from_yaml(path)
-    assert str(err.value) == f"{path}: case.yaml lacks key(s) {key} (see docs/interfaces.md)"
+    assert str(err.value) == f"{path}: case.yaml lacks key(s) {key} (see docs/outputs.md)"
 
 
 def test_every_reader_refuses_a_bad_case_yaml_in_one_line(cases, tmp_path, capsys):

@@ -12,7 +12,8 @@ PACKAGE = ROOT / "src" / "granflow"
 # The layers of src/granflow, bottom first: a module may import its own package and the
 # packages of lower layers, nothing above. Packages of one layer do not import each other.
 LAYERS = [
-    {"errors", "atomic", "rheology"},  # the ground floor: exit codes, atomic writes, mu(I)
+    {"errors"},       # the ground floor: exit codes and error types
+    {"atomic", "rheology", "yamlsafe"},  # atomic writes, mu(I), bounded YAML loading
     {"config"},       # schema and defaults, the sweep, the case record, the chute base
     {"io"},           # dumps, parquet, snapshots, NetCDF, CF
     {"analysis"},     # stationarity, physics checks, structure, agitation

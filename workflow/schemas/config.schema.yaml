@@ -35,7 +35,7 @@ properties:
       properties:
         name:
           type: string
-          pattern: "^[A-Za-z][A-Za-z0-9_-]*$"
+          pattern: '^[A-Za-z][A-Za-z0-9_-]{0,63}(?!\n)$'
         flow:
           enum: [couette, gravity_shear, chute, bidisperse_shear]
         base:
@@ -54,7 +54,7 @@ properties:
           items: {type: integer, minimum: 1}
           minItems: 1
           default: [1]
-          description: replicate seeds; each seed is one case
+          description: "replicate seeds; each seed is one case: integers from 1 to 899995000 (the templates add up to 5000 and LAMMPS' random() takes at most 900000000; granflow.trust), no two alike"
         coarse_grain:
           $ref: "#/$defs/coarse_grain"
   coarse_grain:
@@ -124,7 +124,7 @@ properties:
     type: object
     additionalProperties: false
     required: [flows]
-    description: convergence study (granflow.convergence, docs/convergence.md); studies and choices are checked by granflow.convergence.plan
+    description: convergence study (granflow.convergence, docs/results/convergence.md); studies and choices are checked by granflow.convergence.plan
     properties:
       tolerance: {type: number, exclusiveMinimum: 0, default: 0.05}
       noise_factor: {type: number, exclusiveMinimum: 0, default: 2.0}

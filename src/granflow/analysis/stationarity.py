@@ -62,7 +62,7 @@ Physics' floor on g (chutes, `tau_floor`, applied by `assess_case`)
 A chute bed's mean speed relaxes on T = rheology.chute_relaxation_time, so its tau_int is
 2T (0.6-2 s on the study's beds). A window of a few T underestimates its own g (1-2 s
 windows: a median 0.1-0.2 of 2T), its error bar shrinks, and stationary beds fail the test
-(19 % false alarms per series at 2 s; docs/steady_test.md). On a chute g is therefore
+(19 % false alarms per series at 2 s; docs/results/steady_test.md). On a chute g is therefore
 never below 2T / dt, T at the window's mean vx_flow: OU series then give 0-3 % false
 alarms even with T off by 2x, and a window shorter than min_n_eff x 2T is "too short to
 tell" (not "drifting"), which lengthening the steady phase does not mend. The price is
@@ -360,7 +360,7 @@ def tau_floor(case: dict, u: float) -> float | None:
     is 2T; ke_flow follows it (linearised, d ke ~ 2 U dU). Measured on 10 s windows of real
     chutes the estimated tau_int is 0.75 of it (median; the estimator's own bias on OU
     series: 0.67), while 1-2 s windows estimate 0.1-0.2 of it: their own g hides the
-    correlation and the test raises false alarms (docs/steady_test.md). None on plate
+    correlation and the test raises false alarms (docs/results/steady_test.md). None on plate
     flows, on an angle outside the law's range, or at rest."""
     if case.get("flow") != "chute":
         return None
@@ -485,7 +485,7 @@ def case_steady(case_dir: str | Path, case=None) -> dict | None:
         block = case.extra.get("steady")
         return block if isinstance(block, dict) and "verdict" in block else None
     try:
-        table = pd.read_parquet(thermo)
+        table = pd.read_parquet(thermo, page_checksum_verification=True)
     except Exception as exc:  # pyarrow raises its own types for a damaged file
         raise InputError(f"{thermo}: cannot read thermo table: {exc}") from None
     return steady_record(table, {"case": case.name, "flow": case.flow,

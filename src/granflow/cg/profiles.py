@@ -33,7 +33,7 @@ same about the mean velocity of each lateral cell c of about lateral_cell_d mean
 a side (nx x ny cells tiling the periodic plane; M_c, J_c: the kernel sums of m and m v in
 the cell, granflow.cg.stream.cell_momentum). T_local is T_cell with one cell; T and
 T_local hold waves as long as the box, T_cell at a set side does not (measured across
-boxes in docs/scaling.md "The temperature at a set cell side in every profile").
+boxes in docs/results/scaling.md "The temperature at a set cell side in every profile").
 Where rho <= 1e-10 max(rho) (no material), V, T, T_local, T_cell, d_mean, mu, I and gamma_dot are
 NaN; mu and I are NaN where p <= 0. SEM: the snapshots are split
 into `n_blocks` contiguous blocks, every derived field is computed per block from the
@@ -133,13 +133,13 @@ def read_particles(path: str | Path, columns: list[str] | None = None) -> tuple[
     import pyarrow.parquet as pq
 
     meta = snapshots.read_meta(path)
-    return pq.read_table(path, columns=columns).to_pandas(), meta
+    return pq.read_table(path, columns=columns, page_checksum_verification=True).to_pandas(), meta
 
 
 def read_contacts(path: str | Path, columns: list[str] | None = None) -> pd.DataFrame:
     import pyarrow.parquet as pq
 
-    return pq.read_table(path, columns=columns).to_pandas()
+    return pq.read_table(path, columns=columns, page_checksum_verification=True).to_pandas()
 
 
 def _check_columns(table, needed: list[str], what: str) -> None:

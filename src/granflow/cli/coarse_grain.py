@@ -9,7 +9,7 @@ import sys
 from granflow import cg
 from granflow.analysis import stationarity
 from granflow.cg.profiles import _CG, MOMENTUM_RESIDUAL_WARN, VIRIAL_COLUMNS, coarse_grain, write_profiles
-from granflow.errors import InputError
+from granflow.errors import GranflowError, InputError
 from granflow.io import snapshots
 
 
@@ -78,14 +78,22 @@ def main(argv: list[str] | None = None) -> int:
                           grid_refine=args.grid_refine, t_start=args.t_start,
                           t_end=args.t_end, attrs=attrs)
     except OSError as exc:
-        print(f"granflow coarse-grain: {exc.filename or args.particles}: "
-              f"{exc.strerror or ('no such file' if isinstance(exc, FileNotFoundError) else 'cannot read it')}",
-              file=sys.stderr)
+        why = exc.strerror or ("no such file" if isinstance(exc, FileNotFoundError) else
+                               " ".join(str(exc).split())[:200] or "cannot read it")
+        if "checksum" in why.lower():  # a page whose CRC-32 does not match its bytes
+            why = f"corrupt: {why} (the file changed after it was written; re-run its parse)"
+        print(f"granflow coarse-grain: {exc.filename or args.particles}: {why}", file=sys.stderr)
         return 2
     except (ValueError, KeyError) as exc:
-        print(f"granflow coarse-grain: {args.particles}: {exc}", file=sys.stderr)
+        text = str(exc)  # named once: a message that starts with its file keeps its own name
+        named = any(f and text.startswith(f"{f}:") for f in (args.particles, args.contacts, args.case))
+        print(f"granflow coarse-grain: {'' if named else f'{args.particles}: '}{text}", file=sys.stderr)
         return 2
-    write_profiles(ds, args.output)
+    try:
+        write_profiles(ds, args.output)
+    except GranflowError as exc:  # a full disk (granflow.atomic): one line
+        print(f"granflow coarse-grain: {exc}", file=sys.stderr)
+        return exc.exit_code
     if args.plot:
         from granflow.report.figures import plot_profiles
 

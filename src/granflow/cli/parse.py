@@ -7,7 +7,7 @@ import logging
 import sys
 
 from granflow.config.case import Case
-from granflow.errors import InputError
+from granflow.errors import GranflowError, InputError
 from granflow.io.contacts import parse_contacts
 from granflow.io.parse import _STRESS, expected_frames_of, lammps_version_of, parse_particles
 
@@ -86,7 +86,7 @@ def main(argv: list[str] | None = None) -> int:
                   f"({c['duplicates']} duplicates, {c['zero_force']} zero-force dropped), "
                   f"{c['bytes'] / 1e6 / max(c['seconds'], 1e-9):.0f} MB/s -> "
                   f"{args.contacts_out}")
-    except InputError as exc:
+    except GranflowError as exc:  # bad input (2); a full disk (1, granflow.atomic)
         print(f"granflow parse: {exc}", file=sys.stderr)
         return exc.exit_code
     except FileNotFoundError as exc:

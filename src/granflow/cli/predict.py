@@ -15,8 +15,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("-o", "--output", required=True, help="output folder")
     ap.add_argument("--splits", nargs="*", default=None,
                     help="with a dataset.nc: only the cases of these splits (e.g. test_interp test_extrap)")
+    ap.add_argument("--hybrid", action="append", default=[], metavar="MODEL",
+                    help="also predict with this hybrid model.pt (e.g. model_stress_ngf.pt); "
+                         "the siblings MODEL lists are added without it")
     a = ap.parse_args(argv)
-    res = run(a.model, a.profiles, a.output, a.splits)
+    res = run(a.model, a.profiles, a.output, a.splits, a.hybrid)
     s = res["summary"]
     print("granflow predict: %d profiles -> %s; vx_err_max median %s" % (
         len(res["cases"]), a.output,

@@ -34,7 +34,7 @@ class Files:
 
     @classmethod
     def under(cls, results: str) -> "Files":
-        """The results layout of docs/interfaces.md below `results`, for the command line."""
+        """The results layout of docs/outputs.md below `results`, for the command line."""
         return cls(profiles=f"{results}/runs/{{case}}/profiles.nc",
                    cg_profiles=f"{results}/convergence/{{scene}}/cg_width~{{width}}/profiles.nc",
                    cg_benchmark=f"{results}/benchmarks/convergence_cg/{{scene}}/cg_width~{{width}}.tsv",

@@ -1,5 +1,5 @@
 """The convergence block (config `convergence:`): its keys and defaults, the choices and
-their refined directions, the error metrics' names (docs/convergence.md, "Settings")."""
+their refined directions, the error metrics' names (docs/results/convergence.md, "Settings")."""
 
 from __future__ import annotations
 

@@ -42,7 +42,7 @@ carry; not a default input: see granflow.closure.train), and the same for the pr
 ``T_local`` and ``T_cell``: ``T_local_star``, ``T_cell_star``. T and T_local hold
 fluctuations as long as the box (the whole plane's swings), T_cell only those inside
 lateral cells of about ``coarse_grain.lateral_cell_d`` diameters, so T_cell_star is the
-one of the three that a wider box does not change (docs/scaling.md). T_cell is NaN where a
+one of the three that a wider box does not change (docs/results/scaling.md). T_cell is NaN where a
 profile has none (coarse_grain.lateral_cell_d null); ``cell_dx`` and ``cell_dy`` (case,
 m) give its cells (NaN there). An input that is NaN over a whole case is
 refused by granflow.closure.train.
@@ -123,6 +123,7 @@ import numpy as np
 import xarray as xr
 import yaml
 
+from granflow import yamlsafe
 from granflow.analysis.stationarity import case_steady
 from granflow.atomic import atomic_path
 from granflow.cg.profilemath import interp_finite as _interp_finite
@@ -366,16 +367,17 @@ def _case_fields(ppath, cpath, xi: np.ndarray, cfg: dict):
     geometry, its sampling window (t_start, t_end))."""
     wall_layer_d, extent_phi_fraction, I_floor = cfg["wall_layer_d"], cfg["extent_phi_fraction"], cfg["I_floor"]
     case = Case.from_yaml(cpath)
-    with xr.open_dataset(ppath) as prof:
-        prof = prof.load()
+    prof = _open_profile(ppath)
     if "case" in prof.attrs and str(prof.attrs["case"]) != case.name:
         raise ValueError(f"{ppath} is case {prof.attrs['case']!r} but {cpath} is {case.name!r}")
     try:
         res = resample_profile(prof, xi, wall_layer_d=wall_layer_d,
                                extent_phi_fraction=extent_phi_fraction,
                                d_param=_scalar(case.parameters.get("d")))
-    except ValueError as err:
-        raise ValueError(f"{ppath}: {err}") from None
+    except (ValueError, KeyError, IndexError) as err:
+        why = err.args[0] if isinstance(err, KeyError) and err.args else err
+        raise InputError(f"{ppath}: {'no variable ' if isinstance(err, KeyError) else ''}"
+                         f"{why}") from None
     kn = _scalar(case.derived.get("kn"))  # the kn of the run (sweep.derive)
     if kn is None:
         raise InputError(f"{cpath}: case.yaml has no number derived.kn; "
@@ -477,12 +479,37 @@ def resolve_config(user: dict | None, where: str = "dataset config") -> dict:
     return cfg
 
 
+def _open_profile(path) -> xr.Dataset:
+    """profiles.nc loaded; an InputError naming the file when it is missing, empty, not
+    NetCDF, or a NetCDF without the profile's coordinate z."""
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(f"{p}: no such file (a profiles.nc of granflow coarse-grain)")
+    if p.stat().st_size == 0:
+        raise InputError(f"{p}: empty file, not a profiles.nc (re-run its coarse-graining)")
+    try:
+        with xr.open_dataset(p) as prof:
+            prof = prof.load()
+    except (OSError, ValueError, RuntimeError, KeyError, TypeError) as exc:
+        why = " ".join(str(exc).split())[:160]
+        if "did not find a match" in why:  # xarray: no backend knows the bytes
+            why = "neither NetCDF-4/HDF5 nor NetCDF-3"
+        raise InputError(f"{p}: not a readable NetCDF profiles.nc ({why})") from None
+    if "z" not in prof.coords and "z" not in prof.variables:
+        raise InputError(f"{p}: a NetCDF without the coordinate z: not a profiles.nc of "
+                         "granflow coarse-grain")
+    return prof
+
+
 def load_config(path: str | None) -> dict:
     """The dataset settings of a YAML or JSON file (its `dataset:` section or the whole file)."""
     if not path:
         return resolve_config(None)
-    with open(path) as fh:
-        user = (json.load(fh) if str(path).endswith(".json") else yaml.safe_load(fh)) or {}
+    if str(path).endswith(".json"):
+        with open(path) as fh:
+            user = json.load(fh) or {}
+    else:
+        user = yamlsafe.load_file(path, "dataset config") or {}
     return resolve_config(user, where=str(path))
 
 

@@ -5,7 +5,7 @@ cell_methods, the time coordinate, the global title/source/history) and for the 
 that keeps `_FillValue` off coordinates. The writers call `profiles`, `dataset` or
 `predictions` on the Dataset just before `to_netcdf(path, encoding=encoding(ds))`.
 
-Conventions followed (CF-1.11; docs/interfaces.md lists every variable):
+Conventions followed (CF-1.11; docs/outputs.md lists every variable):
 - units in UDUNITS-2 spelling, one spelling per quantity (`FIELDS`): "kg m-3", "m s-1",
   "s-1", "m2 s-2", "Pa", "m", "1" for dimensionless.
 - standard_name only where the CF standard-name table has one that means the same thing:

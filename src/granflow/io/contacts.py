@@ -19,6 +19,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from granflow.io.framecheck import check_columns
 from granflow.io.parquet import CONTACT_SCHEMA, AtomicParquet, base_meta
 from granflow.io.textdump import (
     DumpFormatError,
@@ -40,7 +41,7 @@ class _Positions:
 
     def __init__(self, path):
         self.path = Path(path)
-        self.pf = pq.ParquetFile(self.path)
+        self.pf = pq.ParquetFile(self.path, page_checksum_verification=True)
         self.ranges = []
         for g in range(self.pf.num_row_groups):
             col = self.pf.metadata.row_group(g).column(0)  # 'step' is column 0
@@ -135,7 +136,7 @@ def _contact_table(path, fr: Frame, tab: pa.Table, pos: _Positions, stats: dict)
 
 def parse_contacts(dump_path, out_path, *, particles_path, metadata: dict | None = None,
                    allow_truncated: bool = False) -> dict:
-    """Convert a LAMMPS `dump local` of pair forces (docs/interfaces.md) to contacts.parquet.
+    """Convert a LAMMPS `dump local` of pair forces (docs/outputs.md) to contacts.parquet.
 
     Columns after ``index``: i, j, normal force on i (xyz), tangential force on i (xyz).
     Branch vectors come from ``particles_path`` (particles.parquet) at the same step.
@@ -158,11 +159,12 @@ def parse_contacts(dump_path, out_path, *, particles_path, metadata: dict | None
                 truncated_last(path, fr, None, frames, allow_truncated)
                 dropped += 1
                 break
+            check_columns(path, fr)  # the columns are read by position: no name twice
             if len(fr.columns) < len(_CONTACT_NAMES):
                 raise DumpFormatError(
                     f"{where_frame(path, fr)}: 'ITEM: ENTRIES {' '.join(fr.columns)}' has "
                     f"{len(fr.columns)} columns; need index, i, j, normal force xyz, "
-                    "tangential force xyz (docs/interfaces.md)")
+                    "tangential force xyz (docs/outputs.md)")
             names = _CONTACT_NAMES + [f"extra{k}" for k in range(len(fr.columns) - 9)]
             types = {c: pa.float64() for c in names}
             types["index"] = pa.int64()

@@ -1,6 +1,6 @@
 """LAMMPS dumps -> parquet (`particles.parquet`, `contacts.parquet`): the parse stage.
 
-One concept: read the dumps a granflow case writes (docs/interfaces.md) and write the
+One concept: read the dumps a granflow case writes (docs/outputs.md) and write the
 parquet files of the data contract (docs/outputs.md). The pieces live
 beside it: `granflow.io.textdump` (frames of a text dump: splitting, headers, number blocks,
 truncation, diagnosis), `granflow.io.bindump` (frames of a binary dump, the workflow's
@@ -69,6 +69,7 @@ from granflow.errors import InputError
 from granflow.io import bindump
 from granflow.io.contacts import parse_contacts
 from granflow.io.dumpcheck import check_particles, step_problem
+from granflow.io.framecheck import FrameChecker, check_columns
 from granflow.io.parquet import (
     FLOAT_COLUMNS,
     PARTICLE_SCHEMA,
@@ -109,6 +110,7 @@ BATCH = 1 << 22  # ~4 MiB of number lines (several frames) per read_csv call
 
 def _particle_plan(path, fr: Frame):
     """Map the frame's LAMMPS columns to contract columns; return (types, mapping)."""
+    check_columns(path, fr)  # a name twice: refused by name, not a KeyError later
     mapping: dict[str, str] = {}  # contract name -> LAMMPS column
     stress_compute = None
     dropped = []
@@ -184,6 +186,11 @@ def _particles_of(tab: pa.Table, frames: list[Frame], counts: list[int], mapping
     return pa.Table.from_arrays(cols, schema=PARTICLE_SCHEMA)
 
 
+def _check_frames(checker: FrameChecker, ptab: pa.Table, frames: list[Frame],
+                  counts: list[int]) -> None:
+    checker.check(frames, counts, *(to_numpy(ptab.column(c)) for c in ("x", "y", "z", "diameter")))
+
+
 # ---------------------------------------------------------------------------------------
 # particles
 
@@ -250,6 +257,7 @@ class _ParticleStream:
         self.batch_bytes = 0
         self.inflight: list[tuple[list[Frame], Future | None]] = []
         self.parser = ThreadPoolExecutor(1, thread_name_prefix="granflow-parse")
+        self.consistent = FrameChecker(path)  # box against positions, atom count, fixed bounds
 
     def written(self, fr: Frame, rows: int):
         if self.first is None:
@@ -269,6 +277,7 @@ class _ParticleStream:
             return False
         ptab = _particle_table(tab, fr, self.mapping, self.frozen_types, self.dt)
         check_particles(path, ptab, [fr], [tab.num_rows], self.mapping)
+        _check_frames(self.consistent, ptab, [fr], [tab.num_rows])
         self.out.write(ptab)
         self.written(fr, tab.num_rows)
         return True
@@ -284,6 +293,7 @@ class _ParticleStream:
         counts = [fr.n for fr in todo]
         ptab = _particles_of(tab, todo, counts, self.mapping, self.frozen_types, self.dt)
         check_particles(self.path, ptab, todo, counts, self.mapping)
+        _check_frames(self.consistent, ptab, todo, counts)
         off = 0
         for fr, n in zip(todo, counts):
             self.out.write(ptab.slice(off, n))  # zero-copy; row groups stay frame-aligned

@@ -27,7 +27,9 @@ from typing import Any
 
 import jinja2
 
+from granflow.config import trust
 from granflow.config.sweep import Case, chute_base_sites
+from granflow.errors import InputError
 
 MAX_OVERLAP_D = 0.05
 INITIAL_OVERLAP_D = 0.01
@@ -91,6 +93,12 @@ def context(case: Case, *, particle_dump: str = "particles.bin",
     `extra_steady` steps lengthen the steady phase; `pause_after_steady` ends the input
     after it with a restart file and `GRANFLOW-PAUSE` (granflow.lammps.simulate then judges the
     last window and goes on)."""
+    from granflow.config.sweep import applicable_parameters
+
+    where = f"case {case.name}"
+    if case.flow not in trust.FLOWS:
+        raise InputError(f"{where}: flow {case.flow!r} is not one of {list(trust.FLOWS)}")
+    trust.check_renderable(case.parameters, case.derived, applicable_parameters(case.flow), where)
     p = case.parameters
     dv = case.derived
     g = dv["geometry"]
@@ -158,10 +166,13 @@ def template_files(flow: str) -> tuple[Path, ...]:
 
 
 def render_template(name: str, ctx: dict[str, Any]) -> str:
-    """Render templates/<name> with the context `ctx` (for inputs other than a flow's)."""
+    """Render templates/<name> with the context `ctx` (for inputs other than a flow's).
+    The context must hold only finite numbers, booleans and plain words
+    (granflow.config.trust.check_context): nothing else can write a line into an lmp input."""
+    trust.check_context(ctx, f"case {ctx.get('case', '?')!r} ({name})")
     return _environment().get_template(name).render(**ctx)
 
 
 def render(case: Case, **kwargs: Any) -> str:
-    template = _environment().get_template(f"{case.flow}.lmp.j2")
-    return template.render(**context(case, **kwargs))
+    """The in.lmp of `case` (only checked numbers and words reach it: granflow.config.trust)."""
+    return render_template(f"{case.flow}.lmp.j2", context(case, **kwargs))

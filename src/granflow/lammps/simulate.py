@@ -23,7 +23,7 @@ of the steady phase; `assess_case` (granflow.analysis.stationarity) on its last 
 whether the next segment lengthens it by one chunk (t_sample of steps) or samples (also
 when the window is shorter than the test needs by physics' floor on tau_int, which no
 growth mends: `short_by_floor`); the decisions go into run.yaml under `steady_control`
-(docs/interfaces.md).
+(docs/outputs.md).
 
 `granflow simulate` first runs the integration check of granflow.lammps.collision (binary
 collisions of the case's contact law at its dt, collision.lmp / collision.log): a dt that
