@@ -26,6 +26,7 @@ TINY_STUDIES = [
     {"name": "chute", "flow": "chute", "base": {"theta": 25}},
     {"name": "bidisperse", "flow": "bidisperse_shear",
      "base": {"P": 100, "V": 0.2, "size_ratio": 1.5, "fraction_large": 0.5}},
+    {"name": "vertical_chute", "flow": "vertical_chute", "base": {"P": 150}},
 ]
 
 

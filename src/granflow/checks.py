@@ -11,6 +11,19 @@
                    stress differences (sigma_yy is ~17 % below sigma_zz at 24 deg: mu_bulk
                    +5 %), so mu_error measures those, not an error; vx(z) follows Bagnold's
                    v0 [h^1.5 - (h - z)^1.5] (R^2 of a one-parameter fit, h the surface)
+    vertical_chute gravity g along +x between two rough walls, wall-normal stress P: the
+                   steady balance d sigma_xz/dz + rho g = 0 (tension positive) makes
+                   sigma_xz linear, -rho g (z - z_c), zero at mid-channel z_c (the
+                   scene is symmetric). Over the bulk: the
+                   least-squares line's slope against -<rho> g (momentum_error), its zero
+                   z0 against z_c (zero_crossing_error = |z0 - z_c| / W, W the width of
+                   the material, phi > 0.5 max; z_c halves the flowing mass, so the error
+                   is the two walls' unequal share of the weight), its R^2 (sigma_xz_linear_r2); vx against
+                   its mirror image vx(2 z_c - z) (vx_asymmetry: rms difference over the
+                   velocity span, in the material); the plug's creep: where the shear rate
+                   is below 0.1 of its largest value, gamma_dot = -A sinh((z - z_c)/lambda)
+                   (the creep that decays into the plug from both walls, odd about z_c),
+                   lambda in d (plug_decay_length_d, plug_decay_r2, n_plug)
     every flow     mass_error and momentum_residual as written by granflow.profiles;
                    the steady verdict of granflow.stationarity (run.yaml's `steady:` block
                    or the case's thermo.parquet): steady, steady_reason,
@@ -94,6 +107,89 @@ def bagnold(ds: xr.Dataset, mask: np.ndarray, d: float) -> dict:
             "bagnold_v0": float(coef[1]), "height_d": float(h / d)}
 
 
+def material_extent(ds: xr.Dataset, fraction: float = 0.5) -> tuple[float, float]:
+    """Lowest and highest z where phi exceeds `fraction` of its largest value."""
+    z = ds["z"].values
+    phi = np.nan_to_num(ds["phi"].values)
+    dense = phi > fraction * phi.max()
+    return float(z[dense].min()), float(z[dense].max())
+
+
+def channel_centre(ds: xr.Dataset) -> float:
+    """Mid-channel: the height that halves the flowing mass (the mass median of rho(z)).
+    In steady flow sigma_xz vanishes where the mass below is the one the lower wall
+    carries, so it vanishes here exactly when the two walls carry half the weight each."""
+    z, rho = ds["z"].values, np.nan_to_num(ds["rho"].values)
+    cum = np.concatenate([[0.0], np.cumsum(0.5 * (rho[1:] + rho[:-1]) * np.diff(z))])
+    return float(np.interp(0.5 * cum[-1], cum, z))
+
+
+def shear_stress_line(ds: xr.Dataset, mask: np.ndarray, g: float) -> dict:
+    """sigma_xz = a + b z over the bulk of a vertical chute: the momentum balance
+    (b against -<rho> g), the zero crossing against mid-channel, the line's R^2."""
+    z, sxz, rho = ds["z"].values[mask], ds["sigma_xz"].values[mask], ds["rho"].values[mask]
+    b, a = np.polyfit(z, sxz, 1)
+    resid = sxz - (a + b * z)
+    r2 = 1.0 - np.sum(resid**2) / np.sum((sxz - sxz.mean()) ** 2)
+    rho_g = float(np.mean(rho) * g)
+    z_c = channel_centre(ds)
+    lo, hi = material_extent(ds)
+    z0 = -a / b
+    return {"dsxz_dz": float(b), "rho_g": rho_g,
+            "momentum_error": float(abs(b + rho_g) / rho_g),
+            "sigma_xz_linear_r2": float(r2), "z_centre": z_c, "z_sigma_xz_zero": float(z0),
+            "channel_width_m": float(hi - lo),
+            "zero_crossing_error": float(abs(z0 - z_c) / (hi - lo))}
+
+
+def vx_asymmetry(ds: xr.Dataset) -> float:
+    """rms of vx(z) - vx(2 z_c - z) over the material, over the span of vx there."""
+    z, vx = ds["z"].values, ds["vx"].values
+    lo, hi = material_extent(ds)
+    z_c = channel_centre(ds)
+    sel = (z >= lo) & (z <= hi) & np.isfinite(vx)
+    zs, vs = z[sel], vx[sel]
+    mirror = np.interp(2 * z_c - zs, zs, vs, left=np.nan, right=np.nan)
+    ok = np.isfinite(mirror)
+    span = float(np.ptp(vs))
+    if ok.sum() < 3 or not span > 0:
+        return float("nan")
+    return float(np.sqrt(np.mean((vs[ok] - mirror[ok]) ** 2)) / span)
+
+
+def plug_decay_length(ds: xr.Dataset, d: float, creep_fraction: float = 0.1) -> dict:
+    """Fit gamma_dot = -A sinh((z - z_c)/lambda) where |gamma_dot| is below `creep_fraction`
+    of its largest value in the material (phi > 0.5 max; the creeping plug lies well
+    inside it, beyond the kernel's reach of the walls): lambda by a scan over
+    0.1-100 d refined by a bounded scalar search, A by least squares at each lambda."""
+    from scipy.optimize import minimize_scalar
+
+    z, gd = ds["z"].values, ds["gamma_dot"].values
+    lo, hi = material_extent(ds)
+    inside = (z >= lo) & (z <= hi) & np.isfinite(gd)
+    peak = float(np.nanmax(np.abs(gd[inside]))) if inside.any() else float("nan")
+    sel = inside & (np.abs(gd) < creep_fraction * peak)
+    nan = {"plug_decay_length_d": float("nan"), "plug_decay_r2": float("nan"),
+           "n_plug": int(sel.sum())}
+    if sel.sum() < 4:
+        return nan
+    x = (z[sel] - channel_centre(ds)) / d
+    y = gd[sel]
+
+    def sse(log_lam: float) -> float:
+        s = -np.sinh(x / math.exp(log_lam))
+        amp = float(s @ y / (s @ s))
+        return float(np.sum((y - amp * s) ** 2))
+
+    grid = np.linspace(math.log(0.1), math.log(100.0), 120)
+    k = int(np.argmin([sse(v) for v in grid]))
+    res = minimize_scalar(sse, bounds=(grid[max(k - 1, 0)], grid[min(k + 1, grid.size - 1)]),
+                          method="bounded")
+    lam = math.exp(res.x)
+    r2 = 1.0 - res.fun / float(np.sum((y - y.mean()) ** 2))
+    return {"plug_decay_length_d": lam, "plug_decay_r2": float(r2), "n_plug": int(sel.sum())}
+
+
 def check_case(profile_path: str | Path, case_yaml: str | Path, margin_d: float = 3.5) -> dict:
     case = Case.from_yaml(case_yaml)
     p, flow = case.parameters, case.flow
@@ -122,6 +218,11 @@ def check_case(profile_path: str | Path, case_yaml: str | Path, margin_d: float 
     if flow in ("gravity_shear", "bidisperse_shear"):
         out.update(hydrostatic(ds, mask, p["g"]))
         out.update(creep_decay_length(ds, d, p["V"], mask))
+    if flow == "vertical_chute":
+        out.update(shear_stress_line(ds, mask, p["g"]))
+        out["channel_width_d"] = out.pop("channel_width_m") / d
+        out["vx_asymmetry"] = vx_asymmetry(ds)
+        out.update(plug_decay_length(ds, d))
     if flow == "chute":
         tan = math.tan(math.radians(p["theta"]))
         out["tan_theta"] = tan

@@ -27,7 +27,7 @@ from typing import Any
 
 import jinja2
 
-from .sweep import Case, chute_base_sites
+from .sweep import AMORPHOUS_WALL_FLOWS, Case, chute_base_sites, wall_sites
 
 MAX_OVERLAP_D = 0.05
 INITIAL_OVERLAP_D = 0.01
@@ -110,7 +110,9 @@ def context(case: Case, *, particle_dump: str = "particles.bin",
         "dv": dv,
         "g": g,
         "base_sites": (chute_base_sites(g["lx"], g["ly"], p, g["z_base"])
-                       if case.flow == "chute" else ()),
+                       if case.flow in AMORPHOUS_WALL_FLOWS else ()),
+        "wall_sites": (wall_sites(g["lx"], g["ly"], p, g["z_plate"])
+                       if case.flow == "vertical_chute" else ()),
         "d_max": d_max,
         "thermo_every": thermo_every,
         "overlap_every": overlap_every,

@@ -79,7 +79,7 @@ import numpy as np
 import pandas as pd
 
 from .errors import InputError
-from .sweep import PLATE_FLOWS
+from .sweep import PLATE_FLOWS, SERVO_FLOWS
 
 SOKAL_C = 5.0
 ALPHA = 0.05  # false-alarm rate of a case's verdict (all tested series together)
@@ -236,7 +236,7 @@ def tested_series(thermo: pd.DataFrame, flow: str) -> list[str]:
     Those in MONITORED are reported but do not enter the verdict.
     """
     names = ["ke_flow", "vx_flow"]
-    if flow in PLATE_FLOWS:
+    if flow in SERVO_FLOWS:
         names += ["vx_plate", "z_plate"]
     out = []
     for name in names:
@@ -338,13 +338,15 @@ def assess_phase(thermo: pd.DataFrame, flow: str, *, v_ref: float | None = None,
 # ----------------------------------------------------------------------------- per case
 def velocity_scale(case: dict) -> float | None:
     """The speed below which a case's flow counts as stopped: the plate speed V on plate
-    flows, sqrt(g d) on a chute (None when the case lacks the parameters)."""
+    flows, sqrt(g d) on a chute and a vertical chute (None when the case lacks the
+    parameters)."""
     p = case.get("parameters") or {}
     flow = case.get("flow")
     try:
         if flow in PLATE_FLOWS and p.get("V") is not None:
             return abs(float(p["V"]))
-        if flow == "chute" and p.get("g") is not None and p.get("d") is not None:
+        if flow in ("chute", "vertical_chute") and p.get("g") is not None \
+                and p.get("d") is not None:
             return math.sqrt(abs(float(p["g"])) * float(p["d"]))
     except (TypeError, ValueError):
         raise InputError(f"case {case.get('case')}: parameters V, g or d are not numbers") from None

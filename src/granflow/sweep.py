@@ -13,7 +13,8 @@ quantities (seed section 1.2.2; reference/lammps.md section 2):
     kappa = kn / (P_ref d)                             (stiffness number)
     delta/d ~ 1/kappa                                  (expected overlap)
 
-P_ref is the plate stress P for plate flows and the basal weight of the bed,
+P_ref is the plate stress P for plate flows (the wall stress P for the vertical chute) and
+the basal weight of the bed,
 rho_p phi_0 g cos(theta) H with phi_0 = 0.6, for the chute. LAMMPS' gran/hooke/history
 damps with m_eff * gamma_n (pair_gran.rst), which is the convention used here.
 
@@ -35,9 +36,14 @@ from granflow.errors import InputError
 from granflow.settings import ConfigError
 from granflow.rheology import CHUTE_START, I_of_mu
 
-FLOWS = ("couette", "gravity_shear", "chute", "bidisperse_shear")
-PLATE_FLOWS = ("couette", "gravity_shear", "bidisperse_shear")
-GRAVITY_FLOWS = ("gravity_shear", "chute", "bidisperse_shear")
+FLOWS = ("couette", "gravity_shear", "chute", "bidisperse_shear", "vertical_chute")
+PLATE_FLOWS = ("couette", "gravity_shear", "bidisperse_shear")  # a top plate driven at V
+# flows whose top wall is a servo: a layer of frozen grains that moves along z only, under
+# the normal stress P (the plate flows' plate; the vertical chute's second wall, at rest in x)
+SERVO_FLOWS = PLATE_FLOWS + ("vertical_chute",)
+GRAVITY_FLOWS = ("gravity_shear", "chute", "bidisperse_shear", "vertical_chute")
+# flows whose walls are amorphous (granflow.basepack RSA layers), not square lattices
+AMORPHOUS_WALL_FLOWS = ("chute", "vertical_chute")
 PHI_0 = 0.6  # volume fraction assumed for the chute's basal pressure scale
 
 # the parameter defaults are the schema's (workflow/schemas/config.schema.yaml, the one
@@ -52,6 +58,7 @@ FLOW_DEFAULTS: dict[str, dict[str, Any]] = {
     "chute": {k: _PARAMETER_DEFAULTS[k] for k in ("theta", "v_start", "g")},
     "bidisperse_shear": {k: _PARAMETER_DEFAULTS[k]
                          for k in ("V", "P", "g", "size_ratio", "fraction_large", "wall_spacing_d")},
+    "vertical_chute": {k: _PARAMETER_DEFAULTS[k] for k in ("P", "g")},
 }
 
 STEPS_PER_COLLISION_MIN = 10.0
@@ -80,6 +87,8 @@ def applicable_parameters(flow: str) -> set[str]:
         keys |= {"theta", "v_start"}
     if flow == "bidisperse_shear":
         keys |= {"size_ratio", "fraction_large"}
+    if flow == "vertical_chute":
+        keys |= {"P"}  # the servo wall's normal stress; no V (gravity drives it), walls RSA
     return keys
 
 
@@ -120,7 +129,7 @@ def collision_time(kn: float, m_eff: float, gamma_n: float) -> float:
 
 def reference_pressure(flow: str, p: dict[str, Any]) -> float:
     """Pressure scale P_ref (Pa) used by kappa = kn/(P_ref d)."""
-    if flow in PLATE_FLOWS:
+    if flow in SERVO_FLOWS:
         return float(p["P"])
     height = p["h_d"] * p["d"]
     return p["rho_p"] * PHI_0 * p["g"] * math.cos(math.radians(p["theta"])) * height
@@ -138,7 +147,8 @@ def geometry(flow: str, p: dict[str, Any]) -> dict[str, Any]:
     80 x 80 d), jittered in z by +-roughness*d; the chute's base is amorphous instead, a
     saturated random sequential adsorption layer in the same z range
     (granflow.basepack: a square lattice orders the monodisperse bed into layers that
-    slide and accelerate).
+    slide and accelerate). The vertical chute's two walls (the base at z_base, the servo
+    wall at z_plate) are both such layers, of their own seeds; h_d is its channel width W.
     """
     d = p["d"]
     w = p.get("polydispersity") or 0.0
@@ -163,10 +173,13 @@ def geometry(flow: str, p: dict[str, Any]) -> dict[str, Any]:
     z1 = z_base + rough + 0.5 * d + 0.5 * d_max + gap  # first flowing layer
     z_top_centre = z1 + (nz - 1) * a
     z_plate = z_top_centre + 0.5 * d_max + gap + rough + 0.5 * d
-    lz = (z_plate if flow in PLATE_FLOWS else z_top_centre) + 2.0 * d + 2 * rough
+    lz = (z_plate if flow in SERVO_FLOWS else z_top_centre) + 2.0 * d + 2 * rough
     n_base = nbx * nby
-    if flow == "chute":
+    n_plate = nbx * nby if flow in PLATE_FLOWS else 0
+    if flow in AMORPHOUS_WALL_FLOWS:
         n_base = len(chute_base_sites(lx, ly, p, z_base))
+    if flow == "vertical_chute":
+        n_plate = len(wall_sites(lx, ly, p, z_plate))
     return {
         "lattice_spacing": a,
         "d_max": d_max,
@@ -180,7 +193,7 @@ def geometry(flow: str, p: dict[str, Any]) -> dict[str, Any]:
         "z_plate": z_plate,
         "n_flow": nx * ny * nz,
         "n_base": n_base,
-        "n_plate": nbx * nby if flow in PLATE_FLOWS else 0,
+        "n_plate": n_plate,
     }
 
 
@@ -188,6 +201,13 @@ def chute_base_sites(lx: float, ly: float, p: dict[str, Any],
                      z_base: float) -> tuple[tuple[float, float, float], ...]:
     """Centres of the chute's amorphous base (granflow.basepack, seeded by the case)."""
     return basepack.rsa_layer(lx, ly, p["d"], z_base, p["roughness"], 1000 + int(p["seed"]))
+
+
+def wall_sites(lx: float, ly: float, p: dict[str, Any],
+               z_wall: float) -> tuple[tuple[float, float, float], ...]:
+    """Centres of the vertical chute's servo wall: an RSA layer like the base, of its own
+    seed (3000 + seed, the plate's), at the wall's starting height z_wall."""
+    return basepack.rsa_layer(lx, ly, p["d"], z_wall, p["roughness"], 3000 + int(p["seed"]))
 
 
 def bagnold_guess(p: dict[str, Any]) -> dict[str, float]:
@@ -208,6 +228,19 @@ def bagnold_guess(p: dict[str, Any]) -> dict[str, float]:
     inertial = min(0.5, max(1e-3, float(I_of_mu(mu, **CHUTE_START))))
     return {"I": inertial, "height": height, "v_surface": scale * inertial * height**1.5,
             "source": "CHUTE_START"}
+
+
+def wall_stress_ratio(p: dict[str, Any], geo: dict[str, Any]) -> float:
+    """The vertical chute's sigma_xz / P at the walls in steady flow: the walls carry the
+    bed's weight, half each, so tau_wall = M g / (2 Lx Ly) with M the flowing mass
+    (n_flow grains of the mean volume): rho_p phi g W / (2 P) with phi W = PHI_0 h_d d up to
+    the lattice's rounding. Above mu_s (~0.37) at the walls and below it in a central plug
+    (|z - W/2| < W mu_s / (2 mu_wall)); well above ~0.5 the bed accelerates, as a chute
+    steeper than ~26 deg."""
+    w = p.get("polydispersity") or 0.0
+    v_mean = math.pi * p["d"] ** 3 / 6.0 * (1.0 + w * w)
+    mass = geo["n_flow"] * p["rho_p"] * v_mean
+    return mass * p["g"] / (2.0 * p["P"] * geo["lx"] * geo["ly"])
 
 
 def derive(flow: str, p: dict[str, Any], where: str = "") -> dict[str, Any]:
@@ -247,6 +280,8 @@ def derive(flow: str, p: dict[str, Any], where: str = "") -> dict[str, Any]:
     if flow == "chute":
         th = math.radians(p["theta"])
         gravity = [g * math.sin(th), 0.0, -g * math.cos(th)]
+    elif flow == "vertical_chute":
+        gravity = [g, 0.0, 0.0]  # along the walls, +x: the flow direction
     elif flow in GRAVITY_FLOWS:
         gravity = [0.0, 0.0, -g]
     else:
@@ -259,6 +294,8 @@ def derive(flow: str, p: dict[str, Any], where: str = "") -> dict[str, Any]:
     extra = {}
     if flow == "chute":
         extra["bagnold_guess"] = bagnold_guess(p)
+    if flow == "vertical_chute":
+        extra["mu_wall"] = wall_stress_ratio(p, geo)
     return {
         **extra,
         "kn": kn,

@@ -37,7 +37,7 @@ properties:
           type: string
           pattern: "^[A-Za-z][A-Za-z0-9_-]*$"
         flow:
-          enum: [couette, gravity_shear, chute, bidisperse_shear]
+          enum: [couette, gravity_shear, chute, bidisperse_shear, vertical_chute]
         base:
           $ref: "#/$defs/parameters"
         vary:
@@ -107,8 +107,8 @@ properties:
       mlp_hidden: {type: array, items: {type: integer, minimum: 1}, default: [64, 64]}
       mlp_epochs: {type: [integer, "null"], minimum: 1, default: null, description: "null: same as epochs"}
       mu_I_fit_min_I: {type: number, minimum: 0, default: 1.0e-3}
-      mu_I_fit_flows: {type: [array, "null"], items: {enum: [couette, gravity_shear, chute, bidisperse_shear]}, default: null}
-      mu_I_calib_flows: {type: array, items: {enum: [couette, gravity_shear, chute, bidisperse_shear]}, default: [couette], description: "baseline (a): the local law calibrated on training cases of these flows (homogeneous shear)"}
+      mu_I_fit_flows: {type: [array, "null"], items: {enum: [couette, gravity_shear, chute, bidisperse_shear, vertical_chute]}, default: null}
+      mu_I_calib_flows: {type: array, items: {enum: [couette, gravity_shear, chute, bidisperse_shear, vertical_chute]}, default: [couette], description: "baseline (a): the local law calibrated on training cases of these flows (homogeneous shear)"}
       ngf: {type: boolean, default: true, description: "nonlocal granular fluidity baselines (log10_I outputs only)"}
       extra_tasks: {type: array, items: {enum: [stress, stress_v, stress_ngf, stress_v_ngf]}, default: [stress, stress_v, stress_ngf], description: "tasks trained after the main one by granflow train (model_<task>.pt)"}
       loss_min_snr: {type: number, minimum: 0, default: 0.0}
@@ -203,9 +203,9 @@ $defs:
       unsafe_allow_large_dt: {type: boolean, default: false, description: "skip the dt <= t_c/10 check (stability tests only)"}
       lx_d: {type: number, exclusiveMinimum: 0, default: 10.0, description: "periodic length in x, diameters"}
       ly_d: {type: number, exclusiveMinimum: 0, default: 8.0, description: "periodic length in y, diameters"}
-      h_d: {type: number, exclusiveMinimum: 0, default: 12.0, description: "packed bed height, diameters"}
+      h_d: {type: number, exclusiveMinimum: 0, default: 12.0, description: "packed bed height, diameters (the vertical chute: its channel width W between the walls)"}
       V: {type: number, exclusiveMinimum: 0, default: 0.1, description: "plate speed in x, m/s (plate flows)"}
-      P: {type: number, exclusiveMinimum: 0, default: 200.0, description: "normal stress on the plate, Pa (plate flows)"}
+      P: {type: number, exclusiveMinimum: 0, default: 200.0, description: "normal stress on the plate, Pa (plate flows); the vertical chute's wall-normal stress, held by its servo wall"}
       theta: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 90, default: 24.0, description: "chute inclination, degrees"}
       v_start: {type: [number, "null"], exclusiveMinimum: 0, default: null, description: "chute: surface speed of the Bagnold profile the bed starts on after prepare, m/s (null: from mu(I) = tan theta on granflow.rheology.CHUTE_START, fitted to the default grains); set it from a measured run for other grains"}
       size_ratio: {type: number, minimum: 1, default: 1.5, description: "d_large/d (bidisperse)"}
