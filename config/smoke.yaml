@@ -29,6 +29,9 @@ studies:
     flow: bidisperse_shear
     base: {P: 100, V: 0.2}
     vary: {fraction_large: [0.3, 0.5, 0.7]}
+  - name: vertical_chute    # mu at the walls rho_p phi g W / (2 P) = 0.47, 0.39, 0.30
+    flow: vertical_chute
+    vary: {P: [125, 150, 200]}
 
 coarse_grain: {kernel: gaussian, width_d: 1.0, stress: virial, weighting: point, n_blocks: 2}
 

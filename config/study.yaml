@@ -1,5 +1,5 @@
-# granflow study sweep (issue 12): the closure's training set. 51 parameter points x 3 seeds
-# = 153 cases; each point's seeds are pooled into one ensemble profile (rule ensemble), which
+# granflow study sweep (issue 12): the closure's training set. 55 parameter points x 3 seeds
+# = 165 cases; each point's seeds are pooled into one ensemble profile (rule ensemble), which
 # the dataset uses. Sizes and windows are the default sweep's (docs/convergence.md), with the
 # steady control (t_steady_max) on every flow. Run:
 #   snakemake --cores 2 --keep-going --scheduler greedy --set-threads coarse_grain=1 \
@@ -46,6 +46,14 @@ studies:
     base: {P: 100, V: 0.2, h_d: 14, lx_d: 14, ly_d: 12, kappa: 10000, t_prepare: 0.06,
            t_steady: 0.5, t_sample: 0.25}
     vary: {size_ratio: [1.25, 1.5, 2.0], fraction_large: [0.25, 0.5, 0.75]}
+    seeds: [1, 2, 3]
+  - name: vertical_chute    # a creeping plug between two sheared layers (GDR MiDi 2004): gravity
+    flow: vertical_chute    # along x between amorphous walls W = 16 d apart, P on a servo wall;
+    # mu_wall = rho_p phi g W / (2 P) = 0.49, 0.46, 0.42, 0.40 (derived.mu_wall). The default
+    # sweep's sizes and window (1.2 s: tau_int of the plug's speed ~0.12 s)
+    base: {h_d: 16, lx_d: 8, ly_d: 6, polydispersity: 0.2, t_prepare: 0.04, t_steady: 0.3,
+           t_sample: 1.2, n_snapshots: 300, t_steady_max: 1.5}
+    vary: {P: [240, 260, 280, 300]}
     seeds: [1, 2, 3]
 
 # lateral_cell_d 4: T_cell about cells of about 4 d (2 x 2 cells in the 10 x 8 d boxes, each
