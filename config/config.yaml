@@ -19,7 +19,10 @@ studies:
     # t_steady 0.25 s: V = 0.4 not steady; t_steady_max: the steady phase grows by t_sample
     # until the steady test passes (granflow.stationarity); t_sample 0.5 s: a 0.25 s window
     # held 2.5-3.8 effective samples (tau_int 0.06-0.11 s), too few for the test to tell
-    base: {P: 200, h_d: 14, t_prepare: 0.04, t_steady: 0.5, t_sample: 0.5, t_steady_max: 1.0}
+    # d +- 20 % between amorphous walls (walls: amorphous, granflow.basepack): a monodisperse bed
+    # between square-lattice walls crystallised (V 0.4: 90 % within 3 s) and 2 of 4 were steady
+    base: {P: 200, h_d: 14, polydispersity: 0.2, walls: amorphous, t_prepare: 0.04,
+           t_steady: 0.5, t_sample: 0.5, t_steady_max: 1.0}
     vary: {V: [0.05, 0.1, 0.2, 0.4]}
   - name: gravity_shear     # plate shear on a heavy bed: shear band, creep below
     flow: gravity_shear     # the only flow with a deep creeping zone: densest sweep, and a 1 s
@@ -54,6 +57,7 @@ studies:
     # (tau_int ~0.12 s): a 0.4 s window held 3.3 effective samples, too few to tell; 1.2 s
     # of 300 snapshots (4 ms apart; 20 snapshots aliased the bed's breathing: momentum
     # balance off by 10 %)
+    # (P 250: tau_int 0.37 s, 3.2 effective samples, too short to tell; P 280 steady, 13.2)
     base: {h_d: 16, lx_d: 8, ly_d: 6, polydispersity: 0.2, t_prepare: 0.04, t_steady: 0.3,
            t_sample: 1.2, n_snapshots: 300}
     vary: {P: [250, 280]}

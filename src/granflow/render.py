@@ -27,7 +27,7 @@ from typing import Any
 
 import jinja2
 
-from .sweep import AMORPHOUS_WALL_FLOWS, Case, chute_base_sites, wall_sites
+from .sweep import SERVO_FLOWS, Case, amorphous_walls, chute_base_sites, wall_sites
 
 MAX_OVERLAP_D = 0.05
 INITIAL_OVERLAP_D = 0.01
@@ -110,9 +110,9 @@ def context(case: Case, *, particle_dump: str = "particles.bin",
         "dv": dv,
         "g": g,
         "base_sites": (chute_base_sites(g["lx"], g["ly"], p, g["z_base"])
-                       if case.flow in AMORPHOUS_WALL_FLOWS else ()),
+                       if amorphous_walls(case.flow, p) else ()),
         "wall_sites": (wall_sites(g["lx"], g["ly"], p, g["z_plate"])
-                       if case.flow == "vertical_chute" else ()),
+                       if amorphous_walls(case.flow, p) and case.flow in SERVO_FLOWS else ()),
         "d_max": d_max,
         "thermo_every": thermo_every,
         "overlap_every": overlap_every,

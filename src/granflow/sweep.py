@@ -48,16 +48,18 @@ PHI_0 = 0.6  # volume fraction assumed for the chute's basal pressure scale
 
 # the parameter defaults are the schema's (workflow/schemas/config.schema.yaml, the one
 # owner); a flow takes those of the parameters that apply to it
-_FLOW_KEYS = {"V", "P", "g", "theta", "v_start", "size_ratio", "fraction_large", "wall_spacing_d"}
+_FLOW_KEYS = {"V", "P", "g", "theta", "v_start", "size_ratio", "fraction_large", "wall_spacing_d",
+              "walls"}
 _PARAMETER_DEFAULTS = settings.defaults("parameters")
 COMMON_DEFAULTS: dict[str, Any] = {k: v for k, v in _PARAMETER_DEFAULTS.items()
                                    if k not in _FLOW_KEYS}
 FLOW_DEFAULTS: dict[str, dict[str, Any]] = {
-    "couette": {k: _PARAMETER_DEFAULTS[k] for k in ("V", "P", "wall_spacing_d")},
-    "gravity_shear": {k: _PARAMETER_DEFAULTS[k] for k in ("V", "P", "g", "wall_spacing_d")},
+    "couette": {k: _PARAMETER_DEFAULTS[k] for k in ("V", "P", "wall_spacing_d", "walls")},
+    "gravity_shear": {k: _PARAMETER_DEFAULTS[k] for k in ("V", "P", "g", "wall_spacing_d", "walls")},
     "chute": {k: _PARAMETER_DEFAULTS[k] for k in ("theta", "v_start", "g")},
     "bidisperse_shear": {k: _PARAMETER_DEFAULTS[k]
-                         for k in ("V", "P", "g", "size_ratio", "fraction_large", "wall_spacing_d")},
+                         for k in ("V", "P", "g", "size_ratio", "fraction_large", "wall_spacing_d",
+                                   "walls")},
     "vertical_chute": {k: _PARAMETER_DEFAULTS[k] for k in ("P", "g")},
 }
 
@@ -80,7 +82,7 @@ Case = caserecord.Case
 def applicable_parameters(flow: str) -> set[str]:
     keys = set(COMMON_DEFAULTS)
     if flow in PLATE_FLOWS:
-        keys |= {"V", "P", "wall_spacing_d"}
+        keys |= {"V", "P", "wall_spacing_d", "walls"}
     if flow in GRAVITY_FLOWS:
         keys |= {"g"}
     if flow == "chute":
@@ -157,7 +159,7 @@ def geometry(flow: str, p: dict[str, Any]) -> dict[str, Any]:
     nx = max(2, round(p["lx_d"] * d / a))
     ny = max(2, round(p["ly_d"] * d / a))
     lx, ly = nx * a, ny * a
-    wall = p["wall_spacing_d"] * d if flow in PLATE_FLOWS else d  # the chute's is amorphous
+    wall = p["wall_spacing_d"] * d if flow in PLATE_FLOWS else d  # (unused where amorphous)
     nbx, nby = max(1, math.floor(lx / wall)), max(1, math.floor(ly / wall))
     v_small = math.pi * d**3 / 6.0
     if flow == "bidisperse_shear":
@@ -176,10 +178,10 @@ def geometry(flow: str, p: dict[str, Any]) -> dict[str, Any]:
     lz = (z_plate if flow in SERVO_FLOWS else z_top_centre) + 2.0 * d + 2 * rough
     n_base = nbx * nby
     n_plate = nbx * nby if flow in PLATE_FLOWS else 0
-    if flow in AMORPHOUS_WALL_FLOWS:
+    if amorphous_walls(flow, p):
         n_base = len(chute_base_sites(lx, ly, p, z_base))
-    if flow == "vertical_chute":
-        n_plate = len(wall_sites(lx, ly, p, z_plate))
+        if flow in SERVO_FLOWS:
+            n_plate = len(wall_sites(lx, ly, p, z_plate))
     return {
         "lattice_spacing": a,
         "d_max": d_max,
@@ -197,6 +199,13 @@ def geometry(flow: str, p: dict[str, Any]) -> dict[str, Any]:
     }
 
 
+def amorphous_walls(flow: str, p: dict[str, Any]) -> bool:
+    """Whether the case's walls are RSA layers (granflow.basepack): always on the chutes,
+    on a plate flow when `walls` is "amorphous" (their density and disorder do not change
+    with the box, as a square lattice of spacing L / floor(L / d) does)."""
+    return flow in AMORPHOUS_WALL_FLOWS or p.get("walls") == "amorphous"
+
+
 def chute_base_sites(lx: float, ly: float, p: dict[str, Any],
                      z_base: float) -> tuple[tuple[float, float, float], ...]:
     """Centres of the chute's amorphous base (granflow.basepack, seeded by the case)."""
@@ -205,8 +214,9 @@ def chute_base_sites(lx: float, ly: float, p: dict[str, Any],
 
 def wall_sites(lx: float, ly: float, p: dict[str, Any],
                z_wall: float) -> tuple[tuple[float, float, float], ...]:
-    """Centres of the vertical chute's servo wall: an RSA layer like the base, of its own
-    seed (3000 + seed, the plate's), at the wall's starting height z_wall."""
+    """Centres of an amorphous servo wall or plate (the vertical chute's; a plate flow's with
+    walls "amorphous"): an RSA layer like the base, of its own seed (3000 + seed, the
+    plate's), at the wall's starting height z_wall."""
     return basepack.rsa_layer(lx, ly, p["d"], z_wall, p["roughness"], 3000 + int(p["seed"]))
 
 
