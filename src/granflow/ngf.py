@@ -38,6 +38,7 @@ from scipy.optimize import minimize_scalar
 from granflow import rheology as rh
 
 DRIVEN_AT_BASE = ("chute",)  # flows driven from the base (free surface on top)
+SYMMETRIC = ("vertical_chute",)  # two walls at rest, the flow even about mid-channel
 
 
 def solve_linear(z, k, rhs, c2: float, bc_lo: tuple, bc_hi: tuple) -> np.ndarray:
@@ -141,18 +142,24 @@ def predict_I(z, mu, p, *, mu_s: float, b: float, A: float, d: float, rho_p: flo
 
 def profile_inputs(ds) -> list[dict]:
     """Per case of a dataset.nc: what the NGF solve needs (z, mu, p, d, rho_p, the DEM's
-    end values of I, the velocity difference dv = vx[-1] - vx[0], which end is driven)."""
+    end values of I, the velocity difference dv = vx[-1] - vx[0], which end is driven).
+    On a vertical chute (both ends walls at rest, vx even about mid-channel, so vx[-1] -
+    vx[0] is only noise) dv is the plug's speed over the walls' layers instead,
+    max vx - (vx[0] + vx[-1]) / 2."""
     out = []
     for c in range(ds.sizes["case"]):
         I = np.asarray(ds["I"].values[c], float)
         vx = np.asarray(ds["vx"].values[c], float) if "vx" in ds else np.full(I.shape, np.nan)
         fin = np.flatnonzero(np.isfinite(vx))
+        dv = float(vx[fin[-1]] - vx[fin[0]]) if fin.size >= 2 else np.nan
+        if fin.size >= 2 and str(ds["flow"].values[c]) in SYMMETRIC:
+            dv = float(np.nanmax(vx) - 0.5 * (vx[fin[0]] + vx[fin[-1]]))
         out.append({
             "z": np.asarray(ds["z_xi"].values[c], float), "mu": np.asarray(ds["mu"].values[c], float),
             "p": np.asarray(ds["p"].values[c], float), "d": float(ds["d_ref"].values[c]),
             "rho_p": float(ds["param_rho_p"].values[c]),
             "I_ends": (I[0], I[-1]),
-            "dv": float(vx[fin[-1]] - vx[fin[0]]) if fin.size >= 2 else np.nan,
+            "dv": dv,
             "driven_at_base": str(ds["flow"].values[c]) in DRIVEN_AT_BASE,
         })
     return out
