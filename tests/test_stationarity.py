@@ -303,3 +303,27 @@ def test_drift_resolution_is_the_largest_flaggable_relative_drift():
     # ke: 2.5 * 0.04 / 2 = 5 %; vx: 3 * 0.01 / 0.5 = 6 %; the monitored z_plate (200 %) is not tested
     assert st.drift_resolution(series) == pytest.approx(0.06)
     assert math.isnan(st.drift_resolution({}))
+
+
+def test_vertical_chute_is_arrested_below_1_percent_of_sqrt_gd_and_monitors_its_servo_wall():
+    """No plate speed: the velocity scale is sqrt(g d), as a chute's; z_plate (the servo
+    wall) is reported but not tested, vx_plate (always 0) is skipped."""
+    import math
+
+    import pandas as pd
+
+    from granflow.stationarity import assess_case, velocity_scale
+
+    case = {"case": "vc", "flow": "vertical_chute", "parameters": {"g": 9.81, "d": 1e-3, "P": 250}}
+    assert velocity_scale(case) == pytest.approx(math.sqrt(9.81e-3))
+    rng = np.random.default_rng(0)
+    t = np.linspace(0, 1, 200)
+    thermo = pd.DataFrame({"step": np.arange(200), "time": t,
+                           "ke_flow": 1e-5 * (1 + 0.05 * rng.standard_normal(200)),
+                           "vx_flow": 0.2 * (1 + 0.05 * rng.standard_normal(200)),
+                           "z_plate": 0.016 * (1 - 1e-3 * t), "vx_plate": np.zeros(200)})
+    out = assess_case(thermo, case)
+    assert out["verdict"] == "steady"
+    assert out["series"]["z_plate"]["tested"] is False and "vx_plate" not in out["series"]
+    slow = thermo.assign(vx_flow=0.005 * math.sqrt(9.81e-3) * (1 + 0.05 * rng.standard_normal(200)))
+    assert assess_case(slow, case)["verdict"] == "arrested"
