@@ -51,16 +51,16 @@ studies:
            t_prepare: 0.06, t_steady: 0.5, t_sample: 0.25}  # t_steady 0.25 s: not steady (study)
     vary: {fraction_large: [0.25, 0.5, 0.75]}
   - name: vertical_chute    # gravity along x between two amorphous rough walls W = 16 d apart,
-    flow: vertical_chute    # P on a servo wall: mu_wall = rho_p phi g W / (2 P) = 0.475, 0.424
+    flow: vertical_chute    # P on a servo wall: mu_wall = rho_p phi g W / (2 P) = 0.448, 0.424
     # (derived.mu_wall): sheared layers at the walls, a creeping plug between (creep length
-    # ~0.7 d). d +- 20 % as the chute. The plug's mean speed (~0.2 m/s) swings slowly
-    # (tau_int ~0.12 s): a 0.4 s window held 3.3 effective samples, too few to tell; 1.2 s
-    # of 300 snapshots (4 ms apart; 20 snapshots aliased the bed's breathing: momentum
-    # balance off by 10 %)
-    # (P 250: tau_int 0.37 s, 3.2 effective samples, too short to tell; P 280 steady, 13.2)
+    # 0.7-0.8 d). d +- 20 % as the chute. It flows only in a narrow range: P 300 (mu_wall
+    # 0.396) arrests, P 250 (0.475) swings slowly (tau_int 0.37 s: 3.2 effective samples in
+    # 1.2 s, too short to tell); P 265 and 280 are steady (tau_int 0.13 and 0.09 s). 1.2 s of
+    # 300 snapshots (4 ms apart; 20 snapshots aliased the bed's breathing: momentum balance
+    # off by 10 %)
     base: {h_d: 16, lx_d: 8, ly_d: 6, polydispersity: 0.2, t_prepare: 0.04, t_steady: 0.3,
            t_sample: 1.2, n_snapshots: 300}
-    vary: {P: [250, 280]}
+    vary: {P: [265, 280]}
 
 coarse_grain: {kernel: gaussian, width_d: 1.0, stress: virial, weighting: point, n_blocks: 5}
 

@@ -7,7 +7,7 @@
 # (wall_layer_d 0: the material's edges, phi >= 0.5 of its bulk value). Run (resumable:
 # snakemake reruns only what is missing):
 #   snakemake --cores 2 --keep-going --scheduler greedy --set-threads coarse_grain=1 \
-#             --configfile config/study.yaml     (2 cores, ~3.5 h of CPU: docs/flows.md)
+#             --configfile config/study.yaml     (2 cores, ~3.75 h of CPU, ~3.4 h: docs/flows.md)
 #   snakemake --profile profiles/slurm --configfile config/study.yaml
 # Results go to results/study (run folders are not committed; docs/study.md and
 # docs/closure_study/ hold the dataset summary, metrics and figures).
@@ -53,18 +53,19 @@ studies:
     seeds: [1, 2, 3]
   - name: vertical_chute    # a creeping plug between two sheared layers (GDR MiDi 2004): gravity
     flow: vertical_chute    # along x between amorphous walls W = 16 d apart, P on a servo wall;
-    # mu_wall = rho_p phi g W / (2 P) = 0.49 ... 0.38 (derived.mu_wall). The default sweep's
-    # sizes and window (1.2 s: tau_int of the plug's speed 0.1-0.4 s)
+    # mu_wall = rho_p phi g W / (2 P) = 0.495 ... 0.41 (derived.mu_wall): in one seed at W 16,
+    # mu_wall 0.396 arrested and 0.424-0.475 flowed. The default sweep's sizes; 2 s windows
+    # (tau_int of the plug's speed 0.09-0.37 s: 1.2 s held 3.2 effective samples at 0.475)
     base: {h_d: 16, lx_d: 8, ly_d: 6, polydispersity: 0.2, t_prepare: 0.04, t_steady: 0.3,
-           t_sample: 1.2, n_snapshots: 300, t_steady_max: 1.5}
-    vary: {P: [240, 255, 270, 285, 300, 315]}
+           t_sample: 2.0, n_snapshots: 500, t_steady_max: 1.5}
+    vary: {P: [240, 250, 260, 270, 280, 290]}
     seeds: [1, 2, 3]
-  - name: vertical_chute_wide  # W = 24 d at the same mu_wall (0.51 ... 0.40): the plug's width
-    flow: vertical_chute       # in d at a given stress, and a second study so that the flow
-    # holds >= 4 test points (each study holds out one interior and one edge point)
+  - name: vertical_chute_wide  # W = 24 d at the same mu_wall (0.495 ... 0.41): the plug's
+    flow: vertical_chute       # width in d at a given stress, and a second study so that the
+    # flow holds >= 4 test points (each study holds out one interior and one edge point)
     base: {h_d: 24, lx_d: 8, ly_d: 6, polydispersity: 0.2, t_prepare: 0.04, t_steady: 0.3,
-           t_sample: 1.2, n_snapshots: 300, t_steady_max: 1.5}
-    vary: {P: [350, 370, 390, 410, 430, 450]}
+           t_sample: 2.0, n_snapshots: 500, t_steady_max: 1.5}
+    vary: {P: [360, 375, 390, 405, 420, 435]}
     seeds: [1, 2, 3]
 
 # lateral_cell_d 4: T_cell about cells of about 4 d (2 x 2 cells in the 10 x 8 d boxes, each
