@@ -106,3 +106,22 @@ def test_a_vertical_chute_takes_no_plate_speed():
            "studies": [{"name": "vc", "flow": "vertical_chute", "base": {"P": 250, "V": 0.1}}]}
     with pytest.raises(InputError, match=r"'V' does not apply to flow 'vertical_chute'"):
         expand(cfg)
+
+
+def test_adaptive_window_stops_where_its_floor_is_reached_and_agrees_with_the_fixed_one(vchute):
+    """On the same run: the floor (median SEM of log10 I over the layer) of a quarter of the
+    window is about twice the whole window's (1 / sqrt(window): 1.6 on this run, its blocks
+    of 0.01 s shorter than tau_int ~0.02 s make the short window's SEM low); a target just
+    above the half window's floor stops there, and that profile's log10 I lies within 3
+    combined SEM of the whole window's."""
+    from granflow import adaptive
+
+    case, folder, _ = vchute
+    first = adaptive.adaptive_window(folder / "particles.parquet", case, target=0.0)
+    floors = {f: s for f, s, _ in first["floors"]}
+    assert np.isnan(first["stop_fraction"])  # a zero target is never reached
+    assert 1.2 < floors[0.25] / floors[1.0] < 3.5
+    res = adaptive.adaptive_window(folder / "particles.parquet", case,
+                                   target=1.01 * min(floors[0.25], floors[0.5]))
+    assert res["stop_fraction"] <= 0.5
+    assert res["within_3sem"] >= 0.8 and res["rms_diff"] < 0.2
