@@ -45,9 +45,11 @@ studies:
     base: {h_d: 10, polydispersity: 0.2, t_prepare: 0.15, t_steady: 1.0, t_steady_max: 4.5,
            t_sample: 3.5, n_snapshots: 200}
     vary: {theta: [23.0, 24.0, 25.0]}
-  - name: bidisperse        # gravity shear of a 1.5:1 mixture; stiffer: heavy grains settle hard
-    flow: bidisperse_shear
-    base: {P: 100, V: 0.2, size_ratio: 1.5, h_d: 14, lx_d: 14, ly_d: 12, kappa: 10000,
+  - name: bidisperse        # gravity shear of a 1.5:1 mixture, at kappa 2000 as every flow (1e4
+    flow: bidisperse_shear  # before: its largest overlap 0.8-1.5 % d; at 2000 2.1 %, under the 5 %
+    # guard; size ratio 2 with 80 % large, the study's heaviest, 3.4 %); fraction 0.25 and 0.75
+    # steady at 2000 (verdicts ruling out 25 % and 52 %), at 0.4-0.6 x the CPU
+    base: {P: 100, V: 0.2, size_ratio: 1.5, h_d: 14, lx_d: 14, ly_d: 12,
            t_prepare: 0.06, t_steady: 0.5, t_sample: 0.25}  # t_steady 0.25 s: not steady (study)
     vary: {fraction_large: [0.25, 0.5, 0.75]}
   - name: vertical_chute    # gravity along x between two amorphous rough walls W = 16 d apart,
