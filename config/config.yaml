@@ -1,4 +1,4 @@
-# granflow default sweep: all four flows, small enough to run in minutes on 2 cores.
+# granflow default sweep: all five flows, small enough to run in minutes on 2 cores.
 # Units SI (glass-bead scale: d = 1 mm, rho_p = 2500 kg/m^3). Every key is documented in
 # workflow/schemas/config.schema.yaml; unset keys take the defaults of granflow.sweep.
 results: results
@@ -19,7 +19,10 @@ studies:
     # t_steady 0.25 s: V = 0.4 not steady; t_steady_max: the steady phase grows by t_sample
     # until the steady test passes (granflow.stationarity); t_sample 0.5 s: a 0.25 s window
     # held 2.5-3.8 effective samples (tau_int 0.06-0.11 s), too few for the test to tell
-    base: {P: 200, h_d: 14, t_prepare: 0.04, t_steady: 0.5, t_sample: 0.5, t_steady_max: 1.0}
+    # d +- 20 % between amorphous walls (walls: amorphous, granflow.basepack): a monodisperse bed
+    # between square-lattice walls crystallised (V 0.4: 90 % within 3 s) and 2 of 4 were steady
+    base: {P: 200, h_d: 14, polydispersity: 0.2, walls: amorphous, t_prepare: 0.04,
+           t_steady: 0.5, t_sample: 0.5, t_steady_max: 1.0}
     vary: {V: [0.05, 0.1, 0.2, 0.4]}
   - name: gravity_shear     # plate shear on a heavy bed: shear band, creep below
     flow: gravity_shear     # the only flow with a deep creeping zone: densest sweep, and a 1 s
@@ -42,11 +45,24 @@ studies:
     base: {h_d: 10, polydispersity: 0.2, t_prepare: 0.15, t_steady: 1.0, t_steady_max: 4.5,
            t_sample: 3.5, n_snapshots: 200}
     vary: {theta: [23.0, 24.0, 25.0]}
-  - name: bidisperse        # gravity shear of a 1.5:1 mixture; stiffer: heavy grains settle hard
-    flow: bidisperse_shear
-    base: {P: 100, V: 0.2, size_ratio: 1.5, h_d: 14, lx_d: 14, ly_d: 12, kappa: 10000,
+  - name: bidisperse        # gravity shear of a 1.5:1 mixture, at kappa 2000 as every flow (1e4
+    flow: bidisperse_shear  # before: its largest overlap 0.8-1.5 % d; at 2000 2.1 %, under the 5 %
+    # guard; size ratio 2 with 80 % large, the study's heaviest, 3.4 %); fraction 0.25 and 0.75
+    # steady at 2000 (verdicts ruling out 25 % and 52 %), at 0.4-0.6 x the CPU
+    base: {P: 100, V: 0.2, size_ratio: 1.5, h_d: 14, lx_d: 14, ly_d: 12,
            t_prepare: 0.06, t_steady: 0.5, t_sample: 0.25}  # t_steady 0.25 s: not steady (study)
     vary: {fraction_large: [0.25, 0.5, 0.75]}
+  - name: vertical_chute    # gravity along x between two amorphous rough walls W = 16 d apart,
+    flow: vertical_chute    # P on a servo wall: mu_wall = rho_p phi g W / (2 P) = 0.448, 0.424
+    # (derived.mu_wall): sheared layers at the walls, a creeping plug between (creep length
+    # 0.7-0.8 d). d +- 20 % as the chute. It flows only in a narrow range: P 300 (mu_wall
+    # 0.396) arrests, P 250 (0.475) swings slowly (tau_int 0.37 s: 3.2 effective samples in
+    # 1.2 s, too short to tell); P 265 and 280 are steady (tau_int 0.13 and 0.09 s). 1.2 s of
+    # 300 snapshots (4 ms apart; 20 snapshots aliased the bed's breathing: momentum balance
+    # off by 10 %)
+    base: {h_d: 16, lx_d: 8, ly_d: 6, polydispersity: 0.2, t_prepare: 0.04, t_steady: 0.3,
+           t_sample: 1.2, n_snapshots: 300}
+    vary: {P: [265, 280]}
 
 coarse_grain: {kernel: gaussian, width_d: 1.0, stress: virial, weighting: point, n_blocks: 5}
 

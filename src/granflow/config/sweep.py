@@ -13,7 +13,8 @@ quantities (the contact law's closed forms):
     kappa = kn / (P_ref d)                             (stiffness number)
     delta/d ~ 1/kappa                                  (expected overlap)
 
-P_ref is the plate stress P for plate flows and the basal weight of the bed,
+P_ref is the plate stress P for plate flows (the wall stress P for the vertical chute) and
+the basal weight of the bed,
 rho_p phi_0 g cos(theta) H with phi_0 = 0.6, for the chute. LAMMPS' gran/hooke/history
 damps with m_eff * gamma_n (pair_gran.rst), which is the convention used here.
 
@@ -36,23 +37,31 @@ from granflow.config.schema import ConfigError
 from granflow.errors import InputError
 from granflow.rheology import CHUTE_START, I_of_mu
 
-FLOWS = ("couette", "gravity_shear", "chute", "bidisperse_shear")
-PLATE_FLOWS = ("couette", "gravity_shear", "bidisperse_shear")
-GRAVITY_FLOWS = ("gravity_shear", "chute", "bidisperse_shear")
+FLOWS = ("couette", "gravity_shear", "chute", "bidisperse_shear", "vertical_chute")
+PLATE_FLOWS = ("couette", "gravity_shear", "bidisperse_shear")  # a top plate driven at V
+# flows whose top wall is a servo: a layer of frozen grains that moves along z only, under
+# the normal stress P (the plate flows' plate; the vertical chute's second wall, at rest in x)
+SERVO_FLOWS = PLATE_FLOWS + ("vertical_chute",)
+GRAVITY_FLOWS = ("gravity_shear", "chute", "bidisperse_shear", "vertical_chute")
+# flows whose walls are amorphous (granflow.basepack RSA layers), not square lattices
+AMORPHOUS_WALL_FLOWS = ("chute", "vertical_chute")
 PHI_0 = 0.6  # volume fraction assumed for the chute's basal pressure scale
 
 # the parameter defaults are the schema's (workflow/schemas/config.schema.yaml, the one
 # owner); a flow takes those of the parameters that apply to it
-_FLOW_KEYS = {"V", "P", "g", "theta", "v_start", "size_ratio", "fraction_large", "wall_spacing_d"}
+_FLOW_KEYS = {"V", "P", "g", "theta", "v_start", "size_ratio", "fraction_large", "wall_spacing_d",
+              "walls"}
 _PARAMETER_DEFAULTS = settings.defaults("parameters")
 COMMON_DEFAULTS: dict[str, Any] = {k: v for k, v in _PARAMETER_DEFAULTS.items()
                                    if k not in _FLOW_KEYS}
 FLOW_DEFAULTS: dict[str, dict[str, Any]] = {
-    "couette": {k: _PARAMETER_DEFAULTS[k] for k in ("V", "P", "wall_spacing_d")},
-    "gravity_shear": {k: _PARAMETER_DEFAULTS[k] for k in ("V", "P", "g", "wall_spacing_d")},
+    "couette": {k: _PARAMETER_DEFAULTS[k] for k in ("V", "P", "wall_spacing_d", "walls")},
+    "gravity_shear": {k: _PARAMETER_DEFAULTS[k] for k in ("V", "P", "g", "wall_spacing_d", "walls")},
     "chute": {k: _PARAMETER_DEFAULTS[k] for k in ("theta", "v_start", "g")},
     "bidisperse_shear": {k: _PARAMETER_DEFAULTS[k]
-                         for k in ("V", "P", "g", "size_ratio", "fraction_large", "wall_spacing_d")},
+                         for k in ("V", "P", "g", "size_ratio", "fraction_large", "wall_spacing_d",
+                                   "walls")},
+    "vertical_chute": {k: _PARAMETER_DEFAULTS[k] for k in ("P", "g")},
 }
 
 STEPS_PER_COLLISION_MIN = 10.0
@@ -74,13 +83,15 @@ Case = caserecord.Case
 def applicable_parameters(flow: str) -> set[str]:
     keys = set(COMMON_DEFAULTS)
     if flow in PLATE_FLOWS:
-        keys |= {"V", "P", "wall_spacing_d"}
+        keys |= {"V", "P", "wall_spacing_d", "walls"}
     if flow in GRAVITY_FLOWS:
         keys |= {"g"}
     if flow == "chute":
         keys |= {"theta", "v_start"}
     if flow == "bidisperse_shear":
         keys |= {"size_ratio", "fraction_large"}
+    if flow == "vertical_chute":
+        keys |= {"P"}  # the servo wall's normal stress; no V (gravity drives it), walls RSA
     return keys
 
 
@@ -121,7 +132,7 @@ def collision_time(kn: float, m_eff: float, gamma_n: float) -> float:
 
 def reference_pressure(flow: str, p: dict[str, Any]) -> float:
     """Pressure scale P_ref (Pa) used by kappa = kn/(P_ref d)."""
-    if flow in PLATE_FLOWS:
+    if flow in SERVO_FLOWS:
         return float(p["P"])
     height = p["h_d"] * p["d"]
     return p["rho_p"] * PHI_0 * p["g"] * math.cos(math.radians(p["theta"])) * height
@@ -139,7 +150,8 @@ def geometry(flow: str, p: dict[str, Any]) -> dict[str, Any]:
     80 x 80 d), jittered in z by +-roughness*d; the chute's base is amorphous instead, a
     saturated random sequential adsorption layer in the same z range
     (granflow.config.basepack: a square lattice orders the monodisperse bed into layers that
-    slide and accelerate).
+    slide and accelerate). The vertical chute's two walls (the base at z_base, the servo
+    wall at z_plate) are both such layers, of their own seeds; h_d is its channel width W.
     """
     d = p["d"]
     w = p.get("polydispersity") or 0.0
@@ -148,7 +160,7 @@ def geometry(flow: str, p: dict[str, Any]) -> dict[str, Any]:
     nx = max(2, round(p["lx_d"] * d / a))
     ny = max(2, round(p["ly_d"] * d / a))
     lx, ly = nx * a, ny * a
-    wall = p["wall_spacing_d"] * d if flow in PLATE_FLOWS else d  # the chute's is amorphous
+    wall = p["wall_spacing_d"] * d if flow in PLATE_FLOWS else d  # (unused where amorphous)
     nbx, nby = max(1, math.floor(lx / wall)), max(1, math.floor(ly / wall))
     v_small = math.pi * d**3 / 6.0
     if flow == "bidisperse_shear":
@@ -164,10 +176,13 @@ def geometry(flow: str, p: dict[str, Any]) -> dict[str, Any]:
     z1 = z_base + rough + 0.5 * d + 0.5 * d_max + gap  # first flowing layer
     z_top_centre = z1 + (nz - 1) * a
     z_plate = z_top_centre + 0.5 * d_max + gap + rough + 0.5 * d
-    lz = (z_plate if flow in PLATE_FLOWS else z_top_centre) + 2.0 * d + 2 * rough
+    lz = (z_plate if flow in SERVO_FLOWS else z_top_centre) + 2.0 * d + 2 * rough
     n_base = nbx * nby
-    if flow == "chute":
+    n_plate = nbx * nby if flow in PLATE_FLOWS else 0
+    if amorphous_walls(flow, p):
         n_base = len(chute_base_sites(lx, ly, p, z_base))
+        if flow in SERVO_FLOWS:
+            n_plate = len(wall_sites(lx, ly, p, z_plate))
     return {
         "lattice_spacing": a,
         "d_max": d_max,
@@ -181,14 +196,29 @@ def geometry(flow: str, p: dict[str, Any]) -> dict[str, Any]:
         "z_plate": z_plate,
         "n_flow": nx * ny * nz,
         "n_base": n_base,
-        "n_plate": nbx * nby if flow in PLATE_FLOWS else 0,
+        "n_plate": n_plate,
     }
+
+
+def amorphous_walls(flow: str, p: dict[str, Any]) -> bool:
+    """Whether the case's walls are RSA layers (granflow.basepack): always on the chutes,
+    on a plate flow when `walls` is "amorphous" (their density and disorder do not change
+    with the box, as a square lattice of spacing L / floor(L / d) does)."""
+    return flow in AMORPHOUS_WALL_FLOWS or p.get("walls") == "amorphous"
 
 
 def chute_base_sites(lx: float, ly: float, p: dict[str, Any],
                      z_base: float) -> tuple[tuple[float, float, float], ...]:
     """Centres of the chute's amorphous base (granflow.config.basepack, seeded by the case)."""
     return basepack.rsa_layer(lx, ly, p["d"], z_base, p["roughness"], 1000 + int(p["seed"]))
+
+
+def wall_sites(lx: float, ly: float, p: dict[str, Any],
+               z_wall: float) -> tuple[tuple[float, float, float], ...]:
+    """Centres of an amorphous servo wall or plate (the vertical chute's; a plate flow's with
+    walls "amorphous"): an RSA layer like the base, of its own seed (3000 + seed, the
+    plate's), at the wall's starting height z_wall."""
+    return basepack.rsa_layer(lx, ly, p["d"], z_wall, p["roughness"], 3000 + int(p["seed"]))
 
 
 def bagnold_guess(p: dict[str, Any]) -> dict[str, float]:
@@ -209,6 +239,19 @@ def bagnold_guess(p: dict[str, Any]) -> dict[str, float]:
     inertial = min(0.5, max(1e-3, float(I_of_mu(mu, **CHUTE_START))))
     return {"I": inertial, "height": height, "v_surface": scale * inertial * height**1.5,
             "source": "CHUTE_START"}
+
+
+def wall_stress_ratio(p: dict[str, Any], geo: dict[str, Any]) -> float:
+    """The vertical chute's sigma_xz / P at the walls in steady flow: the walls carry the
+    bed's weight, half each, so tau_wall = M g / (2 Lx Ly) with M the flowing mass
+    (n_flow grains of the mean volume): rho_p phi g W / (2 P) with phi W = PHI_0 h_d d up to
+    the lattice's rounding. Above mu_s (~0.37) at the walls and below it in a central plug
+    (|z - W/2| < W mu_s / (2 mu_wall)); well above ~0.5 the bed accelerates, as a chute
+    steeper than ~26 deg."""
+    w = p.get("polydispersity") or 0.0
+    v_mean = math.pi * p["d"] ** 3 / 6.0 * (1.0 + w * w)
+    mass = geo["n_flow"] * p["rho_p"] * v_mean
+    return mass * p["g"] / (2.0 * p["P"] * geo["lx"] * geo["ly"])
 
 
 def derive(flow: str, p: dict[str, Any], where: str = "") -> dict[str, Any]:
@@ -248,6 +291,8 @@ def derive(flow: str, p: dict[str, Any], where: str = "") -> dict[str, Any]:
     if flow == "chute":
         th = math.radians(p["theta"])
         gravity = [g * math.sin(th), 0.0, -g * math.cos(th)]
+    elif flow == "vertical_chute":
+        gravity = [g, 0.0, 0.0]  # along the walls, +x: the flow direction
     elif flow in GRAVITY_FLOWS:
         gravity = [0.0, 0.0, -g]
     else:
@@ -260,6 +305,8 @@ def derive(flow: str, p: dict[str, Any], where: str = "") -> dict[str, Any]:
     extra = {}
     if flow == "chute":
         extra["bagnold_guess"] = bagnold_guess(p)
+    if flow == "vertical_chute":
+        extra["mu_wall"] = wall_stress_ratio(p, geo)
     return {
         **extra,
         "kn": kn,

@@ -49,7 +49,6 @@ LAMMPS_SEED_MAX = 900_000_000
 SEED_MIN = 1
 SEED_MAX = LAMMPS_SEED_MAX - max(SEED_OFFSETS)
 
-FLOWS = ("couette", "gravity_shear", "chute", "bidisperse_shear")
 STUDY_RE = re.compile(r"[A-Za-z][A-Za-z0-9_-]{0,63}")
 # <study>/<k1>~<v1>_..._seed~<s> (granflow.sweep) or an ensemble's point <study>/<k1>~<v1>
 LABEL_RE = re.compile(r"[A-Za-z0-9_.~+-]{1,200}")
@@ -239,8 +238,9 @@ def check_record(doc: dict, where: str) -> None:
             or not LABEL_RE.fullmatch(case_label(name, study)) or not plain_text(name):
         raise _bad(where, "case", name, f"must be <study>/<label> with study {study!r} and the "
                                         f"label a full match of {LABEL_RE.pattern}")
-    if doc["flow"] not in FLOWS:
-        raise _bad(where, "flow", doc["flow"], f"must be one of {list(FLOWS)}")
+    flows = settings.schema()["properties"]["studies"]["items"]["properties"]["flow"]["enum"]
+    if doc["flow"] not in flows:  # the schema owns the flows
+        raise _bad(where, "flow", doc["flow"], f"must be one of {list(flows)}")
     ensemble = "members" in doc
     for k in doc:  # keys of its own (kept in Case.extra): one-line plain data only
         if k not in RECORD_KEYS and not (ensemble and k in ENSEMBLE_KEYS):
