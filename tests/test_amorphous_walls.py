@@ -6,10 +6,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from conftest import tiny_config
-from granflow.config.sweep import expand, write_case_yaml
 from granflow.cli import simulate as simulate_cli
+from granflow.config.sweep import expand, write_case_yaml
 from granflow.lammps.render import render
+
+from conftest import tiny_config
 
 
 def _couette(lx_d, ly_d, walls, **extra):

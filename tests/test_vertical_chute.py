@@ -13,7 +13,7 @@ from granflow.analysis import checks
 from granflow.cli import coarse_grain as profiles_cli
 from granflow.cli import parse as parse_cli
 from granflow.cli import simulate as simulate_cli
-from granflow.config.sweep import derive, expand, write_case_yaml
+from granflow.config.sweep import expand, write_case_yaml
 from granflow.errors import InputError
 
 pytestmark = pytest.mark.lammps

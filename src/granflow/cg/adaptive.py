@@ -23,7 +23,6 @@ import numpy as np
 
 from granflow.cg import profiles
 from granflow.config.case import Case
-from granflow.io import snapshots
 
 
 def _layer(ds, wall_layer_d: float, fraction: float = 0.5) -> np.ndarray:
