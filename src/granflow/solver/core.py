@@ -1,0 +1,177 @@
+"""The steady 1-D continuum solve: momentum balance + closure + phi(I), base to top.
+
+Nodes: n uniform nodes (odd, so the mid-channel is one) from the base z = 0 (the material's
+lower edge) to the plate, free surface or second wall z = H, spacing about ``dz_d`` mean
+diameters. H is not given: the bed holds the case's solid height h_s, so
+H = h_s / mean(phi) over the bed (trapezoid), updated with phi.
+
+Momentum balance per flow (x the flow, z across it; sigma tension positive, p = -sigma_zz,
+the normal stresses taken equal):
+- couette: p = P, sigma_xz = tau uniform;
+- gravity_shear, bidisperse_shear: p(z) = P + rho_p g int_z^H phi dz', sigma_xz = tau
+  uniform; tau (both plate flows) is fixed by the plate speed
+      V = l_b d gamma_dot(0) + int_0^H gamma_dot dz + l_t d gamma_dot(H)
+  (Navier slip at both walls, granflow.solver.closures.WallLaw), found by a bracketed root
+  find (Brent) on tau: V(tau) increases with tau;
+- chute: p(z) = rho_p g cos(theta) int_z^H phi dz', sigma_xz = tan(theta) p, so
+  mu = tan(theta) everywhere; vx(0) = l_b d gamma_dot(0);
+- vertical_chute: p = P, sigma_xz(z) = rho_p g int_z^{H/2} phi dz' (gravity along +x),
+  zero at mid-channel; vx(0) = l d gamma_dot(0), and by symmetry the same at z = H.
+Then mu = |sigma_xz| / p, g = closure.fluidity(...), gamma_dot = sign(sigma_xz) mu g,
+I = |gamma_dot| d / sqrt(p / rho_p), vx(z) = vx(0) + int_0^z gamma_dot (trapezoid).
+
+phi: phi = phi_law(I), iterated with p and H (fixed point, started from phi_c) until
+max |phi_new - phi| <= tol. A case that does not converge in max_iter iterations, a plate
+speed no stress ratio below the closure's mu_max reaches, or a chute steeper than mu_max
+raises `NoSteadySolution` (an InputError: exit code 2) naming the case and the residual.
+
+At a free surface p = 0: mu there is tan(theta) and I (0/0) is taken from the node below.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.optimize import brentq
+
+from granflow.errors import InputError
+
+
+class NoSteadySolution(InputError):
+    """The solver found no steady state for a case (message: case and residual)."""
+
+
+def _cumtrapz(y, h):
+    out = np.empty_like(y)
+    out[0] = 0.0
+    np.cumsum(0.5 * (y[1:] + y[:-1]) * h, out=out[1:])
+    return out
+
+
+def n_nodes(spec, phi_c: float, dz_d: float) -> int:
+    H_d = spec.h_s / (phi_c * spec.d_mean)
+    n = max(int(math.ceil(H_d / dz_d)), 20)
+    return n + 1 if n % 2 == 0 else n + 2  # odd: a node at mid-height
+
+
+class _State:
+    """Profiles of one iteration (arrays on the nodes)."""
+
+    __slots__ = ("z", "h", "p", "sxz", "mu", "g", "gd", "I", "vx", "tau", "V_model")
+
+
+def _profiles(spec, closure, z, h, p, sxz):
+    walls = spec.walls
+    with np.errstate(divide="ignore", invalid="ignore"):
+        mu = np.abs(sxz) / p
+    if spec.flow == "chute":
+        mu = np.full_like(z, math.tan(math.radians(spec.theta)))
+    g = closure.fluidity(z, mu, p, spec, walls)
+    gd = np.sign(sxz) * mu * g
+    if spec.flow == "chute":
+        gd[-1] = mu[-1] * g[-1]
+    return mu, g, gd
+
+
+def _plate_speed(spec, closure, h, gd):
+    lb, lt = (closure.wall.slip(w) for w in spec.walls)
+    return lb * spec.d_mean * abs(gd[0]) + float(np.sum(0.5 * (gd[1:] + gd[:-1])) * h) \
+        + lt * spec.d_mean * abs(gd[-1])
+
+
+def _solve_tau(spec, closure, z, h, p, tau_guess):
+    """tau with V(tau) = V (module docstring), and the profiles it gives."""
+    def speed(tau):
+        sxz = np.full_like(z, tau)
+        _, _, gd = _profiles(spec, closure, z, h, p, sxz)
+        return _plate_speed(spec, closure, h, gd)
+
+    cap = closure.mu_max * float(p.min()) * (1 - 1e-9) if math.isfinite(closure.mu_max) else math.inf
+    f = lambda tau: speed(tau) - spec.V  # noqa: E731
+    if tau_guess is not None and tau_guess < cap:
+        lo, hi = tau_guess * 0.98, min(tau_guess * 1.02, cap)
+    else:
+        lo, hi = 0.0, min(float(p.max()), cap)
+    flo = f(lo)
+    while flo > 0 and lo > 0:
+        lo *= 0.5
+        lo = 0.0 if lo < 1e-12 * float(p.max()) else lo
+        flo = f(lo)
+    fhi = f(hi)
+    while fhi < 0:
+        if hi >= cap:
+            raise NoSteadySolution(
+                f"case {spec.name}: no plate stress below mu_max = {closure.mu_max:.4g} reaches "
+                f"V = {spec.V:g} m/s with closure {closure.name} (residual "
+                f"{-fhi / spec.V:.3g} V at tau/P = {hi / float(p.min()):.4g})")
+        lo, flo = hi, fhi
+        hi = min(hi * 2.0, cap)
+        fhi = f(hi)
+    tau = brentq(f, lo, hi, xtol=1e-14 * max(hi, 1.0), rtol=1e-12, maxiter=200)
+    return tau
+
+
+def solve_profile(spec, closure, *, dz_d: float = 0.1, tol: float = 1e-9,
+                  max_iter: int = 60) -> dict:
+    """The converged profiles of one case (module docstring) as a dict of arrays and
+    scalars: z, phi, p, sigma_xz, mu, I, gamma_dot, g, vx, H, tau, iterations, residual."""
+    law = closure.phi_law
+    n = n_nodes(spec, law.phi_c, dz_d)
+    s = np.linspace(0.0, 1.0, n)
+    phi = np.full(n, law.phi_c)
+    tau = None
+    res = math.inf
+    rg = spec.rho_p * spec.g
+    for it in range(1, max_iter + 1):
+        H = spec.h_s / float(np.sum(0.5 * (phi[1:] + phi[:-1])) / (n - 1))
+        z = s * H
+        h = H / (n - 1)
+        C = _cumtrapz(phi, h)  # int_0^z phi
+        above = C[-1] - C      # int_z^H phi
+        if spec.flow == "couette":
+            p = np.full(n, spec.P)
+        elif spec.plate:
+            p = spec.P + rg * above
+        elif spec.flow == "chute":
+            p = rg * math.cos(math.radians(spec.theta)) * above
+        else:
+            p = np.full(n, spec.P)
+        if spec.plate:
+            tau = _solve_tau(spec, closure, z, h, p, tau)
+            sxz = np.full(n, tau)
+        elif spec.flow == "chute":
+            mu_c = math.tan(math.radians(spec.theta))
+            if mu_c >= closure.mu_max:
+                raise NoSteadySolution(
+                    f"case {spec.name}: tan(theta) = {mu_c:.4g} is at or above mu_max = "
+                    f"{closure.mu_max:.4g} of closure {closure.name}: no steady flow (residual: "
+                    "the bed accelerates)")
+            sxz = mu_c * p
+        else:
+            sxz = rg * (C[n // 2] - C)
+        mu, g, gd = _profiles(spec, closure, z, h, p, sxz)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            I = np.abs(gd) * spec.d_mean / np.sqrt(p / spec.rho_p)
+        if spec.flow == "chute":
+            I[-1] = I[-2]
+        if not np.all(np.isfinite(I)):
+            raise NoSteadySolution(f"case {spec.name}: closure {closure.name} gave a non-finite "
+                                   f"inertial number at iteration {it} (residual nan)")
+        phi_new = law(I)
+        res = float(np.max(np.abs(phi_new - phi)))
+        phi = phi_new
+        if res <= tol:
+            break
+    else:
+        raise NoSteadySolution(f"case {spec.name}: the phi-p iteration did not converge in "
+                               f"{max_iter} iterations (residual max |d phi| = {res:.3g}, "
+                               f"tol {tol:g}) with closure {closure.name}")
+    lb = closure.wall.slip(spec.walls[0])
+    vx = lb * spec.d_mean * gd[0] + _cumtrapz(gd, h)
+    out = {"z": z, "phi": phi, "p": p, "sigma_xz": sxz, "tau": np.abs(sxz), "mu": mu, "I": I,
+           "gamma_dot": gd, "g": g, "vx": vx, "H": H, "iterations": it, "residual": res}
+    if spec.plate:
+        out["tau_plate"] = tau
+        out["V_residual"] = float(_plate_speed(spec, closure, h, gd) - spec.V) / spec.V
+    return out
