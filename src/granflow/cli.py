@@ -21,6 +21,7 @@ COMMANDS = {
     "dataset": ("granflow.dataset", "profiles.nc files -> dataset.nc"),
     "train": ("granflow.train", "fit the FNO and the baselines on dataset.nc"),
     "predict": ("granflow.predict", "predicted I, gamma_dot, vx of profiles by a model.pt and its baselines"),
+    "solve": ("granflow.cli_solve", "steady continuum profiles of cases from their parameters (a closure)"),
     "convergence": ("granflow.convergence", "speed against error of every DEM choice (reports)"),
     "checks": ("granflow.checks", "physics checks of every case's profiles (table, CSV)"),
 }

@@ -8,7 +8,9 @@ on the plate stress; a closure owns only the constitutive law and its wall condi
     class Closure(Protocol):
         name: str
         phi_law: PhiLaw          # phi(I), iterated with p to convergence by the solver
+        normal_ratio: float      # p / (-sigma_zz): the mean pressure over the balance's stress
         wall: WallLaw            # slip at rough walls (and the fluidity condition there)
+        mu_s: float              # yield stress ratio (the friction wall law's too)
         mu_max: float            # the stress ratio above which it has no steady state
         def fluidity(self, z, mu, p, spec, walls) -> np.ndarray: ...
         def params(self) -> dict: ...
@@ -25,7 +27,9 @@ on the plate stress; a closure owns only the constitutive law and its wall condi
   and g_loc node by node: the hooks a learned correction uses (granflow.solver.learned).
 
 d in every law is the grains' mass-weighted mean diameter (FlowSpec.d_mean), the length of
-the DEM's I.
+the DEM's I. p in every law is the mean pressure -tr(sigma)/3, the DEM's p; the momentum
+balance gives sigma_zz, and `normal_ratio` = p / (-sigma_zz) (a constant fitted on training
+cases, granflow.solver.fit: the normal-stress differences of the DEM) turns one into the other.
 """
 
 from __future__ import annotations
@@ -57,16 +61,34 @@ class PhiLaw:
 
 @dataclass(frozen=True)
 class WallLaw:
-    """Rough-wall law: Navier slip v_wall_material - v_wall = l d |gamma_dot| at the wall,
-    slip length l (diameters) per wall kind (``lattice``: the plate flows' square layers of
-    frozen grains; ``amorphous``: the chute's base, the vertical chute's walls), and the
-    fluidity condition a nonlocal closure takes there (``flux`` or ``local``)."""
+    """Rough-wall law: the slip speed of the material at a wall, |v_material - v_wall|, per
+    wall kind (``lattice``: the plate flows' square layers of frozen grains; ``amorphous``:
+    the chute's base, the vertical chute's walls), with one coefficient per kind
+    (``slip_coef``, dimensionless), and the fluidity condition a nonlocal closure takes there (``flux`` or
+    ``local``). ``slip_law``:
 
-    slip_d: dict = field(default_factory=lambda: {"lattice": 0.0, "amorphous": 0.0})
+    - ``navier``: v_slip = l d |gamma_dot_w|, slip length l (diameters);
+    - ``friction``: v_slip = k sqrt(p_w / rho_p) max(mu_w - mu_s, 0), the wall layer as a
+      local law of its own, mu_w = mu_s + I_w / k with the wall's inertial number
+      I_w = v_slip / sqrt(p_w / rho_p) (a velocity jump across one grain): no slip where the
+      wall's stress ratio is below yield."""
+
+    slip_coef: dict = field(default_factory=lambda: {"lattice": 0.0, "amorphous": 0.0})
     fluidity: str = "flux"
+    slip_law: str = "navier"
 
     def slip(self, kind: str | None) -> float:
-        return 0.0 if kind is None else float(self.slip_d.get(kind, 0.0))
+        return 0.0 if kind is None else float(self.slip_coef.get(kind, 0.0))
+
+    def slip_speed(self, kind, gd_w: float, mu_w: float, p_w: float, spec, mu_s: float) -> float:
+        c = self.slip(kind)
+        if c == 0.0:
+            return 0.0
+        if self.slip_law == "navier":
+            return c * spec.d_mean * abs(gd_w)
+        if self.slip_law == "friction":
+            return c * math.sqrt(max(p_w, 0.0) / spec.rho_p) * max(mu_w - mu_s, 0.0)
+        raise InputError(f"wall law: slip_law {self.slip_law!r} is not navier | friction")
 
 
 @runtime_checkable
@@ -76,7 +98,9 @@ class Closure(Protocol):
     name: str
     phi_law: PhiLaw
     wall: WallLaw
+    mu_s: float
     mu_max: float
+    normal_ratio: float
 
     def fluidity(self, z: np.ndarray, mu: np.ndarray, p: np.ndarray, spec,
                  walls: tuple) -> np.ndarray: ...
@@ -95,6 +119,7 @@ class LocalClosure:
     b: float = math.nan
     mu_2: float = math.nan
     I_0: float = math.nan
+    normal_ratio: float = 1.0
     name: str = "local"
 
     def __post_init__(self):
@@ -118,7 +143,7 @@ class LocalClosure:
         return np.nan_to_num(g, nan=0.0)
 
     def params(self) -> dict:
-        out = {"kind": "local", "law": self.law, "mu_s": self.mu_s}
+        out = {"kind": "local", "law": self.law, "mu_s": self.mu_s, "normal_ratio": self.normal_ratio}
         out.update({"b": self.b} if self.law == "linear" else {"mu_2": self.mu_2, "I_0": self.I_0})
         return {**out, "phi_law": asdict(self.phi_law), "wall": asdict(self.wall)}
 
@@ -164,6 +189,7 @@ class NGFClosure:
     A: float
     phi_law: PhiLaw
     wall: WallLaw = field(default_factory=WallLaw)
+    normal_ratio: float = 1.0
     name: str = "ngf"
     mu_max: float = math.inf
 
@@ -187,6 +213,7 @@ class NGFClosure:
 
     def params(self) -> dict:
         return {"kind": "ngf", "mu_s": self.mu_s, "b": self.b, "A": self.A,
+                "normal_ratio": self.normal_ratio,
                 "phi_law": asdict(self.phi_law), "wall": asdict(self.wall)}
 
 
@@ -194,15 +221,17 @@ def from_params(doc: dict, name: str | None = None):
     """A closure from its `params()` record (closures.json)."""
     try:
         phi = PhiLaw(**doc["phi_law"])
-        wall = WallLaw(slip_d=dict(doc["wall"]["slip_d"]), fluidity=doc["wall"]["fluidity"])
+        wall = WallLaw(slip_coef=dict(doc["wall"]["slip_coef"]), fluidity=doc["wall"]["fluidity"],
+                       slip_law=doc["wall"].get("slip_law", "navier"))
         if doc["kind"] == "local":
             extra = ({"b": doc["b"]} if doc["law"] == "linear"
                      else {"mu_2": doc["mu_2"], "I_0": doc["I_0"]})
             return LocalClosure(law=doc["law"], mu_s=doc["mu_s"], phi_law=phi, wall=wall,
-                                name=name or "local", **extra)
+                                normal_ratio=doc.get("normal_ratio", 1.0), name=name or "local",
+                                **extra)
         if doc["kind"] == "ngf":
             return NGFClosure(mu_s=doc["mu_s"], b=doc["b"], A=doc["A"], phi_law=phi, wall=wall,
-                              name=name or "ngf")
+                              normal_ratio=doc.get("normal_ratio", 1.0), name=name or "ngf")
     except (KeyError, TypeError) as exc:
         raise InputError(f"closure {name or '?'}: record lacks or mistypes {exc}") from None
     raise InputError(f"closure {name or '?'}: kind {doc.get('kind')!r} is not local | ngf")

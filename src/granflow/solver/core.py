@@ -5,18 +5,18 @@ lower edge) to the plate, free surface or second wall z = H, spacing about ``dz_
 diameters. H is not given: the bed holds the case's solid height h_s, so
 H = h_s / mean(phi) over the bed (trapezoid), updated with phi.
 
-Momentum balance per flow (x the flow, z across it; sigma tension positive, p = -sigma_zz,
-the normal stresses taken equal):
-- couette: p = P, sigma_xz = tau uniform;
-- gravity_shear, bidisperse_shear: p(z) = P + rho_p g int_z^H phi dz', sigma_xz = tau
+Momentum balance per flow (x the flow, z across it; sigma tension positive; s_zz = -sigma_zz
+from the balance, and the mean pressure p = c s_zz with c = closure.normal_ratio):
+- couette: s_zz = P, sigma_xz = tau uniform;
+- gravity_shear, bidisperse_shear: s_zz(z) = P + rho_p g int_z^H phi dz', sigma_xz = tau
   uniform; tau (both plate flows) is fixed by the plate speed
-      V = l_b d gamma_dot(0) + int_0^H gamma_dot dz + l_t d gamma_dot(H)
-  (Navier slip at both walls, granflow.solver.closures.WallLaw), found by a bracketed root
+      V = v_slip(base) + int_0^H gamma_dot dz + v_slip(plate)
+  (the wall law's slip at both walls, granflow.solver.closures.WallLaw), found by a bracketed root
   find (Brent) on tau: V(tau) increases with tau;
-- chute: p(z) = rho_p g cos(theta) int_z^H phi dz', sigma_xz = tan(theta) p, so
-  mu = tan(theta) everywhere; vx(0) = l_b d gamma_dot(0);
-- vertical_chute: p = P, sigma_xz(z) = rho_p g int_z^{H/2} phi dz' (gravity along +x),
-  zero at mid-channel; vx(0) = l d gamma_dot(0), and by symmetry the same at z = H.
+- chute: s_zz(z) = rho_p g cos(theta) int_z^H phi dz', sigma_xz = tan(theta) s_zz, so
+  tau / s_zz = tan(theta) everywhere; vx(0) = v_slip(base);
+- vertical_chute: s_zz = P, sigma_xz(z) = rho_p g int_z^{H/2} phi dz' (gravity along +x),
+  zero at mid-channel; vx(0) = v_slip(base), and by symmetry the same at z = H.
 Then mu = |sigma_xz| / p, g = closure.fluidity(...), gamma_dot = sign(sigma_xz) mu g,
 I = |gamma_dot| d / sqrt(p / rho_p), vx(z) = vx(0) + int_0^z gamma_dot (trapezoid).
 
@@ -25,7 +25,7 @@ max |phi_new - phi| <= tol. A case that does not converge in max_iter iterations
 speed no stress ratio below the closure's mu_max reaches, or a chute steeper than mu_max
 raises `NoSteadySolution` (an InputError: exit code 2) naming the case and the residual.
 
-At a free surface p = 0: mu there is tan(theta) and I (0/0) is taken from the node below.
+At a free surface p = 0: mu there is tan(theta) / c and I (0/0) is taken from the node below.
 """
 
 from __future__ import annotations
@@ -65,8 +65,8 @@ def _profiles(spec, closure, z, h, p, sxz):
     walls = spec.walls
     with np.errstate(divide="ignore", invalid="ignore"):
         mu = np.abs(sxz) / p
-    if spec.flow == "chute":
-        mu = np.full_like(z, math.tan(math.radians(spec.theta)))
+    if spec.flow == "chute":  # tau / s_zz = tan(theta), also at the free surface (0/0)
+        mu = np.full_like(z, math.tan(math.radians(spec.theta)) / closure.normal_ratio)
     g = closure.fluidity(z, mu, p, spec, walls)
     gd = np.sign(sxz) * mu * g
     if spec.flow == "chute":
@@ -74,18 +74,24 @@ def _profiles(spec, closure, z, h, p, sxz):
     return mu, g, gd
 
 
-def _plate_speed(spec, closure, h, gd):
-    lb, lt = (closure.wall.slip(w) for w in spec.walls)
-    return lb * spec.d_mean * abs(gd[0]) + float(np.sum(0.5 * (gd[1:] + gd[:-1])) * h) \
-        + lt * spec.d_mean * abs(gd[-1])
+def _slips(spec, closure, gd, mu, p):
+    """Slip speeds at the base and at the top wall (0 at a free surface)."""
+    w = closure.wall
+    return tuple(w.slip_speed(kind, gd[e], mu[e], p[e], spec, closure.mu_s) if kind else 0.0
+                 for kind, e in zip(spec.walls, (0, -1)))
+
+
+def _plate_speed(spec, closure, h, gd, mu, p):
+    sb, st = _slips(spec, closure, gd, mu, p)
+    return sb + float(np.sum(0.5 * (gd[1:] + gd[:-1])) * h) + st
 
 
 def _solve_tau(spec, closure, z, h, p, tau_guess):
     """tau with V(tau) = V (module docstring), and the profiles it gives."""
     def speed(tau):
         sxz = np.full_like(z, tau)
-        _, _, gd = _profiles(spec, closure, z, h, p, sxz)
-        return _plate_speed(spec, closure, h, gd)
+        mu, _, gd = _profiles(spec, closure, z, h, p, sxz)
+        return _plate_speed(spec, closure, h, gd, mu, p)
 
     cap = closure.mu_max * float(p.min()) * (1 - 1e-9) if math.isfinite(closure.mu_max) else math.inf
     f = lambda tau: speed(tau) - spec.V  # noqa: E731
@@ -115,7 +121,7 @@ def _solve_tau(spec, closure, z, h, p, tau_guess):
 def solve_profile(spec, closure, *, dz_d: float = 0.1, tol: float = 1e-9,
                   max_iter: int = 60) -> dict:
     """The converged profiles of one case (module docstring) as a dict of arrays and
-    scalars: z, phi, p, sigma_xz, mu, I, gamma_dot, g, vx, H, tau, iterations, residual."""
+    scalars: z, phi, p, sigma_zz, sigma_xz, mu, I, gamma_dot, g, vx, H, tau, iterations, residual."""
     law = closure.phi_law
     n = n_nodes(spec, law.phi_c, dz_d)
     s = np.linspace(0.0, 1.0, n)
@@ -130,24 +136,25 @@ def solve_profile(spec, closure, *, dz_d: float = 0.1, tol: float = 1e-9,
         C = _cumtrapz(phi, h)  # int_0^z phi
         above = C[-1] - C      # int_z^H phi
         if spec.flow == "couette":
-            p = np.full(n, spec.P)
+            szz = np.full(n, spec.P)
         elif spec.plate:
-            p = spec.P + rg * above
+            szz = spec.P + rg * above
         elif spec.flow == "chute":
-            p = rg * math.cos(math.radians(spec.theta)) * above
+            szz = rg * math.cos(math.radians(spec.theta)) * above
         else:
-            p = np.full(n, spec.P)
+            szz = np.full(n, spec.P)
+        p = closure.normal_ratio * szz
         if spec.plate:
             tau = _solve_tau(spec, closure, z, h, p, tau)
             sxz = np.full(n, tau)
         elif spec.flow == "chute":
             mu_c = math.tan(math.radians(spec.theta))
-            if mu_c >= closure.mu_max:
+            if mu_c / closure.normal_ratio >= closure.mu_max:
                 raise NoSteadySolution(
                     f"case {spec.name}: tan(theta) = {mu_c:.4g} is at or above mu_max = "
                     f"{closure.mu_max:.4g} of closure {closure.name}: no steady flow (residual: "
                     "the bed accelerates)")
-            sxz = mu_c * p
+            sxz = mu_c * szz
         else:
             sxz = rg * (C[n // 2] - C)
         mu, g, gd = _profiles(spec, closure, z, h, p, sxz)
@@ -167,11 +174,10 @@ def solve_profile(spec, closure, *, dz_d: float = 0.1, tol: float = 1e-9,
         raise NoSteadySolution(f"case {spec.name}: the phi-p iteration did not converge in "
                                f"{max_iter} iterations (residual max |d phi| = {res:.3g}, "
                                f"tol {tol:g}) with closure {closure.name}")
-    lb = closure.wall.slip(spec.walls[0])
-    vx = lb * spec.d_mean * gd[0] + _cumtrapz(gd, h)
-    out = {"z": z, "phi": phi, "p": p, "sigma_xz": sxz, "tau": np.abs(sxz), "mu": mu, "I": I,
+    vx = _slips(spec, closure, gd, mu, p)[0] + _cumtrapz(gd, h)
+    out = {"z": z, "phi": phi, "p": p, "sigma_zz": -szz, "sigma_xz": sxz, "tau": np.abs(sxz), "mu": mu, "I": I,
            "gamma_dot": gd, "g": g, "vx": vx, "H": H, "iterations": it, "residual": res}
     if spec.plate:
         out["tau_plate"] = tau
-        out["V_residual"] = float(_plate_speed(spec, closure, h, gd) - spec.V) / spec.V
+        out["V_residual"] = float(_plate_speed(spec, closure, h, gd, mu, p) - spec.V) / spec.V
     return out

@@ -1,7 +1,7 @@
 """The solver's profiles as a CF-1.11 Dataset like profiles.nc, and its writer.
 
 Variables along ``z`` (height above the base, m; the material's lower edge is z = 0):
-phi, p, tau (|sigma_xz|), sigma_xz, mu, I, gamma_dot, g (fluidity gamma_dot / mu, s-1), vx,
+phi, p (the mean pressure), sigma_zz, tau (|sigma_xz|), sigma_xz, mu, I, gamma_dot, g (fluidity gamma_dot / mu, s-1), vx,
 with the units and long names of granflow.cf.FIELDS; ``z_d`` = z / d_mean (the grid in
 diameters) as a second coordinate. Global attributes: case, flow, closure (name), closure_params
 (JSON), the bed height H and H_d, d_mean, iterations, residual, and for plate flows the
@@ -18,9 +18,10 @@ import xarray as xr
 from granflow import cf, netcdf
 from granflow.atomic import atomic_path
 
-VARIABLES = ("phi", "p", "tau", "sigma_xz", "mu", "I", "gamma_dot", "g", "vx")
+VARIABLES = ("phi", "p", "sigma_zz", "tau", "sigma_xz", "mu", "I", "gamma_dot", "g", "vx")
 EXTRA = {"g": ("s-1", "fluidity gamma_dot / mu"),
-         "sigma_xz": ("Pa", "shear stress sigma_xz from the momentum balance (tension positive)")}
+         "sigma_xz": ("Pa", "shear stress sigma_xz from the momentum balance (tension positive)"),
+         "sigma_zz": ("Pa", "normal stress sigma_zz from the momentum balance (tension positive)")}
 
 
 def to_dataset(spec, closure, prof: dict) -> xr.Dataset:
@@ -29,7 +30,7 @@ def to_dataset(spec, closure, prof: dict) -> xr.Dataset:
     for name in VARIABLES:
         units, long_name = EXTRA.get(name) or cf.FIELDS[name]
         if name in ("p", "tau", "mu"):
-            long_name = {"p": "pressure -sigma_zz from the momentum balance (normal stresses equal)",
+            long_name = {"p": "mean pressure normal_ratio * (-sigma_zz)",
                          "tau": "shear stress |sigma_xz| from the momentum balance",
                          "mu": "stress ratio tau/p"}[name]
         data[name] = ("z", np.asarray(prof[name], float), {"units": units, "long_name": long_name})
