@@ -1,0 +1,167 @@
+"""The steady continuum solver against physics and independent computations."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+import xarray as xr
+
+from granflow import rheology as rh
+from granflow.errors import InputError
+from granflow.solver import (FlowSpec, LocalClosure, NGFClosure, NoSteadySolution, PhiLaw, WallLaw,
+                             solve, solve_profile)
+from granflow.solver.closures import solve_fluidity
+
+D, RHO, G = 1.0e-3, 2500.0, 9.81
+C = 0.95  # normal-stress ratio p / (-sigma_zz)
+
+
+def spec(flow, **kw):
+    base = dict(name=f"{flow}/test", flow=flow, d=D, d_mean=D, rho_p=RHO, g=G, h_s=10 * D)
+    base.update(kw)
+    return FlowSpec(**base)
+
+
+def linear(phi=PhiLaw(0.6, 0.3), wall=WallLaw(), **kw):
+    return LocalClosure(law="linear", mu_s=0.36, b=0.8, phi_law=phi, wall=wall, normal_ratio=C, **kw)
+
+
+def test_couette_local_linear_law_is_uniform_shear_with_navier_slip():
+    """Uniform stress: uniform I, vx linear; V = gamma_dot (H + 2 l d); tau from V."""
+    ell = 0.7
+    sp = spec("couette", g=0.0, V=0.2, P=150.0, h_s=8 * D)
+    cl = linear(wall=WallLaw(slip_coef={"lattice": ell, "amorphous": 0.0}))
+    out = solve_profile(sp, cl, tol=1e-13)
+    # the scalar problem by hand: I = gamma_dot d / sqrt(p/rho), phi(I), H = h_s/phi
+    p = C * 150.0
+    H = 8 * D / 0.6
+    for _ in range(200):
+        gd = 0.2 / (H + 2 * ell * D)
+        I = gd * D / math.sqrt(p / RHO)
+        H = 8 * D / (0.6 - 0.3 * I)
+    assert out["H"] == pytest.approx(H, rel=1e-10)
+    assert np.allclose(out["gamma_dot"], gd, rtol=1e-8)
+    assert np.allclose(out["vx"], ell * D * gd + gd * out["z"], rtol=1e-8, atol=1e-12)
+    assert np.allclose(out["tau"], p * (0.36 + 0.8 * I), rtol=1e-8)
+    assert out["vx"][-1] + ell * D * gd == pytest.approx(0.2, rel=1e-9)
+
+
+@pytest.mark.parametrize("law", ["linear", "jop"])
+def test_chute_local_law_gives_bagnold_profile(law):
+    """mu = tan(theta) everywhere: I uniform, p = c rho g cos(theta) phi (H - z), so with a
+    constant phi vx = (2/3)(I/d) sqrt(c g cos(theta) phi) (H^1.5 - (H - z)^1.5)."""
+    theta = 24.0
+    phi = PhiLaw(0.58, 0.0)  # constant phi: the analytic profile
+    if law == "linear":
+        cl = linear(phi=phi)
+    else:
+        cl = LocalClosure(law="jop", mu_s=0.36, mu_2=0.62, I_0=0.3, phi_law=phi, normal_ratio=C)
+    sp = spec("chute", theta=theta, h_s=12 * D)
+    out = solve_profile(sp, cl, dz_d=0.05)
+    mu = math.tan(math.radians(theta)) / C
+    I = float(cl.inertial(mu))
+    H = 12 * D / 0.58
+    z = out["z"]
+    u = 2 / 3 * I / D * math.sqrt(C * G * math.cos(math.radians(theta)) * 0.58) * (H ** 1.5 - (H - z) ** 1.5)
+    assert out["H"] == pytest.approx(H, rel=1e-12)
+    assert np.allclose(out["I"], I, rtol=1e-9)
+    # trapezoid error of the sqrt singularity at the surface, O(h^1.5): 2e-4 of the surface speed
+    assert np.max(np.abs(out["vx"] - u)) < 2e-4 * u[-1]
+
+
+def test_ngf_constant_mu_decays_with_length_xi():
+    """-A^2 d^2 g'' + k g = 0 (mu < mu_s constant, g_loc = 0), g(0) = 1, zero flux at H:
+    g = cosh((H - z)/xi) / cosh(H/xi), xi = A d / sqrt(mu_s - mu)."""
+    A, mu_s, mu = 0.5, 0.38, 0.30
+    xi = A * D / math.sqrt(mu_s - mu)
+    H = 20 * D
+    z = np.linspace(0, H, 801)
+    cl = NGFClosure(mu_s=mu_s, b=0.8, A=A, phi_law=PhiLaw(0.6, 0.0))
+    k = np.full(z.size, mu_s - mu)
+    g = solve_fluidity(z[1] - z[0], (A * D) ** 2, k, np.zeros_like(z), ("value", 1.0), ("flux", None))
+    exact = np.cosh((H - z) / xi) / np.cosh(H / xi)
+    assert np.max(np.abs(g - exact)) < 1e-4
+    # decay length of ln g over the first 5 xi: xi to 0.5 %
+    sel = z < 5 * xi
+    slope = np.polyfit(z[sel], np.log(g[sel]), 1)[0]
+    assert -1 / slope == pytest.approx(xi, rel=5e-3)
+    # the closure's own solve: mu > mu_s uniform with zero-flux walls is the local law
+    p = np.full(z.size, 100.0)
+    gl = cl.fluidity(z, np.full(z.size, 0.45), p, spec("couette"), ("lattice", "lattice"))
+    assert np.allclose(gl, rh.g_loc(0.45, 100.0, mu_s, 0.8, D, RHO), rtol=1e-10)
+
+
+@pytest.mark.parametrize("closure", ["local", "ngf"])
+def test_gravity_shear_pressure_integrates_the_weight(closure):
+    """-sigma_zz(z) = P + rho_p g int_z^H phi: at the base P + rho_p g h_s (all the
+    grains' weight), and d sigma_zz/dz = rho_p g phi."""
+    sp = spec("gravity_shear", V=0.15, P=100.0, h_s=11 * D)
+    cl = linear() if closure == "local" else NGFClosure(mu_s=0.36, b=0.8, A=0.45,
+                                                        phi_law=PhiLaw(0.6, 0.3), normal_ratio=C)
+    ds = solve(sp, cl)
+    szz = -ds["sigma_zz"].values
+    assert szz[-1] == pytest.approx(100.0, rel=1e-12)
+    assert szz[0] == pytest.approx(100.0 + RHO * G * 11 * D, rel=1e-9)
+    dz = np.gradient(ds["sigma_zz"].values, ds["z"].values)
+    inner = slice(2, -2)
+    assert np.allclose(dz[inner], RHO * G * ds["phi"].values[inner], rtol=2e-3)
+    assert np.allclose(ds["p"].values, C * szz, rtol=1e-12)
+    assert np.ptp(ds["tau"].values) == 0.0  # tau uniform
+    assert ds.attrs["V_residual"] == pytest.approx(0.0, abs=1e-9)
+    assert ds["phi"].attrs["units"] == "1" and ds["z"].attrs["standard_name"] == "height"
+
+
+@pytest.mark.parametrize("closure", ["local", "ngf"])
+def test_vertical_chute_is_symmetric_with_zero_stress_mid_channel(closure):
+    """p = P, sigma_xz = rho_p g int_z^{W/2} phi: zero at mid-channel, antisymmetric; each
+    wall carries half the weight, rho_p g h_s / 2; vx symmetric, fastest in the middle."""
+    sp = spec("vertical_chute", P=400.0, h_s=14 * D)
+    wall = WallLaw(slip_coef={"lattice": 0.0, "amorphous": 0.5})
+    cl = (linear(wall=wall) if closure == "local" else
+          NGFClosure(mu_s=0.36, b=0.8, A=0.45, phi_law=PhiLaw(0.6, 0.3), wall=wall, normal_ratio=C))
+    out = solve_profile(sp, cl)
+    n = out["z"].size
+    sxz = out["sigma_xz"]
+    assert abs(sxz[n // 2]) <= 1e-12 * abs(sxz[0])
+    assert np.allclose(sxz, -sxz[::-1], rtol=1e-9, atol=1e-12 * abs(sxz[0]))
+    assert sxz[0] == pytest.approx(RHO * G * 14 * D / 2, rel=1e-9)
+    assert np.allclose(out["vx"], out["vx"][::-1], rtol=1e-9, atol=1e-12)
+    assert out["vx"][n // 2] >= out["vx"].max() * (1 - 1e-12) and 0 < out["vx"][0] < out["vx"][n // 2]
+    assert np.allclose(out["p"], C * 400.0)
+
+
+def test_no_steady_solution_names_the_case_and_the_residual():
+    sp = spec("gravity_shear", V=0.2, P=100.0)
+    with pytest.raises(NoSteadySolution, match=r"case gravity_shear/test: .*residual"):
+        solve_profile(sp, linear(), max_iter=1)
+    steep = spec("chute", theta=40.0)
+    jop = LocalClosure(law="jop", mu_s=0.36, mu_2=0.62, I_0=0.3, phi_law=PhiLaw(0.6, 0.3))
+    with pytest.raises(InputError, match=r"case chute/test: tan\(theta\) .* above mu_max.*residual"):
+        solve_profile(steep, jop)
+
+
+def test_solve_cli_writes_profiles_and_refuses_bad_input(tmp_path, capsys):
+    """granflow solve on a case.yaml of the default config with a closures.json."""
+    from granflow import sweep
+    from granflow.cli_solve import main
+    case = next(c for c in sweep.expand(sweep.resolve(sweep.settings.default_config_path()))
+                if c.flow == "gravity_shear")
+    path = tmp_path / "case.yaml"
+    case.simulation().to_yaml(path)
+    cl = NGFClosure(mu_s=0.36, b=0.8, A=0.45, phi_law=PhiLaw(0.6, 0.3), normal_ratio=C,
+                    wall=WallLaw(slip_coef={"lattice": 1.0, "amorphous": 1.0}))
+    (tmp_path / "closures.json").write_text(json.dumps({"closures": {"ngf": cl.params()}}))
+    out = tmp_path / "out"
+    assert main([str(path), "--closures", str(tmp_path / "closures.json"), "-o", str(out)]) == 0
+    ds = xr.open_dataset(out / (case.name.replace("/", "__") + ".nc"))
+    spec_ = FlowSpec.from_case(case)
+    assert -float(ds["sigma_zz"].values[0]) == pytest.approx(
+        case.parameters["P"] + RHO * case.parameters["g"] * spec_.h_s, rel=1e-9)
+    assert ds.attrs["Conventions"] == "CF-1.11" and ds.attrs["case"] == case.name
+    assert main([str(path), "--closures", str(tmp_path / "closures.json"), "--closure", "nope",
+                 "-o", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("granflow solve: closure 'nope'")
