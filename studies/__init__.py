@@ -1,0 +1,1 @@
+"""Scientific studies: each writes docs/results/<name>.md (`python -m studies.<name>`)."""

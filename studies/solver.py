@@ -1,0 +1,245 @@
+"""The steady continuum solver on a sweep's data: fit on training cases, solve every case.
+
+    python -m studies.solver --dataset results/dataset/dataset.nc -o OUT [--page docs/results/solver.md]
+
+Fits every closure of granflow.solver.fit on the dataset's training split (nothing else),
+solves every case of the dataset from its case.yaml alone, and scores each against its
+profiles.nc (granflow.solver.evaluate). Writes OUT/closures.json, OUT/solver_metrics.json
+(per case and per flow, the fits, the timing), OUT/<case>.png (vx, I, phi: DEM and every
+closure) and, with --page, the results page. Splits: ``test`` = test_interp + test_extrap,
+``train``, ``excluded`` (the DEM failed the steady test: scored, but apart). Per flow the
+RMSEs pool the points of the flow's cases (sqrt of the point-weighted mean square).
+Timing: the median of 7 solves per case and closure, one thread (OMP/BLAS threads set to 1
+before numpy loads), against the DEM's CPU time from the Snakemake benchmark files.
+"""
+
+from __future__ import annotations
+
+import os
+
+for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_v, "1")
+
+import argparse  # noqa: E402
+import datetime as dt  # noqa: E402
+import json  # noqa: E402
+import platform  # noqa: E402
+import statistics  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from granflow.atomic import write_text  # noqa: E402
+from granflow.solver import evaluate, fit, solve_profile  # noqa: E402
+from granflow.solver.core import NoSteadySolution  # noqa: E402
+
+CLOSURES = ("local", "local_linear", "ngf")
+GROUPS = {"test": ("test_interp", "test_extrap"), "train": ("train",), "excluded": ("excluded",),
+          "all": ("train", "test_interp", "test_extrap", "val", "excluded")}
+
+
+def pooled(rows: list[dict]) -> dict:
+    """Per-flow summary of per-case metrics: point-weighted RMS of the RMSEs and noise floors,
+    the worst vx error, and the cases."""
+    out = {"n_cases": len(rows), "cases": [r["case"] for r in rows]}
+    ok = [r for r in rows if "error" not in r]
+    out["n_failed"] = len(rows) - len(ok)
+    if not ok:
+        return out
+
+    def pool(key, nkey):
+        num = sum(r[nkey] * r[key] ** 2 for r in ok if r.get(key) is not None and r[nkey])
+        den = sum(r[nkey] for r in ok if r.get(key) is not None and r[nkey])
+        return float(np.sqrt(num / den)) if den else None
+
+    out["vx_rmse_U"] = pool("vx_rmse_U", "n_points")
+    out["vx_max_U"] = max(r["vx_max_U"] for r in ok)
+    out["noise_vx_U"] = pool("noise_vx_U", "n_points")
+    for zone in ("creeping", "flowing"):
+        out[f"rmse_log10_I_{zone}"] = pool(f"rmse_log10_I_{zone}", f"n_{zone}")
+        out[f"noise_log10_I_{zone}"] = pool(f"noise_log10_I_{zone}", f"n_{zone}")
+        out[f"n_{zone}"] = int(sum(r[f"n_{zone}"] for r in ok))
+    for a, b in (("vx_rmse_U", "noise_vx_U"), ("rmse_log10_I_creeping", "noise_log10_I_creeping"),
+                 ("rmse_log10_I_flowing", "noise_log10_I_flowing")):
+        out[f"{a}_over_noise"] = (out[a] / out[b]) if out.get(a) is not None and out.get(b) else None
+    out["phi_rmse"] = pool("phi_rmse", "n_points")
+    out["H_err_d_mean"] = float(np.mean([r["H_err_d"] for r in ok]))
+    return out
+
+
+def run(dataset: Path, out: Path, runs: Path | None, benchmarks: Path | None) -> dict:
+    doc = fit.fit_all(dataset, runs, log=lambda m: print(m, file=sys.stderr))
+    write_text(out / "closures.json", json.dumps(doc, indent=1))
+    closures = fit.load_closures(out / "closures.json")
+    cases = fit.load_cases(dataset, runs)
+    bench = Path(benchmarks) if benchmarks else dataset.parent.parent / "benchmarks"
+    per_case = {}
+    for c in cases:
+        row = {"flow": c.flow, "split": c.split, "dem_cost": evaluate.dem_cpu_seconds(bench, c.name),
+               "closures": {}}
+        sols = {}
+        for name in CLOSURES:
+            cl = closures[name]
+            try:
+                prof = solve_profile(c.spec, cl)
+            except NoSteadySolution as exc:
+                row["closures"][name] = {"case": c.name, "error": str(exc)}
+                continue
+            sols[name] = prof
+            m = evaluate.compare(prof, c.dem, c.spec.d_mean)
+            m["solve_s"] = evaluate.solve_seconds(lambda: solve_profile(c.spec, cl))
+            m["iterations"] = prof["iterations"]
+            row["closures"][name] = {"case": c.name, **m}
+        per_case[c.name] = row
+        evaluate.figure(c.dem, sols, out / f"{c.name.replace('/', '__')}.png", d_mean=c.spec.d_mean,
+                        title=f"{c.name} ({c.split}): DEM against the solver from parameters alone")
+        print(f"{c.name} [{c.split}]: " + ", ".join(
+            f"{n} vx {r.get('vx_rmse_U', float('nan')):.3f} U" for n, r in row["closures"].items()),
+            file=sys.stderr)
+    per_flow = {}
+    for group, splits in GROUPS.items():
+        per_flow[group] = {}
+        for flow in sorted({r["flow"] for r in per_case.values()}):
+            names = [n for n, r in per_case.items() if r["flow"] == flow and r["split"] in splits]
+            if names:
+                per_flow[group][flow] = {cl: pooled([per_case[n]["closures"][cl] for n in names])
+                                         for cl in CLOSURES}
+    times = {cl: [r["closures"][cl]["solve_s"] for r in per_case.values()
+                  if "solve_s" in r["closures"][cl]] for cl in CLOSURES}
+    dem = [r["dem_cost"]["total_cpu_s"] for r in per_case.values() if r["dem_cost"]]
+    sim = [r["dem_cost"]["simulate"]["cpu_s"] for r in per_case.values() if "simulate" in r["dem_cost"]]
+    timing = {"solve_s_median": {cl: statistics.median(t) for cl, t in times.items() if t},
+              "solve_s_max": {cl: max(t) for cl, t in times.items() if t},
+              "dem_total_cpu_s_median": statistics.median(dem) if dem else None,
+              "dem_simulate_cpu_s_median": statistics.median(sim) if sim else None,
+              "threads": os.environ.get("OMP_NUM_THREADS")}
+    return {"meta": meta(dataset), "settings": {"creeping_I": evaluate.CREEP_I, "I_floor": evaluate.I_FLOOR,
+                                                "extent_fraction": evaluate.EXTENT_FRACTION,
+                                                "groups": {k: list(v) for k, v in GROUPS.items()}},
+            "fits": doc["fits"], "closures": doc["closures"], "training_cases": doc["training_cases"],
+            "per_flow": per_flow, "per_case": per_case, "timing": timing}
+
+
+def meta(dataset: Path) -> dict:
+    def git(*a):
+        try:
+            return subprocess.run(["git", *a], capture_output=True, text=True, check=True,
+                                  cwd=Path(__file__).parent).stdout.strip()
+        except (OSError, subprocess.CalledProcessError):
+            return None
+    return {"date_utc": dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
+            "commit": git("rev-parse", "--short", "HEAD"), "dirty": bool(git("status", "--porcelain")),
+            "dataset": str(dataset), "command": "python -m " + " ".join(["studies.solver"] + sys.argv[1:]),
+            "machine": f"{platform.node()} {platform.machine()} {os.cpu_count()} cores, "
+                       f"python {platform.python_version()}"}
+
+
+def _f(v, p=3):
+    return "-" if v is None else f"{v:.{p}f}"
+
+
+def page(res: dict, fig_names: list[str]) -> str:
+    m, fits = res["meta"], res["fits"]
+    L = fits["local_laws"]
+    lines = [f"# The steady continuum solver from parameters alone (draft)", "",
+             f"- date: {m['date_utc']}; commit {m['commit']}{' (uncommitted changes)' if m['dirty'] else ''}",
+             "- config: config/config.yaml (the default sweep: couette, gravity_shear, chute, "
+             f"bidisperse_shear; 16 cases), data {m['dataset']}",
+             f"- command: `{m['command']}`", f"- machine: {m['machine']}", "",
+             "`granflow solve` (granflow.solver) predicts phi, p, tau, mu, I, gamma_dot, g and vx "
+             "from base to plate or free surface, wall layers included, from a case's parameters "
+             "alone: the stress from each flow's momentum balance, phi from phi(I) iterated with "
+             "p, the bed height from the case's amount of grains, the plate stress from V by a "
+             "root find. No DEM number of a scored case enters its solve.", "",
+             "## What was fitted, on the training cases only", "",
+             f"Training cases ({len(res['training_cases'])}): " + ", ".join(res["training_cases"]) + ".", "",
+             f"- phi(I) = {fits['phi_law']['phi_c']:.4f} - {fits['phi_law']['a']:.4f} I "
+             f"(all training points, rms {fits['phi_law']['rms']:.3f}).",
+             f"- p / (-sigma_zz) = {fits['normal_ratio']['normal_ratio']:.4f} (median; 10-90 %: "
+             f"{fits['normal_ratio']['q10']:.3f}-{fits['normal_ratio']['q90']:.3f}): the DEM's "
+             "normal-stress differences, so that mu and I mean the DEM's tau/p and p.",
+             f"- Local law on the couette training points (I {L['I_range'][0]:.4f}-{L['I_range'][1]:.4f}), "
+             f"least squares in mu: Jop form with all three free gives mu_s {L['jop_free'].get('mu_s', float('nan')):.3f}, "
+             f"mu_2 {L['jop_free'].get('mu_2', float('nan')):.3f} +- {L['jop_free'].get('mu_2_err', float('nan')):.3f}, "
+             f"I_0 {L['jop_free'].get('I_0', float('nan')):.3f} +- {L['jop_free'].get('I_0_err', float('nan')):.3f}: "
+             f"{'unconstrained' if L['jop_free']['unconstrained'] else 'constrained'} by this range, so "
+             f"`local` fixes mu_2 - mu_s = 0.2616 (Jop et al. 2006): mu_s {L['jop']['mu_s']:.4f}, "
+             f"I_0 {L['jop']['I_0']:.4f}. Linear law (`local_linear`, and NGF's mu_s, b): "
+             f"mu_s {L['linear']['mu_s']:.4f} +- {L['linear']['mu_s_err']:.4f}, b {L['linear']['b']:.3f} "
+             f"+- {L['linear']['b_err']:.3f}.",
+             ]
+    for name in CLOSURES:
+        p = res["closures"][name]
+        w = p["wall"]
+        extra = f"A = {p['A']:.4f}, " if name == "ngf" else ""
+        lines.append(f"- `{name}`: {extra}wall law {fits[name]['chosen']}: slip coefficients "
+                     f"lattice {w['slip_coef']['lattice']:.3f}, amorphous {w['slip_coef']['amorphous']:.3f} "
+                     f"({w['slip_law']}); training loss {fits[name]['train_loss']:.3f}.")
+    lines += ["", "Loss of every end-to-end fit: mean over training cases of (vx RMSE / 0.05 U)^2 + "
+              "(RMSE of log10 I / 0.25 decades)^2 over the whole DEM bed; the scales and every "
+              "option were set before any test case was solved. No choice was made after seeing "
+              "test numbers.", "",
+              "## Scores per flow", "",
+              f"Creeping: DEM I < {res['settings']['creeping_I']:g}; log10 I floored at "
+              f"{res['settings']['I_floor']:g}; vx error over U (plate speed; the DEM's surface speed "
+              "on the chute). `/noise`: over the DEM's pooled noise floor on the same points.", ""]
+    for group in ("test", "all", "excluded"):
+        tab = res["per_flow"].get(group)
+        if not tab:
+            continue
+        lines += [f"### {group} cases", "",
+                  "| flow | closure | cases | vx RMSE/U | /noise | vx max/U | creeping RMSE (dec) | /noise | "
+                  "flowing RMSE (dec) | /noise | H err (d) |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|"]
+        for flow, by in tab.items():
+            for cl, r in by.items():
+                lines.append(f"| {flow} | {cl} | {r['n_cases']} | {_f(r.get('vx_rmse_U'))} | "
+                             f"{_f(r.get('vx_rmse_U_over_noise'), 1)} | {_f(r.get('vx_max_U'))} | "
+                             f"{_f(r.get('rmse_log10_I_creeping'))} ({r.get('n_creeping', 0)}) | "
+                             f"{_f(r.get('rmse_log10_I_creeping_over_noise'), 1)} | "
+                             f"{_f(r.get('rmse_log10_I_flowing'))} | {_f(r.get('rmse_log10_I_flowing_over_noise'), 1)} | "
+                             f"{_f(r.get('H_err_d_mean'), 2)} |")
+        lines.append("")
+    t = res["timing"]
+    lines += ["## Cost", "",
+              "Median solve per case, one thread: " + ", ".join(
+                  f"{cl} {t['solve_s_median'][cl] * 1e3:.1f} ms (max {t['solve_s_max'][cl] * 1e3:.1f})"
+                  for cl in t["solve_s_median"]) +
+              f". The DEM's median CPU time per case: {_f(t['dem_simulate_cpu_s_median'], 1)} s "
+              f"(simulate), {_f(t['dem_total_cpu_s_median'], 1)} s (simulate + parse + coarse-grain; "
+              "Snakemake benchmark files).", "",
+              "## Figures", ""]
+    lines += [f"![{n}](solver/{n})" for n in fig_names]
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--dataset", required=True)
+    ap.add_argument("--runs")
+    ap.add_argument("--benchmarks")
+    ap.add_argument("-o", "--output", required=True)
+    ap.add_argument("--page", help="write the results page here (figures into <page stem>/)")
+    args = ap.parse_args(argv)
+    out = Path(args.output)
+    res = run(Path(args.dataset), out, Path(args.runs) if args.runs else None, args.benchmarks)
+    write_text(out / "solver_metrics.json", json.dumps(res, indent=1))
+    if args.page:
+        import shutil
+        page_path = Path(args.page)
+        assets = page_path.with_suffix("")
+        assets.mkdir(parents=True, exist_ok=True)
+        figs = []
+        for name, row in res["per_case"].items():
+            if row["split"] in GROUPS["test"]:
+                f = f"{name.replace('/', '__')}.png"
+                shutil.copyfile(out / f, assets / f)
+                figs.append(f)
+        write_text(page_path, page(res, figs))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
