@@ -90,7 +90,8 @@ def test_ngf_constant_mu_decays_with_length_xi():
     assert -1 / slope == pytest.approx(xi, rel=5e-3)
     # the closure's own solve: mu > mu_s uniform with zero-flux walls is the local law
     p = np.full(z.size, 100.0)
-    gl = cl.fluidity(z, np.full(z.size, 0.45), p, spec("couette"), ("lattice", "lattice"))
+    gl = cl.fluidity(z, np.full(z.size, 0.45), p, np.full(z.size, 0.6), spec("couette"),
+                     ("lattice", "lattice"))
     assert np.allclose(gl, rh.g_loc(0.45, 100.0, mu_s, 0.8, D, RHO), rtol=1e-10)
 
 

@@ -1,7 +1,7 @@
 """The closures the steady solver runs, and the small interface they share.
 
-A closure turns the stress state the momentum balance gives (mu(z), p(z), phi(z) on the
-solver's nodes) into the fluidity g(z) = gamma_dot / mu >= 0 (s-1). The solver
+A closure turns the state the solver holds (mu(z), p(z), phi(z) on the solver's nodes z)
+into the fluidity g(z) = gamma_dot / mu >= 0 (s-1). The solver
 (granflow.solver.core) owns the stress, the phi iteration, the velocity and the root find
 on the plate stress; a closure owns only the constitutive law and its wall conditions:
 
@@ -12,7 +12,7 @@ on the plate stress; a closure owns only the constitutive law and its wall condi
         wall: WallLaw            # slip at rough walls (and the fluidity condition there)
         mu_s: float              # yield stress ratio (the friction wall law's too)
         mu_max: float            # the stress ratio above which it has no steady state
-        def fluidity(self, z, mu, p, spec, walls) -> np.ndarray: ...
+        def fluidity(self, z, mu, p, phi, spec, walls) -> np.ndarray: ...
         def params(self) -> dict: ...
 
 - `LocalClosure`: a local mu(I) law, g = I(mu) sqrt(p / rho_p) / (d mu) point by point
@@ -102,7 +102,7 @@ class Closure(Protocol):
     mu_max: float
     normal_ratio: float
 
-    def fluidity(self, z: np.ndarray, mu: np.ndarray, p: np.ndarray, spec,
+    def fluidity(self, z: np.ndarray, mu: np.ndarray, p: np.ndarray, phi: np.ndarray, spec,
                  walls: tuple) -> np.ndarray: ...
 
     def params(self) -> dict: ...
@@ -135,7 +135,7 @@ class LocalClosure:
             return rh.I_linear(mu, self.mu_s, self.b)
         return rh.I_of_mu(mu, self.mu_s, self.mu_2, self.I_0)
 
-    def fluidity(self, z, mu, p, spec, walls):
+    def fluidity(self, z, mu, p, phi, spec, walls):
         mu = np.asarray(mu, float)
         I = self.inertial(mu)
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -196,7 +196,7 @@ class NGFClosure:
     def g_loc(self, mu, p, spec):
         return rh.g_loc(mu, p, self.mu_s, self.b, spec.d_mean, spec.rho_p)
 
-    def fluidity(self, z, mu, p, spec, walls, *, a2_factor=1.0, gloc_factor=1.0):
+    def fluidity(self, z, mu, p, phi, spec, walls, *, a2_factor=1.0, gloc_factor=1.0):
         mu, p = np.asarray(mu, float), np.asarray(p, float)
         h = float(z[1] - z[0])
         k = np.abs(mu - self.mu_s)

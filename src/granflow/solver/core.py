@@ -61,13 +61,13 @@ class _State:
     __slots__ = ("z", "h", "p", "sxz", "mu", "g", "gd", "I", "vx", "tau", "V_model")
 
 
-def _profiles(spec, closure, z, h, p, sxz):
+def _profiles(spec, closure, z, h, p, phi, sxz):
     walls = spec.walls
     with np.errstate(divide="ignore", invalid="ignore"):
         mu = np.abs(sxz) / p
     if spec.flow == "chute":  # tau / s_zz = tan(theta), also at the free surface (0/0)
         mu = np.full_like(z, math.tan(math.radians(spec.theta)) / closure.normal_ratio)
-    g = closure.fluidity(z, mu, p, spec, walls)
+    g = closure.fluidity(z, mu, p, phi, spec, walls)
     gd = np.sign(sxz) * mu * g
     if spec.flow == "chute":
         gd[-1] = mu[-1] * g[-1]
@@ -86,11 +86,11 @@ def _plate_speed(spec, closure, h, gd, mu, p):
     return sb + float(np.sum(0.5 * (gd[1:] + gd[:-1])) * h) + st
 
 
-def _solve_tau(spec, closure, z, h, p, tau_guess):
+def _solve_tau(spec, closure, z, h, p, phi, tau_guess):
     """tau with V(tau) = V (module docstring), and the profiles it gives."""
     def speed(tau):
         sxz = np.full_like(z, tau)
-        mu, _, gd = _profiles(spec, closure, z, h, p, sxz)
+        mu, _, gd = _profiles(spec, closure, z, h, p, phi, sxz)
         return _plate_speed(spec, closure, h, gd, mu, p)
 
     cap = closure.mu_max * float(p.min()) * (1 - 1e-9) if math.isfinite(closure.mu_max) else math.inf
@@ -145,7 +145,7 @@ def solve_profile(spec, closure, *, dz_d: float = 0.1, tol: float = 1e-9,
             szz = np.full(n, spec.P)
         p = closure.normal_ratio * szz
         if spec.plate:
-            tau = _solve_tau(spec, closure, z, h, p, tau)
+            tau = _solve_tau(spec, closure, z, h, p, phi, tau)
             sxz = np.full(n, tau)
         elif spec.flow == "chute":
             mu_c = math.tan(math.radians(spec.theta))
@@ -157,7 +157,7 @@ def solve_profile(spec, closure, *, dz_d: float = 0.1, tol: float = 1e-9,
             sxz = mu_c * szz
         else:
             sxz = rg * (C[n // 2] - C)
-        mu, g, gd = _profiles(spec, closure, z, h, p, sxz)
+        mu, g, gd = _profiles(spec, closure, z, h, p, phi, sxz)
         with np.errstate(divide="ignore", invalid="ignore"):
             I = np.abs(gd) * spec.d_mean / np.sqrt(p / spec.rho_p)
         if spec.flow == "chute":
