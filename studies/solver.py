@@ -35,7 +35,10 @@ from granflow.atomic import write_text  # noqa: E402
 from granflow.solver import evaluate, fit, solve_profile  # noqa: E402
 from granflow.solver.core import NoSteadySolution  # noqa: E402
 
-CLOSURES = ("local", "local_linear", "ngf")
+CLOSURES = ("local", "local_linear", "ngf", "learned")
+# the learned closure's settings, fixed before it was trained (the project's FNO size: width 8,
+# 6 modes, 2 layers); no setting was chosen on a test number
+LEARNED = {"epochs": 300, "lr": 3e-3, "width": 8, "modes": 6, "n_layers": 2, "seed": 0}
 GROUPS = {"test": ("test_interp", "test_extrap"), "train": ("train",), "excluded": ("excluded",),
           "all": ("train", "test_interp", "test_extrap", "val", "excluded")}
 
@@ -74,6 +77,14 @@ def run(dataset: Path, out: Path, runs: Path | None, benchmarks: Path | None) ->
     write_text(out / "closures.json", json.dumps(doc, indent=1))
     closures = fit.load_closures(out / "closures.json")
     cases = fit.load_cases(dataset, runs)
+    train_cases = [c for c in cases if c.split == "train"]
+    from granflow.solver import learned
+    import torch
+    torch.set_num_threads(1)
+    lc, history = learned.train(closures["ngf"], train_cases, **LEARNED,
+                                log=lambda m: print(m, file=sys.stderr))
+    learned.save(lc, out / "learned.pt")
+    closures["learned"] = learned.load(out / "learned.pt")
     bench = Path(benchmarks) if benchmarks else dataset.parent.parent / "benchmarks"
     per_case = {}
     for c in cases:
@@ -118,7 +129,11 @@ def run(dataset: Path, out: Path, runs: Path | None, benchmarks: Path | None) ->
     return {"meta": meta(dataset), "settings": {"creeping_I": evaluate.CREEP_I, "I_floor": evaluate.I_FLOOR,
                                                 "extent_fraction": evaluate.EXTENT_FRACTION,
                                                 "groups": {k: list(v) for k, v in GROUPS.items()}},
-            "fits": doc["fits"], "closures": doc["closures"], "training_cases": doc["training_cases"],
+            "fits": {**doc["fits"], "learned": {**LEARNED, "train_loss_first": history[0],
+                                                "train_loss_last": history[-1],
+                                                "history_every_10": history[::10]}},
+            "closures": {**doc["closures"], "learned": closures["learned"].params()},
+            "training_cases": doc["training_cases"],
             "per_flow": per_flow, "per_case": per_case, "timing": timing}
 
 
@@ -170,13 +185,20 @@ def page(res: dict, fig_names: list[str]) -> str:
              f"mu_s {L['linear']['mu_s']:.4f} +- {L['linear']['mu_s_err']:.4f}, b {L['linear']['b']:.3f} "
              f"+- {L['linear']['b_err']:.3f}.",
              ]
-    for name in CLOSURES:
+    for name in CLOSURES[:3]:
         p = res["closures"][name]
         w = p["wall"]
         extra = f"A = {p['A']:.4f}, " if name == "ngf" else ""
         lines.append(f"- `{name}`: {extra}wall law {fits[name]['chosen']}: slip coefficients "
                      f"lattice {w['slip_coef']['lattice']:.3f}, amorphous {w['slip_coef']['amorphous']:.3f} "
                      f"({w['slip_law']}); training loss {fits[name]['train_loss']:.3f}.")
+    lf = fits["learned"]
+    lines.append(f"- `learned`: a 1-D FNO (width {lf['width']}, {lf['modes']} modes, {lf['n_layers']} "
+                 "layers) reading (mu, phi, z/d) and returning two positive factor fields on NGF's "
+                 "A^2 and g_loc (each in [e^-1.5, e^1.5]), trained end to end through a torch copy of "
+                 f"the fluidity solve, Adam lr {lf['lr']:g}, {lf['epochs']} epochs, on the fitted NGF "
+                 f"(its A, walls, phi(I) held): training loss {lf['train_loss_first']:.3f} -> "
+                 f"{lf['train_loss_last']:.3f} (granflow.solver.learned).")
     lines += ["", "Loss of every end-to-end fit: mean over training cases of (vx RMSE / 0.05 U)^2 + "
               "(RMSE of log10 I / 0.25 decades)^2 over the whole DEM bed; the scales and every "
               "option were set before any test case was solved. No choice was made after seeing "
