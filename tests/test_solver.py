@@ -166,3 +166,102 @@ def test_solve_cli_writes_profiles_and_refuses_bad_input(tmp_path, capsys):
                  "-o", str(out)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err[-1].startswith("granflow solve: closure 'nope'")
+
+
+# ----------------------------------------------------------------------------- learned closure
+def _synthetic_case(flow="gravity_shear"):
+    """A case whose 'DEM' profile is the solver's own with NGF at another A (40 points)."""
+    from types import SimpleNamespace
+    sp = (spec("gravity_shear", V=0.15, P=100.0, h_s=11 * D) if flow == "gravity_shear"
+          else spec("chute", theta=24.0, h_s=10 * D))
+    wall = WallLaw(slip_coef={"lattice": 1.0, "amorphous": 1.0})
+    truth = solve_profile(sp, NGFClosure(mu_s=0.36, b=0.8, A=0.7, phi_law=PhiLaw(0.6, 0.3),
+                                         wall=wall, normal_ratio=C))
+    s = np.linspace(0.01, 0.99, 40)
+    zs = truth["z"] / truth["z"][-1]
+    dem = {"s": s, "vx": np.interp(s, zs, truth["vx"]), "I": np.interp(s, zs, truth["I"]),
+           "I_sem": np.full(40, 1e-5), "vx_sem": np.full(40, 1e-4), "phi": np.interp(s, zs, truth["phi"]),
+           "z": s * truth["z"][-1], "H": truth["z"][-1],
+           "U": sp.V if flow == "gravity_shear" else float(truth["vx"][-1])}
+    base = NGFClosure(mu_s=0.36, b=0.8, A=0.45, phi_law=PhiLaw(0.6, 0.3), wall=wall, normal_ratio=C)
+    return SimpleNamespace(name=sp.name, spec=sp, dem=dem), base
+
+
+def _randomise(model, scale=0.1, seed=1):
+    """Perturb every weight (seeded; the model's own initialisation is seeded as well)."""
+    import torch
+    g = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        for p in model.parameters():
+            p.add_(scale * torch.randn(p.shape, generator=g, dtype=p.dtype))
+
+
+def test_learned_closure_starts_as_ngf_and_its_torch_solve_matches_the_solver():
+    import torch
+    from granflow.solver import evaluate, learned
+    for flow in ("gravity_shear", "chute"):
+        c, base = _synthetic_case(flow)
+        torch.manual_seed(0)
+        lc = learned.LearnedClosure(base, learned.CorrectionFNO())
+        a, b = solve_profile(c.spec, lc), solve_profile(c.spec, base)
+        assert np.array_equal(a["vx"], b["vx"])  # zero last layer: exactly NGF
+        _randomise(lc.model)
+        lc._np = None
+        with torch.no_grad():
+            ta = lc.model(*(torch.as_tensor(v) for v in (a["mu"], a["phi"], a["z"] / D)))
+        na = learned.numpy_forward(learned.numpy_weights(lc.model), a["mu"], a["phi"], a["z"] / D)
+        assert np.allclose(ta[0].numpy(), na[0], atol=1e-12) and np.allclose(ta[1].numpy(), na[1], atol=1e-12)
+        prof = solve_profile(c.spec, lc)
+        ref = evaluate.loss(evaluate.compare(prof, c.dem, D))
+        # torch: dense solve and an interpolation matrix, against scipy's banded solve and np.interp
+        assert float(learned.case_loss(c, lc, prof).detach()) == pytest.approx(ref, rel=1e-7)
+        assert np.all(prof["g"] >= 0)
+        fa, fg = lc.factors(prof["z"], prof["mu"], prof["phi"], c.spec)
+        lim = math.exp(learned.FACTOR_LOG_MAX)
+        assert fa.min() >= 1 / lim - 1e-12 and fa.max() <= lim + 1e-12 and fg.min() >= 1 / lim - 1e-12
+
+
+def test_learned_gradient_through_the_plate_stress_matches_finite_differences():
+    """The implicit step on tau: d loss / d theta of the torch graph equals the derivative of
+    the fully re-solved loss (tau found again by the root find)."""
+    import torch
+    from granflow.solver import evaluate, learned
+    c, base = _synthetic_case("gravity_shear")
+    torch.manual_seed(0)
+    lc = learned.LearnedClosure(base, learned.CorrectionFNO())
+    _randomise(lc.model, 0.2)
+    lc.model.out.bias.data[:] = torch.tensor([0.2, -0.1], dtype=torch.float64)
+    lc._np = None
+    lc.model.zero_grad()
+    learned.case_loss(c, lc).backward()
+    grad = lc.model.out.bias.grad.clone()
+
+    def full(eps, j):
+        with torch.no_grad():
+            lc.model.out.bias.data[j] += eps
+        lc._np = None
+        v = evaluate.loss(evaluate.compare(solve_profile(c.spec, lc, tol=1e-13), c.dem, D))
+        with torch.no_grad():
+            lc.model.out.bias.data[j] -= eps
+        lc._np = None
+        return v
+
+    for j in range(2):
+        fd = (full(1e-5, j) - full(-1e-5, j)) / 2e-5
+        # phi and p are held within a step: their share of the derivative is the tolerance
+        assert float(grad[j]) == pytest.approx(fd, rel=0.03)
+
+
+def test_learned_closure_round_trips_through_its_file(tmp_path):
+    import torch
+    from granflow.solver import learned
+    c, base = _synthetic_case("chute")
+    torch.manual_seed(0)
+    lc = learned.LearnedClosure(base, learned.CorrectionFNO())
+    _randomise(lc.model)
+    learned.save(lc, tmp_path / "m.pt")
+    back = learned.load(tmp_path / "m.pt")
+    assert np.array_equal(solve_profile(c.spec, back)["vx"], solve_profile(c.spec, lc)["vx"])
+    (tmp_path / "bad.pt").write_bytes(b"not a model")
+    with pytest.raises(InputError, match="bad.pt: not a learned solver closure"):
+        learned.load(tmp_path / "bad.pt")

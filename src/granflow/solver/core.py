@@ -20,8 +20,9 @@ from the balance, and the mean pressure p = c s_zz with c = closure.normal_ratio
 Then mu = |sigma_xz| / p, g = closure.fluidity(...), gamma_dot = sign(sigma_xz) mu g,
 I = |gamma_dot| d / sqrt(p / rho_p), vx(z) = vx(0) + int_0^z gamma_dot (trapezoid).
 
-phi: phi = phi_law(I), iterated with p and H (fixed point, started from phi_c) until
-max |phi_new - phi| <= tol. A case that does not converge in max_iter iterations, a plate
+phi: phi = phi_law(I), iterated with p and H (fixed point, started from phi_c; the update
+is damped, by halves down to 1/32, whenever the residual falls by less than 30 % in an
+iteration) until max |phi_new - phi| <= tol. A case that does not converge in max_iter iterations, a plate
 speed no stress ratio below the closure's mu_max reaches, or a chute steeper than mu_max
 raises `NoSteadySolution` (an InputError: exit code 2) naming the case and the residual.
 
@@ -119,7 +120,7 @@ def _solve_tau(spec, closure, z, h, p, phi, tau_guess):
 
 
 def solve_profile(spec, closure, *, dz_d: float = 0.1, tol: float = 1e-9,
-                  max_iter: int = 60) -> dict:
+                  max_iter: int = 100) -> dict:
     """The converged profiles of one case (module docstring) as a dict of arrays and
     scalars: z, phi, p, sigma_zz, sigma_xz, mu, I, gamma_dot, g, vx, H, tau, iterations, residual."""
     law = closure.phi_law
@@ -128,6 +129,7 @@ def solve_profile(spec, closure, *, dz_d: float = 0.1, tol: float = 1e-9,
     phi = np.full(n, law.phi_c)
     tau = None
     res = math.inf
+    omega = 1.0
     rg = spec.rho_p * spec.g
     for it in range(1, max_iter + 1):
         H = spec.h_s / float(np.sum(0.5 * (phi[1:] + phi[:-1])) / (n - 1))
@@ -166,10 +168,13 @@ def solve_profile(spec, closure, *, dz_d: float = 0.1, tol: float = 1e-9,
             raise NoSteadySolution(f"case {spec.name}: closure {closure.name} gave a non-finite "
                                    f"inertial number at iteration {it} (residual nan)")
         phi_new = law(I)
-        res = float(np.max(np.abs(phi_new - phi)))
-        phi = phi_new
+        res_old, res = res, float(np.max(np.abs(phi_new - phi)))
         if res <= tol:
+            phi = phi_new
             break
+        if res > 0.7 * res_old:  # slow or oscillating: damp the update
+            omega = max(0.5 * omega, 1.0 / 32)
+        phi = phi + omega * (phi_new - phi)
     else:
         raise NoSteadySolution(f"case {spec.name}: the phi-p iteration did not converge in "
                                f"{max_iter} iterations (residual max |d phi| = {res:.3g}, "

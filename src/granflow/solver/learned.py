@@ -31,6 +31,7 @@ the one the other closures were fitted with, on the DEM points of the whole bed.
 from __future__ import annotations
 
 import math
+import pickle
 from dataclasses import asdict
 from pathlib import Path
 
@@ -87,6 +88,35 @@ class CorrectionFNO(nn.Module):
         return FACTOR_LOG_MAX * torch.tanh(o[0]), FACTOR_LOG_MAX * torch.tanh(o[1])
 
 
+def numpy_weights(model: CorrectionFNO) -> dict:
+    """The model's weights as numpy arrays (a copy: refreshed whenever the model trains)."""
+    sd = {k: v.detach().numpy().copy() for k, v in model.state_dict().items()}
+    sd["n_layers"] = len(model.spec)
+    sd["modes"] = model.spec[0].modes if len(model.spec) else 0
+    return sd
+
+
+def numpy_forward(w: dict, mu, phi, z_d):
+    """CorrectionFNO.forward in numpy (same operations, float64)."""
+    from scipy.special import erf
+    x = np.stack([(mu - 0.35) / 0.1, (phi - 0.58) / 0.03, z_d / Z_SCALE_D])
+    v = w["lift.weight"][:, :, 0] @ x + w["lift.bias"][:, None]
+    n = x.shape[-1]
+    v = np.pad(v, ((0, 0), (0, n // 4)))
+    for i in range(w["n_layers"]):
+        sw = w[f"spec.{i}.w"]
+        xf = np.fft.rfft(v, norm="forward")
+        m = min(w["modes"], xf.shape[-1])
+        out = np.zeros_like(xf)
+        out[:, :m] = np.einsum("ik,iok->ok", xf[:, :m], sw[:, :, :m, 0] + 1j * sw[:, :, :m, 1])
+        s = np.fft.irfft(out, n=v.shape[-1], norm="forward")
+        s = s + w[f"skip.{i}.weight"][:, :, 0] @ v + w[f"skip.{i}.bias"][:, None]
+        v = 0.5 * s * (1 + erf(s / math.sqrt(2)))
+    v = v[:, :n]
+    o = w["out.weight"][:, :, 0] @ v + w["out.bias"][:, None]
+    return FACTOR_LOG_MAX * np.tanh(o[0]), FACTOR_LOG_MAX * np.tanh(o[1])
+
+
 class LearnedClosure:
     """NGF with the model's factor fields: a granflow.solver Closure."""
 
@@ -96,11 +126,13 @@ class LearnedClosure:
         self.mu_s, self.mu_max, self.normal_ratio = base.mu_s, base.mu_max, base.normal_ratio
 
     def factors(self, z, mu, phi, spec):
-        with torch.no_grad():
-            la, lg = self.model(torch.as_tensor(mu, dtype=torch.float64),
-                                torch.as_tensor(phi, dtype=torch.float64),
-                                torch.as_tensor(np.asarray(z) / spec.d_mean, dtype=torch.float64))
-        return np.exp(la.numpy()), np.exp(lg.numpy())
+        """f_a, f_g on the nodes: the model's forward pass in numpy (the solver calls this in
+        every step of its root find, where torch's per-call overhead would dominate)."""
+        if self.model.training or getattr(self, "_np", None) is None or self._np[0] is not self.model:
+            self._np = (self.model, numpy_weights(self.model))
+        la, lg = numpy_forward(self._np[1], np.asarray(mu, float), np.asarray(phi, float),
+                               np.asarray(z, float) / spec.d_mean)
+        return np.exp(la), np.exp(lg)
 
     def fluidity(self, z, mu, p, phi, spec, walls):
         fa, fg = self.factors(z, mu, phi, spec)
@@ -222,6 +254,7 @@ def train(base: NGFClosure, cases: list, *, epochs: int = 60, lr: float = 3e-3, 
     model)."""
     torch.manual_seed(seed)
     model = CorrectionFNO(width, modes, n_layers)
+    model.train()
     closure = LearnedClosure(base, model)
     opt = torch.optim.Adam(model.parameters(), lr=lr)
     history = []
@@ -238,9 +271,12 @@ def train(base: NGFClosure, cases: list, *, epochs: int = 60, lr: float = 3e-3, 
         total = torch.stack(ok).mean()
         total.backward()
         opt.step()
+        closure._np = None  # the numpy copy of the weights is stale
         history.append(float(total.detach()))
         if ep % 10 == 0 or ep == epochs - 1:
             log(f"learned: epoch {ep} training loss {history[-1]:.4g} ({len(ok)}/{len(cases)} cases)")
+    model.eval()
+    closure._np = None
     return closure, history
 
 
@@ -261,8 +297,9 @@ def load(path) -> LearnedClosure:
         model = CorrectionFNO(**ck["model"])
         model.load_state_dict(ck["state_dict"])
         base = from_params(ck["base"], "ngf")
-    except (KeyError, RuntimeError, TypeError) as exc:
-        raise InputError(f"{path}: not a learned solver closure ({exc})") from None
+    except (KeyError, RuntimeError, TypeError, ValueError, EOFError, pickle.UnpicklingError) as exc:
+        why = str(exc).split("\n")[0][:200]
+        raise InputError(f"{path}: not a learned solver closure ({type(exc).__name__}: {why})") from None
     model.eval()
     return LearnedClosure(base, model)
 
