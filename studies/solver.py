@@ -32,7 +32,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 from granflow.atomic import write_text  # noqa: E402
-from granflow.solver import evaluate, fit, solve_profile  # noqa: E402
+from granflow.solver import evaluate, fit, from_params, solve_profile  # noqa: E402
 from granflow.solver.core import NoSteadySolution  # noqa: E402
 
 CLOSURES = ("local", "local_linear", "ngf", "learned")
@@ -137,6 +137,38 @@ def run(dataset: Path, out: Path, runs: Path | None, benchmarks: Path | None) ->
             "per_flow": per_flow, "per_case": per_case, "timing": timing}
 
 
+LOFO_FLOWS = ("gravity_shear", "chute", "bidisperse_shear")  # couette calibrates the local law
+
+
+def lofo(dataset: Path, runs: Path | None) -> dict:
+    """Leave one flow out: fit every closure (and train the learned one) on the training
+    cases of the other flows, then solve every case of the left-out flow. Couette stays in
+    every fold: it calibrates mu(I). Without the chute no case informs the amorphous walls'
+    slip, which then keeps its fit's starting value."""
+    from granflow.solver import learned
+    out = {}
+    cases = fit.load_cases(dataset, runs)
+    for flow in LOFO_FLOWS:
+        doc = fit.fit_all(dataset, runs, exclude_flows=(flow,), log=lambda m: print(m, file=sys.stderr))
+        closures = {n: from_params(p, n) for n, p in doc["closures"].items()}
+        train_cases = [c for c in cases if c.split == "train" and c.flow != flow]
+        closures["learned"], hist = learned.train(closures["ngf"], train_cases, **LEARNED,
+                                                  log=lambda m: print(m, file=sys.stderr))
+        rows = {cl: [] for cl in CLOSURES}
+        for c in (c for c in cases if c.flow == flow and c.split != "excluded"):
+            for cl in CLOSURES:
+                try:
+                    m = evaluate.compare(solve_profile(c.spec, closures[cl]), c.dem, c.spec.d_mean)
+                    rows[cl].append({"case": c.name, **m})
+                except NoSteadySolution as exc:
+                    rows[cl].append({"case": c.name, "error": str(exc)})
+        out[flow] = {"closures": doc["closures"], "training_cases": [c.name for c in train_cases],
+                     "learned_train_loss": [hist[0], hist[-1]],
+                     "scores": {cl: pooled(r) for cl, r in rows.items()},
+                     "per_case": {cl: r for cl, r in rows.items()}}
+    return out
+
+
 def meta(dataset: Path) -> dict:
     def git(*a):
         try:
@@ -224,6 +256,21 @@ def page(res: dict, fig_names: list[str]) -> str:
                              f"{_f(r.get('rmse_log10_I_flowing'))} | {_f(r.get('rmse_log10_I_flowing_over_noise'), 1)} | "
                              f"{_f(r.get('H_err_d_mean'), 2)} |")
         lines.append("")
+    if res.get("lofo"):
+        lines += ["### Leave one flow out", "",
+                  "Every closure fitted (the learned one trained) without the flow's cases, then "
+                  "scored on all its steady cases. Couette is in every fold (it calibrates mu(I)); "
+                  "without the chute the amorphous walls' slip keeps its starting value.", "",
+                  "| left out | closure | cases | vx RMSE/U | vx max/U | creeping RMSE (dec) | /noise | "
+                  "flowing RMSE (dec) | /noise |", "|---|---|---|---|---|---|---|---|---|"]
+        for flow, fold in res["lofo"].items():
+            for cl, r in fold["scores"].items():
+                lines.append(f"| {flow} | {cl} | {r['n_cases']} | {_f(r.get('vx_rmse_U'))} | "
+                             f"{_f(r.get('vx_max_U'))} | {_f(r.get('rmse_log10_I_creeping'))} | "
+                             f"{_f(r.get('rmse_log10_I_creeping_over_noise'), 1)} | "
+                             f"{_f(r.get('rmse_log10_I_flowing'))} | "
+                             f"{_f(r.get('rmse_log10_I_flowing_over_noise'), 1)} |")
+        lines.append("")
     t = res["timing"]
     lines += ["## Cost", "",
               "Median solve per case, one thread: " + ", ".join(
@@ -244,9 +291,12 @@ def main(argv=None) -> int:
     ap.add_argument("--benchmarks")
     ap.add_argument("-o", "--output", required=True)
     ap.add_argument("--page", help="write the results page here (figures into <page stem>/)")
+    ap.add_argument("--lofo", action="store_true", help="also leave each gravity flow out")
     args = ap.parse_args(argv)
     out = Path(args.output)
     res = run(Path(args.dataset), out, Path(args.runs) if args.runs else None, args.benchmarks)
+    if args.lofo:
+        res["lofo"] = lofo(Path(args.dataset), Path(args.runs) if args.runs else None)
     write_text(out / "solver_metrics.json", json.dumps(res, indent=1))
     if args.page:
         import shutil

@@ -20,9 +20,9 @@ from the balance, and the mean pressure p = c s_zz with c = closure.normal_ratio
 Then mu = |sigma_xz| / p, g = closure.fluidity(...), gamma_dot = sign(sigma_xz) mu g,
 I = |gamma_dot| d / sqrt(p / rho_p), vx(z) = vx(0) + int_0^z gamma_dot (trapezoid).
 
-phi: phi = phi_law(I), iterated with p and H (fixed point, started from phi_c; the update
-is damped, by halves down to 1/32, whenever the residual falls by less than 30 % in an
-iteration) until max |phi_new - phi| <= tol. A case that does not converge in max_iter iterations, a plate
+phi: phi = phi_law(I), iterated with p and H (fixed point started from phi_c, Anderson
+acceleration of depth ANDERSON_M, clipped to phi_law's range) until max |phi_law(I) - phi|
+<= tol. A case that does not converge in max_iter iterations, a plate
 speed no stress ratio below the closure's mu_max reaches, or a chute steeper than mu_max
 raises `NoSteadySolution` (an InputError: exit code 2) naming the case and the residual.
 
@@ -37,6 +37,9 @@ import numpy as np
 from scipy.optimize import brentq
 
 from granflow.errors import InputError
+from granflow.solver.closures import PHI_MIN
+
+ANDERSON_M = 4
 
 
 class NoSteadySolution(InputError):
@@ -129,7 +132,7 @@ def solve_profile(spec, closure, *, dz_d: float = 0.1, tol: float = 1e-9,
     phi = np.full(n, law.phi_c)
     tau = None
     res = math.inf
-    omega = 1.0
+    hist_x, hist_f = [], []
     rg = spec.rho_p * spec.g
     for it in range(1, max_iter + 1):
         H = spec.h_s / float(np.sum(0.5 * (phi[1:] + phi[:-1])) / (n - 1))
@@ -168,13 +171,23 @@ def solve_profile(spec, closure, *, dz_d: float = 0.1, tol: float = 1e-9,
             raise NoSteadySolution(f"case {spec.name}: closure {closure.name} gave a non-finite "
                                    f"inertial number at iteration {it} (residual nan)")
         phi_new = law(I)
-        res_old, res = res, float(np.max(np.abs(phi_new - phi)))
+        f = phi_new - phi
+        res = float(np.max(np.abs(f)))
         if res <= tol:
             phi = phi_new
             break
-        if res > 0.7 * res_old:  # slow or oscillating: damp the update
-            omega = max(0.5 * omega, 1.0 / 32)
-        phi = phi + omega * (phi_new - phi)
+        # Anderson acceleration of the fixed point phi = phi_law(I(phi)) (depth ANDERSON_M)
+        hist_x.append(phi.copy())
+        hist_f.append(f)
+        del hist_x[:-ANDERSON_M - 1], hist_f[:-ANDERSON_M - 1]
+        if len(hist_x) > 1:
+            dF = np.diff(np.asarray(hist_f), axis=0).T
+            dX = np.diff(np.asarray(hist_x), axis=0).T
+            gamma = np.linalg.lstsq(dF, f, rcond=None)[0]
+            phi = phi + f - (dX + dF) @ gamma
+        else:
+            phi = phi_new
+        phi = np.clip(phi, PHI_MIN, law.phi_c)
     else:
         raise NoSteadySolution(f"case {spec.name}: the phi-p iteration did not converge in "
                                f"{max_iter} iterations (residual max |d phi| = {res:.3g}, "

@@ -174,17 +174,20 @@ def _fit(make, x0, bounds, cases):
     return x, float(r.fun), int(r.nfev)
 
 
-def fit_all(dataset: str | Path, runs: str | Path | None = None, *, log=print) -> dict:
-    """Every fit of the module docstring on the training cases; a closures.json record:
+def fit_all(dataset: str | Path, runs: str | Path | None = None, *, exclude_flows=(),
+            log=print) -> dict:
+    """Every fit of the module docstring on the training cases (less those of
+    ``exclude_flows``: a leave-one-flow-out fold); a closures.json record:
     {"closures": {name: params}, "fits": {...}, "training_cases": [...]}."""
     dataset = Path(dataset)
     tr, flows, f = _train_points(dataset)
+    tr = tr & ~np.isin(flows, list(exclude_flows))  # along case; f[...][tr] picks whole cases
     phi_fit = fit_phi_law(tr, f)
     ratio = fit_normal_ratio(tr, f)
     laws = fit_local_laws(tr, flows, f)
     phi = PhiLaw(phi_fit["phi_c"], phi_fit["a"])
     c = ratio["normal_ratio"]
-    cases = load_cases(dataset, runs, splits=("train",))
+    cases = [c_ for c_ in load_cases(dataset, runs, splits=("train",)) if c_.flow not in exclude_flows]
     log(f"fit: {len(cases)} training cases; phi_c {phi.phi_c:.4f} a {phi.a:.4f}; "
         f"p/(-sigma_zz) {c:.4f}")
     slip0 = {"navier": (1.0, 1.0), "friction": (2.0, 2.0)}
@@ -232,7 +235,8 @@ def fit_all(dataset: str | Path, runs: str | Path | None = None, *, log=print) -
             "fits": {"phi_law": phi_fit, "normal_ratio": ratio, "local_laws": laws, **fits,
                      "train_loss_per_case": per, "loss": {"vx_scale_U": evaluate.VX_SCALE,
                                                           "log10_I_scale": evaluate.LOG_SCALE}},
-            "training_cases": [c_.name for c_ in cases], "dataset": str(dataset)}
+            "training_cases": [c_.name for c_ in cases], "dataset": str(dataset),
+            "exclude_flows": list(exclude_flows)}
 
 
 def load_closures(path: str | Path) -> dict:
