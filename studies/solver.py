@@ -143,8 +143,8 @@ LOFO_FLOWS = ("gravity_shear", "chute", "bidisperse_shear")  # couette calibrate
 def lofo(dataset: Path, runs: Path | None) -> dict:
     """Leave one flow out: fit every closure (and train the learned one) on the training
     cases of the other flows, then solve every case of the left-out flow. Couette stays in
-    every fold: it calibrates mu(I). Without the chute no case informs the amorphous walls'
-    slip, which then keeps its fit's starting value."""
+    every fold: it calibrates mu(I). Without the chute no case informs the amorphous walls,
+    whose slip coefficient is held at its start (granflow.solver.fit)."""
     from granflow.solver import learned
     out = {}
     cases = fit.load_cases(dataset, runs)
@@ -260,7 +260,8 @@ def page(res: dict, fig_names: list[str]) -> str:
         lines += ["### Leave one flow out", "",
                   "Every closure fitted (the learned one trained) without the flow's cases, then "
                   "scored on all its steady cases. Couette is in every fold (it calibrates mu(I)); "
-                  "without the chute the amorphous walls' slip keeps its starting value.", "",
+                  "without the chute no case informs the amorphous walls, whose slip coefficient "
+                  "is held at its start (1 navier, 2 friction).", "",
                   "| left out | closure | cases | vx RMSE/U | vx max/U | creeping RMSE (dec) | /noise | "
                   "flowing RMSE (dec) | /noise |", "|---|---|---|---|---|---|---|---|---|"]
         for flow, fold in res["lofo"].items():

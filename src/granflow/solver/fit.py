@@ -22,7 +22,9 @@ else; the cases a closure is scored on never enter a fit.
      walls), once for each slip law (navier, friction: granflow.solver.closures.WallLaw);
    - ``ngf``: A and the two slip coefficients, for each slip law with zero-flux and with
      the ``local`` wall fluidity;
-   the lowest training loss picks the wall law of each closure.
+   the lowest training loss picks the wall law of each closure. The coefficient of a wall
+   kind that no training case has (the amorphous walls when the chute is left out) is
+   held at its start.
    A case with no steady solution adds a loss of FAILED_LOSS.
 """
 
@@ -165,13 +167,22 @@ def training_loss(closure, cases: list[DemCase], *, per_case: bool = False):
     return (mean, losses) if per_case else mean
 
 
-def _fit(make, x0, bounds, cases):
-    """Bounded Powell on the training loss of closure make(x)."""
-    cost = lambda x: training_loss(make(np.clip(x, *zip(*bounds))), cases)  # noqa: E731
-    r = minimize(cost, np.asarray(x0, float), method="Powell", bounds=bounds,
+def _fit(make, x0, bounds, cases, free=None):
+    """Bounded Powell on the training loss of closure make(x), over the entries ``free``
+    (default all; the others stay at x0)."""
+    x0 = np.asarray(x0, float)
+    free = np.arange(x0.size) if free is None else np.asarray(free)
+    lo, hi = (np.array(b, float)[free] for b in zip(*bounds))
+
+    def full(y):
+        x = x0.copy()
+        x[free] = np.clip(y, lo, hi)
+        return x
+
+    cost = lambda y: training_loss(make(full(y)), cases)  # noqa: E731
+    r = minimize(cost, x0[free], method="Powell", bounds=list(zip(lo, hi)),
                  options={"xtol": 1e-3, "ftol": 1e-5, "maxfev": 400})
-    x = np.clip(r.x, *zip(*bounds))
-    return x, float(r.fun), int(r.nfev)
+    return full(r.x), float(r.fun), int(r.nfev)
 
 
 def fit_all(dataset: str | Path, runs: str | Path | None = None, *, exclude_flows=(),
@@ -191,6 +202,9 @@ def fit_all(dataset: str | Path, runs: str | Path | None = None, *, exclude_flow
     log(f"fit: {len(cases)} training cases; phi_c {phi.phi_c:.4f} a {phi.a:.4f}; "
         f"p/(-sigma_zz) {c:.4f}")
     slip0 = {"navier": (1.0, 1.0), "friction": (2.0, 2.0)}
+    # a wall kind no training case has keeps its starting coefficient (nothing constrains it)
+    kinds = {w for c_ in cases for w in c_.spec.walls if w}
+    held = [k for k in ("lattice", "amorphous") if k not in kinds]
     sb = [SLIP_BOUNDS, SLIP_BOUNDS]
 
     def wall(x, fluidity="flux", law="navier"):
@@ -218,10 +232,13 @@ def fit_all(dataset: str | Path, runs: str | Path | None = None, *, exclude_flow
         for fl, law in options:
             x0 = slip0[law] + ((A_START,) if name == "ngf" else ())
             bounds = sb + ([A_BOUNDS] if name == "ngf" else [])
-            x, L, nfev = _fit(lambda x_, fl=fl, law=law: make(x_, fl, law), x0, bounds, cases)
+            free = [i for i, k in enumerate(("lattice", "amorphous")) if k in kinds] + \
+                ([2] if name == "ngf" else [])
+            x, L, nfev = _fit(lambda x_, fl=fl, law=law: make(x_, fl, law), x0, bounds, cases, free)
             key = f"{name}[{law}{', ' + fl + ' walls' if name == 'ngf' else ''}]"
             fits[key] = {"x": x.tolist(), "train_loss": L, "n_evaluations": nfev,
-                         "start": list(x0), "bounds": [list(b) for b in bounds]}
+                         "start": list(x0), "bounds": [list(b) for b in bounds],
+                         "held_at_start": held}
             log(f"fit {key}: {'A %.4f, ' % x[2] if name == 'ngf' else ''}slip coefficients "
                 f"{x[:2].round(3).tolist()}, training loss {L:.4g} ({nfev} evaluations)")
             if best is None or L < best[0]:
