@@ -265,3 +265,45 @@ def test_learned_closure_round_trips_through_its_file(tmp_path):
     (tmp_path / "bad.pt").write_bytes(b"not a model")
     with pytest.raises(InputError, match="bad.pt: not a learned solver closure"):
         learned.load(tmp_path / "bad.pt")
+
+
+def test_local_law_fit_flags_an_unconstrained_jop_law_and_recovers_a_constrained_one():
+    """Synthetic mu(I) points of a known Jop law (noise 0.002): over couette's narrow range of
+    I the three-parameter fit is flagged unconstrained and mu_2 - mu_s is fixed; over a wide
+    range all three are recovered."""
+    from granflow.solver.fit import JOP_DMU, fit_local_laws
+    rng = np.random.default_rng(0)
+    law = dict(mu_s=0.36, mu_2=0.36 + JOP_DMU, I_0=0.2)
+    for lo, hi, constrained in ((0.005, 0.03, False), (0.005, 1.5, True)):
+        I = np.exp(rng.uniform(np.log(lo), np.log(hi), (4, 40)))
+        mu = rh.mu_of_I(I, **law) + rng.normal(0, 0.002, I.shape)
+        out = fit_local_laws(np.ones(4, bool), np.array(["couette"] * 4),
+                             {"mu": mu, "I": I})
+        assert out["jop_free"]["unconstrained"] is (not constrained)
+        assert out["jop"]["mu_s"] == pytest.approx(0.36, abs=0.005)
+        assert out["jop"]["I_0"] == pytest.approx(0.2, rel=0.15)
+        if not constrained:
+            assert out["jop"]["mu_2"] - out["jop"]["mu_s"] == pytest.approx(JOP_DMU, abs=1e-12)
+
+
+def test_flow_spec_mean_diameter_and_solid_height_from_the_record():
+    """d_mean is the mass-weighted mean diameter (sum d^4 / sum d^3, as profiles.nc's d_mean):
+    against a direct average over sampled grains; h_s = n v_mean / (lx ly)."""
+    from types import SimpleNamespace
+    geo = {"n_flow": 1000, "lx": 0.01, "ly": 0.008}
+    poly = SimpleNamespace(name="chute/x", flow="chute", derived={"geometry": geo},
+                           parameters=dict(d=D, rho_p=RHO, g=G, theta=24.0, polydispersity=0.2))
+    sp = FlowSpec.from_case(poly)
+    d = D * (1 + 0.2 * np.linspace(-1, 1, 200001))
+    assert sp.d_mean == pytest.approx(np.sum(d ** 4) / np.sum(d ** 3), rel=1e-6)
+    assert sp.h_s == pytest.approx(1000 * np.mean(np.pi * d ** 3 / 6) / (0.01 * 0.008), rel=1e-6)
+    bi = SimpleNamespace(name="bidisperse/x", flow="bidisperse_shear", derived={"geometry": geo},
+                         parameters=dict(d=D, rho_p=RHO, g=G, V=0.2, P=100.0, size_ratio=1.5,
+                                         fraction_large=0.25))
+    sp = FlowSpec.from_case(bi)
+    dd = np.r_[np.full(750, D), np.full(250, 1.5 * D)]
+    assert sp.d_mean == pytest.approx(np.sum(dd ** 4) / np.sum(dd ** 3), rel=1e-12)
+    bad = SimpleNamespace(name="couette/x", flow="couette", derived={},
+                          parameters=dict(d=D, rho_p=RHO, P=100.0, h_d=10))
+    with pytest.raises(InputError, match=r"case couette/x: parameters.V = None"):
+        FlowSpec.from_case(bad)
