@@ -272,6 +272,7 @@ def page(res: dict, fig_names: list[str]) -> str:
                              f"{_f(r.get('rmse_log10_I_flowing'))} | "
                              f"{_f(r.get('rmse_log10_I_flowing_over_noise'), 1)} |")
         lines.append("")
+    lines += goals(res)
     t = res["timing"]
     lines += ["## Cost", "",
               "Median solve per case, one thread: " + ", ".join(
@@ -285,6 +286,42 @@ def page(res: dict, fig_names: list[str]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def goals(res: dict) -> list[str]:
+    """The issue's goals for the learned closure, measured (test cases; LOFO folds)."""
+    test, t = res["per_flow"]["test"], res["timing"]
+    out = ["## The goals, measured", "",
+           "| goal | flow | learned | NGF | met |", "|---|---|---|---|---|"]
+    for flow, by in test.items():
+        le, ng = by["learned"], by["ngf"]
+        out.append(f"| vx within 0.05 U at every height (test) | {flow} | {_f(le.get('vx_max_U'))} | "
+                   f"{_f(ng.get('vx_max_U'))} | {'yes' if (le.get('vx_max_U') or 1) <= 0.05 else 'no'} |")
+        lc, nc = le.get("rmse_log10_I_creeping"), ng.get("rmse_log10_I_creeping")
+        if lc is not None and nc:
+            out.append(f"| creeping RMSE <= 0.5 x NGF (test) | {flow} | {lc / nc:.2f} x | 1 | "
+                       f"{'yes' if lc <= 0.5 * nc else 'no'} |")
+            r = le.get("rmse_log10_I_creeping_over_noise")
+            out.append(f"| creeping RMSE <= 2 x DEM noise floor (test) | {flow} | {_f(r, 2)} x | "
+                       f"{_f(ng.get('rmse_log10_I_creeping_over_noise'), 2)} x | {'yes' if r is not None and r <= 2 else 'no'} |")
+    for flow, fold in (res.get("lofo") or {}).items():
+        le, ng = fold["scores"]["learned"], fold["scores"]["ngf"]
+        for key, what in (("vx_rmse_U", "vx RMSE"), ("rmse_log10_I_creeping", "creeping RMSE"),
+                          ("rmse_log10_I_flowing", "flowing RMSE")):
+            if le.get(key) is not None and ng.get(key):
+                q = le[key] / ng[key]
+                out.append(f"| leave-one-flow-out {what} <= 1.1 x NGF | {flow} | {q:.2f} x | 1 | "
+                           f"{'yes' if q <= 1.1 else 'no'} |")
+    out.append(f"| a solve <= 0.1 s on one core | all | median {t['solve_s_median']['learned'] * 1e3:.0f} ms, "
+               f"max {t['solve_s_max']['learned'] * 1e3:.0f} ms | median {t['solve_s_median']['ngf'] * 1e3:.1f} ms | "
+               f"{'yes' if t['solve_s_max']['learned'] <= 0.1 else 'no'} |")
+    out += ["| 90 % interval covers 85-95 % of DEM points | all | not measured: no ensemble yet | | no |",
+            "| vertical chute no worse than NGF by 10 % | vertical_chute | not measured: no DEM data yet "
+            "(the solver supports the flow) | | - |", "",
+            "Couette has no test case: its two faster points failed the DEM's steady test (split "
+            "`excluded`), so it is scored only as a training and an excluded flow. One or two test "
+            "cases per flow: no bootstrap intervals.", ""]
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--dataset", required=True)
@@ -293,8 +330,15 @@ def main(argv=None) -> int:
     ap.add_argument("-o", "--output", required=True)
     ap.add_argument("--page", help="write the results page here (figures into <page stem>/)")
     ap.add_argument("--lofo", action="store_true", help="also leave each gravity flow out")
+    ap.add_argument("--page-only", action="store_true",
+                    help="only rewrite the page from OUT/solver_metrics.json")
     args = ap.parse_args(argv)
     out = Path(args.output)
+    if args.page_only:
+        res = json.loads((out / "solver_metrics.json").read_text())
+        write_text(Path(args.page), page(res, [f"{n.replace('/', '__')}.png" for n, r in res["per_case"].items()
+                                                if r["split"] in GROUPS["test"]]))
+        return 0
     res = run(Path(args.dataset), out, Path(args.runs) if args.runs else None, args.benchmarks)
     if args.lofo:
         res["lofo"] = lofo(Path(args.dataset), Path(args.runs) if args.runs else None)
