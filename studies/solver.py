@@ -20,20 +20,20 @@ import os
 for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_v, "1")
 
-import argparse  # noqa: E402
-import datetime as dt  # noqa: E402
-import json  # noqa: E402
-import platform  # noqa: E402
-import statistics  # noqa: E402
-import subprocess  # noqa: E402
-import sys  # noqa: E402
-from pathlib import Path  # noqa: E402
+import argparse
+import datetime as dt
+import json
+import platform
+import statistics
+import subprocess
+import sys
+from pathlib import Path
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from granflow.atomic import write_text  # noqa: E402
-from granflow.solver import evaluate, fit, from_params, solve_profile  # noqa: E402
-from granflow.solver.core import NoSteadySolution  # noqa: E402
+from granflow.atomic import write_text
+from granflow.solver import evaluate, fit, from_params, solve_profile
+from granflow.solver.core import NoSteadySolution
 
 CLOSURES = ("local", "local_linear", "ngf", "learned")
 # the learned closure's settings, fixed before it was trained (the project's FNO size: width 8,
@@ -78,8 +78,9 @@ def run(dataset: Path, out: Path, runs: Path | None, benchmarks: Path | None) ->
     closures = fit.load_closures(out / "closures.json")
     cases = fit.load_cases(dataset, runs)
     train_cases = [c for c in cases if c.split == "train"]
-    from granflow.solver import learned
     import torch
+
+    from granflow.solver import learned
     torch.set_num_threads(1)
     lc, history = learned.train(closures["ngf"], train_cases, **LEARNED,
                                 log=lambda m: print(m, file=sys.stderr))
@@ -100,7 +101,7 @@ def run(dataset: Path, out: Path, runs: Path | None, benchmarks: Path | None) ->
                 continue
             sols[name] = prof
             m = evaluate.compare(prof, c.dem, c.spec.d_mean)
-            m["solve_s"] = evaluate.solve_seconds(lambda: solve_profile(c.spec, cl))
+            m["solve_s"] = evaluate.solve_seconds(lambda c=c, cl=cl: solve_profile(c.spec, cl))
             m["iterations"] = prof["iterations"]
             row["closures"][name] = {"case": c.name, **m}
         per_case[c.name] = row
@@ -176,7 +177,7 @@ def meta(dataset: Path) -> dict:
                                   cwd=Path(__file__).parent).stdout.strip()
         except (OSError, subprocess.CalledProcessError):
             return None
-    return {"date_utc": dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
+    return {"date_utc": dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M UTC"),
             "commit": git("rev-parse", "--short", "HEAD"), "dirty": bool(git("status", "--porcelain")),
             "dataset": str(dataset), "command": "python -m " + " ".join(["studies.solver"] + sys.argv[1:]),
             "machine": f"{platform.node()} {platform.machine()} {os.cpu_count()} cores, "
@@ -190,24 +191,24 @@ def _f(v, p=3):
 def page(res: dict, fig_names: list[str]) -> str:
     m, fits = res["meta"], res["fits"]
     L = fits["local_laws"]
-    lines = [f"# The steady continuum solver from parameters alone (draft)", "",
+    lines = ["# The steady continuum solver from parameters alone (draft)", "",
              f"- date: {m['date_utc']}; commit {m['commit']}{' (uncommitted changes)' if m['dirty'] else ''}",
-             "- config: config/config.yaml (the default sweep: couette, gravity_shear, chute, "
-             f"bidisperse_shear; 16 cases), data {m['dataset']}",
+             ("- config: config/config.yaml (the default sweep: couette, gravity_shear, chute, "
+             f"bidisperse_shear; 16 cases), data {m['dataset']}"),
              f"- command: `{m['command']}`", f"- machine: {m['machine']}", "",
-             "`granflow solve` (granflow.solver) predicts phi, p, tau, mu, I, gamma_dot, g and vx "
+             ("`granflow solve` (granflow.solver) predicts phi, p, tau, mu, I, gamma_dot, g and vx "
              "from base to plate or free surface, wall layers included, from a case's parameters "
              "alone: the stress from each flow's momentum balance, phi from phi(I) iterated with "
              "p, the bed height from the case's amount of grains, the plate stress from V by a "
-             "root find. No DEM number of a scored case enters its solve.", "",
+             "root find. No DEM number of a scored case enters its solve."), "",
              "## What was fitted, on the training cases only", "",
              f"Training cases ({len(res['training_cases'])}): " + ", ".join(res["training_cases"]) + ".", "",
-             f"- phi(I) = {fits['phi_law']['phi_c']:.4f} - {fits['phi_law']['a']:.4f} I "
-             f"(all training points, rms {fits['phi_law']['rms']:.3f}).",
-             f"- p / (-sigma_zz) = {fits['normal_ratio']['normal_ratio']:.4f} (median; 10-90 %: "
+             (f"- phi(I) = {fits['phi_law']['phi_c']:.4f} - {fits['phi_law']['a']:.4f} I "
+             f"(all training points, rms {fits['phi_law']['rms']:.3f})."),
+             (f"- p / (-sigma_zz) = {fits['normal_ratio']['normal_ratio']:.4f} (median; 10-90 %: "
              f"{fits['normal_ratio']['q10']:.3f}-{fits['normal_ratio']['q90']:.3f}): the DEM's "
-             "normal-stress differences, so that mu and I mean the DEM's tau/p and p.",
-             f"- Local law on the couette training points (I {L['I_range'][0]:.4f}-{L['I_range'][1]:.4f}), "
+             "normal-stress differences, so that mu and I mean the DEM's tau/p and p."),
+             (f"- Local law on the couette training points (I {L['I_range'][0]:.4f}-{L['I_range'][1]:.4f}), "
              f"least squares in mu: Jop form with all three free gives mu_s {L['jop_free'].get('mu_s', float('nan')):.3f}, "
              f"mu_2 {L['jop_free'].get('mu_2', float('nan')):.3f} +- {L['jop_free'].get('mu_2_err', float('nan')):.3f}, "
              f"I_0 {L['jop_free'].get('I_0', float('nan')):.3f} +- {L['jop_free'].get('I_0_err', float('nan')):.3f}: "
@@ -215,7 +216,7 @@ def page(res: dict, fig_names: list[str]) -> str:
              f"`local` fixes mu_2 - mu_s = 0.2616 (Jop et al. 2006): mu_s {L['jop']['mu_s']:.4f}, "
              f"I_0 {L['jop']['I_0']:.4f}. Linear law (`local_linear`, and NGF's mu_s, b): "
              f"mu_s {L['linear']['mu_s']:.4f} +- {L['linear']['mu_s_err']:.4f}, b {L['linear']['b']:.3f} "
-             f"+- {L['linear']['b_err']:.3f}.",
+             f"+- {L['linear']['b_err']:.3f}."),
              ]
     for name in CLOSURES[:3]:
         p = res["closures"][name]
@@ -231,21 +232,21 @@ def page(res: dict, fig_names: list[str]) -> str:
                  f"the fluidity solve, Adam lr {lf['lr']:g}, {lf['epochs']} epochs, on the fitted NGF "
                  f"(its A, walls, phi(I) held): training loss {lf['train_loss_first']:.3f} -> "
                  f"{lf['train_loss_last']:.3f} (granflow.solver.learned).")
-    lines += ["", "Loss of every end-to-end fit: mean over training cases of (vx RMSE / 0.05 U)^2 + "
+    lines += ["", ("Loss of every end-to-end fit: mean over training cases of (vx RMSE / 0.05 U)^2 + "
               "(RMSE of log10 I / 0.25 decades)^2 over the whole DEM bed; the scales and every "
               "option were set before any test case was solved. No choice was made after seeing "
-              "test numbers.", "",
+              "test numbers."), "",
               "## Scores per flow", "",
-              f"Creeping: DEM I < {res['settings']['creeping_I']:g}; log10 I floored at "
+              (f"Creeping: DEM I < {res['settings']['creeping_I']:g}; log10 I floored at "
               f"{res['settings']['I_floor']:g}; vx error over U (plate speed; the DEM's surface speed "
-              "on the chute). `/noise`: over the DEM's pooled noise floor on the same points.", ""]
+              "on the chute). `/noise`: over the DEM's pooled noise floor on the same points."), ""]
     for group in ("test", "all", "excluded"):
         tab = res["per_flow"].get(group)
         if not tab:
             continue
         lines += [f"### {group} cases", "",
-                  "| flow | closure | cases | vx RMSE/U | /noise | vx max/U | creeping RMSE (dec) | /noise | "
-                  "flowing RMSE (dec) | /noise | H err (d) |",
+                  ("| flow | closure | cases | vx RMSE/U | /noise | vx max/U | creeping RMSE (dec) | /noise | "
+                  "flowing RMSE (dec) | /noise | H err (d) |"),
                   "|---|---|---|---|---|---|---|---|---|---|---|"]
         for flow, by in tab.items():
             for cl, r in by.items():
@@ -258,12 +259,12 @@ def page(res: dict, fig_names: list[str]) -> str:
         lines.append("")
     if res.get("lofo"):
         lines += ["### Leave one flow out", "",
-                  "Every closure fitted (the learned one trained) without the flow's cases, then "
+                  ("Every closure fitted (the learned one trained) without the flow's cases, then "
                   "scored on all its steady cases. Couette is in every fold (it calibrates mu(I)); "
                   "without the chute no case informs the amorphous walls, whose slip coefficient "
-                  "is held at its start (1 navier, 2 friction).", "",
-                  "| left out | closure | cases | vx RMSE/U | vx max/U | creeping RMSE (dec) | /noise | "
-                  "flowing RMSE (dec) | /noise |", "|---|---|---|---|---|---|---|---|---|"]
+                  "is held at its start (1 navier, 2 friction)."), "",
+                  ("| left out | closure | cases | vx RMSE/U | vx max/U | creeping RMSE (dec) | /noise | "
+                  "flowing RMSE (dec) | /noise |"), "|---|---|---|---|---|---|---|---|---|"]
         for flow, fold in res["lofo"].items():
             for cl, r in fold["scores"].items():
                 lines.append(f"| {flow} | {cl} | {r['n_cases']} | {_f(r.get('vx_rmse_U'))} | "
@@ -314,11 +315,11 @@ def goals(res: dict) -> list[str]:
                f"max {t['solve_s_max']['learned'] * 1e3:.0f} ms | median {t['solve_s_median']['ngf'] * 1e3:.1f} ms | "
                f"{'yes' if t['solve_s_max']['learned'] <= 0.1 else 'no'} |")
     out += ["| 90 % interval covers 85-95 % of DEM points | all | not measured: no ensemble yet | | no |",
-            "| vertical chute no worse than NGF by 10 % | vertical_chute | not measured: no DEM data yet "
-            "(the solver supports the flow) | | - |", "",
-            "Couette has no test case: its two faster points failed the DEM's steady test (split "
+            ("| vertical chute no worse than NGF by 10 % | vertical_chute | not measured: no DEM data yet "
+            "(the solver supports the flow) | | - |"), "",
+            ("Couette has no test case: its two faster points failed the DEM's steady test (split "
             "`excluded`), so it is scored only as a training and an excluded flow. One or two test "
-            "cases per flow: no bootstrap intervals.", ""]
+            "cases per flow: no bootstrap intervals."), ""]
     return out
 
 

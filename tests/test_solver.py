@@ -11,8 +11,16 @@ import xarray as xr
 
 from granflow import rheology as rh
 from granflow.errors import InputError
-from granflow.solver import (FlowSpec, LocalClosure, NGFClosure, NoSteadySolution, PhiLaw, WallLaw,
-                             solve, solve_profile)
+from granflow.solver import (
+    FlowSpec,
+    LocalClosure,
+    NGFClosure,
+    NoSteadySolution,
+    PhiLaw,
+    WallLaw,
+    solve,
+    solve_profile,
+)
 from granflow.solver.closures import solve_fluidity
 
 D, RHO, G = 1.0e-3, 2500.0, 9.81
@@ -20,12 +28,16 @@ C = 0.95  # normal-stress ratio p / (-sigma_zz)
 
 
 def spec(flow, **kw):
-    base = dict(name=f"{flow}/test", flow=flow, d=D, d_mean=D, rho_p=RHO, g=G, h_s=10 * D)
+    base = {"name": f"{flow}/test", "flow": flow, "d": D, "d_mean": D, "rho_p": RHO, "g": G, "h_s": 10 * D}
     base.update(kw)
     return FlowSpec(**base)
 
 
-def linear(phi=PhiLaw(0.6, 0.3), wall=WallLaw(), **kw):
+PHI = PhiLaw(0.6, 0.3)
+NO_SLIP = WallLaw()
+
+
+def linear(phi=PHI, wall=NO_SLIP, **kw):
     return LocalClosure(law="linear", mu_s=0.36, b=0.8, phi_law=phi, wall=wall, normal_ratio=C, **kw)
 
 
@@ -198,6 +210,7 @@ def _randomise(model, scale=0.1, seed=1):
 
 def test_learned_closure_starts_as_ngf_and_its_torch_solve_matches_the_solver():
     import torch
+
     from granflow.solver import evaluate, learned
     for flow in ("gravity_shear", "chute"):
         c, base = _synthetic_case(flow)
@@ -225,6 +238,7 @@ def test_learned_gradient_through_the_plate_stress_matches_finite_differences():
     """The implicit step on tau: d loss / d theta of the torch graph equals the derivative of
     the fully re-solved loss (tau found again by the root find)."""
     import torch
+
     from granflow.solver import evaluate, learned
     c, base = _synthetic_case("gravity_shear")
     torch.manual_seed(0)
@@ -254,6 +268,7 @@ def test_learned_gradient_through_the_plate_stress_matches_finite_differences():
 
 def test_learned_closure_round_trips_through_its_file(tmp_path):
     import torch
+
     from granflow.solver import learned
     c, base = _synthetic_case("chute")
     torch.manual_seed(0)
@@ -273,7 +288,7 @@ def test_local_law_fit_flags_an_unconstrained_jop_law_and_recovers_a_constrained
     range all three are recovered."""
     from granflow.solver.fit import JOP_DMU, fit_local_laws
     rng = np.random.default_rng(0)
-    law = dict(mu_s=0.36, mu_2=0.36 + JOP_DMU, I_0=0.2)
+    law = {"mu_s": 0.36, "mu_2": 0.36 + JOP_DMU, "I_0": 0.2}
     for lo, hi, constrained in ((0.005, 0.03, False), (0.005, 1.5, True)):
         I = np.exp(rng.uniform(np.log(lo), np.log(hi), (4, 40)))
         mu = rh.mu_of_I(I, **law) + rng.normal(0, 0.002, I.shape)
@@ -292,18 +307,18 @@ def test_flow_spec_mean_diameter_and_solid_height_from_the_record():
     from types import SimpleNamespace
     geo = {"n_flow": 1000, "lx": 0.01, "ly": 0.008}
     poly = SimpleNamespace(name="chute/x", flow="chute", derived={"geometry": geo},
-                           parameters=dict(d=D, rho_p=RHO, g=G, theta=24.0, polydispersity=0.2))
+                           parameters={"d": D, "rho_p": RHO, "g": G, "theta": 24.0, "polydispersity": 0.2})
     sp = FlowSpec.from_case(poly)
     d = D * (1 + 0.2 * np.linspace(-1, 1, 200001))
     assert sp.d_mean == pytest.approx(np.sum(d ** 4) / np.sum(d ** 3), rel=1e-6)
     assert sp.h_s == pytest.approx(1000 * np.mean(np.pi * d ** 3 / 6) / (0.01 * 0.008), rel=1e-6)
     bi = SimpleNamespace(name="bidisperse/x", flow="bidisperse_shear", derived={"geometry": geo},
-                         parameters=dict(d=D, rho_p=RHO, g=G, V=0.2, P=100.0, size_ratio=1.5,
-                                         fraction_large=0.25))
+                         parameters={"d": D, "rho_p": RHO, "g": G, "V": 0.2, "P": 100.0, "size_ratio": 1.5,
+                                         "fraction_large": 0.25})
     sp = FlowSpec.from_case(bi)
     dd = np.r_[np.full(750, D), np.full(250, 1.5 * D)]
     assert sp.d_mean == pytest.approx(np.sum(dd ** 4) / np.sum(dd ** 3), rel=1e-12)
     bad = SimpleNamespace(name="couette/x", flow="couette", derived={},
-                          parameters=dict(d=D, rho_p=RHO, P=100.0, h_d=10))
+                          parameters={"d": D, "rho_p": RHO, "P": 100.0, "h_d": 10})
     with pytest.raises(InputError, match=r"case couette/x: parameters.V = None"):
         FlowSpec.from_case(bad)

@@ -10,13 +10,32 @@ is granflow.solver.fit's; scoring against a DEM profile granflow.solver.evaluate
 
 from __future__ import annotations
 
-from granflow.solver.closures import Closure, LocalClosure, NGFClosure, PhiLaw, WallLaw, from_params
+from granflow.solver.closures import (
+    Closure,
+    LocalClosure,
+    NGFClosure,
+    PhiLaw,
+    WallLaw,
+    from_params,
+)
 from granflow.solver.core import NoSteadySolution, solve_profile
 from granflow.solver.output import to_dataset, write
 from granflow.solver.spec import FlowSpec
 
-__all__ = ["solve", "solve_profile", "Closure", "LocalClosure", "NGFClosure", "PhiLaw", "WallLaw",
-           "FlowSpec", "NoSteadySolution", "from_params", "to_dataset", "write"]
+__all__ = [
+    "Closure",
+    "FlowSpec",
+    "LocalClosure",
+    "NGFClosure",
+    "NoSteadySolution",
+    "PhiLaw",
+    "WallLaw",
+    "from_params",
+    "solve",
+    "solve_profile",
+    "to_dataset",
+    "write",
+]
 
 
 def solve(case, closure, **kw):

@@ -55,14 +55,14 @@ def _cumtrapz(y, h):
 
 def n_nodes(spec, phi_c: float, dz_d: float) -> int:
     H_d = spec.h_s / (phi_c * spec.d_mean)
-    n = max(int(math.ceil(H_d / dz_d)), 20)
+    n = max(math.ceil(H_d / dz_d), 20)
     return n + 1 if n % 2 == 0 else n + 2  # odd: a node at mid-height
 
 
 class _State:
     """Profiles of one iteration (arrays on the nodes)."""
 
-    __slots__ = ("z", "h", "p", "sxz", "mu", "g", "gd", "I", "vx", "tau", "V_model")
+    __slots__ = ("I", "V_model", "g", "gd", "h", "mu", "p", "sxz", "tau", "vx", "z")
 
 
 def _profiles(spec, closure, z, h, p, phi, sxz):
@@ -98,7 +98,7 @@ def _solve_tau(spec, closure, z, h, p, phi, tau_guess):
         return _plate_speed(spec, closure, h, gd, mu, p)
 
     cap = closure.mu_max * float(p.min()) * (1 - 1e-9) if math.isfinite(closure.mu_max) else math.inf
-    f = lambda tau: speed(tau) - spec.V  # noqa: E731
+    f = lambda tau: speed(tau) - spec.V
     if tau_guess is not None and tau_guess < cap:
         lo, hi = tau_guess * 0.98, min(tau_guess * 1.02, cap)
     else:

@@ -43,7 +43,13 @@ from granflow import caserecord
 from granflow import rheology as rh
 from granflow.errors import InputError
 from granflow.solver import evaluate
-from granflow.solver.closures import LocalClosure, NGFClosure, PhiLaw, WallLaw, from_params
+from granflow.solver.closures import (
+    LocalClosure,
+    NGFClosure,
+    PhiLaw,
+    WallLaw,
+    from_params,
+)
 from granflow.solver.core import NoSteadySolution, solve_profile
 from granflow.solver.spec import FlowSpec
 
@@ -141,7 +147,7 @@ def fit_local_laws(tr, flows, f, calib_flows=("couette",)) -> dict:
         free, unconstrained = {"failed": str(exc)}, True
     out["jop_free"] = {**free, "unconstrained": unconstrained}
     if unconstrained:
-        fixed = lambda I_, ms, i0: rh.mu_of_I(I_, ms, ms + JOP_DMU, i0)  # noqa: E731
+        fixed = lambda I_, ms, i0: rh.mu_of_I(I_, ms, ms + JOP_DMU, i0)
         p2, c2 = curve_fit(fixed, x, y, p0=[lin["mu_s"], JOP_DMU / max(lin["b"], 1e-3)],
                            bounds=([0, 1e-6], [2, 1e3]), maxfev=20000)
         e2 = np.sqrt(np.clip(np.diag(c2), 0, None))
@@ -179,7 +185,7 @@ def _fit(make, x0, bounds, cases, free=None):
         x[free] = np.clip(y, lo, hi)
         return x
 
-    cost = lambda y: training_loss(make(full(y)), cases)  # noqa: E731
+    cost = lambda y: training_loss(make(full(y)), cases)
     r = minimize(cost, x0[free], method="Powell", bounds=list(zip(lo, hi)),
                  options={"xtol": 1e-3, "ftol": 1e-5, "maxfev": 400})
     return full(r.x), float(r.fun), int(r.nfev)
@@ -234,12 +240,13 @@ def fit_all(dataset: str | Path, runs: str | Path | None = None, *, exclude_flow
             bounds = sb + ([A_BOUNDS] if name == "ngf" else [])
             free = [i for i, k in enumerate(("lattice", "amorphous")) if k in kinds] + \
                 ([2] if name == "ngf" else [])
-            x, L, nfev = _fit(lambda x_, fl=fl, law=law: make(x_, fl, law), x0, bounds, cases, free)
+            x, L, nfev = _fit(lambda x_, fl=fl, law=law, mk=make: mk(x_, fl, law), x0, bounds,
+                              cases, free)
             key = f"{name}[{law}{', ' + fl + ' walls' if name == 'ngf' else ''}]"
             fits[key] = {"x": x.tolist(), "train_loss": L, "n_evaluations": nfev,
                          "start": list(x0), "bounds": [list(b) for b in bounds],
                          "held_at_start": held}
-            log(f"fit {key}: {'A %.4f, ' % x[2] if name == 'ngf' else ''}slip coefficients "
+            log(f"fit {key}: {f'A {x[2]:.4f}, ' if name == 'ngf' else ''}slip coefficients "
                 f"{x[:2].round(3).tolist()}, training loss {L:.4g} ({nfev} evaluations)")
             if best is None or L < best[0]:
                 best = (L, make(x, fl, law).params(), key)
@@ -270,4 +277,4 @@ def load_closures(path: str | Path) -> dict:
     return {name: from_params(p, name) for name, p in doc["closures"].items()}
 
 
-__all__ = ["fit_all", "load_cases", "load_closures", "training_loss", "DemCase", "replace", "math"]
+__all__ = ["DemCase", "fit_all", "load_cases", "load_closures", "math", "replace", "training_loss"]

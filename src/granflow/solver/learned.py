@@ -304,4 +304,4 @@ def load(path) -> LearnedClosure:
     return LearnedClosure(base, model)
 
 
-__all__ = ["CorrectionFNO", "LearnedClosure", "train", "save", "load", "case_loss", "asdict"]
+__all__ = ["CorrectionFNO", "LearnedClosure", "asdict", "case_loss", "load", "save", "train"]

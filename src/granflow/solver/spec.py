@@ -61,7 +61,7 @@ class FlowSpec:
         return "amorphous", "amorphous"
 
     @classmethod
-    def from_case(cls, case) -> "FlowSpec":
+    def from_case(cls, case) -> FlowSpec:
         """From a granflow.caserecord.Case (case.yaml or granflow.sweep.expand)."""
         p, dv = dict(case.parameters), dict(case.derived or {})
         where = f"case {case.name}"
@@ -94,7 +94,7 @@ class FlowSpec:
             h_s = float(geo["n_flow"]) * v_mean / (float(geo["lx"]) * float(geo["ly"]))
         else:
             h_s = PHI_FALLBACK * need("h_d") * d
-        kw = dict(name=case.name, flow=case.flow, d=d, d_mean=d_mean, rho_p=rho_p, h_s=h_s)
+        kw = {"name": case.name, "flow": case.flow, "d": d, "d_mean": d_mean, "rho_p": rho_p, "h_s": h_s}
         if case.flow == "couette":
             return cls(**kw, g=0.0, V=need("V"), P=need("P"))
         if case.flow in PLATE_FLOWS:
