@@ -22,6 +22,7 @@ COMMANDS = {
     "dataset": ("granflow.cli.dataset", "profiles.nc files -> dataset.nc"),
     "train": ("granflow.cli.train", "fit the FNO and the baselines on dataset.nc"),
     "predict": ("granflow.cli.predict", "predicted I, gamma_dot, vx of profiles by a model.pt and its baselines"),
+    "solve": ("granflow.cli.solve", "steady continuum profiles of cases from their parameters (a closure)"),
     "convergence": ("granflow.cli.convergence", "speed against error of every DEM choice (reports)"),
     "checks": ("granflow.cli.checks", "physics checks of every case's profiles (table, CSV)"),
 }
