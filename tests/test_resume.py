@@ -15,7 +15,7 @@ import pytest
 import xarray as xr
 import yaml
 
-from granflow import locks
+from granflow.cli import locks
 
 ROOT = Path(__file__).resolve().parents[1]
 CASES = ["couette/V~0.1_seed~1", "couette/V~0.2_seed~1", "couette/V~0.3_seed~1"]

@@ -312,7 +312,7 @@ def test_vertical_chute_is_arrested_below_1_percent_of_sqrt_gd_and_monitors_its_
 
     import pandas as pd
 
-    from granflow.stationarity import assess_case, velocity_scale
+    from granflow.analysis.stationarity import assess_case, velocity_scale
 
     case = {"case": "vc", "flow": "vertical_chute", "parameters": {"g": 9.81, "d": 1e-3, "P": 250}}
     assert velocity_scale(case) == pytest.approx(math.sqrt(9.81e-3))

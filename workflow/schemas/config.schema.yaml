@@ -218,7 +218,7 @@ $defs:
       g: {type: number, exclusiveMinimum: 0, default: 9.81, description: "gravitational acceleration, m/s^2"}
       roughness: {type: number, minimum: 0, maximum: 0.5, default: 0.15, description: "z jitter of wall grains, diameters"}
       wall_spacing_d: {type: number, minimum: 1.0, maximum: 1.2, default: 1.0, description: "plate flows: the least spacing of the square base (and plate) lattice, diameters; each periodic length L holds floor(L / (this d)) wall grains, so the spacing is L / floor(L / (this d)): the default packs them as densely as touching allows"}
-      walls: {enum: [lattice, amorphous], default: lattice, description: "plate flows: the base and the plate as square lattices (wall_spacing_d) or as amorphous RSA layers like the chute base (granflow.basepack), whose density and disorder do not change with the box"}
+      walls: {enum: [lattice, amorphous], default: lattice, description: "plate flows: the base and the plate as square lattices (wall_spacing_d) or as amorphous RSA layers like the chute base (granflow.config.basepack), whose density and disorder do not change with the box"}
       polydispersity: {type: number, minimum: 0, maximum: 0.3, default: 0.0, description: "flowing grains' diameters uniform in d (1 +- this) (monodisperse flows only): breaks the layering a monodisperse bed orders into; d stays the length unit"}
       contacts: {type: boolean, default: false, description: "also dump contacts (implied by the contact stress method)"}
       restart_every_s: {type: [number, "null"], minimum: 0, default: 0.05, description: "simulated time between LAMMPS restart files, s (0 or null: none); a killed simulate resumes from the last"}

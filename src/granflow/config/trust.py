@@ -227,6 +227,13 @@ def _check_text_tree(node: Any, where: str, key: str) -> None:
             raise _bad(where, k, v, "must be a number or plain text")
 
 
+def flows() -> tuple[str, ...]:
+    """The flows a record may name: the schema's `studies[].flow` enum (its one owner)."""
+    from granflow.config import schema as settings
+
+    return tuple(settings.schema()["properties"]["studies"]["items"]["properties"]["flow"]["enum"])
+
+
 def check_record(doc: dict, where: str) -> None:
     """Check every field of a case.yaml document (a mapping that has the required keys);
     InputError naming `where` and the key otherwise."""
@@ -238,9 +245,8 @@ def check_record(doc: dict, where: str) -> None:
             or not LABEL_RE.fullmatch(case_label(name, study)) or not plain_text(name):
         raise _bad(where, "case", name, f"must be <study>/<label> with study {study!r} and the "
                                         f"label a full match of {LABEL_RE.pattern}")
-    flows = settings.schema()["properties"]["studies"]["items"]["properties"]["flow"]["enum"]
-    if doc["flow"] not in flows:  # the schema owns the flows
-        raise _bad(where, "flow", doc["flow"], f"must be one of {list(flows)}")
+    if doc["flow"] not in flows():
+        raise _bad(where, "flow", doc["flow"], f"must be one of {list(flows())}")
     ensemble = "members" in doc
     for k in doc:  # keys of its own (kept in Case.extra): one-line plain data only
         if k not in RECORD_KEYS and not (ensemble and k in ENSEMBLE_KEYS):

@@ -96,8 +96,8 @@ def context(case: Case, *, particle_dump: str = "particles.bin",
     from granflow.config.sweep import applicable_parameters
 
     where = f"case {case.name}"
-    if case.flow not in trust.FLOWS:
-        raise InputError(f"{where}: flow {case.flow!r} is not one of {list(trust.FLOWS)}")
+    if case.flow not in trust.flows():
+        raise InputError(f"{where}: flow {case.flow!r} is not one of {list(trust.flows())}")
     trust.check_renderable(case.parameters, case.derived, applicable_parameters(case.flow), where)
     p = case.parameters
     dv = case.derived
