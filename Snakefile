@@ -1,4 +1,5 @@
-# granflow: LAMMPS DEM sweep -> parquet -> coarse-grained profiles -> dataset -> FNO closure.
+# granflow: LAMMPS DEM sweep -> parquet -> coarse-grained profiles -> dataset -> FNO closure,
+# and the steady continuum solver's closures fitted, trained and scored (workflow/rules/solve.smk).
 # Run: snakemake --cores 2            (config/config.yaml, the embedded default sweep)
 #      snakemake --cores 2 --configfile config/smoke.yaml
 from snakemake.utils import min_version
@@ -28,6 +29,7 @@ include: "workflow/rules/convergence.smk"
 include: "workflow/rules/ensemble.smk"
 include: "workflow/rules/dataset.smk"
 include: "workflow/rules/train.smk"
+include: "workflow/rules/solve.smk"
 include: "workflow/rules/report.smk"
 
 
@@ -39,4 +41,4 @@ rule all:
         f"{RESULTS}/reports/physics_checks.csv",
         f"{RESULTS}/index.html",  # the page to open first (rule index, granflow.page)
         # a convergence config studies cost against error; the closure trains on real sweeps
-        CONVERGENCE_TARGETS if config.get("convergence") else CLOSURE_TARGETS,
+        CONVERGENCE_TARGETS if config.get("convergence") else CLOSURE_TARGETS + SOLVE_TARGETS,

@@ -48,3 +48,9 @@ train:
   n_layers: 2
 
 resolution_study: true
+
+solve:           # the solver's fits and learned closures kept to seconds
+  maxfev: 20
+  epochs: 15
+  members: 3
+  n_boot: 200

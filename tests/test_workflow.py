@@ -150,3 +150,81 @@ def test_chute_starts_down_slope_on_bagnold_profile(smoke):
         th = pd.read_parquet(case / "thermo.parquet")
         first = th[th["phase"] == "steady"].sort_values("step", kind="stable").iloc[0]
         assert 0.45 < first["vx_flow"] / v_s < 0.75, (case.name, first["vx_flow"], v_s)
+
+
+def test_solver_rules_fit_on_training_folds_and_solve_to_the_momentum_balance(smoke):
+    """rules solve_fit, solve_train(_lofo), solve: no fold trains on a flow it scores, and
+    every solved profile obeys its flow's momentum balance and wall law (numbers the
+    balance fixes, recomputed here from the case's parameters and the closure's record)."""
+    from granflow.config.case import Case
+    from granflow.rheology import mu_of_I
+    from granflow.solver.spec import FlowSpec
+
+    res = smoke / "results"
+    doc = json.loads((res / "solve" / "solve_metrics.json").read_text())
+    assert set(doc["folds"]) == {"all", "lofo_gravity_shear", "lofo_chute", "lofo_bidisperse_shear"}
+    for fold, rec in doc["folds"].items():
+        flows = {n.split("/")[0] for n in rec["training_cases"]}
+        assert rec["training_cases"] and "vertical_chute" not in flows, fold
+        if fold != "all":
+            assert fold[len("lofo_"):].replace("bidisperse_shear", "bidisperse") not in flows, fold
+    assert len(list((res / "solve" / "fits" / "all").glob("learned_*.pt"))) == doc["folds"]["all"]["members"] == 3
+    # the vertical chute, never trained, is scored from parameters alone with the full fold
+    assert "vertical_chute" in doc["per_flow"]["lofo"]
+    assert doc["per_flow"]["lofo"]["vertical_chute"]["ngf"]["n_cases"] >= 1
+    for group in ("held_out", "lofo"):
+        for flow, cov in doc["ensemble"][group].items():
+            assert cov["vx"]["n_points"] > 0 and 0.0 <= cov["vx"]["coverage"] <= 1.0, (group, flow)
+    closures = json.loads((res / "solve" / "fits" / "all" / "closures.json").read_text())["closures"]
+    checked = set()
+    for name, row in doc["per_case"].items():
+        spec = FlowSpec.from_case(Case.from_yaml(res / "runs" / name / "case.yaml"))
+        path = res / "solve" / f"{name}.nc"
+        for closure in ("local", "ngf"):
+            if "error" in row["closures"][closure]:
+                continue
+            with xr.open_dataset(path, group=closure) as ds:
+                f = {k: ds[k].values for k in ("z", "p", "tau", "mu", "I", "gamma_dot", "phi", "vx",
+                                               "sigma_xz")}
+                prm = json.loads(ds.attrs["closure_params"])
+            c = prm["normal_ratio"]
+            loaded = f["p"] > 0   # a free surface has p = 0 (mu there is tan(theta) / c)
+            assert np.allclose(f["mu"][loaded], f["tau"][loaded] / f["p"][loaded], rtol=1e-9), (name, closure)
+            if spec.plate:
+                assert np.ptp(f["tau"]) <= 1e-9 * f["tau"].max(), (name, closure)   # tau uniform
+                rg = spec.rho_p * spec.g
+                overburden = rg * np.trapezoid(f["phi"], f["z"]) if spec.flow != "couette" else 0.0
+                assert f["p"][-1] == pytest.approx(c * spec.P, rel=1e-9)
+                assert f["p"][0] == pytest.approx(c * (spec.P + overburden), rel=1e-6), (name, closure)
+                # the plate moves at V: the bulk's vx at the plate plus the wall law's slip there
+                wall, kind = prm["wall"], spec.walls[1]
+                cw = wall["slip_coef"][kind] if kind else 0.0
+                if wall["slip_law"] == "navier":
+                    slip = cw * spec.d_mean * abs(f["gamma_dot"][-1])
+                else:
+                    slip = cw * np.sqrt(f["p"][-1] / spec.rho_p) * max(f["mu"][-1] - prm["mu_s"], 0.0)
+                assert f["vx"][-1] + slip == pytest.approx(spec.V, rel=1e-5), (name, closure)
+                checked.add(("plate", closure))
+            if spec.flow == "chute":   # tau / s_zz = tan(theta) at every height
+                assert np.allclose(f["mu"][:-1], np.tan(np.radians(spec.theta)) / c, rtol=1e-9)
+                assert f["p"][-1] == pytest.approx(0.0, abs=1e-9 * f["p"][0])
+                checked.add(("chute", closure))
+            if spec.flow == "vertical_chute":   # the wall-to-wall shear stress is odd about mid-channel
+                assert np.allclose(f["sigma_xz"], -f["sigma_xz"][::-1], atol=1e-9 * np.abs(f["sigma_xz"]).max())
+                checked.add(("vertical_chute", closure))
+            if closure == "local" and prm.get("law") == "jop":   # the local law holds where it flows
+                j = closures["local"]
+                flowing = f["I"] > 1e-9   # a bed below mu_s everywhere does not flow at all
+                if not flowing.any():
+                    continue
+                assert np.allclose(f["mu"][flowing], mu_of_I(f["I"][flowing], j["mu_s"], j["mu_2"], j["I_0"]),
+                                   rtol=1e-6), name
+                checked.add(("local_law", spec.flow))
+        comp = json.loads((res / "solve" / f"{name}.comparison.json").read_text())
+        assert comp["split"] == row["split"] and comp["closures"]["ngf"].get("n_points", 1) > 0
+        assert (res / "solve" / f"{name}.png").stat().st_size > 0
+    assert {("plate", "ngf"), ("chute", "ngf"), ("vertical_chute", "ngf"), ("local_law", "couette"),
+            ("local_law", "gravity_shear")} <= checked, checked
+    page = (res / "index.html").read_text()
+    assert "Steady solver from parameters alone" in page
+    assert all(f'src="solve/{n}.png"' in page for n in doc["per_case"])

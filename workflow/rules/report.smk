@@ -40,6 +40,8 @@ def index_inputs(wildcards):
     else:
         inputs += [f"{RESULTS}/model/{f}" for f in
                    ("metrics.json", "mu_I.png", "predictions.png", "training.png", "parity.png")]
+        if SOLVE_TARGETS:
+            inputs += SOLVE_TARGETS + [p for p in SOLVE_CASE_OUTPUTS if p.endswith(".png")]
     return inputs
 
 

@@ -116,6 +116,27 @@ properties:
       cv_grid: {type: object, additionalProperties: {type: array, minItems: 1}, default: {}}
       cv_metric: {enum: [rel_l2, goal], default: rel_l2}
       inference_repeats: {type: integer, minimum: 1, default: 20}
+  solve:
+    type: object
+    additionalProperties: false
+    description: "the steady continuum solver's closures fitted on the training split and scored on every case (granflow.solver.pipeline documents every key)"
+    properties:
+      enabled: {type: boolean, default: true, description: "fit, train and run the solver closures after the dataset (rules solve_fit, solve_train, solve)"}
+      lofo_flows: {type: array, items: {enum: [gravity_shear, chute, bidisperse_shear, vertical_chute]}, default: [gravity_shear, chute, bidisperse_shear], description: "flows each left out of one fold (couette stays in every fold: it calibrates the local mu(I))"}
+      never_train: {type: array, items: {enum: [couette, gravity_shear, chute, bidisperse_shear, vertical_chute]}, default: [vertical_chute], description: "flows in no fold's training cases: scored from parameters alone with the full fold's closures"}
+      maxfev: {type: integer, minimum: 10, default: 400, description: "most training-loss evaluations of each bounded Powell fit (granflow.solver.fit)"}
+      epochs: {type: integer, minimum: 1, default: 200, description: "Adam epochs of each learned closure (granflow.solver.learned.train)"}
+      lr: {type: number, exclusiveMinimum: 0, default: 3.0e-3}
+      width: {type: integer, minimum: 1, default: 8}
+      modes: {type: integer, minimum: 1, default: 6}
+      n_layers: {type: integer, minimum: 1, default: 2}
+      resolve_every: {type: integer, minimum: 1, default: 5, description: "epochs between full solves of the training cases"}
+      members: {type: integer, minimum: 1, default: 5, description: "learned closures trained on the full fold, seeds seed .. seed + members - 1 (the ensemble)"}
+      lofo_members: {type: integer, minimum: 1, default: 1, description: "learned closures trained on each leave-one-flow-out fold"}
+      seed: {type: integer, default: 0}
+      interval: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1, default: 0.9, description: "central probability of the ensemble interval (member spread and DEM standard error in quadrature, normal)"}
+      n_boot: {type: integer, minimum: 100, default: 2000, description: "bootstrap draws over cases (granflow.closure.evaluation.percentile_bootstrap)"}
+      num_threads: {type: integer, minimum: 1, default: 1}
   resolution_study:
     type: boolean
     default: true

@@ -7,7 +7,7 @@ range and its default. This module reads it and
   anywhere (NaN, inf: YAML's ``.nan``, ``.inf``) and words each refusal on one line that
   names the key, the study and the value (with a "did you mean" for a misspelt key);
 - `defaults(section)`: the defaults of one section (``parameters``, ``coarse_grain``,
-  ``dataset``, ``train``), which the library modules take as their own;
+  ``dataset``, ``train``, ``solve``), which the library modules take as their own;
 - `fill(config)`: the config with every section's defaults filled in (the workflow and
   `granflow cases` both resolve a config through it);
 - `merge(base, over)` and `with_default_config(config)`: Snakemake's merge of a
@@ -31,7 +31,7 @@ import yaml
 from granflow import yamlsafe
 from granflow.errors import InputError
 
-SECTIONS = ("coarse_grain", "dataset", "train")
+SECTIONS = ("coarse_grain", "dataset", "train", "solve")
 
 
 class ConfigError(InputError):
@@ -111,7 +111,7 @@ def with_default_config(config: dict) -> dict:
 
 
 def fill(config: dict) -> dict:
-    """A copy of `config` with the defaults of coarse_grain, dataset and train filled in
+    """A copy of `config` with the defaults of coarse_grain, dataset, train and solve filled in
     (a study's own coarse_grain is filled from the top-level one by granflow.config.sweep)."""
     out = copy.deepcopy(config)
     for key, value in defaults("top").items():

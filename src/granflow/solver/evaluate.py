@@ -203,3 +203,107 @@ def figure(dem: dict, sols: dict, path, *, title: str, d_mean: float) -> None:
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=110)
     plt.close(fig)
+
+
+# ------------------------------------------------------------------ pooling, intervals
+def pooled(rows: list[dict]) -> dict:
+    """Summary over cases of `compare`'s per-case metrics (rows carry ``case``; a row with
+    ``error`` had no steady solution): the point-weighted RMS of each RMSE and noise floor
+    (sqrt of the point-weighted mean square), the worst vx error, the ratios to the noise
+    floors, and the cases."""
+    out = {"n_cases": len(rows), "cases": [r["case"] for r in rows]}
+    ok = [r for r in rows if "error" not in r]
+    out["n_failed"] = len(rows) - len(ok)
+    if not ok:
+        return out
+
+    def pool(key, nkey):
+        num = sum(r[nkey] * r[key] ** 2 for r in ok if r.get(key) is not None and r[nkey])
+        den = sum(r[nkey] for r in ok if r.get(key) is not None and r[nkey])
+        return float(np.sqrt(num / den)) if den else None
+
+    out["vx_rmse_U"] = pool("vx_rmse_U", "n_points")
+    out["vx_max_U"] = max(r["vx_max_U"] for r in ok)
+    out["noise_vx_U"] = pool("noise_vx_U", "n_points")
+    for zone in ("creeping", "flowing"):
+        out[f"rmse_log10_I_{zone}"] = pool(f"rmse_log10_I_{zone}", f"n_{zone}")
+        out[f"noise_log10_I_{zone}"] = pool(f"noise_log10_I_{zone}", f"n_{zone}")
+        out[f"n_{zone}"] = int(sum(r[f"n_{zone}"] for r in ok))
+    for a, b in (("vx_rmse_U", "noise_vx_U"), ("rmse_log10_I_creeping", "noise_log10_I_creeping"),
+                 ("rmse_log10_I_flowing", "noise_log10_I_flowing")):
+        out[f"{a}_over_noise"] = (out[a] / out[b]) if out.get(a) is not None and out.get(b) else None
+    out["phi_rmse"] = pool("phi_rmse", "n_points")
+    out["H_err_d_mean"] = float(np.mean([r["H_err_d"] for r in ok]))
+    return out
+
+
+BOOT_METRICS = ("vx_rmse_U", "vx_max_U", "rmse_log10_I_creeping", "rmse_log10_I_flowing")
+
+
+def bootstrap_pooled(rows: list[dict], *, n: int = 2000, seed: int = 0,
+                     metrics=BOOT_METRICS) -> dict:
+    """95 % percentile intervals over cases of `pooled`'s figures: whole cases resampled
+    with replacement (a case's points move together), granflow.closure.evaluation's
+    resampler. {metric: [lo, hi]}; None for a metric with no value (and for one case,
+    where a resample is the case itself: [value, value])."""
+    from granflow.closure.evaluation import percentile_bootstrap, percentile_interval
+
+    ok = [r for r in rows if "error" not in r]
+    if not ok:
+        return {m: None for m in metrics}
+
+    def statistic(pick):
+        p = pooled([ok[i] for i in pick])
+        return {m: (np.nan if p.get(m) is None else p[m]) for m in metrics}
+
+    draws = percentile_bootstrap(np.arange(len(ok)), statistic, n=n, seed=seed)
+    return {m: (None if np.all(np.isnan(draws[m])) else percentile_interval(draws[m]))
+            for m in metrics}
+
+
+def ensemble_points(members: list[dict], dem: dict, *, interval: float = 0.9) -> dict:
+    """The ensemble's interval at the DEM points of one case: ``members`` are the solver
+    profiles of the ensemble's closures (solve_profile dicts or Datasets). At each point
+    the centre is the members' mean and the standard deviation sqrt(s_m^2 + s_d^2), s_m
+    the members' spread (ddof 1) and s_d the DEM's standard error there (vx_sem; for log10
+    I the half-width `log_halfwidth`); the interval is centre +- z sigma with z the normal
+    quantile of (1 + interval) / 2. Returns the per-point arrays and the covered flags."""
+    from scipy.stats import norm
+
+    at = []
+    for sol in members:
+        if isinstance(sol, xr.Dataset):
+            sol = {k: np.asarray(sol[k].values, float) for k in ("z", "vx", "I", "phi")}
+        at.append(on_dem_points(sol, dem))
+    zq = float(norm.ppf(0.5 * (1.0 + interval)))
+    out = {"z_quantile": zq, "n_members": len(at)}
+    dem_val = {"vx": np.asarray(dem["vx"], float), "log10_I": _log10(dem["I"])}
+    dem_sd = {"vx": np.abs(np.nan_to_num(dem["vx_sem"])),
+              "log10_I": np.nan_to_num(log_halfwidth(dem["I"], dem["I_sem"]))}
+    for key in ("vx", "log10_I"):
+        v = np.stack([a[key] for a in at])
+        centre = v.mean(axis=0)
+        spread = v.std(axis=0, ddof=1) if len(at) > 1 else np.zeros_like(centre)
+        sigma = np.sqrt(spread ** 2 + dem_sd[key] ** 2)
+        out[key] = {"centre": centre, "spread": spread, "sigma": sigma,
+                    "covered": np.abs(dem_val[key] - centre) <= zq * sigma}
+    return out
+
+
+def coverage(points: list[dict]) -> dict:
+    """Pooled coverage of `ensemble_points` over cases: the fraction of DEM points inside
+    the interval, for vx and for log10 I, and both together (a point counts once per
+    field), with the point counts and the median ratio of the members' spread to sigma."""
+    out = {}
+    both = []
+    for key in ("vx", "log10_I"):
+        cov = np.concatenate([p[key]["covered"] for p in points]) if points else np.zeros(0, bool)
+        sig = np.concatenate([p[key]["sigma"] for p in points]) if points else np.zeros(0)
+        spr = np.concatenate([p[key]["spread"] for p in points]) if points else np.zeros(0)
+        both.append(cov)
+        out[key] = {"coverage": float(cov.mean()) if cov.size else None, "n_points": int(cov.size),
+                    "spread_share_median": float(np.nanmedian(spr / np.where(sig > 0, sig, np.nan)))
+                    if cov.size and np.any(sig > 0) else None}
+    allc = np.concatenate(both)
+    out["all"] = {"coverage": float(allc.mean()) if allc.size else None, "n_points": int(allc.size)}
+    return out

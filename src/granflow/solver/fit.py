@@ -173,7 +173,7 @@ def training_loss(closure, cases: list[DemCase], *, per_case: bool = False):
     return (mean, losses) if per_case else mean
 
 
-def _fit(make, x0, bounds, cases, free=None):
+def _fit(make, x0, bounds, cases, free=None, maxfev=400):
     """Bounded Powell on the training loss of closure make(x), over the entries ``free``
     (default all; the others stay at x0)."""
     x0 = np.asarray(x0, float)
@@ -187,14 +187,15 @@ def _fit(make, x0, bounds, cases, free=None):
 
     cost = lambda y: training_loss(make(full(y)), cases)
     r = minimize(cost, x0[free], method="Powell", bounds=list(zip(lo, hi)),
-                 options={"xtol": 1e-3, "ftol": 1e-5, "maxfev": 400})
+                 options={"xtol": 1e-3, "ftol": 1e-5, "maxfev": maxfev})
     return full(r.x), float(r.fun), int(r.nfev)
 
 
 def fit_all(dataset: str | Path, runs: str | Path | None = None, *, exclude_flows=(),
-            log=print) -> dict:
+            maxfev: int = 400, log=print) -> dict:
     """Every fit of the module docstring on the training cases (less those of
-    ``exclude_flows``: a leave-one-flow-out fold); a closures.json record:
+    ``exclude_flows``: a leave-one-flow-out fold; ``maxfev``: the most loss evaluations of
+    each Powell fit); a closures.json record:
     {"closures": {name: params}, "fits": {...}, "training_cases": [...]}."""
     dataset = Path(dataset)
     tr, flows, f = _train_points(dataset)
@@ -241,7 +242,7 @@ def fit_all(dataset: str | Path, runs: str | Path | None = None, *, exclude_flow
             free = [i for i, k in enumerate(("lattice", "amorphous")) if k in kinds] + \
                 ([2] if name == "ngf" else [])
             x, L, nfev = _fit(lambda x_, fl=fl, law=law, mk=make: mk(x_, fl, law), x0, bounds,
-                              cases, free)
+                              cases, free, maxfev)
             key = f"{name}[{law}{', ' + fl + ' walls' if name == 'ngf' else ''}]"
             fits[key] = {"x": x.tolist(), "train_loss": L, "n_evaluations": nfev,
                          "start": list(x0), "bounds": [list(b) for b in bounds],
