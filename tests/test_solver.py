@@ -322,3 +322,51 @@ def test_flow_spec_mean_diameter_and_solid_height_from_the_record():
                           parameters={"d": D, "rho_p": RHO, "P": 100.0, "h_d": 10})
     with pytest.raises(InputError, match=r"case couette/x: parameters.V = None"):
         FlowSpec.from_case(bad)
+
+
+def test_ensemble_interval_covers_its_nominal_share_of_points_drawn_from_its_own_law():
+    """Members f - a, f, f + a (spread a, ddof 1) and DEM points drawn from
+    N(f, a^2 + sem^2): the 90 % interval must cover 90 % of them (binomial sd 0.002 for
+    20000 points); without the members' spread it covers 2 Phi(1.645 sem / sigma) - 1."""
+    from scipy.stats import norm
+
+    from granflow.solver import evaluate
+
+    rng = np.random.default_rng(3)
+    z = np.linspace(0.0, 1.0, 201)
+    f = 0.2 + 0.8 * z ** 2
+    a, sem, n = 0.03, 0.04, 20000
+    members = [{"z": z, "vx": f + k * a, "I": np.full(z.size, 0.01), "phi": np.full(z.size, 0.58)}
+               for k in (-1, 0, 1)]
+    s = rng.uniform(0, 1, n)
+    dem = {"s": s, "vx": np.interp(s, z, f) + rng.normal(0, math.hypot(a, sem), n),
+           "vx_sem": np.full(n, sem), "I": np.full(n, 0.01), "I_sem": np.full(n, 1e-4)}
+    pts = evaluate.ensemble_points(members, dem, interval=0.9)
+    assert pts["vx"]["spread"] == pytest.approx(np.full(n, a), rel=1e-9)
+    cov = evaluate.coverage([pts])
+    assert cov["vx"]["coverage"] == pytest.approx(0.90, abs=0.01)
+    assert cov["log10_I"]["coverage"] == 1.0   # the DEM's I is the members' own
+    alone = evaluate.coverage([evaluate.ensemble_points(members[1:2], dem, interval=0.9)])
+    expect = 2 * norm.cdf(1.6449 * sem / math.hypot(a, sem)) - 1
+    assert alone["vx"]["coverage"] == pytest.approx(expect, abs=0.01)
+
+
+def test_bootstrap_over_cases_matches_scipy_percentile_bootstrap():
+    """Cases of equal size: the pooled vx RMSE is sqrt(mean rmse_i^2), whose percentile
+    interval scipy.stats.bootstrap computes independently (Monte Carlo: 0.01 of a spread
+    of 0.3)."""
+    from scipy.stats import bootstrap
+
+    from granflow.solver import evaluate
+
+    rmse = np.random.default_rng(5).uniform(0.01, 0.3, 12)
+    rows = [{"case": f"c{i}", "vx_rmse_U": r, "vx_max_U": 2 * r, "n_points": 20, "noise_vx_U": 0.01,
+             "n_creeping": 0, "n_flowing": 20, "rmse_log10_I_creeping": None, "noise_log10_I_creeping": None,
+             "rmse_log10_I_flowing": r, "noise_log10_I_flowing": 0.01, "phi_rmse": 0.01, "H_err_d": 0.0}
+            for i, r in enumerate(rmse)]
+    ci = evaluate.bootstrap_pooled(rows, n=4000, seed=1)
+    ref = bootstrap((rmse,), lambda x, axis=-1: np.sqrt(np.mean(x ** 2, axis=axis)), n_resamples=4000,
+                    method="percentile", confidence_level=0.95, random_state=2).confidence_interval
+    assert ci["vx_rmse_U"] == pytest.approx([ref.low, ref.high], abs=0.01)
+    assert ci["rmse_log10_I_creeping"] is None
+    assert evaluate.bootstrap_pooled(rows[:1], n=200)["vx_rmse_U"] == pytest.approx([rmse[0]] * 2)
