@@ -62,6 +62,7 @@ def test_index_shows_every_figure(results, tmp_path):
     cases = sorted(str(p.parent.relative_to(results / "runs")) for p in (results / "runs").glob("*/*/case.yaml"))
     expected = [f"runs/{c}/{f}" for c in cases for f in ("profiles.png", "thermo.png")]
     expected += [f"model/{f}" for f in ("parity.png", "predictions.png", "mu_I.png", "training.png")]
+    expected += [f"solve/{c}.png" for c in cases]   # the steady solver beside each case's DEM
     for rel in expected:
         assert (results / rel).is_file() and f'src="{rel}"' in text, rel
     dom, console = browse(index, tmp_path, "--dump-dom")
