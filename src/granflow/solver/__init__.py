@@ -5,7 +5,9 @@ config's cases, or a FlowSpec) and a closure (granflow.solver.closures: local mu
 or anything implementing the `Closure` protocol, such as granflow.solver.learned) and
 returns the steady profiles as a CF Dataset (granflow.solver.output). The momentum balance
 and the phi iteration are granflow.solver.core's; fitting the closures on training cases
-is granflow.solver.fit's; scoring against a DEM profile granflow.solver.evaluate's.
+is granflow.solver.fit's; scoring against a DEM profile granflow.solver.evaluate's; the
+workflow's stages (fit per fold, train the learned ensemble, solve every case) are
+granflow.solver.pipeline's.
 """
 
 from __future__ import annotations
