@@ -2,7 +2,7 @@
 
 For each flow a case is rendered by granflow.lammps.render, at one of two cadences:
 
-* `--cadence short` (the issue-14 benchmark): the default config's contact law, kappa and
+* `--cadence short` (dumps 2.5-3.5x denser): the default config's contact law, kappa and
   t_c/dt in a 10 x 8 x 12 d box, 0.02 + 0.02 + 0.1 s with 100 snapshots: a dump every
   55-78 steps and thermo every 39-54 steps, 2.5-3.5x denser than a default run;
 * `--cadence default`: the flow's case of config/config.yaml itself (its box, kappa,

@@ -13,7 +13,7 @@ PACKAGE = ROOT / "src" / "granflow"
 # packages of lower layers, nothing above. Packages of one layer do not import each other.
 LAYERS = [
     {"errors"},       # the ground floor: exit codes and error types
-    {"atomic", "rheology", "yamlsafe"},  # atomic writes, mu(I), bounded YAML loading
+    {"atomic", "rheology", "yamlsafe", "stats"},  # atomic writes, mu(I), bounded YAML, bootstrap
     {"config"},       # schema and defaults, the sweep, the case record, the chute base
     {"io"},           # dumps, parquet, snapshots, NetCDF, CF
     {"analysis"},     # stationarity, physics checks, structure, agitation

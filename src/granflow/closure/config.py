@@ -71,12 +71,12 @@ def resolve_config(cfg: dict | None) -> dict:
 
 # choices made after looking at test numbers: written into metrics.json
 POST_HOC_CHOICES = [
-    "session 2: the 1 s sampling window of gravity_shear (chosen after test_interp numbers of the 0.25 s data)",
-    "session 2: train.loss_min_snr (a few variants looked at on test_interp before the CV grid was declared)",
-    "session 2: the arrested-case rule (dataset.arrested_I; the stopped chute moved the FNO's test error "
+    "2026-12-13: the 1 s sampling window of gravity_shear (chosen after test_interp numbers of the 0.25 s data)",
+    "2026-12-13: train.loss_min_snr (a few variants looked at on test_interp before the CV grid was declared)",
+    "2026-12-13: the arrested-case rule (dataset.arrested_I; the stopped chute moved the FNO's test error "
     "0.098 -> 0.140)",
-    "issue 13: NGF's boundary conditions (the DEM's fluidity at both ends) were chosen in the issue's quick "
-    "check after comparing zero-flux ends on test_interp (0.32 against 0.039); kept here as given",
+    "NGF's boundary conditions (the DEM's fluidity at both ends) were chosen in a quick check after "
+    "comparing zero-flux ends on test_interp (0.32 against 0.039); kept here as given",
     "hybrid (stress_ngf): one fit at the default settings was seen on test_interp before the CV grid of "
     "benchmarks/closure_hybrid.py was declared, and its post-hoc rows after the first choice's test numbers; "
     "the CV choice (the default settings) did not change",

@@ -7,7 +7,7 @@ resamples whole cases with replacement (a case's depth points move together: the
 not independent) and reports the 2.5 and 97.5 percentiles of each model's rel. L2 and
 creeping RMSE over the draws, and of the ratio of one reference model's figure to each
 other model's, taken draw by draw (so the interval of the ratio carries the pairing).
-`percentile_bootstrap` is the bare resampler: B draws of `rng.choice(cases, cases.size,
+`percentile_bootstrap` (granflow.stats) is the bare resampler: B draws of `rng.choice(cases, cases.size,
 replace=True)`, the same statistic on each, percentile intervals (Efron's percentile
 interval, as scipy.stats.bootstrap(method="percentile"); tests/test_evaluation.py checks
 them against each other). NaN draws (a statistic undefined on a draw) are left out of
@@ -16,15 +16,11 @@ the percentiles.
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 import numpy as np
 
 from granflow.closure.data import field
 from granflow.closure.metrics import zone_metrics
-
-N_BOOT = 2000  # bootstrap draws of the studies
-LEVELS = (2.5, 97.5)  # the percentiles of a 95 % interval
+from granflow.stats import N_BOOT, percentile_bootstrap, percentile_interval
 
 __all__ = ["N_BOOT", "metrics_on", "percentile_bootstrap", "percentile_interval", "case_bootstrap"]
 
@@ -34,25 +30,6 @@ def metrics_on(ds, preds: dict, sel: np.ndarray) -> dict:
     cases); `preds[model]` is (case, output, xi) with log10_I the first output."""
     y, intensity = field(ds, "log10_I"), field(ds, "I")
     return {k: zone_metrics(p[sel, 0], y[sel], intensity[sel]) for k, p in preds.items()}
-
-
-def percentile_interval(values) -> list[float]:
-    """The (2.5, 97.5) percentiles of `values`, NaNs left out."""
-    return [float(np.nanpercentile(values, q)) for q in LEVELS]
-
-
-def percentile_bootstrap(cases: np.ndarray, statistic: Callable[[np.ndarray], dict[str, float]], *,
-                         n: int = N_BOOT, seed: int = 0) -> dict[str, np.ndarray]:
-    """The draws of `statistic(pick)` over `n` resamples `pick` of `cases` (with
-    replacement, each the size of `cases`), as {name: array of n values}."""
-    cases = np.asarray(cases)
-    rng = np.random.default_rng(seed)
-    draws: dict[str, list[float]] = {}
-    for _ in range(n):
-        pick = rng.choice(cases, cases.size, replace=True)
-        for name, value in statistic(pick).items():
-            draws.setdefault(name, []).append(value)
-    return {name: np.asarray(v, float) for name, v in draws.items()}
 
 
 def case_bootstrap(ds, preds: dict, cases: np.ndarray, *, n: int = N_BOOT, seed: int = 0,

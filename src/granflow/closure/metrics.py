@@ -1,4 +1,4 @@
-"""Closure metrics: per split, output and model; zones of the DEM's I; issue-13 goal ratios.
+"""Closure metrics: per split, output and model; zones of the DEM's I; the goal ratios against the baselines.
 
 ``rel_l2`` (mean over cases of the per-case masked relative L2), ``rmse`` (all points),
 ``rmse_creeping`` (points with the DEM's I < CREEP_I) and ``rmse_flowing``, in the

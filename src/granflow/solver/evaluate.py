@@ -243,10 +243,10 @@ BOOT_METRICS = ("vx_rmse_U", "vx_max_U", "rmse_log10_I_creeping", "rmse_log10_I_
 def bootstrap_pooled(rows: list[dict], *, n: int = 2000, seed: int = 0,
                      metrics=BOOT_METRICS) -> dict:
     """95 % percentile intervals over cases of `pooled`'s figures: whole cases resampled
-    with replacement (a case's points move together), granflow.closure.evaluation's
+    with replacement (a case's points move together), granflow.stats'
     resampler. {metric: [lo, hi]}; None for a metric with no value (and for one case,
     where a resample is the case itself: [value, value])."""
-    from granflow.closure.evaluation import percentile_bootstrap, percentile_interval
+    from granflow.stats import percentile_bootstrap, percentile_interval
 
     ok = [r for r in rows if "error" not in r]
     if not ok:
