@@ -278,6 +278,16 @@ def assess_phase(thermo: pd.DataFrame, flow: str, *, v_ref: float | None = None,
     t = th["time"].to_numpy(dtype=float)
     out["window_s"] = float(t[-1] - t[0])
     dt = out["window_s"] / (n - 1)
+    _levels(out, th, n, ke_ref)
+    g_min = 1.0 if tau_floor_s is None or not tau_floor_s > 0 else float(tau_floor_s) / dt
+    tested = _test_series(out, th, flow, t, dt, n_sigma=n_sigma, g=g, g_min=g_min)
+    return _verdict(out, tested, n, g_min, v_ref=v_ref, arrest_ratio=arrest_ratio,
+                    arrest_ratio_v=arrest_ratio_v, min_n_eff=min_n_eff, tau_floor_s=tau_floor_s)
+
+
+def _levels(out: dict, th: pd.DataFrame, n: int, ke_ref: float | None) -> None:
+    """ke_start (ke_ref, else the largest ke_flow of the first tenth of the window), ke_end
+    and vx_end (means over the last tenth) into `out`."""
     ke = th["ke_flow"].to_numpy(dtype=float)
     vx = th["vx_flow"].to_numpy(dtype=float)
     tenth = max(n // 10, 1)
@@ -285,9 +295,16 @@ def assess_phase(thermo: pd.DataFrame, flow: str, *, v_ref: float | None = None,
     ke_end = float(np.mean(ke[-tenth:]))
     vx_end = float(np.mean(vx[-tenth:]))
     out.update(ke_start=ke_start, ke_end=ke_end, vx_end=vx_end)
+
+
+def _test_series(out: dict, th: pd.DataFrame, flow: str, t: np.ndarray, dt: float, *,
+                 n_sigma: float | None, g: dict[str, float] | None, g_min: float) -> list[str]:
+    """The drift test of each reported series into ``out["series"]``, and the window's
+    autocorrelation time (from the series of the largest statistical inefficiency) into
+    `out`; return the series that enter the verdict."""
+    n = len(th)
     names = tested_series(th, flow)
     n_tests = sum(name not in MONITORED for name in names)
-    g_min = 1.0 if tau_floor_s is None or not tau_floor_s > 0 else float(tau_floor_s) / dt
     for name in names:
         tested_here = name not in MONITORED
         out["series"][name] = drift_test(t, th[name].to_numpy(dtype=float), n_sigma,
@@ -301,6 +318,15 @@ def assess_phase(thermo: pd.DataFrame, flow: str, *, v_ref: float | None = None,
         out.update(statistical_inefficiency=g, n_eff=n / g, tau_int_s=g * dt, tau_series=worst,
                    tau_int_window_s=max(out["series"][k]["g_window"] for k in tested) * dt,
                    drift_resolution=drift_resolution(out["series"]))
+    return tested
+
+
+def _verdict(out: dict, tested: list[str], n: int, g_min: float, *, v_ref: float | None,
+             arrest_ratio: float, arrest_ratio_v: float, min_n_eff: float,
+             tau_floor_s: float | None) -> dict:
+    """`out` with its verdict and reason: arrested (ke_flow fell, or vx_flow below the
+    velocity scale), unsteady (a series drifts, or too few effective samples), or steady."""
+    ke_start, ke_end, vx_end = out["ke_start"], out["ke_end"], out["vx_end"]
     if ke_start > 0 and ke_end < arrest_ratio * ke_start:
         out.update(verdict="arrested", reason=f"ke_flow fell to {ke_end / ke_start:.2g} of its "
                    f"start ({ke_end:.3g} J against {ke_start:.3g} J)")

@@ -22,6 +22,43 @@ def _one_or_pair(values):
 
 
 def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        gravity = _gravity(args.gravity)
+    except ValueError as exc:
+        print(f"granflow coarse-grain: {exc}", file=sys.stderr)
+        return 2
+    try:
+        ds, attrs = _coarse_grain(args, gravity)
+    except OSError as exc:
+        why = exc.strerror or ("no such file" if isinstance(exc, FileNotFoundError) else
+                               " ".join(str(exc).split())[:200] or "cannot read it")
+        if "checksum" in why.lower():  # a page whose CRC-32 does not match its bytes
+            why = f"corrupt: {why} (the file changed after it was written; re-run its parse)"
+        print(f"granflow coarse-grain: {exc.filename or args.particles}: {why}", file=sys.stderr)
+        return 2
+    except (ValueError, KeyError) as exc:
+        text = str(exc)  # named once: a message that starts with its file keeps its own name
+        named = any(f and text.startswith(f"{f}:") for f in (args.particles, args.contacts, args.case))
+        print(f"granflow coarse-grain: {'' if named else f'{args.particles}: '}{text}", file=sys.stderr)
+        return 2
+    try:
+        write_profiles(ds, args.output)
+    except GranflowError as exc:  # a full disk (granflow.atomic): one line
+        print(f"granflow coarse-grain: {exc}", file=sys.stderr)
+        return exc.exit_code
+    if args.plot:
+        from granflow.report.figures import plot_profiles
+
+        plot_profiles(ds, args.plot)
+    _warn(ds, attrs.get("case", args.particles))
+    a = ds.attrs
+    print(f"wrote {args.output}: {a['n_snapshots']} snapshots, {ds.sizes['z']} grid points, "
+          f"mass_error={a['mass_error']:.2e}, momentum_residual={a['momentum_residual']:.3g}")
+    return 0
+
+
+def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="granflow coarse-grain", description="particles.parquet -> profiles.nc")
     ap.add_argument("particles", help="particles.parquet")
     ap.add_argument("-o", "--output", required=True, help="profiles.nc to write")
@@ -44,73 +81,61 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--plot", help="profiles.png to draw")
     ap.add_argument("--gravity", help="gx,gy,gz in m/s^2 for a dump without a case "
                                       "(default: the parquet's, else zero)")
-    args = ap.parse_args(argv)
-    gravity = None
-    if args.gravity is not None:
-        try:
-            gravity = [float(v) for v in args.gravity.split(",")]
-        except ValueError:
-            gravity = []
-        if len(gravity) != 3 or not all(math.isfinite(g) for g in gravity):
-            print(f"granflow coarse-grain: --gravity {args.gravity!r}: expected three finite "
-                  "numbers gx,gy,gz", file=sys.stderr)
-            return 2
-    try:
-        particles, contacts = args.particles, args.contacts  # streamed from the files
-        meta = snapshots.read_meta(particles)
-        if gravity is not None:
-            meta["gravity"] = gravity
-        lacking = [c for c in VIRIAL_COLUMNS if c in set(meta.get("missing_columns") or [])]
-        if args.stress == "virial" and lacking:
-            raise InputError(f"column(s) {', '.join(lacking)} were not in the dump "
-                             "(missing_columns): the virial stress method needs them; "
-                             "dump compute stress/atom, or use --stress contact")
-        attrs = {}
-        if args.case:  # the record's facts become attributes (parameters_*, derived_*, ...)
-            from granflow.config.case import Case
+    return ap
 
-            attrs = Case.from_yaml(args.case).to_yaml_dict()
-        if meta.get("lammps_version"):  # the lmp that ran (run.yaml, via the parquet)
-            attrs["lammps_version"] = str(meta["lammps_version"])
-        ds = coarse_grain(particles, meta, contacts, kernel=args.kernel, width_d=args.width_d, stress=args.stress,
-                          weighting=args.weighting, n_blocks=args.n_blocks,
-                          lateral_cell_d=_one_or_pair(args.lateral_cell_d), dz_d=args.dz_d,
-                          grid_refine=args.grid_refine, t_start=args.t_start,
-                          t_end=args.t_end, attrs=attrs)
-    except OSError as exc:
-        why = exc.strerror or ("no such file" if isinstance(exc, FileNotFoundError) else
-                               " ".join(str(exc).split())[:200] or "cannot read it")
-        if "checksum" in why.lower():  # a page whose CRC-32 does not match its bytes
-            why = f"corrupt: {why} (the file changed after it was written; re-run its parse)"
-        print(f"granflow coarse-grain: {exc.filename or args.particles}: {why}", file=sys.stderr)
-        return 2
-    except (ValueError, KeyError) as exc:
-        text = str(exc)  # named once: a message that starts with its file keeps its own name
-        named = any(f and text.startswith(f"{f}:") for f in (args.particles, args.contacts, args.case))
-        print(f"granflow coarse-grain: {'' if named else f'{args.particles}: '}{text}", file=sys.stderr)
-        return 2
-    try:
-        write_profiles(ds, args.output)
-    except GranflowError as exc:  # a full disk (granflow.atomic): one line
-        print(f"granflow coarse-grain: {exc}", file=sys.stderr)
-        return exc.exit_code
-    if args.plot:
-        from granflow.report.figures import plot_profiles
 
-        plot_profiles(ds, args.plot)
+def _gravity(text: str | None) -> list[float] | None:
+    """--gravity's three finite numbers gx,gy,gz (None when not given); ValueError names
+    the option otherwise."""
+    if text is None:
+        return None
+    try:
+        gravity = [float(v) for v in text.split(",")]
+    except ValueError:
+        gravity = []
+    if len(gravity) != 3 or not all(math.isfinite(g) for g in gravity):
+        raise ValueError(f"--gravity {text!r}: expected three finite numbers gx,gy,gz")
+    return gravity
+
+
+def _coarse_grain(args, gravity: list[float] | None):
+    """(profiles, attributes) of the parsed command line: the parquet's metadata checked
+    against --stress, the case record's facts as attributes."""
+    particles, contacts = args.particles, args.contacts  # streamed from the files
+    meta = snapshots.read_meta(particles)
+    if gravity is not None:
+        meta["gravity"] = gravity
+    lacking = [c for c in VIRIAL_COLUMNS if c in set(meta.get("missing_columns") or [])]
+    if args.stress == "virial" and lacking:
+        raise InputError(f"column(s) {', '.join(lacking)} were not in the dump "
+                         "(missing_columns): the virial stress method needs them; "
+                         "dump compute stress/atom, or use --stress contact")
+    attrs = {}
+    if args.case:  # the record's facts become attributes (parameters_*, derived_*, ...)
+        from granflow.config.case import Case
+
+        attrs = Case.from_yaml(args.case).to_yaml_dict()
+    if meta.get("lammps_version"):  # the lmp that ran (run.yaml, via the parquet)
+        attrs["lammps_version"] = str(meta["lammps_version"])
+    ds = coarse_grain(particles, meta, contacts, kernel=args.kernel, width_d=args.width_d, stress=args.stress,
+                      weighting=args.weighting, n_blocks=args.n_blocks,
+                      lateral_cell_d=_one_or_pair(args.lateral_cell_d), dz_d=args.dz_d,
+                      grid_refine=args.grid_refine, t_start=args.t_start,
+                      t_end=args.t_end, attrs=attrs)
+    return ds, attrs
+
+
+def _warn(ds, case) -> None:
+    """Warn (stderr) where the profiles are out of steady balance or their SEM blocks are
+    too short for honest error bars."""
     a = ds.attrs
     residual = a["momentum_residual"]
     if residual > MOMENTUM_RESIDUAL_WARN:
-        case = attrs.get("case", args.particles)
         print(f"WARNING: {case}: momentum_residual {residual:.3g} above {MOMENTUM_RESIDUAL_WARN:g}: "
               "the profiles are not in steady balance (too short a window, or not steady yet)",
               file=sys.stderr)
     if a["block_tau"] < stationarity.MIN_BLOCK_TAU:
-        print(f"WARNING: {attrs.get('case', args.particles)}: SEM blocks are {a['block_tau']:.2g} "
+        print(f"WARNING: {case}: SEM blocks are {a['block_tau']:.2g} "
               f"integrated autocorrelation times long (tau_int {a['tau_int_s']:.3g} s from "
               f"{a['tau_series']}; need {stationarity.MIN_BLOCK_TAU:g}): the error bars are too "
               "small; sample longer or use fewer blocks", file=sys.stderr)
-    print(f"wrote {args.output}: {a['n_snapshots']} snapshots, {ds.sizes['z']} grid points, "
-          f"mass_error={a['mass_error']:.2e}, momentum_residual={a['momentum_residual']:.3g}")
-    return 0
-

@@ -155,6 +155,8 @@ def iter_frames(path) -> Iterator[BinFrame]:
 
 
 def _read_frame(path: Path, rd: _Reader, index: int) -> BinFrame | None:
+    """The next frame of `rd` (None at the end of the file): its magic, its header, then
+    its chunks of values; a frame the file ends inside comes back incomplete."""
     start = rd.pos
     head = bytearray()
     fr = BinFrame(index, None, None, 0, [], [], [], memoryview(b""), offset=start)
@@ -174,69 +176,93 @@ def _read_frame(path: Path, rd: _Reader, index: int) -> BinFrame | None:
         if not first:
             return None
         head.extend(first)
-        if len(first) < len(_START):
-            if _START.startswith(first):
-                raise _Cut
-            raise bad(_not_binary(first))
-        if first != _START:
-            raise bad(_not_binary(first))
-        endian, rev, fr.step, fr.n, triclinic, *bnd = _FIXED.unpack(take(_FIXED.size))
-        if endian != 1:
-            raise bad(f"endian flag {endian:#x}: written on a machine of the other byte "
-                      "order; convert it with LAMMPS tools/binary2txt there")
-        if rev != REVISION:
-            raise bad(f"binary dump format revision {rev}; granflow reads revision "
-                      f"{REVISION} (LAMMPS 29Sep2021)")
-        if triclinic:
-            raise bad("triclinic box: not supported by granflow.parse")
-        if fr.n < 0 or not all(0 <= b < 4 for b in bnd):
-            raise bad(f"corrupt header (natoms {fr.n}, boundary {bnd})")
-        fr.boundary = [_BOUNDARY[bnd[2 * d]] + _BOUNDARY[bnd[2 * d + 1]] for d in range(3)]
-        box = _BOX.unpack(take(_BOX.size))
-        fr.box = [[box[0], box[1]], [box[2], box[3]], [box[4], box[5]]]
-        (fr.size_one,) = _INT.unpack(take(4))
-        fr.units = _text(take, bad, "unit style")
-        (flag,) = take(1)
-        if flag:
-            time_at = len(head)
-            (fr.time,) = _DOUBLE.unpack(take(8))
-            fr.time_at = time_at
-        cols = _text(take, bad, "column names")
-        fr.columns = cols.split()
-        if fr.size_one < 1 or len(fr.columns) != fr.size_one:
-            raise bad(f"{fr.size_one} values per row but {len(fr.columns)} column names "
-                      f"({cols!r})")
-        (nchunks,) = _INT.unpack(take(4))
-        if not 0 <= nchunks <= max(fr.n, 1 << 16):
-            raise bad(f"corrupt header ({nchunks} chunks)")
-        fr.header = bytes(head)
-        rows = 0
-        for _ in range(nchunks):
-            b = rd.take(4)
-            if len(b) < 4:
-                raise _Cut
-            (m,) = _INT.unpack(b)
-            if m < 0 or m % fr.size_one or rows + m // fr.size_one > fr.n:
-                raise bad(f"a chunk of {m} values at byte {rd.pos - 4} does not fit "
-                          f"{fr.n - rows} more rows of {fr.size_one} values")
-            at = rd.pos
-            data = rd.take(8 * m)
-            if len(data) < 8 * m:
-                fr.nlines = rows + len(data) // (8 * fr.size_one)  # whole rows read
-                raise _Cut
-            fr.payload.append((data, m // fr.size_one))
-            fr.chunks.append((at, m // fr.size_one))
-            rows += m // fr.size_one
-        if rows != fr.n:
-            raise bad(f"{rows} rows in its {nchunks} chunk(s) but natoms is {fr.n}")
+        _check_magic(first, bad)
+        nchunks = _read_header(fr, head, take, bad)
+        _read_chunks(fr, rd, nchunks, bad)
     except _Cut:
-        fr.complete = False
-        got = max(fr.nlines, sum(r for _, r in fr.payload))
-        fr.problem = (f"the file ends inside the atom values ({got} of {fr.n} rows complete)"
-                      if fr.header else "the frame header is cut off (the file ends inside it)")
-        if getattr(rd.fh, "truncated", False):
-            fr.problem += "; the compressed stream ends early (truncated .gz)"
+        _mark_cut(fr, rd)
     return fr
+
+
+def _check_magic(first: bytes, bad) -> None:
+    """Refuse a frame whose first bytes are not the revision-2 magic (raise _Cut where the
+    file ends inside it)."""
+    if len(first) < len(_START):
+        if _START.startswith(first):
+            raise _Cut
+        raise bad(_not_binary(first))
+    if first != _START:
+        raise bad(_not_binary(first))
+
+
+def _read_header(fr: BinFrame, head: bytearray, take, bad) -> int:
+    """Read and check the frame header after the magic into `fr` (``fr.header``: its
+    bytes as written); return the number of chunks that follow."""
+    endian, rev, fr.step, fr.n, triclinic, *bnd = _FIXED.unpack(take(_FIXED.size))
+    if endian != 1:
+        raise bad(f"endian flag {endian:#x}: written on a machine of the other byte "
+                  "order; convert it with LAMMPS tools/binary2txt there")
+    if rev != REVISION:
+        raise bad(f"binary dump format revision {rev}; granflow reads revision "
+                  f"{REVISION} (LAMMPS 29Sep2021)")
+    if triclinic:
+        raise bad("triclinic box: not supported by granflow.parse")
+    if fr.n < 0 or not all(0 <= b < 4 for b in bnd):
+        raise bad(f"corrupt header (natoms {fr.n}, boundary {bnd})")
+    fr.boundary = [_BOUNDARY[bnd[2 * d]] + _BOUNDARY[bnd[2 * d + 1]] for d in range(3)]
+    box = _BOX.unpack(take(_BOX.size))
+    fr.box = [[box[0], box[1]], [box[2], box[3]], [box[4], box[5]]]
+    (fr.size_one,) = _INT.unpack(take(4))
+    fr.units = _text(take, bad, "unit style")
+    (flag,) = take(1)
+    if flag:
+        time_at = len(head)
+        (fr.time,) = _DOUBLE.unpack(take(8))
+        fr.time_at = time_at
+    cols = _text(take, bad, "column names")
+    fr.columns = cols.split()
+    if fr.size_one < 1 or len(fr.columns) != fr.size_one:
+        raise bad(f"{fr.size_one} values per row but {len(fr.columns)} column names "
+                  f"({cols!r})")
+    (nchunks,) = _INT.unpack(take(4))
+    if not 0 <= nchunks <= max(fr.n, 1 << 16):
+        raise bad(f"corrupt header ({nchunks} chunks)")
+    fr.header = bytes(head)
+    return nchunks
+
+
+def _read_chunks(fr: BinFrame, rd: _Reader, nchunks: int, bad) -> None:
+    """Read the frame's `nchunks` chunks of values into ``fr.payload`` and ``fr.chunks``;
+    their rows must add up to natoms."""
+    rows = 0
+    for _ in range(nchunks):
+        b = rd.take(4)
+        if len(b) < 4:
+            raise _Cut
+        (m,) = _INT.unpack(b)
+        if m < 0 or m % fr.size_one or rows + m // fr.size_one > fr.n:
+            raise bad(f"a chunk of {m} values at byte {rd.pos - 4} does not fit "
+                      f"{fr.n - rows} more rows of {fr.size_one} values")
+        at = rd.pos
+        data = rd.take(8 * m)
+        if len(data) < 8 * m:
+            fr.nlines = rows + len(data) // (8 * fr.size_one)  # whole rows read
+            raise _Cut
+        fr.payload.append((data, m // fr.size_one))
+        fr.chunks.append((at, m // fr.size_one))
+        rows += m // fr.size_one
+    if rows != fr.n:
+        raise bad(f"{rows} rows in its {nchunks} chunk(s) but natoms is {fr.n}")
+
+
+def _mark_cut(fr: BinFrame, rd: _Reader) -> None:
+    """Mark a frame the file ends inside incomplete, saying where it ends."""
+    fr.complete = False
+    got = max(fr.nlines, sum(r for _, r in fr.payload))
+    fr.problem = (f"the file ends inside the atom values ({got} of {fr.n} rows complete)"
+                  if fr.header else "the frame header is cut off (the file ends inside it)")
+    if getattr(rd.fh, "truncated", False):
+        fr.problem += "; the compressed stream ends early (truncated .gz)"
 
 
 def _text(take, bad, what: str) -> str:

@@ -132,83 +132,115 @@ def iter_frames(path: Path, kind: str, chunk: int = CHUNK) -> Iterator[Frame]:
     count_item = b"ITEM: NUMBER OF " + kind.encode()
     data_item = b"ITEM: " + kind.encode()
     with open_dump(path) as fh, ThreadPoolExecutor(1, thread_name_prefix="granflow-read") as pool:
-        buf = b""
-        base = 0  # file offset of buf[0]
-        pos = 0  # start of the unconsumed part of buf
-        eof = False
-        ahead = pool.submit(fh.read, chunk)  # read (and gunzip) one chunk ahead
-
-        def more() -> int:
-            """Append a chunk, dropping buf[:pos]; return the shift applied to offsets."""
-            nonlocal buf, base, pos, eof, ahead
-            if eof:
-                return -1
-            piece = ahead.result()
-            ahead = pool.submit(fh.read, chunk) if piece else None
-            if not piece:
-                eof = True
-                return -1
-            shift = pos
-            buf = buf[pos:] + piece
-            base += shift
-            pos = 0
-            return shift
-
-        more()
+        sc = _Chunks(fh, pool, chunk)
+        sc.more()
         index = 0
-        while True:
-            while pos < len(buf) and buf[pos] in b" \t\r\n":
-                pos += 1
-            if pos >= len(buf):
-                if more() < 0:
-                    return
-                continue
-            # header: from pos to the end of the `ITEM: <kind> ...` line
-            search = pos
-            while True:
-                k = buf.find(data_item, search)
-                hdr_end = buf.find(b"\n", k) if k >= 0 else -1
-                if hdr_end >= 0:
-                    break
-                search = max(pos, len(buf) - len(data_item) - 1) if k < 0 else k
-                shift = more()
-                if shift < 0:
-                    break
-                search -= shift
+        while sc.next_frame():
+            hdr_end = _header_end(sc, data_item)
             if hdr_end < 0:
-                step, t, n = _header_partial(buf[pos:], count_item)
+                step, t, n = _header_partial(sc.buf[sc.pos:], count_item)
                 yield Frame(index, step, t, n, [], [], [], memoryview(b""), complete=False,
                             problem="the frame header is cut off (the file ends inside it)")
                 return
-            fr = _parse_header(path, index, buf[pos:hdr_end + 1].decode("ascii", "replace"),
+            fr = _parse_header(path, index, sc.buf[sc.pos:hdr_end + 1].decode("ascii", "replace"),
                                kind)
-            ds = hdr_end + 1
-            search = ds
-            while True:
-                de = _find_item(buf, search)
-                if de >= 0:
-                    break
-                search = max(ds, len(buf) - 5)
-                shift = more()
-                if shift < 0:
-                    de = len(buf)
-                    break
-                ds -= shift
-                search -= shift
-            fr.data = memoryview(buf)[ds:de]
-            fr.offset = base + ds
-            fr.nlines = buf.count(b"\n", ds, de)
-            if de == len(buf) and de > ds and buf[de - 1] != 0x0A:
-                fr.complete = False
-                fr.problem = "the last data line is cut off (the file ends inside it)"
-            elif de == len(buf) and getattr(fh, "truncated", False):
-                fr.complete = False
-                fr.problem = "the compressed stream ends early (truncated .gz)"
+            ds, de = _data_end(sc, hdr_end + 1)
+            _fill_data(fr, sc, ds, de, fh)
             yield fr
             if not fr.complete:
                 return
-            pos = de
+            sc.pos = de
             index += 1
+
+
+class _Chunks:
+    """The bytes of a dump read `chunk` bytes at a time, one chunk read (and gunzipped)
+    ahead on a thread: `buf` from `pos` is the unconsumed part, `base` the file offset of
+    ``buf[0]``."""
+
+    def __init__(self, fh, pool: ThreadPoolExecutor, chunk: int):
+        self.fh, self.pool, self.chunk = fh, pool, chunk
+        self.buf = b""
+        self.base = 0  # file offset of buf[0]
+        self.pos = 0  # start of the unconsumed part of buf
+        self.eof = False
+        self.ahead = pool.submit(fh.read, chunk)
+
+    def more(self) -> int:
+        """Append a chunk, dropping buf[:pos]; return the shift applied to offsets (-1 at
+        the end of the file)."""
+        if self.eof:
+            return -1
+        piece = self.ahead.result()
+        self.ahead = self.pool.submit(self.fh.read, self.chunk) if piece else None
+        if not piece:
+            self.eof = True
+            return -1
+        shift = self.pos
+        self.buf = self.buf[self.pos:] + piece
+        self.base += shift
+        self.pos = 0
+        return shift
+
+    def next_frame(self) -> bool:
+        """Move `pos` past blank space to the next frame's first byte, reading more as
+        needed; False at the end of the file."""
+        while True:
+            buf, pos = self.buf, self.pos
+            while pos < len(buf) and buf[pos] in b" \t\r\n":
+                pos += 1
+            self.pos = pos
+            if pos < len(buf):
+                return True
+            if self.more() < 0:
+                return False
+
+
+def _header_end(sc: _Chunks, data_item: bytes) -> int:
+    """Index in ``sc.buf`` of the newline that ends the `ITEM: <kind>` line of the frame
+    at ``sc.pos`` (reading more as needed); -1 when the file ends first."""
+    search = sc.pos
+    while True:
+        k = sc.buf.find(data_item, search)
+        hdr_end = sc.buf.find(b"\n", k) if k >= 0 else -1
+        if hdr_end >= 0:
+            return hdr_end
+        search = max(sc.pos, len(sc.buf) - len(data_item) - 1) if k < 0 else k
+        shift = sc.more()
+        if shift < 0:
+            return -1
+        search -= shift
+
+
+def _data_end(sc: _Chunks, ds: int) -> tuple[int, int]:
+    """(start, end) in ``sc.buf`` of the number block starting at `ds`: it ends at the
+    next `ITEM:` or at the end of the file (reading more as needed shifts `ds`)."""
+    search = ds
+    while True:
+        de = _find_item(sc.buf, search)
+        if de >= 0:
+            return ds, de
+        search = max(ds, len(sc.buf) - 5)
+        shift = sc.more()
+        if shift < 0:
+            return ds, len(sc.buf)
+        ds -= shift
+        search -= shift
+
+
+def _fill_data(fr: Frame, sc: _Chunks, ds: int, de: int, fh) -> None:
+    """Give `fr` its number block ``sc.buf[ds:de]``; a block cut by the end of the file
+    (or of a truncated .gz) makes the frame incomplete."""
+    buf = sc.buf
+    fr.data = memoryview(buf)[ds:de]
+    fr.offset = sc.base + ds
+    fr.nlines = buf.count(b"\n", ds, de)
+    if de == len(buf) and de > ds and buf[de - 1] != 0x0A:
+        fr.complete = False
+        fr.problem = "the last data line is cut off (the file ends inside it)"
+    elif de == len(buf) and getattr(fh, "truncated", False):
+        fr.complete = False
+        fr.problem = "the compressed stream ends early (truncated .gz)"
 
 
 

@@ -187,46 +187,10 @@ def solve_cases(dataset, cases: list[str], fold_dirs: dict, settings: dict, out_
                "dem_cost": evaluate.dem_cpu_seconds(bench, name), "closures": {}, "lofo": {}}
         groups, sols = {}, {}
         for fold in (["all"] + ([own] if own and own != "all" else [])):
-            closures, members = loaded[fold]
-            tag = "" if fold == "all" else "lofo_"
-            for cl in CLOSURES:
-                prof, err = _solve(spec, closures[cl])
-                if prof is None:
-                    m = {"case": name, "error": err}
-                else:
-                    t0 = time.perf_counter()
-                    solve_profile(spec, closures[cl])
-                    dt = time.perf_counter() - t0
-                    if fold == "all":
-                        times[cl].append(dt)
-                    m = {"case": name, **evaluate.compare(prof, dem, spec.d_mean), "solve_s": dt,
-                         "iterations": prof["iterations"]}
-                    groups[tag + cl] = to_dataset(spec, closures[cl], prof)
-                    if cl in ("local", "ngf", "learned"):
-                        sols[cl if fold == "all" else f"{cl}, without {flow}"] = prof
-                (row["closures"] if fold == "all" else row["lofo"])[cl] = m
-            if len(members) > 1:
-                profs = [p for p in (_solve(spec, mb)[0] for mb in members) if p is not None]
-                if len(profs) == len(members):
-                    pts = evaluate.ensemble_points(profs, dem, interval=float(settings["interval"]))
-                    cov = evaluate.coverage([pts])
-                    row["ensemble" if fold == "all" else "lofo_ensemble"] = cov
-                    scored_lofo = own == fold and split != "excluded"
-                    if fold == "all" and split in HELD_OUT and flow not in never:
-                        ens_held.setdefault(flow, []).append(pts)
-                    if scored_lofo:
-                        ens_lofo.setdefault(flow, []).append(pts)
-                else:
-                    row["ensemble_error"] = f"{len(members) - len(profs)} member(s) had no steady solution"
-        stem = str(out_dir / name)  # case names hold dots (V~0.1): no with_suffix
-        Path(stem).parent.mkdir(parents=True, exist_ok=True)
-        _write_groups(Path(stem + ".nc"), groups)
-        write_text(Path(stem + ".comparison.json"), json.dumps(
-            {"case": name, "flow": flow, "split": split, "lofo_fold": own,
-             "creeping_I": evaluate.CREEP_I, "I_floor": evaluate.I_FLOOR,
-             "closures": row["closures"], "lofo": row["lofo"]}, indent=1))
-        evaluate.figure(dem, sols, Path(stem + ".png"), d_mean=spec.d_mean,
-                        title=f"{name} ({split}): DEM against the solver from parameters alone")
+            _solve_fold(name, spec, dem, fold, loaded[fold], row, groups, sols, times,
+                        settings=settings, split=split, own=own, never=never,
+                        ens_held=ens_held, ens_lofo=ens_lofo)
+        _write_case(out_dir, name, row, groups, sols, dem, spec)
         per_case[name] = row
         for cl in CLOSURES:
             if split == "train" and flow not in never:
@@ -241,17 +205,82 @@ def solve_cases(dataset, cases: list[str], fold_dirs: dict, settings: dict, out_
         log(f"{name} [{split}]: " + ", ".join(
             f"{cl} vx {r['vx_rmse_U']:.3f} U" if "vx_rmse_U" in r else f"{cl} failed"
             for cl, r in row["closures"].items()))
+    doc = _metrics(settings, fold_dirs, per_case, times,
+                   per_flow={"held_out": held, "lofo": lofo, "train": train, "excluded": excl},
+                   ens_held=ens_held, ens_lofo=ens_lofo)
+    write_text(metrics_path, json.dumps(doc, indent=1, default=_jsonable))
+    return 0
+
+
+def _solve_fold(name: str, spec, dem, fold: str, fold_closures, row: dict, groups: dict,
+                sols: dict, times: dict, *, settings: dict, split: str, own, never: set,
+                ens_held: dict, ens_lofo: dict) -> None:
+    """Solve one case with every closure of one fold (and the fold's ensemble members):
+    its scores into `row`, its profiles into `groups` and `sols`, the solve times of fold
+    "all" into `times`, its ensemble points into `ens_held` / `ens_lofo`."""
+    closures, members = fold_closures
+    flow = spec.flow
+    tag = "" if fold == "all" else "lofo_"
+    for cl in CLOSURES:
+        prof, err = _solve(spec, closures[cl])
+        if prof is None:
+            m = {"case": name, "error": err}
+        else:
+            t0 = time.perf_counter()
+            solve_profile(spec, closures[cl])
+            dt = time.perf_counter() - t0
+            if fold == "all":
+                times[cl].append(dt)
+            m = {"case": name, **evaluate.compare(prof, dem, spec.d_mean), "solve_s": dt,
+                 "iterations": prof["iterations"]}
+            groups[tag + cl] = to_dataset(spec, closures[cl], prof)
+            if cl in ("local", "ngf", "learned"):
+                sols[cl if fold == "all" else f"{cl}, without {flow}"] = prof
+        (row["closures"] if fold == "all" else row["lofo"])[cl] = m
+    if len(members) > 1:
+        profs = [p for p in (_solve(spec, mb)[0] for mb in members) if p is not None]
+        if len(profs) == len(members):
+            pts = evaluate.ensemble_points(profs, dem, interval=float(settings["interval"]))
+            cov = evaluate.coverage([pts])
+            row["ensemble" if fold == "all" else "lofo_ensemble"] = cov
+            scored_lofo = own == fold and split != "excluded"
+            if fold == "all" and split in HELD_OUT and flow not in never:
+                ens_held.setdefault(flow, []).append(pts)
+            if scored_lofo:
+                ens_lofo.setdefault(flow, []).append(pts)
+        else:
+            row["ensemble_error"] = f"{len(members) - len(profs)} member(s) had no steady solution"
+
+
+def _write_case(out_dir: Path, name: str, row: dict, groups: dict, sols: dict, dem, spec) -> None:
+    """A case's solver profiles (<case>.nc), its scores (<case>.comparison.json) and its
+    figure (<case>.png) below `out_dir`."""
+    flow, split, own = row["flow"], row["split"], row["lofo_fold"]
+    stem = str(out_dir / name)  # case names hold dots (V~0.1): no with_suffix
+    Path(stem).parent.mkdir(parents=True, exist_ok=True)
+    _write_groups(Path(stem + ".nc"), groups)
+    write_text(Path(stem + ".comparison.json"), json.dumps(
+        {"case": name, "flow": flow, "split": split, "lofo_fold": own,
+         "creeping_I": evaluate.CREEP_I, "I_floor": evaluate.I_FLOOR,
+         "closures": row["closures"], "lofo": row["lofo"]}, indent=1))
+    evaluate.figure(dem, sols, Path(stem + ".png"), d_mean=spec.d_mean,
+                    title=f"{name} ({split}): DEM against the solver from parameters alone")
+
+
+def _metrics(settings: dict, fold_dirs: dict, per_case: dict, times: dict, *, per_flow: dict,
+             ens_held: dict, ens_lofo: dict) -> dict:
+    """The metrics document: the folds, the per-flow tables with bootstrap intervals, the
+    ensemble coverage, the solve and DEM timings, and every case's row."""
     nb, seed = int(settings["n_boot"]), int(settings["seed"])
     dem_total = [r["dem_cost"]["total_cpu_s"] for r in per_case.values() if r["dem_cost"]]
-    doc = {
+    return {
         "settings": dict(settings),
         "folds": {f: {"exclude_flows": excluded_flows(f, settings),
                       "training_cases": json.loads((Path(d) / "closures.json").read_text())["training_cases"],
                       "members": n_members(f, settings)} for f, d in fold_dirs.items()},
         "groups": {"held_out": list(HELD_OUT), "lofo": "every non-excluded case of a left-out or never-trained flow",
                    "creeping_I": evaluate.CREEP_I, "I_floor": evaluate.I_FLOOR},
-        "per_flow": {"held_out": _table(held, nb, seed), "lofo": _table(lofo, nb, seed),
-                     "train": _table(train, nb, seed), "excluded": _table(excl, nb, seed)},
+        "per_flow": {k: _table(rows_by, nb, seed) for k, rows_by in per_flow.items()},
         "ensemble": {"interval": float(settings["interval"]),
                      "held_out": {f: evaluate.coverage(p) for f, p in sorted(ens_held.items())},
                      "lofo": {f: evaluate.coverage(p) for f, p in sorted(ens_lofo.items())}},
@@ -260,8 +289,6 @@ def solve_cases(dataset, cases: list[str], fold_dirs: dict, settings: dict, out_
                    "dem_total_cpu_s_median": statistics.median(dem_total) if dem_total else None},
         "per_case": per_case,
     }
-    write_text(metrics_path, json.dumps(doc, indent=1, default=_jsonable))
-    return 0
 
 
 def _jsonable(x):
