@@ -1,9 +1,9 @@
-# A big case through the chain (issue 14): plane Couette shear of 1.04e5 grains (a 50 x 50 d
+# A big case through the chain: plane Couette shear of 1.04e5 grains (a 50 x 50 d
 # box, 35 d deep) on 1 and 2 MPI ranks, beside the same protocol in the default 10 x 8 d box.
 # Short: 1,260 steps (0.016 s: the bed compacts and starts to shear, not steady), 5 snapshots.
 # It measures cost, memory and rank scaling, and compares the boxes' profiles with the
 # spread of the small box's 10 seeds as the noise (studies/big_steady_compare.py). With
-# the same walls (wall_spacing_d 1.1, session 15) vx, phi, sigma_zz and I are within noise;
+# the same walls (wall_spacing_d 1.1) vx, phi, sigma_zz and I are within noise;
 # tau and mu are not: after 0.016 s the bed is still a loose fill (phi 0.41) that has only
 # begun to shear (docs/results/scaling.md). The physics comparison at steady state, with the same
 # walls, is config/wall_spacing.yaml. big and big_1rank share seed 1's packing, so
@@ -28,7 +28,7 @@ defaults:
   t_steady: 0.004
   t_sample: 0.004
   n_snapshots: 5
-  wall_spacing_d: 1.1       # session 15: 1.1 d walls in both boxes (1.0 gave 1.010 d in 50 x 50 d)
+  wall_spacing_d: 1.1       # 1.1 d walls in both boxes (1.0 gave 1.010 d in 50 x 50 d)
 
 studies:
   - name: big               # 3 seeds on 2 ranks: the big box's own spread
@@ -43,7 +43,7 @@ studies:
     base: {P: 200, V: 0.1, lx_d: 10, ly_d: 8}
     seeds: [1, 2, 3, 4, 5, 6, 7, 8, 9, 10]
 
-# lateral_cell_d (session 16): profiles.nc's T_cell about cells of about 2.5 d in both boxes
+# lateral_cell_d: profiles.nc's T_cell about cells of about 2.5 d in both boxes
 # (20 x 20 cells of 49.5 d, 4 x 3 of 9.9 x 7.7 d), a temperature that does not depend on the box
 coarse_grain: {kernel: gaussian, width_d: 1.0, stress: virial, weighting: point, n_blocks: 5,
                lateral_cell_d: 2.5}

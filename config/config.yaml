@@ -34,12 +34,12 @@ studies:
     vary: {V: [0.05, 0.1, 0.15, 0.2, 0.3, 0.4]}
   - name: chute             # free-surface flow down a rough, amorphous incline (granflow.basepack)
     flow: chute             # grains d +- 20 %: a monodisperse bed orders into layers and
-    # accelerates at every angle (session 4, docs/results/study.md). Settled for 0.15 s, then started
+    # accelerates at every angle (docs/results/study.md). Settled for 0.15 s, then started
     # at the steady speed (rheology.CHUTE_START; docs/results/chute_steady.md). The steady test needs
     # a window of 4 x 2T, 2T the bed's relaxation (stationarity.tau_floor), which grows as
     # h^1.5: 3.3-4.9 s at h_d 14, too dear for make run (its 1 s windows were too short to
-    # tell), 2.0-3.2 s at h_d 10, where a 4.65 s run costs what 2.2 s did at h_d 14 (session
-    # 10: 3 s windows, 23 and 24 deg steady, 25 deg 3.8 effective samples; 3.5 s: all three
+    # tell), 2.0-3.2 s at h_d 10, where a 4.65 s run costs what 2.2 s did at h_d 14 (3 s
+    # windows: 23 and 24 deg steady, 25 deg 3.8 effective samples; 3.5 s: all three
     # steady, 4.5-7 effective samples, make run 8 min 22 s). The steady phase grows by one
     # window if it drifts
     base: {h_d: 10, polydispersity: 0.2, t_prepare: 0.15, t_steady: 1.0, t_steady_max: 4.5,
@@ -73,9 +73,10 @@ dataset:
   arrested_I: 1.0e-4        # a case that flows nowhere (max I below this) is split 'excluded'
   split: {val_fraction: 0}  # few cases: every non-test case trains (settings chosen by CV)
 
-train:                      # best leave-one-case-out CV score over the training cases, both goal
-  width: 8                  # ratios at once (studies/closure_study.py --configs session2
-  modes: 6                  # --select goal); the default width 32 and 12 modes fit the noise
+train:                      # best leave-one-case-out CV score over the training cases, both
+  width: 8                  # goal ratios at once (python -m studies.closure_study --configs
+  modes: 6                  # second-grid --select goal); the default width 32 and 12 modes fit
+  # the noise
   n_layers: 2
   loss_min_snr: 1.0         # creeping targets below their own SEM stay out of the loss
   num_threads: 1            # 2 threads on a shared 2-core machine were 80x slower

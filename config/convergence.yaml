@@ -1,4 +1,4 @@
-# Convergence study (issue 5): what each DEM choice costs and what it changes.
+# Convergence study: what each DEM choice costs and what it changes.
 #   snakemake --cores 2 --configfile config/convergence.yaml
 # -> results/reports/speed_vs_error.csv, pareto.png, recommendations.{csv,md},
 #    convergence_<flow>.png (docs/results/convergence.md explains every column).

@@ -1,7 +1,7 @@
-# Is the couette slow mode longer than 1 s? (session 11; NOTES, weakness 1.) Two study
+# Is the couette slow mode longer than 1 s? (NOTES, weakness 1.) Two study
 # points that were not steady in any seed with 1 s windows (V 0.1 and 0.4 at P 200: drifts
 # and "too short to tell"), with 3 s windows, 3 seeds each; everything else as the study's
-# couette (config/study.yaml). ~10 min of one core. Session 11: tau_int 0.30-1.04 s (0.116 s
+# couette (config/study.yaml). ~10 min of one core. Result: tau_int 0.30-1.04 s (0.116 s
 # with 1 s windows); V 0.1 steady 3/3, V 0.4 1/3; the steady verdicts rule out only drifts of 33-103 %.
 #   snakemake --cores 2 --configfile config/couette_window.yaml --until coarse_grain
 #   PYTHONPATH=$PWD/src .venv/bin/python studies/study_report.py results/couette_window \

@@ -1,10 +1,10 @@
-# Lateral box size per flow (session 6): config/big_steady.yaml found the default 10 x 8 d
+# Lateral box size per flow: config/big_steady.yaml found the default 10 x 8 d
 # couette box's bulk mu 12 % above an 80 x 80 d bed's at I ~ 0.02. This asks the same of
 # the other flows and of a faster couette point: each point in its default box and in a
 # box twice as long and wide, 3 seeds each, with the default (chute: the study's) protocol.
 # Compare with studies/big_steady_compare.py results/lateral (it pairs the studies that
 # differ only in lx_d, ly_d). 40 min wall on 2 cores through the SLURM profile (1.88e10
-# atom-steps with the chutes' steady control; session 6).
+# atom-steps with the chutes' steady control).
 #   snakemake --cores 2 --configfile config/lateral.yaml --until coarse_grain
 #   snakemake --profile profiles/slurm --configfile config/lateral.yaml --until coarse_grain
 results: results/lateral

@@ -69,7 +69,7 @@ studies:
     seeds: [1, 2, 3]
 
 # lateral_cell_d 4: T_cell about cells of about 4 d (2 x 2 cells in the 10 x 8 d boxes, each
-# cell-slab ~20 grains), the fluctuations without the whole plane's swings (session 18)
+# cell-slab ~20 grains), the fluctuations without the whole plane's swings
 coarse_grain: {kernel: gaussian, width_d: 1.0, stress: virial, weighting: point, n_blocks: 5,
                lateral_cell_d: 4.0}
 
@@ -84,7 +84,7 @@ dataset:
 
 train:                          # width and modes chosen per task by 5-fold CV over the training
   width: 8                      # points only (granflow.closure_cv; test splits never seen);
-  modes: 6                      # the rest as the default sweep's (CV there, session 2)
+  modes: 6                      # the rest as the default sweep's (chosen by CV there)
   n_layers: 2
   loss_min_snr: 1.0
   num_threads: 1
