@@ -11,12 +11,15 @@ Prints: median MB/s and rows/s of parse_particles over RUNS runs for each dump, 
 binary / text ratio of rows/s (same process, interleaved), peak RSS of the process for
 each, and the text bytes parsed frame by frame by pyarrow.csv.read_csv alone (the
 baseline: no frame splitting, no parquet write), and the load average next to each
-figure (the machine is shared). Files go to benchmarks/out/ and the big ones are
-deleted at the end. Run:  .venv/bin/python -m benchmarks.bench_parse
+figure (the machine is shared). Files go to benchmarks/out/ (or --out) and the big ones
+are deleted at the end. Run:  .venv/bin/python -m benchmarks.bench_parse
+[--target-mb MB] [--runs N] [--out DIR] (the smallest input, as its test runs it:
+--target-mb 1 --runs 1).
 """
 
 from __future__ import annotations
 
+import argparse
 import os
 import statistics
 import subprocess
@@ -72,23 +75,23 @@ run {nsteps}
 """
 
 
-def make_dump() -> tuple[Path, Path]:
-    OUT.mkdir(parents=True, exist_ok=True)
-    dump = OUT / "bench.dump"
+def make_dump(out_dir: Path = OUT, target_mb: float = TARGET_MB) -> tuple[Path, Path]:
+    out_dir.mkdir(parents=True, exist_ok=True)
+    dump = out_dir / "bench.dump"
     # one probe frame to size the run
-    (OUT / "in.bench").write_text(LMP_INPUT.format(nsteps=0))
+    (out_dir / "in.bench").write_text(LMP_INPUT.format(nsteps=0))
     subprocess.run(["lmp", "-in", "in.bench", "-log", "log.bench", "-screen", "none"],
-                   cwd=OUT, check=True)
+                   cwd=out_dir, check=True)
     frame_bytes = dump.stat().st_size
-    n_frames = int(TARGET_MB * 1e6 / frame_bytes) + 1
-    (OUT / "in.bench").write_text(LMP_INPUT.format(nsteps=10 * (n_frames - 1)))
+    n_frames = int(target_mb * 1e6 / frame_bytes) + 1
+    (out_dir / "in.bench").write_text(LMP_INPUT.format(nsteps=10 * (n_frames - 1)))
     t0 = time.perf_counter()
     subprocess.run(["lmp", "-in", "in.bench", "-log", "log.bench", "-screen", "none"],
-                   cwd=OUT, check=True)
+                   cwd=out_dir, check=True)
     print(f"lmp wrote {dump.stat().st_size / 1e6:.1f} MB ({n_frames} frames, "
-          f"{frame_bytes / 1e6:.2f} MB each) and {(OUT / 'bench.bin').stat().st_size / 1e6:.1f} MB "
+          f"{frame_bytes / 1e6:.2f} MB each) and {(out_dir / 'bench.bin').stat().st_size / 1e6:.1f} MB "
           f"binary in {time.perf_counter() - t0:.1f} s")
-    return dump, OUT / "bench.bin"
+    return dump, out_dir / "bench.bin"
 
 
 def baseline_pyarrow(dump: Path) -> tuple[float, int]:
@@ -119,7 +122,7 @@ def baseline_pyarrow(dump: Path) -> tuple[float, int]:
 
 def peak_rss_of_parse(dump: Path, out: Path) -> tuple[float, float]:
     """Peak RSS (MiB) of a fresh process that imports granflow.io.parse, and after parsing."""
-    code = ("import resource, sys; from granflow.parse import parse_particles; "
+    code = ("import resource, sys; from granflow.io.parse import parse_particles; "
             "r0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss; "
             "parse_particles(sys.argv[1], sys.argv[2]); "
             "print(r0, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)")
@@ -137,18 +140,24 @@ def loadavg() -> str:
         return " ".join(f"{v:.2f}" for v in os.getloadavg())
 
 
-def main() -> int:
-    dump, bdump = make_dump()
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m benchmarks.bench_parse", description=__doc__.split("\n")[0])
+    ap.add_argument("--target-mb", type=float, default=TARGET_MB, help="size of the text dump, MB")
+    ap.add_argument("--runs", type=int, default=RUNS, help="interleaved timed runs")
+    ap.add_argument("--out", type=Path, default=OUT, help="folder for the dumps and parquet files")
+    args = ap.parse_args(argv)
+    runs, out_dir = args.runs, args.out
+    dump, bdump = make_dump(out_dir, args.target_mb)
     size = dump.stat().st_size
     mb, bmb = size / 1e6, bdump.stat().st_size / 1e6
-    out, bout = OUT / "bench.parquet", OUT / "bench_bin.parquet"
+    out, bout = out_dir / "bench.parquet", out_dir / "bench_bin.parquet"
     r0, r1 = peak_rss_of_parse(dump, out)  # also warms the page cache and pyarrow
     b0, b1 = peak_rss_of_parse(bdump, bout)
     rss_load = loadavg()
     times, cpu, base, bcpu, loads, summary = [], [], [], [], [], None
     btimes, bincpu = [], []
-    print(f"{RUNS} interleaved runs on {os.cpu_count()} cores (load average 1/5/15 min):")
-    for k in range(RUNS):  # interleaved, so that load from other users hits all alike
+    print(f"{runs} interleaved runs on {os.cpu_count()} cores (load average 1/5/15 min):")
+    for k in range(runs):  # interleaved, so that load from other users hits all alike
         c0 = time.process_time()
         summary = parse_particles(dump, out)
         cpu.append(time.process_time() - c0)

@@ -5,7 +5,8 @@ dump change can break one silently. Each test runs a benchmark's real path on th
 smallest input it takes and checks what the input fixes: bench_scale's rewritten LAMMPS
 input runs exactly the steps and frames it asks for; bench_stream's text dump of a
 workflow frame (no omega columns) parses back to the frame's values; bench_cg's kernels
-agree with their older code; bench_insitu's full and stripped inputs run the case's steps.
+agree with their older code; bench_insitu's full and stripped inputs run the case's steps;
+bench_parse reads every row lmp wrote, from the text and the binary dump.
 """
 
 from __future__ import annotations
@@ -100,3 +101,15 @@ def test_bench_insitu_runs_the_case_steps_in_both_inputs(tmp_path, lmp_available
         ran = sum(int(s) for s in re.findall(r"^Loop time of \S+ on \d+ procs for (\d+) steps", log, re.M))
         assert ran == steps, (variant, ran, steps)
     assert re.search(r"summary \(full / stripped\): couette CPU [0-9.]+", out)
+
+
+def test_bench_parse_reads_every_row_lmp_wrote_from_both_dumps(tmp_path, lmp_available):
+    """The smallest dump (about 1 MB, one timed run): the text and the binary dump parse to
+    the same rows, and those are every atom lmp created times the frames it dumped."""
+    out = _bench(["benchmarks.bench_parse", "--target-mb", "1", "--runs", "1", "--out", str(tmp_path)],
+                 tmp_path)
+    m = re.search(r"^dump: [0-9.]+ MB, (\d+) frames, (\d+) rows", out, re.M)
+    assert m, out[-2000:]
+    created = sum(int(n) for n in re.findall(r"^\s*Created (\d+) atoms", (tmp_path / "log.bench").read_text(), re.M))
+    assert created > 0 and int(m.group(2)) == int(m.group(1)) * created
+    assert re.search(r"^ratio binary / text rows/s: [0-9.]+", out, re.M), out[-2000:]
