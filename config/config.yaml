@@ -1,6 +1,6 @@
 # granflow default sweep: all five flows, small enough to run in minutes on 2 cores.
 # Units SI (glass-bead scale: d = 1 mm, rho_p = 2500 kg/m^3). Every key is documented in
-# workflow/schemas/config.schema.yaml; unset keys take the defaults of granflow.sweep.
+# workflow/schemas/config.schema.yaml; unset keys take the defaults of granflow.config.schema.
 results: results
 
 defaults:

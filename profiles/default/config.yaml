@@ -3,6 +3,6 @@
 # (Snakemake itself, or a job) leaves incomplete outputs, which the same command run again
 # redoes instead of stopping with IncompleteFilesException. A killed Snakemake also leaves
 # its lock (.snakemake/locks): `make run` clears a dead run's lock itself
-# (python -m granflow.locks); a direct snakemake command says "Directory cannot be locked"
+# (python -m granflow.cli.locks); a direct snakemake command says "Directory cannot be locked"
 # and needs `snakemake --unlock` (same arguments) once.
 rerun-incomplete: true

@@ -5,7 +5,7 @@ the SEM of log10 I, SEM(I) / (I ln 10), over the profile the dataset keeps (the 
 between its edges, phi >= 0.5 of the bulk, less `wall_layer_d` d at each end). `window_sem`
 coarse-grains the first part [t0, t0 + f (t1 - t0)] of a run's sampling window and gives
 that floor (median over the layer, and over its creeping points, I < creep_I); the SEM is
-granflow.profiles' block SEM (n_blocks blocks). `adaptive_window` takes the shortest of the
+granflow.cg.profiles' block SEM (n_blocks blocks). `adaptive_window` takes the shortest of the
 prefixes f (in order) whose floor reaches `target` and compares its log10 I with the whole
 window's on the same run (the same seed): the stop an adaptive window would make, judged
 against the fixed one. For a stationary run the SEM falls as 1 / sqrt(window), so a

@@ -36,7 +36,7 @@ def save_model(model, metrics, normalisers, path: str | Path, mlp=None,
 def save(model, metrics, history, outdir: str | Path, ds: xr.Dataset | None = None) -> None:
     outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
-    # the extra tasks trained with it (granflow.train), listed so predict may open them
+    # the extra tasks trained with it (granflow.closure.train), listed so predict may open them
     sib = [f"model_{t}.pt" for t, v in (metrics.get("tasks") or {}).items()
            if "skipped" not in v and "see" not in v and (outdir / f"model_{t}.pt").is_file()]
     save_model(model, metrics, history["normalisers"], outdir / "model.pt", history.get("mlp_model"),

@@ -43,7 +43,7 @@ PLATE_FLOWS = ("couette", "gravity_shear", "bidisperse_shear")  # a top plate dr
 # the normal stress P (the plate flows' plate; the vertical chute's second wall, at rest in x)
 SERVO_FLOWS = PLATE_FLOWS + ("vertical_chute",)
 GRAVITY_FLOWS = ("gravity_shear", "chute", "bidisperse_shear", "vertical_chute")
-# flows whose walls are amorphous (granflow.basepack RSA layers), not square lattices
+# flows whose walls are amorphous (granflow.config.basepack RSA layers), not square lattices
 AMORPHOUS_WALL_FLOWS = ("chute", "vertical_chute")
 PHI_0 = 0.6  # volume fraction assumed for the chute's basal pressure scale
 
@@ -201,7 +201,7 @@ def geometry(flow: str, p: dict[str, Any]) -> dict[str, Any]:
 
 
 def amorphous_walls(flow: str, p: dict[str, Any]) -> bool:
-    """Whether the case's walls are RSA layers (granflow.basepack): always on the chutes,
+    """Whether the case's walls are RSA layers (granflow.config.basepack): always on the chutes,
     on a plate flow when `walls` is "amorphous" (their density and disorder do not change
     with the box, as a square lattice of spacing L / floor(L / d) does)."""
     return flow in AMORPHOUS_WALL_FLOWS or p.get("walls") == "amorphous"

@@ -26,7 +26,7 @@ integers (LAMMPS reads a larger number modulo 2**32: 4294967297 ran as seed 1), 
 in an atom variable (the polydisperse diameters, offset 5000) at most 900000000. So a
 seed is an integer (not a bool, not 1.0) in [SEED_MIN, SEED_MAX] = [1, 899995000]: every
 offset seed then lies in [1001, 900000000] and distinct seeds give distinct LAMMPS seeds
-(`lammps_seeds`, which granflow.sweep uses to refuse duplicates).
+(`lammps_seeds`, which granflow.config.sweep uses to refuse duplicates).
 """
 
 from __future__ import annotations
@@ -50,7 +50,7 @@ SEED_MIN = 1
 SEED_MAX = LAMMPS_SEED_MAX - max(SEED_OFFSETS)
 
 STUDY_RE = re.compile(r"[A-Za-z][A-Za-z0-9_-]{0,63}")
-# <study>/<k1>~<v1>_..._seed~<s> (granflow.sweep) or an ensemble's point <study>/<k1>~<v1>
+# <study>/<k1>~<v1>_..._seed~<s> (granflow.config.sweep) or an ensemble's point <study>/<k1>~<v1>
 LABEL_RE = re.compile(r"[A-Za-z0-9_.~+-]{1,200}")
 # a word a template may write: file names of the run (particles.0.bin, restart.*) and names
 WORD_RE = re.compile(r"[A-Za-z0-9_.~+*/-]{1,255}")

@@ -45,7 +45,7 @@ ROWS_PER_GROUP = 1 << 17  # ~128k rows (~25 MB of arrow data) per parquet row gr
 # frames of more than ~1.3e5 grains) falls back to plain encoding by itself. Statistics
 # on step only (ContactSource picks row groups by them).
 # Every data page carries a CRC-32 of its bytes (write_page_checksum); every reader
-# (granflow.snapshots, granflow.contacts, granflow.profiles) verifies it, so one flipped
+# (granflow.io.snapshots, granflow.io.contacts, granflow.cg.profiles) verifies it, so one flipped
 # bit in a page is refused by name instead of changing the profiles (docs/trust.md).
 WRITER_OPTIONS = dict(compression="lz4",
                       use_dictionary=["step", "time", "id", "type", "diameter", "mass", "frozen", "i", "j"],

@@ -1,6 +1,6 @@
 """A steady 1-D continuum solver for the granflow flows, from what a continuum user knows.
 
-`solve(case, closure)` takes a case (a granflow.caserecord.Case, from case.yaml or a
+`solve(case, closure)` takes a case (a granflow.config.case.Case, from case.yaml or a
 config's cases, or a FlowSpec) and a closure (granflow.solver.closures: local mu(I), NGF,
 or anything implementing the `Closure` protocol, such as granflow.solver.learned) and
 returns the steady profiles as a CF Dataset (granflow.solver.output). The momentum balance

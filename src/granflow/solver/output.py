@@ -3,7 +3,7 @@
 Variables along ``z`` (height above the base, m; the material's lower edge is z = 0):
 phi, p (the mean pressure), sigma_zz, tau (|sigma_xz|), sigma_xz, mu, I, gamma_dot,
 g (fluidity gamma_dot / mu, s-1), vx,
-with the units and long names of granflow.cf.FIELDS; ``z_d`` = z / d_mean (the grid in
+with the units and long names of granflow.io.cf.FIELDS; ``z_d`` = z / d_mean (the grid in
 diameters) as a second coordinate. Global attributes: case, flow, closure (name), closure_params
 (JSON), the bed height H and H_d, d_mean, iterations, residual, and for plate flows the
 plate shear stress tau_plate and the velocity residual V_residual (relative).

@@ -1,4 +1,4 @@
-"""What a continuum user knows about a case, read from its record (granflow.caserecord.Case).
+"""What a continuum user knows about a case, read from its record (granflow.config.case.Case).
 
 `FlowSpec.from_case` takes only the case's parameters and its geometry (how much material
 there is), never a DEM profile:
@@ -11,13 +11,13 @@ there is), never a DEM profile:
   diameters d (1 + w u), u uniform in [-1, 1]; (sum n_i d_i^4) / (sum n_i d_i^3) for a
   number fraction f of grains of diameter r d;
 - the amount of material: the solid height h_s = (solid volume) / (box area) =
-  n_flowing v_mean / (lx ly), from the case's derived geometry (granflow.sweep.geometry,
+  n_flowing v_mean / (lx ly), from the case's derived geometry (granflow.config.sweep.geometry,
   the grains the run holds); a record without geometry gives h_s = 0.6 h_d d. The bed
   height H follows from h_s = integral of phi dz over the bed, with the solver's phi.
 
 Walls: plate flows are sheared between two square layers of frozen grains (`lattice`);
 the chute's base and the vertical chute's two walls are amorphous layers (`amorphous`,
-granflow.basepack). A wall law (granflow.solver.closures.WallLaw) is fitted per kind.
+granflow.config.basepack). A wall law (granflow.solver.closures.WallLaw) is fitted per kind.
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ from granflow.errors import InputError
 
 FLOWS = ("couette", "gravity_shear", "chute", "bidisperse_shear", "vertical_chute")
 PLATE_FLOWS = ("couette", "gravity_shear", "bidisperse_shear")
-PHI_FALLBACK = 0.6  # granflow.sweep.PHI_0: the packing the sweep sizes a bed with
+PHI_FALLBACK = 0.6  # granflow.config.sweep.PHI_0: the packing the sweep sizes a bed with
 
 
 @dataclass(frozen=True)
@@ -62,7 +62,7 @@ class FlowSpec:
 
     @classmethod
     def from_case(cls, case) -> FlowSpec:
-        """From a granflow.caserecord.Case (case.yaml or granflow.sweep.expand)."""
+        """From a granflow.config.case.Case (case.yaml or granflow.config.sweep.expand)."""
         p, dv = dict(case.parameters), dict(case.derived or {})
         where = f"case {case.name}"
         if case.flow not in FLOWS:
