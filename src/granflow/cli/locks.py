@@ -1,8 +1,8 @@
 """Stale Snakemake locks: found, and cleared when no Snakemake runs in the directory.
 
 Snakemake locks a working directory (``.snakemake/locks/*.lock``) for the length of a
-run and removes the locks when it ends. A Snakemake that is killed (SIGKILL, a lost
-login session, an out-of-memory kill) leaves them behind, and every later run of the
+run and removes the locks when it ends. A Snakemake that is killed (SIGKILL, a closed
+terminal, an out-of-memory kill) leaves them behind, and every later run of the
 directory stops with "Directory cannot be locked" until ``snakemake --unlock``.
 
 ``python -m granflow.cli.locks [DIR]`` (what `make run` does before it starts Snakemake):

@@ -1,7 +1,7 @@
 """model.pt as data: the checkpoint format of `granflow train` and its only reader.
 
 A model file is shared like any result, so reading one must never run code. PyTorch's
-full unpickler (``torch.load(weights_only=False)``) calls whatever a pickle names; this
+full unpickler (torch.load with weights_only off) calls whatever a pickle names; this
 module reads with ``torch.load(weights_only=True)``, whose unpickler builds only tensors
 and plain types (dict, list, tuple, str, int, float, bool, None, OrderedDict) and refuses
 any other global *before* calling it. A file that holds more is refused, naming the file
